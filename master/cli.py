@@ -1,0 +1,109 @@
+"""The `bridgelift` command line: `run` a scenario, build the `fmus`."""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from . import scenario as scenario_mod
+from .algorithms import ALGORITHMS
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+def _seconds(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    return value
+
+
+class Progress:
+    """Progress on stderr: one rewritten line on a terminal, a line per tenth of the run otherwise."""
+
+    def __init__(self, stream=sys.stderr):
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.t0 = time.perf_counter()
+        self.last_decile = -1
+
+    def __call__(self, t, start, stop):
+        frac = (t - start) / (stop - start) if stop > start else 1.0
+        line = f"  t = {t:9.4f} s of {stop:g} s ({100 * frac:5.1f} %), {time.perf_counter() - self.t0:6.1f} s wall"
+        if self.tty:
+            self.stream.write("\r" + line)
+        elif int(10 * frac) > self.last_decile:
+            self.last_decile = int(10 * frac)
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def done(self):
+        """End the progress line."""
+        if self.tty:
+            self.stream.write("\n")
+
+
+def cmd_fmus(args):
+    """Build the built-in FMUs into args.out."""
+    from ..fmus import build
+
+    for name, path in build.build_all(args.out).items():
+        print(f"built {name}: {path}")
+    return EXIT_OK
+
+
+def cmd_run(args):
+    """Run a scenario and write results.csv, summary.json and the figures into args.out."""
+    from . import plots, runner
+
+    try:
+        sc = scenario_mod.load(args.scenario, step=args.step, algorithm=args.algorithm, stop=args.stop,
+                               fmu_dir=args.fmu_dir)
+    except scenario_mod.ScenarioError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    out = Path(args.out) if args.out else Path("out") / Path(args.scenario).stem
+    print(f"bridgelift: {sc.path} ({sc.description or 'no description'})", file=sys.stderr)
+    print(f"  {sc.algorithm}, step {sc.step:g} s, {sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
+    progress = Progress()
+    result = runner.run_scenario(sc, out, progress=progress)
+    progress.done()
+    figures = plots.plot_results(out / "results.csv", out, title=sc.path.stem)
+    if result.status == "completed":
+        print(f"completed: {result.n_steps} steps in {result.wall_time:.2f} s wall", file=sys.stderr)
+    else:
+        print(f"FAILED at t = {result.t_end:g} s: {result.reason}", file=sys.stderr)
+    print(f"  wrote {out / 'results.csv'}, {out / 'summary.json'} and {len(figures)} figures", file=sys.stderr)
+    return EXIT_OK if result.status == "completed" else EXIT_FAILED
+
+
+def build_parser():
+    """The argument parser of the `bridgelift` command."""
+    parser = argparse.ArgumentParser(prog="bridgelift", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="run a scenario file through the co-simulation master")
+    run.add_argument("scenario", help="TOML scenario file (see docs/scenarios.md)")
+    run.add_argument("--step", type=_seconds, help="communication step [s] (overrides the scenario)")
+    run.add_argument("--algorithm", choices=sorted(ALGORITHMS), help="coupling algorithm (overrides the scenario)")
+    run.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
+    run.add_argument("--out", help="output folder (default: out/<scenario name>)")
+    run.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
+    run.set_defaults(func=cmd_run)
+
+    fmus = sub.add_parser("fmus", help="build the built-in FMUs (Mechanics.fmu, Hydraulics.fmu)")
+    fmus.add_argument("--out", required=True, help="folder to write the .fmu files into")
+    fmus.set_defaults(func=cmd_fmus)
+    return parser
+
+
+def main(argv=None):
+    """Entry point of the `bridgelift` command; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,69 @@
+"""PNG figures of a run: the paper's Figs. 4-7 (q, y, phi, psi and their rates) plus p1 and F_n."""
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+
+#: file stem -> title, and two panels of (variable, label, scale from SI to the plotted unit).
+FIGURES = {
+    "fig4_front_axle": ("Fig. 4: front axle m1", [("q", "q [cm]", 100.0), ("q_dot", "dq/dt [m/s]", 1.0)]),
+    "fig5_chassis": ("Fig. 5: chassis m2", [("y", "y [cm]", 100.0), ("y_dot", "dy/dt [m/s]", 1.0)]),
+    "fig6_pitch": ("Fig. 6: chassis pitch", [("phi", "phi [deg]", 180 / math.pi),
+                                             ("phi_dot", "dphi/dt [deg/s]", 180 / math.pi)]),
+    "fig7_bridge_block": ("Fig. 7: bridge-span block", [("psi", "psi [deg]", 180 / math.pi),
+                                                        ("psi_dot", "dpsi/dt [deg/s]", 180 / math.pi)]),
+    "cylinder": ("Lifting cylinder", [("p1", "p1 [MPa]", 1e-6), ("F_n", "F_n [kN]", 1e-3)]),
+}
+
+
+def read_results(path):
+    """Columns of a results.csv as a dict name -> numpy array (SI units)."""
+    with open(path, newline="") as fh:
+        header = next(csv.reader(fh))
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return {name: data[:, i] for i, name in enumerate(header)}
+
+
+def _column(columns, variable):
+    """The first recorded column '<instance>.<variable>', or None."""
+    for name in columns:
+        if name.split(".", 1)[-1] == variable and name != "time":
+            return name
+    return None
+
+
+def plot_results(results_csv, out_dir, title=""):
+    """Write the figures whose variables were recorded as PNG files into out_dir; returns their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    columns = read_results(results_csv)
+    t = columns.get("time")
+    written = []
+    if t is None or len(t) == 0:
+        return written
+    for stem, (fig_title, panels) in FIGURES.items():
+        found = [(_column(columns, v), label, scale) for v, label, scale in panels]
+        if not any(name for name, _, _ in found):
+            continue
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
+        for ax, (name, label, scale), letter in zip(axes, found, "ab"):
+            if name is None:
+                ax.set_visible(False)
+                continue
+            ax.plot(t, columns[name] * scale, lw=1.0)
+            ax.set_xlabel("t [s]")
+            ax.set_ylabel(label)
+            ax.set_title(f"{letter}: {name}", fontsize=9)
+            ax.grid(True, alpha=0.3)
+        fig.suptitle(f"{fig_title}{' - ' + title if title else ''}", fontsize=10)
+        path = Path(out_dir) / f"{stem}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+    return written

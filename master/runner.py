@@ -1,0 +1,67 @@
+"""Run a validated scenario: instantiate its FMUs, run the execution, write results.csv and summary.json."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .algorithms import Connection
+from .events import Event
+from .execution import Execution
+from .results import CsvRecorder, RunResult, write_summary
+from .slave import FmuError, FmuSlave
+
+
+class ParameterSnapshot:
+    """Observer that reads, after initialization, the value of every parameter each instance really uses."""
+
+    def __init__(self, slaves):
+        self.slaves = slaves
+        self.values = {}
+
+    def on_start(self, execution):
+        """Read every parameter of every slave."""
+        for name, slave in self.slaves.items():
+            self.values[name] = {p: slave.get(p) for p in slave.parameters}
+
+    def on_step(self, t):
+        """Nothing to do per step."""
+
+    def on_end(self, result):
+        """Nothing to do at the end."""
+
+
+def run_scenario(sc, out_dir, progress=None) -> RunResult:
+    """Run scenario `sc` (from scenario.load) and write its results into out_dir; returns the RunResult."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    slaves = {}
+    snapshot = ParameterSnapshot(slaves)
+    extra = {
+        "scenario": str(sc.path),
+        "description": sc.description,
+        "instances": {n: {"fmu": str(i.fmu.resolve())} for n, i in sc.instances.items()},
+    }
+    try:
+        for name, inst in sc.instances.items():
+            slaves[name] = FmuSlave(inst.fmu, name)
+    except FmuError as err:
+        for s in slaves.values():
+            s.free()
+        result = RunResult(status="failed", reason=str(err), start=sc.start, stop=sc.stop, t_end=sc.start,
+                           step=sc.step, algorithm=sc.algorithm, n_steps=0, wall_time=0.0)
+        write_summary(out / "summary.json", result, extra)
+        return result
+    execution = Execution(
+        slaves,
+        [Connection(*c) for c in sc.connections],
+        algorithm=sc.algorithm, step=sc.step, start=sc.start, stop=sc.stop, order=sc.order,
+        parameters={n: i.parameters for n, i in sc.instances.items()},
+        start_values={n: i.start for n, i in sc.instances.items()},
+        events=[Event(*e) for e in sc.events],
+        observers=[snapshot, CsvRecorder(out / "results.csv", sc.record)],
+        progress=progress,
+    )
+    result = execution.run()
+    for name, values in snapshot.values.items():
+        extra["instances"][name]["parameters"] = values
+    write_summary(out / "summary.json", result, extra)
+    return result

@@ -1,0 +1,145 @@
+"""Scenario files: the shipped ones load, and every kind of bad input is reported at once, by file and key."""
+import shutil
+from pathlib import Path
+
+import pytest
+
+from bridgelift.master import cli, scenario
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+
+GOOD = """
+description = "toy"
+[simulation]
+algorithm = "jacobi"
+step = 1e-3
+start = 0.0
+stop = 0.01
+[fmus.mechanics]
+fmu = "{mech}"
+[fmus.mechanics.parameters]
+k3 = 1e6
+[fmus.hydraulics]
+fmu = "{hyd}"
+[fmus.hydraulics.parameters]
+Q1 = 4.6e-4
+[[connections]]
+from = "mechanics.psi"
+to = "hydraulics.psi"
+[[connections]]
+from = "mechanics.psi_dot"
+to = "hydraulics.psi_dot"
+[[connections]]
+from = "hydraulics.F_n"
+to = "mechanics.F_n"
+[record]
+variables = ["mechanics.psi", "hydraulics.*"]
+[[events]]
+time = 0.005
+variable = "hydraulics.Q1"
+value = 0.0
+"""
+
+
+@pytest.fixture
+def write(tmp_path, built_fmus):
+    """Write a scenario text (with {mech}/{hyd} placeholders for the built FMUs) and return its path."""
+    def _write(text, name="s.toml"):
+        path = tmp_path / name
+        path.write_text(text.replace("{mech}", str(built_fmus["Mechanics"]))
+                        .replace("{hyd}", str(built_fmus["Hydraulics"])))
+        return path
+    return _write
+
+
+def test_shipped_scenarios_load(built_fmus, tmp_path):
+    for path in sorted(SCENARIOS.glob("*.toml")):
+        sc = scenario.load(path, fmu_dir=built_fmus["Mechanics"].parent)
+        assert sc.step > 0 and sc.stop > sc.start, path
+        assert len(sc.connections) == 3
+
+
+def test_good_scenario(write):
+    sc = scenario.load(write(GOOD))
+    assert sc.algorithm == "jacobi" and sc.step == 1e-3 and sc.stop == 0.01
+    assert sc.instances["mechanics"].parameters == {"k3": 1e6}
+    assert ("mechanics", "psi") in sc.record and ("hydraulics", "F_n") in sc.record
+    assert ("hydraulics", "p1") in sc.record and ("mechanics", "q") not in sc.record
+    assert sc.events == [(0.005, "hydraulics", "Q1", 0.0)]
+    assert ("hydraulics", "F_n", "mechanics", "F_n") in sc.connections
+
+
+def test_command_line_overrides(write):
+    sc = scenario.load(write(GOOD), step=2e-3, algorithm="gauss-seidel", stop=0.02)
+    assert (sc.step, sc.algorithm, sc.stop) == (2e-3, "gauss-seidel", 0.02)
+
+
+BAD = {
+    "unknown key": (GOOD.replace("stop = 0.01", "stop = 0.01\nstpe = 1"),
+                    "[simulation]: unknown key 'stpe' (did you mean 'step'?)"),
+    "missing fmu": (GOOD.replace('fmu = "{hyd}"', 'fmu = "nowhere/Hydraulics.fmu"'),
+                    "[fmus.hydraulics] fmu: file not found"),
+    "unknown variable": (GOOD.replace('to = "hydraulics.psi"\n', 'to = "hydraulics.psy"\n'),
+                         "[[connections]] #1 to: Hydraulics.fmu has no variable 'psy' (did you mean 'psi'?)"),
+    "unknown parameter": (GOOD.replace("k3 = 1e6", "k33 = 1e6"),
+                          "[fmus.mechanics.parameters] k33: Mechanics.fmu has no variable 'k33' (did you mean 'k3'?)"),
+    "wrong causality": (GOOD.replace('from = "mechanics.psi"', 'from = "hydraulics.psi"'),
+                        "[[connections]] #1 from: 'hydraulics.psi' has causality 'input'; expected output"),
+    "non-positive step": (GOOD.replace("step = 1e-3", "step = 0.0"),
+                          "[simulation] step: expected a positive number of seconds, got 0.0"),
+    "stop before start": (GOOD.replace("stop = 0.01", "stop = -1.0"),
+                          "[simulation] stop: stop time -1.0 s must be after start time 0.0 s"),
+    "wrong type": (GOOD.replace("k3 = 1e6", 'k3 = "stiff"'),
+                   "[fmus.mechanics.parameters] k3: expected a number (Real, N/m), got str 'stiff'"),
+    "step as string": (GOOD.replace("step = 1e-3", 'step = "1ms"'),
+                       "[simulation] step: expected a number of seconds, got str '1ms'"),
+    "unknown algorithm": (GOOD.replace('"jacobi"', '"newton"'),
+                          "[simulation] algorithm: expected one of"),
+    "fixed parameter event": (GOOD.replace('variable = "hydraulics.Q1"', 'variable = "hydraulics.A1"'),
+                              "[[events]] #1 variable: 'hydraulics.A1' is a fixed parameter"),
+    "input driven twice": (GOOD + '[[connections]]\nfrom = "mechanics.q"\nto = "hydraulics.psi"\n',
+                           "[[connections]] #4 to: input 'hydraulics.psi' is already driven by connection #1"),
+    "not a parameter": (GOOD.replace("k3 = 1e6", "psi = 1.0"),
+                        "[fmus.mechanics.parameters] psi: 'psi' of Mechanics.fmu has causality 'output'; expected a parameter"),
+    "bad toml": ("[simulation\n", "not valid TOML"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_input_is_named(write, case):
+    text, expected = BAD[case]
+    path = write(text)
+    with pytest.raises(scenario.ScenarioError) as info:
+        scenario.load(path)
+    message = str(info.value)
+    assert message.startswith(str(path)), message
+    assert expected in message, message
+
+
+def test_every_problem_is_listed_at_once(write):
+    text = GOOD.replace("step = 1e-3", "step = -1").replace("k3 = 1e6", "k33 = 1e6") \
+               .replace('to = "hydraulics.psi"\n', 'to = "hydraulics.psy"\n')
+    with pytest.raises(scenario.ScenarioError) as info:
+        scenario.load(write(text))
+    assert len(info.value.problems) == 3, info.value.problems
+
+
+def test_cli_bad_input_exits_2_and_writes_nothing(write, tmp_path, capsys):
+    path = write(GOOD.replace("step = 1e-3", "step = -1"))
+    out = tmp_path / "out"
+    assert cli.main(["run", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and "[simulation] step" in err
+    assert not out.exists()
+
+
+def test_cli_step_override_is_validated(write, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert cli.main(["run", str(write(GOOD)), "--step", "-0.5", "--out", str(out)]) == 2
+    assert "--step: expected a positive number of seconds, got -0.5" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_missing_scenario_file(tmp_path):
+    with pytest.raises(scenario.ScenarioError, match="file not found"):
+        scenario.load(tmp_path / "none.toml")
