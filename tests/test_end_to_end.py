@@ -1,0 +1,109 @@
+"""Both shipped scenarios end to end through the CLI, checked against the paper and a monolithic solution."""
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from bridgelift import parameters
+from bridgelift.hydraulics import chamber
+from bridgelift.master import cli
+from bridgelift.master.plots import read_results
+from bridgelift.mechanics import multibody
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+FIGURES = {"fig4_front_axle.png", "fig5_chassis.png", "fig6_pitch.png", "fig7_bridge_block.png", "cylinder.png"}
+
+
+@pytest.fixture(scope="module")
+def lift(built_fmus, tmp_path_factory):
+    """The default scenario, run once by the CLI: (exit code, output folder)."""
+    out = tmp_path_factory.mktemp("lift")
+    code = cli.main(["run", str(SCENARIOS / "tmm3m_lift.toml"), "--out", str(out),
+                     "--fmu-dir", str(built_fmus["Mechanics"].parent)])
+    return code, out
+
+
+def monolithic(p, t_eval):
+    """Eqs. (17)-(21) as one system, from the same physics functions (scipy DOP853, tight tolerance)."""
+    def f(t, s):
+        x, v, p1 = s[:4], s[4:8], s[8]
+        F_n = chamber.F_n(p1, x[3], v[3], p)
+        return [*v, *multibody.accelerations(x, v, F_n, p), chamber.p1_dot(p1, x[3], v[3], p)]
+    s0 = [p["q_0"], p["y_0"], p["phi_0"], p["psi_0"], 0, 0, 0, 0, p["p1_0"]]
+    return solve_ivp(f, (t_eval[0], t_eval[-1]), s0, method="DOP853", rtol=1e-10, atol=1e-10,
+                     t_eval=t_eval).y
+
+
+def test_default_scenario_lifts_the_bridge(lift):
+    code, out = lift
+    assert code == 0
+    r = read_results(out / "results.csv")
+    t, psi = r["time"], np.degrees(r["mechanics.psi"])
+    assert t[0] == 0.0 and t[-1] == pytest.approx(20.0, abs=1e-12) and len(t) == 20001
+    assert psi[0] == pytest.approx(143.93, abs=0.01)
+    # The paper's headline: 144 deg -> about 53 deg in about 20 s.
+    assert 48.0 < psi[-1] < 53.0
+    assert 19.0 < t[np.argmax(psi < 53.0)] < 20.0
+    # Chassis oscillations die out within about 5-7 s: rates small after 7 s.
+    late = t > 7.0
+    for rate in ("mechanics.q_dot", "mechanics.y_dot"):
+        assert np.max(np.abs(r[rate][late])) < 0.01, rate
+    assert np.max(np.abs(np.degrees(r["mechanics.phi"]))) < 2.0
+
+
+def test_default_scenario_matches_the_monolithic_solution(lift):
+    _, out = lift
+    r = read_results(out / "results.csv")
+    p = {**parameters.values(), "k3": 1e6, "Q1": 4.6e-4, "b3": 2e4}
+    ref = monolithic(p, r["time"][::100])
+    err_psi = np.max(np.abs(r["mechanics.psi"][::100] - ref[3]))
+    err_p1 = np.max(np.abs(r["hydraulics.p1"][::100] - ref[8]))
+    # Gauss-Seidel at 1 ms: coupling error of order 1e-4 rad (model-findings.md measured 7.5e-5).
+    assert err_psi < 5e-4, err_psi
+    assert err_p1 < 0.5e6, err_p1
+
+
+def test_default_scenario_outputs(lift):
+    _, out = lift
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed"
+    assert summary["algorithm"] == "gauss-seidel" and summary["step"] == 1e-3
+    assert summary["steps"] == 20000
+    mech = summary["instances"]["mechanics"]
+    assert mech["parameters"]["k3"] == 1e6 and mech["parameters"]["k1"] == 800000.0
+    assert set(multibody.PARAMETERS) <= set(mech["parameters"])
+    hyd = summary["instances"]["hydraulics"]
+    assert hyd["parameters"]["Q1"] == 4.6e-4 and set(chamber.PARAMETERS) <= set(hyd["parameters"])
+    assert Path(mech["fmu"]).is_file()
+    header = (out / "results.csv").read_text().splitlines()[0].split(",")
+    assert header[0] == "time" and "mechanics.psi" in header and "hydraulics.F_n" in header
+    assert FIGURES <= {p.name for p in out.glob("*.png")}
+
+
+def test_paper_table1_runs_and_does_not_lift(built_fmus, tmp_path):
+    out = tmp_path / "t1"
+    code = cli.main(["run", str(SCENARIOS / "paper_table1.toml"), "--out", str(out),
+                     "--fmu-dir", str(built_fmus["Mechanics"].parent)])
+    assert code == 0
+    r = read_results(out / "results.csv")
+    assert r["time"][-1] == pytest.approx(20.0)
+    # k3 = 107 N/m: the chassis sinks by hundreds of metres; the block never gets near 53 deg.
+    assert r["mechanics.y"][-1] < -100.0
+    assert np.min(np.degrees(r["mechanics.psi"])) > 100.0
+
+
+def test_failed_run_keeps_its_rows_and_says_why(built_fmus, tmp_path):
+    # Jacobi far beyond its stability limit diverges; the run must stop with a reason.
+    out = tmp_path / "unstable"
+    code = cli.main(["run", str(SCENARIOS / "tmm3m_lift.toml"), "--algorithm", "jacobi", "--step", "0.05",
+                     "--out", str(out), "--fmu-dir", str(built_fmus["Mechanics"].parent)])
+    assert code == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "failed"
+    assert "t=" in summary["reason"] or "t =" in summary["reason"]
+    rows = (out / "results.csv").read_text().splitlines()
+    assert len(rows) > 2  # header, the initial point and at least one step
+    assert 0.0 < float(rows[-1].split(",")[0]) < 20.0
