@@ -143,3 +143,13 @@ def test_cli_step_override_is_validated(write, tmp_path, capsys):
 def test_missing_scenario_file(tmp_path):
     with pytest.raises(scenario.ScenarioError, match="file not found"):
         scenario.load(tmp_path / "none.toml")
+
+
+def test_the_documented_example_is_valid(built_fmus, tmp_path):
+    doc = (SCENARIOS.parent / "docs" / "scenarios.md").read_text()
+    example = doc.split("```toml\n", 1)[1].split("```", 1)[0]
+    path = tmp_path / "example.toml"
+    path.write_text(example)
+    sc = scenario.load(path, fmu_dir=built_fmus["Mechanics"].parent)
+    assert sc.events == [(10.0, "hydraulics", "Q1", 0.0)]
+    assert sc.algorithm == "gauss-seidel" and len(sc.connections) == 3
