@@ -1,0 +1,179 @@
+"""Embedded, adaptive Dormand-Prince 5(4) integrator (pure Python, standard library only).
+
+It runs inside the FMUs, where numpy is not available. One call, `integrate`, advances a
+state list from t0 to exactly t1 [s]. The step-size controller keeps its proposal across
+calls (the caller passes `h` back in), so in the usual co-simulation case, a 1 ms
+communication step smaller than the natural internal step, a call costs one accepted step.
+
+Error norm, controller and initial step follow scipy.integrate.RK45 (weighted RMS with
+scale atol + rtol*max(|y_old|, |y_new|), safety 0.9, factor limits 0.2 .. 10,
+error exponent -1/5), so tolerances mean the same thing here as in the reference solver.
+"""
+from math import isfinite, sqrt
+
+__all__ = ["integrate", "initial_step", "all_finite", "StepSizeUnderflow"]
+
+SAFETY = 0.9
+MIN_FACTOR = 0.2
+MAX_FACTOR = 10.0
+#: -1/(q+1) with q = 4, the order of the embedded error estimator.
+ERROR_EXPONENT = -0.2
+EPS = 2.220446049250313e-16
+
+# Dormand & Prince (1980) tableau, as in scipy.integrate._ivp.rk.RK45.
+A21 = 1 / 5
+A31, A32 = 3 / 40, 9 / 40
+A41, A42, A43 = 44 / 45, -56 / 15, 32 / 9
+A51, A52, A53, A54 = 19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729
+A61, A62, A63, A64, A65 = 9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656
+B1, B3, B4, B5, B6 = 35 / 384, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84
+C2, C3, C4, C5 = 1 / 5, 3 / 10, 4 / 5, 8 / 9
+# Difference between the 5th- and 4th-order weights (b - b_hat), stages 1..7.
+E1, E3, E4, E5, E6, E7 = (-71 / 57600, 71 / 16695, -71 / 1920, 17253 / 339200,
+                          -22 / 525, 1 / 40)
+
+
+class StepSizeUnderflow(ArithmeticError):
+    """The step size needed to meet the tolerances fell below the floating-point resolution of t."""
+
+
+def _rms(values, scale):
+    s = 0.0
+    for v, w in zip(values, scale):
+        r = v / w
+        s += r * r
+    return sqrt(s / len(values))
+
+
+def _atol_list(atol, n):
+    if isinstance(atol, (int, float)):
+        return [float(atol)] * n
+    atol = [float(a) for a in atol]
+    if len(atol) != n:
+        raise ValueError(f"atol has {len(atol)} entries for {n} states")
+    return atol
+
+
+def initial_step(f, t0, y0, f0, rtol, atol, order=4):
+    """First trial step [s] from the local behaviour of f (Hairer, Norsett & Wanner, II.4; scipy's rule).
+
+    f0 = f(t0, y0); atol is a list with one entry per state.
+    """
+    scale = [a + abs(y) * rtol for y, a in zip(y0, atol)]
+    d0 = _rms(y0, scale)
+    d1 = _rms(f0, scale)
+    h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+    y1 = [y + h0 * k for y, k in zip(y0, f0)]
+    f1 = f(t0 + h0, y1)
+    d2 = _rms([b - a for a, b in zip(f0, f1)], scale) / h0
+    if d1 <= 1e-15 and d2 <= 1e-15:
+        h1 = max(1e-6, h0 * 1e-3)
+    else:
+        h1 = (0.01 / max(d1, d2)) ** (1.0 / (order + 1))
+    return min(100.0 * h0, h1)
+
+
+def integrate(f, t0, y0, t1, h=None, rtol=1e-8, atol=1e-10, max_steps=1_000_000):
+    """Advance dy/dt = f(t, y) from t0 to exactly t1 [s] with Dormand-Prince 5(4).
+
+    f(t, y) takes a float and a list and returns a list of rates. h is the trial internal
+    step [s] (None: chosen from f). rtol [1] is relative; atol is absolute, in the units of
+    each state, either one float or one value per state. Returns
+    (y1, h_next, n_accepted, n_rejected): the state at t1, the controller's proposal for the
+    next call's first step [s] (not shortened by the landing on t1), and the step counts.
+    Raises StepSizeUnderflow when the tolerances cannot be met, RuntimeError after
+    max_steps accepted steps, and whatever f raises.
+    """
+    t = float(t0)
+    t1 = float(t1)
+    y = [float(v) for v in y0]
+    n = len(y)
+    if t1 < t:
+        raise ValueError(f"integrate only goes forward: t1 = {t1!r} < t0 = {t!r}")
+    if t1 == t or n == 0:
+        return y, h, 0, 0
+    atol = _atol_list(atol, n)
+    rtol = float(rtol)
+    k1 = f(t, y)
+    if h is None or not h > 0.0:
+        h = initial_step(f, t, y, k1, rtol, atol)
+    n_acc = n_rej = 0
+    rejected = False  # since the last accepted step: the controller must not grow h then
+    while True:
+        remaining = t1 - t
+        # Land exactly on t1 rather than leave a sliver of a step behind.
+        last = h >= remaining * (1.0 - 1e-12)
+        hs = remaining if last else h
+        t_end = t1 if last else t + hs
+
+        y2 = [yi + hs * (A21 * a) for yi, a in zip(y, k1)]
+        k2 = f(t + C2 * hs, y2)
+        y3 = [yi + hs * (A31 * a + A32 * b) for yi, a, b in zip(y, k1, k2)]
+        k3 = f(t + C3 * hs, y3)
+        y4 = [yi + hs * (A41 * a + A42 * b + A43 * c) for yi, a, b, c in zip(y, k1, k2, k3)]
+        k4 = f(t + C4 * hs, y4)
+        y5 = [yi + hs * (A51 * a + A52 * b + A53 * c + A54 * d)
+              for yi, a, b, c, d in zip(y, k1, k2, k3, k4)]
+        k5 = f(t + C5 * hs, y5)
+        y6 = [yi + hs * (A61 * a + A62 * b + A63 * c + A64 * d + A65 * e)
+              for yi, a, b, c, d, e in zip(y, k1, k2, k3, k4, k5)]
+        k6 = f(t_end, y6)
+        y_new = [yi + hs * (B1 * a + B3 * c + B4 * d + B5 * e + B6 * g)
+                 for yi, a, c, d, e, g in zip(y, k1, k3, k4, k5, k6)]
+        k7 = f(t_end, y_new)
+
+        s = 0.0
+        for i in range(n):
+            err = hs * (E1 * k1[i] + E3 * k3[i] + E4 * k4[i] + E5 * k5[i] + E6 * k6[i]
+                        + E7 * k7[i])
+            ao = abs(y[i])
+            an = abs(y_new[i])
+            r = err / (atol[i] + rtol * (ao if ao > an else an))
+            s += r * r
+        err_norm = sqrt(s / n)
+
+        if err_norm <= 1.0:  # False for NaN: a non-finite step is rejected
+            if err_norm == 0.0:
+                factor = MAX_FACTOR
+            else:
+                factor = min(MAX_FACTOR, SAFETY * err_norm ** ERROR_EXPONENT)
+            if rejected:
+                factor = min(1.0, factor)
+            h_next = hs * factor
+            if hs < h:
+                # The step was cut short to land on t1. Its error estimate cannot speak
+                # against the longer proposal h: at a small fraction of h it is dominated
+                # by rounding and would shrink h for no reason. An h that is too long costs
+                # one rejected step in the next call; one that is too short costs many.
+                h_next = max(h_next, h)
+            h = h_next
+            n_acc += 1
+            rejected = False
+            if last:
+                return y_new, h, n_acc, n_rej
+            t = t_end
+            y = y_new
+            k1 = k7  # first same as last
+            if n_acc >= max_steps:
+                raise RuntimeError(f"integrate: more than {max_steps} steps between "
+                                   f"t = {t0!r} and {t1!r} s")
+        else:
+            if err_norm == err_norm:
+                factor = max(MIN_FACTOR, SAFETY * err_norm ** ERROR_EXPONENT)
+            else:
+                factor = MIN_FACTOR
+            h = hs * factor
+            n_rej += 1
+            rejected = True
+            if h < 10.0 * EPS * max(abs(t), abs(t1), 1e-300):
+                raise StepSizeUnderflow(
+                    f"step size {h:.3g} s underflowed at t = {t!r} s (integrating to {t1!r} s, "
+                    f"error norm {err_norm:.3g}): the state may be diverging or not finite")
+
+
+def all_finite(values):
+    """True when every value is a finite float (no NaN, no inf)."""
+    for v in values:
+        if not isfinite(v):
+            return False
+    return True
