@@ -1,0 +1,302 @@
+"""Common base of the bridgelift FMUs: SI-unit variables, a complete modelDescription.xml,
+full FMU-state save/restore and an embedded Dormand-Prince integrator in `do_step`.
+
+This module travels inside the FMUs: standard library, pythonfmu and relative imports only.
+
+A subclass declares its variables in `__init__` with `add_parameter`, `add_input` and
+`add_output`, sets `self.state_names` / `self.state_nominal`, and implements
+`initial_state()` (the state vector from the current parameters) and `rhs(t, y)` (the
+state derivative with the inputs held at their current values).
+"""
+from math import isfinite
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability
+from pythonfmu.enums import Fmi2Initial, Fmi2Status
+from pythonfmu.variables import Integer as _Integer
+from pythonfmu.variables import Real as _Real
+
+from .. import __version__
+from .. import parameters as _parameters
+from . import rk
+
+#: Exponents of the SI base units (FMI 2.0 BaseUnit attributes) of every unit the FMUs use.
+UNITS = {
+    "1": {},
+    "s": {"s": 1},
+    "m": {"m": 1},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "m2": {"m": 2},
+    "m3": {"m": 3},
+    "m3/s": {"m": 3, "s": -1},
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "kg": {"kg": 1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N/m": {"kg": 1, "s": -2},
+    "N.s/m": {"kg": 1, "s": -1},
+    "Pa": {"kg": 1, "m": -1, "s": -2},
+}
+
+#: Order of the BaseUnit attributes in the FMI 2.0 schema.
+_BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+
+
+class Real(_Real):
+    """A Real FMI variable that carries an SI `unit` (a key of `UNITS`) and optionally a `nominal`."""
+
+    def __init__(self, name, unit, description, nominal=None, **kwargs):
+        if unit not in UNITS:
+            raise ValueError(f"variable {name!r}: unit {unit!r} has no entry in UNITS")
+        super().__init__(name, description=description, **kwargs)
+        self.unit = unit
+        self.nominal = nominal
+
+    def to_xml(self):
+        node = super().to_xml()
+        real = node.find("Real")
+        real.set("unit", self.unit)
+        if self.nominal is not None:
+            real.set("nominal", f"{self.nominal:.16g}")
+        return node
+
+
+class FmuBase(Fmi2Slave):
+    """Base class of the bridgelift FMUs (FMI 2.0 co-simulation, pythonfmu 0.7).
+
+    Time is in s, every variable has an SI unit. `do_step` integrates `rhs` over
+    [t, t + step] with the inputs held constant (FMI 2.0 semantics: the binary cannot
+    interpolate inputs). The integrator's tolerances are the parameters `rtol` [1] and
+    `atol` [1]: atol applies to each state divided by its nominal value
+    (`state_nominal`), so that a pressure of 1e7 Pa and an angle of 1 rad get the same
+    relative weight.
+    """
+
+    author = "bridgelift developers"
+    version = __version__
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=20.0, step_size=1e-3)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        #: Parameter values [SI] by name: the mapping handed to the physics functions.
+        self.params = {}
+        self._input_names = []
+        self._tunable = set()    # parameters a master may change after initialization
+        self._output_deps = {}   # name -> names of inputs the output depends on directly
+        self._initial_deps = {}  # name -> names of inputs/parameters it depends on in initialization
+        self.state_names = ()
+        self.state_nominal = ()
+        self.states = []         # continuous state vector, in the order of state_names
+        self.time = 0.0          # end of the last communication step [s]
+        self._h = None           # integrator's proposal for its next internal step [s]
+        self._n_accepted = 0      # internal steps accepted since initialization
+        self._n_rejected = 0
+        self._n_do_steps = 0
+        self._initialized = False
+        self._rtol = 1e-8
+        self._atol = []
+
+    # ------------------------------------------------------------ declarations
+    def add_parameter(self, name, value=None, unit=None, description=None, tunable=False):
+        """Register parameter `name` [SI] (value, unit, description default to bridgelift.parameters.ALL)."""
+        if name in _parameters.ALL:
+            row = _parameters.ALL[name]
+            value = row.value if value is None else value
+            unit = row.unit if unit is None else unit
+            description = row.description if description is None else description
+        self.params[name] = float(value)
+        if tunable:
+            self._tunable.add(name)
+        variability = Fmi2Variability.tunable if tunable else Fmi2Variability.fixed
+        self.register_variable(Real(
+            name, unit, description, causality=Fmi2Causality.parameter,
+            variability=variability, initial=Fmi2Initial.exact,
+            getter=lambda: self.params[name], setter=lambda v: self.set_parameter(name, v)))
+
+    def add_input(self, name, start, unit, description):
+        """Register a continuous input `name` [unit], stored as the attribute of that name."""
+        setattr(self, name, float(start))
+        self._input_names.append(name)
+        self.register_variable(Real(
+            name, unit, description, causality=Fmi2Causality.input,
+            variability=Fmi2Variability.continuous,
+            getter=lambda: getattr(self, name),
+            setter=lambda v: setattr(self, name, float(v))))
+
+    def add_output(self, name, getter, unit, description, depends_on=(), initial_depends_on=(),
+                   nominal=None):
+        """Register a continuous output computed by `getter()` on every read.
+
+        depends_on: inputs it depends on directly (ModelStructure/Outputs); initial_depends_on:
+        inputs and parameters it depends on in initialization mode (InitialUnknowns).
+        """
+        self._output_deps[name] = tuple(depends_on)
+        self._initial_deps[name] = tuple(initial_depends_on)
+        self.register_variable(Real(
+            name, unit, description, nominal=nominal, causality=Fmi2Causality.output,
+            variability=Fmi2Variability.continuous, getter=getter,
+            setter=lambda v: self._refuse_set(name)))
+
+    def _refuse_set(self, name):
+        raise TypeError(f"{self.modelName}: output {name!r} cannot be set")
+
+    def add_solver_parameters(self):
+        """Register `rtol`, `atol` and the integrator statistics (locals) common to all FMUs."""
+        self.add_parameter("rtol", 1e-8, "1", "relative tolerance of the internal Dormand-Prince 5(4) integrator")
+        self.add_parameter("atol", 1e-10, "1", "absolute tolerance of the internal integrator, "
+                           "applied to each state divided by its nominal value")
+        self.register_variable(Real(
+            "solver.h", "s", "internal step the integrator proposes next",
+            causality=Fmi2Causality.local, variability=Fmi2Variability.discrete,
+            getter=lambda: self._h if self._h is not None else 0.0))
+        self.register_variable(_Integer(
+            "solver.n_accepted", description="internal steps accepted since initialization",
+            causality=Fmi2Causality.local, variability=Fmi2Variability.discrete,
+            getter=lambda: self._n_accepted))
+        self.register_variable(_Integer(
+            "solver.n_rejected", description="internal steps rejected since initialization",
+            causality=Fmi2Causality.local, variability=Fmi2Variability.discrete,
+            getter=lambda: self._n_rejected))
+
+    # ------------------------------------------------------------ model hooks
+    def initial_state(self):
+        """The state vector at the start time, from the current parameter values."""
+        raise NotImplementedError
+
+    def rhs(self, t, y):
+        """dy/dt at time t [s] for state list y, inputs held at their current values."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------ parameters and state
+    def set_parameter(self, name, value):
+        """Set parameter `name` [SI]; before the end of initialization the state follows the *_0 values."""
+        if self._initialized and name not in self._tunable:
+            self.log(f"{self.modelName} '{self.instance_name}': fixed parameter {name} set to "
+                     f"{value!r} after initialization; FMI 2.0 does not allow this, the value is "
+                     f"used from the next step on", Fmi2Status.warning)
+        self.params[name] = float(value)
+        if name in ("rtol", "atol"):
+            self._refresh_tolerances()
+        if not self._initialized:
+            self.states = self.initial_state()
+
+    def _refresh_tolerances(self):
+        # Done when a tolerance changes, not in every do_step.
+        self._rtol = self.params["rtol"]
+        self._atol = [self.params["atol"] * s for s in self.state_nominal]
+
+    def reset_state(self):
+        """(Re)initialize states, solver memory and counters from the parameters."""
+        self.states = self.initial_state()
+        self._refresh_tolerances()
+        self._h = None
+        self._n_accepted = self._n_rejected = self._n_do_steps = 0
+
+    # ------------------------------------------------------------ FMI life cycle
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        """Record the start time [s]; the tolerance argument is ignored (see `rtol`)."""
+        self.time = float(start_time)
+
+    def enter_initialization_mode(self):
+        """Start of initialization: states follow the parameters until exit."""
+        self._initialized = False
+        self.reset_state()
+
+    def exit_initialization_mode(self):
+        """End of initialization: states start from the *_0 parameters set so far."""
+        self.reset_state()
+        self._initialized = True
+
+    def do_step(self, current_time, step_size):
+        """Integrate from current_time to current_time + step_size [s] with inputs held; False on failure."""
+        t1 = current_time + step_size
+        try:
+            y, h, n_acc, n_rej = rk.integrate(self.rhs, current_time, self.states, t1, self._h,
+                                              self._rtol, self._atol)
+        except Exception as exc:  # an FMU reports failure through its status, never raises
+            self.log(f"{self.modelName} '{self.instance_name}': integration from t = "
+                     f"{current_time!r} s to {t1!r} s failed: {type(exc).__name__}: {exc}",
+                     Fmi2Status.error)
+            return False
+        for name, v in zip(self.state_names, y):
+            if not isfinite(v):
+                self.log(f"{self.modelName} '{self.instance_name}': state {name} = {v!r} "
+                         f"at t = {t1!r} s", Fmi2Status.error)
+                return False
+        self.states = y
+        self._h = h
+        self._n_accepted += n_acc
+        self._n_rejected += n_rej
+        self._n_do_steps += 1
+        self.time = t1
+        return True
+
+    def _get_fmu_state(self):
+        # Everything that influences a future step, as plain JSON-able values (pythonfmu
+        # serializes the state with json). Lists and dicts are copied so that the saved
+        # state cannot change after the call.
+        return {
+            "time": self.time,
+            "y": list(self.states),
+            "inputs": {name: getattr(self, name) for name in self._input_names},
+            "p": dict(self.params),
+            "h": self._h,
+            "n_accepted": self._n_accepted,
+            "n_rejected": self._n_rejected,
+            "n_do_steps": self._n_do_steps,
+            "initialized": self._initialized,
+        }
+
+    def _set_fmu_state(self, state):
+        # Copies again: the same saved state may be restored several times.
+        self.time = state["time"]
+        self.states = [float(v) for v in state["y"]]
+        for name, value in state["inputs"].items():
+            setattr(self, name, value)
+        # In place: closures and the physics keep a reference to this dict.
+        self.params.clear()
+        self.params.update(state["p"])
+        self._h = state["h"]
+        self._n_accepted = state["n_accepted"]
+        self._n_rejected = state["n_rejected"]
+        self._n_do_steps = state["n_do_steps"]
+        self._initialized = state["initialized"]
+        self._refresh_tolerances()
+
+    # ------------------------------------------------------------ modelDescription.xml
+    def to_xml(self, model_options=dict()):
+        """pythonfmu's modelDescription plus units, UnitDefinitions and a complete ModelStructure."""
+        root = super().to_xml(model_options)
+        index = {v.name: i + 1 for i, v in enumerate(self.vars.values())}
+
+        units = Element("UnitDefinitions")
+        for unit in sorted({v.unit for v in self.vars.values() if isinstance(v, Real)}):
+            node = SubElement(units, "Unit", name=unit)
+            exponents = UNITS[unit]
+            SubElement(node, "BaseUnit",
+                       {b: str(exponents[b]) for b in _BASE_UNITS if b in exponents})
+        # FMI 2.0 schema order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, ...
+        position = list(root).index(root.find("CoSimulation")) + 1
+        root.insert(position, units)
+
+        structure = root.find("ModelStructure")
+        for child in list(structure):
+            structure.remove(child)
+        outputs = [v for v in self.vars.values() if v.causality == Fmi2Causality.output]
+
+        def deps(names):
+            return " ".join(str(i) for i in sorted(index[n] for n in names))
+
+        if outputs:
+            node = SubElement(structure, "Outputs")
+            for v in outputs:
+                SubElement(node, "Unknown", index=str(index[v.name]),
+                           dependencies=deps(self._output_deps[v.name]))
+            # Outputs have initial="calculated" (the default), so every one is an initial unknown.
+            node = SubElement(structure, "InitialUnknowns")
+            for v in outputs:
+                SubElement(node, "Unknown", index=str(index[v.name]),
+                           dependencies=deps(self._initial_deps[v.name]))
+        return root
