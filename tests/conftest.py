@@ -1,0 +1,22 @@
+"""Shared fixtures: the two FMUs, built once per test session."""
+from pathlib import Path
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def built_fmus(request, tmp_path_factory):
+    """name -> Path of the built Mechanics.fmu and Hydraulics.fmu, in one directory.
+
+    Cached in pytest's cache directory under the hash of the FMUs' sources, so an unchanged
+    tree reuses the FMUs of an earlier session; without the cache plugin
+    (-p no:cacheprovider) they are built into a fresh temporary directory.
+    """
+    from bridgelift.fmus import build
+
+    cache = getattr(request.config, "cache", None)
+    if cache is not None:
+        directory = Path(cache.mkdir(f"bridgelift-fmus-{build.source_hash()[:16]}"))
+    else:
+        directory = tmp_path_factory.mktemp("fmus")
+    return {name: build.ensure_built(name, directory) for name in build.BUILTIN}
