@@ -11,7 +11,7 @@ error exponent -1/5), so tolerances mean the same thing here as in the reference
 """
 from math import isfinite, sqrt
 
-__all__ = ["integrate", "initial_step", "all_finite", "StepSizeUnderflow"]
+__all__ = ["integrate", "initial_step", "StepSizeUnderflow"]
 
 SAFETY = 0.9
 MIN_FACTOR = 0.2
@@ -170,10 +170,3 @@ def integrate(f, t0, y0, t1, h=None, rtol=1e-8, atol=1e-10, max_steps=1_000_000)
                     f"step size {h:.3g} s underflowed at t = {t!r} s (integrating to {t1!r} s, "
                     f"error norm {err_norm:.3g}): the state may be diverging or not finite")
 
-
-def all_finite(values):
-    """True when every value is a finite float (no NaN, no inf)."""
-    for v in values:
-        if not isfinite(v):
-            return False
-    return True

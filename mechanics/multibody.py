@@ -68,27 +68,16 @@ def accelerations(x, v, F_n, p):
     """Generalized accelerations (q_ddot, y_ddot, phi_ddot, psi_ddot) [m/s^2, rad/s^2] under cylinder force F_n [N]."""
     h = internal_forces(x, v, p)
     h[3] += Q_psi(F_n, x[3], p)
-    return solve(mass_matrix(x, p), h)
-
-
-def solve(A, b):
-    """Solution of A z = b for a small dense system (Gaussian elimination, partial pivoting).
-
-    numpy is not available inside the FMUs, and a 4x4 solve does not need it.
-    """
-    n = len(b)
-    A = [row[:] + [b[i]] for i, row in enumerate(A)]
-    for k in range(n):
-        piv = max(range(k, n), key=lambda i: abs(A[i][k]))
-        if A[piv][k] == 0.0:
-            raise ZeroDivisionError("singular mass matrix")
-        A[k], A[piv] = A[piv], A[k]
-        for i in range(k + 1, n):
-            m = A[i][k] / A[k][k]
-            if m:
-                for j in range(k, n + 1):
-                    A[i][j] -= m * A[k][j]
-    z = [0.0] * n
-    for i in range(n - 1, -1, -1):
-        z[i] = (A[i][n] - sum(A[i][j] * z[j] for j in range(i + 1, n))) / A[i][i]
-    return z
+    M = mass_matrix(x, p)
+    # q couples to the rest only through springs and dampers, not through M: M is
+    # diag(m1, B) with B symmetric positive definite 3x3, solved by cofactors
+    # (numpy is not available inside the FMUs, and this is the FMUs' hot path).
+    (a, b, c), (_, d, e), (_, _, f) = (row[1:] for row in M[1:])
+    r1, r2, r3 = h[1], h[2], h[3]
+    A11, A12, A13 = d * f - e * e, c * e - b * f, b * e - c * d
+    A22, A23, A33 = a * f - c * c, b * c - a * e, a * d - b * b
+    det = a * A11 + b * A12 + c * A13
+    return [h[0] / M[0][0],
+            (A11 * r1 + A12 * r2 + A13 * r3) / det,
+            (A12 * r1 + A22 * r2 + A23 * r3) / det,
+            (A13 * r1 + A23 * r2 + A33 * r3) / det]
