@@ -9,7 +9,7 @@ Error norm, controller and initial step follow scipy.integrate.RK45 (weighted RM
 scale atol + rtol*max(|y_old|, |y_new|), safety 0.9, factor limits 0.2 .. 10,
 error exponent -1/5), so tolerances mean the same thing here as in the reference solver.
 """
-from math import isfinite, sqrt
+from math import sqrt
 
 __all__ = ["integrate", "initial_step", "StepSizeUnderflow"]
 
