@@ -1,0 +1,392 @@
+"""One FMI 2.0 co-simulation FMU instance, addressed by variable name.
+
+`FmuSlave` wraps `fmpy.fmi2.FMU2Slave` once: every FMI call goes through one
+status check that turns any status other than fmi2OK (warnings included) into
+an `FmuError` naming the instance, the call and the simulation time.
+
+fmpy raises only for statuses above fmi2Warning and its convenience methods
+(`doStep`, `getReal`, ...) drop the status, so this module calls fmpy's
+low-level `fmi2*` methods (which return the status) on the cold path and its
+own ctypes function pointers on the hot path (`do_step`, `get_reals`,
+`set_reals`), where fmpy's per-call bookkeeping would dominate the cost.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import difflib
+import shutil
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+import fmpy
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2FMUstate,
+)
+
+STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
+_ERROR, _FATAL = 3, 4
+_LOG_KEPT = 10
+"""Number of recent FMU log messages kept for error messages."""
+
+
+def format_time(t: float) -> str:
+    """Simulation time [s] as written in every message of the master."""
+    return f"{t:.10g}"
+
+
+class FmuError(Exception):
+    """An FMI call returned a status other than fmi2OK.
+
+    Attributes: `instance` (instance name), `call` (FMI function name),
+    `time` (simulation time [s] when the call was made), `status` (FMI status
+    code), `log` (the FMU's last log messages, oldest first).
+    """
+
+    def __init__(self, instance: str, call: str, time: float, status: int,
+                 log: Iterable[str] = ()):
+        self.instance, self.call, self.time, self.status = instance, call, time, status
+        self.log = list(log)
+        label = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else f"status {status}"
+        message = f"{instance}: {call} returned {label} at t={format_time(time)} s"
+        if self.log:
+            message += "; FMU log: " + " | ".join(self.log)
+        super().__init__(message)
+
+
+class UnknownVariableError(KeyError):
+    """A variable name that the instance does not have (lists close matches)."""
+
+    def __init__(self, instance: str, name: str, known: Iterable[str]):
+        close = difflib.get_close_matches(name, list(known), n=5)
+        hint = f"; close matches: {', '.join(close)}" if close else ""
+        self.message = f"{instance} has no variable {name!r}{hint}"
+        super().__init__(self.message)
+
+    def __str__(self) -> str:
+        return self.message
+
+
+class ConfigurationError(ValueError):
+    """A co-simulation set-up that cannot run; `problems` lists all that were found."""
+
+    def __init__(self, problems: Iterable[str]):
+        self.problems = list(problems)
+        super().__init__("; ".join(self.problems))
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One FMI model variable as declared in modelDescription.xml.
+
+    `type` is 'Real', 'Integer', 'Enumeration', 'Boolean' or 'String';
+    `start` is converted to that Python type (None when not declared).
+    """
+
+    name: str
+    value_reference: int
+    type: str
+    causality: str = "local"
+    variability: str = "continuous"
+    initial: str | None = None
+    unit: str | None = None
+    start: Any = None
+    description: str | None = None
+
+    @property
+    def settable_before_init(self) -> bool:
+        """True if FMI 2.0 lets the master set this variable before initialization."""
+        return self.variability != "constant" and (
+            self.causality in ("input", "parameter") or self.initial in ("exact", "approx"))
+
+
+class RealRefs:
+    """A precomputed batch of Real value references plus its value buffer."""
+
+    __slots__ = ("names", "refs", "size", "buffer")
+
+    def __init__(self, names: list[str], value_references: list[int]):
+        self.names = names
+        n = len(value_references)
+        self.size = ctypes.c_size_t(n)
+        self.refs = (ctypes.c_uint * n)(*value_references)
+        self.buffer = (ctypes.c_double * n)()
+
+
+def _typed_start(type_: str, text: str | None) -> Any:
+    if text is None:
+        return None
+    if type_ == "Real":
+        return float(text)
+    if type_ in ("Integer", "Enumeration"):
+        return int(text)
+    if type_ == "Boolean":
+        return text in ("true", "1")
+    return text
+
+
+def _variable(v) -> Variable:
+    unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
+    return Variable(v.name, v.valueReference, v.type, v.causality, v.variability,
+                    v.initial, unit, _typed_start(v.type, v.start), v.description)
+
+
+def _feedthrough(model_description, inputs: list[str], outputs: list[str]) -> dict[str, set[str]]:
+    # FMI 2.0 section 2.2.8: an output without a `dependencies` attribute
+    # depends on all inputs; an output missing from ModelStructure is treated
+    # the same way, the only safe reading.
+    result = {name: set(inputs) for name in outputs}
+    for unknown in model_description.outputs:
+        if unknown.dependencies is not None:
+            result[unknown.variable.name] = {
+                d.name for d in unknown.dependencies if d.causality == "input"}
+    return result
+
+
+def _c_function(dll, name: str, *argtypes):
+    # dll[name] makes a fresh function object, so setting argtypes here does
+    # not change the one fmpy configured for its own wrappers. Without
+    # argtypes the caller must pass ctypes objects, which saves about 0.4 us
+    # per call of argument conversion.
+    function = dll[name]
+    if argtypes:
+        function.argtypes = argtypes
+    function.restype = ctypes.c_int
+    return function
+
+
+class FmuSlave:
+    """One instance of an FMI 2.0 co-simulation FMU.
+
+    `FmuSlave(path, instance_name)` extracts the FMU, reads its model
+    description, checks that it is FMI 2.0 with CoSimulation and instantiates
+    it. Variables are addressed by name; `real_refs` precomputes a batch for
+    the step loop. Call `free()` (or use it as a context manager) when done.
+    """
+
+    def __init__(self, path: str | Path, instance_name: str):
+        self.name = instance_name
+        self.path = Path(path)
+        self.time = 0.0
+        """Simulation time [s] the instance has reached, used in error messages."""
+        self._phase = "new"
+        self._log: deque[str] = deque(maxlen=_LOG_KEPT)
+        self._unzipdir = None
+        try:
+            md = fmpy.read_model_description(str(self.path))
+        except Exception as e:
+            raise ValueError(f"{self.path}: cannot read modelDescription.xml: {e}") from e
+        if md.fmiVersion != "2.0":
+            raise ValueError(f"{self.path}: FMI version {md.fmiVersion}, only FMI 2.0 is supported")
+        if md.coSimulation is None:
+            raise ValueError(f"{self.path}: does not support CoSimulation (Model Exchange only)")
+        self.model_description = md
+        self.variables = {v.name: _variable(v) for v in md.modelVariables}
+        by_causality = lambda c: [n for n, v in self.variables.items() if v.causality == c]
+        self.inputs, self.outputs = by_causality("input"), by_causality("output")
+        self.parameters = by_causality("parameter")
+        self.feedthrough = _feedthrough(md, self.inputs, self.outputs)
+        self.can_get_set_state = md.coSimulation.canGetAndSetFMUstate
+        self.can_interpolate_inputs = md.coSimulation.canInterpolateInputs
+
+        # Extracted once per instance; removed again by free().
+        self._unzipdir = fmpy.extract(str(self.path))
+        try:
+            self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir,
+                                  modelIdentifier=md.coSimulation.modelIdentifier,
+                                  instanceName=instance_name)
+            self._instantiate()
+        except BaseException:
+            shutil.rmtree(self._unzipdir, ignore_errors=True)
+            raise
+        dll = self._fmu.dll
+        self._c_component = ctypes.c_void_p(self._component)
+        self._c_do_step = _c_function(dll, "fmi2DoStep", ctypes.c_void_p, ctypes.c_double,
+                                      ctypes.c_double, ctypes.c_int)
+        self._c_get_real = _c_function(dll, "fmi2GetReal")
+        self._c_set_real = _c_function(dll, "fmi2SetReal")
+
+    # -- life cycle -------------------------------------------------------
+
+    def _instantiate(self) -> None:
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
+        try:
+            # The C proxy formats the variadic log message that ctypes cannot.
+            from fmpy.logging import addLoggerProxy
+            addLoggerProxy(ctypes.byref(callbacks))
+        except (ImportError, OSError):
+            pass
+        try:
+            # loggingOn lets FMUs such as pythonfmu's report their errors.
+            self._fmu.instantiate(callbacks=callbacks, loggingOn=True)
+        except Exception:
+            self._fmu.freeLibrary()
+            raise FmuError(self.name, "fmi2Instantiate", self.time, _ERROR, self._log) from None
+        self._component = self._fmu.component
+        self._phase = "instantiated"
+
+    def _on_log(self, _env, _instance, status, category, message) -> None:
+        label = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
+        text = message.decode("utf-8", "replace") if message else ""
+        self._log.append(f"[{label}] {text}")
+
+    def _fail(self, call: str, status: int, time: float | None = None) -> FmuError:
+        if status >= _ERROR:
+            # FMI 2.0: after fmi2Error only fmi2FreeInstance (or a reset) is
+            # allowed, after fmi2Fatal nothing at all.
+            self._phase = "fatal" if status >= _FATAL else "error"
+        error = FmuError(self.name, call, self.time if time is None else time, status, self._log)
+        self._log.clear()
+        return error
+
+    def _call(self, call: str, *args) -> None:
+        try:
+            status = getattr(self._fmu, call)(self._component, *args)
+        except FMICallException as e:
+            raise self._fail(call, e.status) from None
+        if status:
+            raise self._fail(call, status)
+
+    def setup(self, start_time: float, stop_time: float | None = None,
+              tolerance: float | None = None) -> None:
+        """fmi2SetupExperiment: start and optional stop time [s], optional relative tolerance."""
+        self.time = start_time
+        self._call("fmi2SetupExperiment", tolerance is not None, tolerance or 0.0,
+                   start_time, stop_time is not None, stop_time or 0.0)
+
+    def enter_initialization_mode(self) -> None:
+        """fmi2EnterInitializationMode."""
+        self._call("fmi2EnterInitializationMode")
+
+    def exit_initialization_mode(self) -> None:
+        """fmi2ExitInitializationMode: after it the instance is ready to step."""
+        self._call("fmi2ExitInitializationMode")
+        self._phase = "initialized"
+
+    def terminate(self) -> None:
+        """fmi2Terminate, only if the instance is initialized and has not failed."""
+        if self._phase == "initialized":
+            self._phase = "terminated"
+            self._call("fmi2Terminate")
+
+    def free(self) -> None:
+        """fmi2FreeInstance, unload the library and delete the extracted files (idempotent)."""
+        if self._phase in ("new", "freed"):
+            return
+        if self._phase != "fatal":
+            self._fmu.fmi2FreeInstance(self._component)
+        self._fmu.freeLibrary()
+        self._phase = "freed"
+        shutil.rmtree(self._unzipdir, ignore_errors=True)
+
+    def __enter__(self) -> FmuSlave:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.free()
+
+    def __repr__(self) -> str:
+        return f"FmuSlave({str(self.path)!r}, {self.name!r})"
+
+    # -- variables by name ------------------------------------------------
+
+    def variable(self, name: str) -> Variable:
+        """The declared variable `name`; UnknownVariableError lists close matches."""
+        try:
+            return self.variables[name]
+        except KeyError:
+            raise UnknownVariableError(self.name, name, self.variables) from None
+
+    def get(self, name: str) -> float | int | bool | str:
+        """Current value of variable `name`, as the Python type of its FMI type."""
+        v = self.variable(name)
+        refs = (ctypes.c_uint * 1)(v.value_reference)
+        if v.type == "Real":
+            value = (ctypes.c_double * 1)()
+            self._call("fmi2GetReal", refs, 1, value)
+        elif v.type == "String":
+            value = (ctypes.c_char_p * 1)()
+            self._call("fmi2GetString", refs, 1, value)
+            return value[0].decode("utf-8") if value[0] is not None else ""
+        else:
+            value = (ctypes.c_int * 1)()
+            self._call("fmi2GetBoolean" if v.type == "Boolean" else "fmi2GetInteger",
+                       refs, 1, value)
+            if v.type == "Boolean":
+                return bool(value[0])
+        return value[0]
+
+    def set(self, name: str, value: float | int | bool | str) -> None:
+        """Set variable `name` to `value`, converted to its FMI type."""
+        v = self.variable(name)
+        refs = (ctypes.c_uint * 1)(v.value_reference)
+        if v.type == "Real":
+            self._call("fmi2SetReal", refs, 1, (ctypes.c_double * 1)(float(value)))
+        elif v.type == "String":
+            self._call("fmi2SetString", refs, 1, (ctypes.c_char_p * 1)(str(value).encode("utf-8")))
+        elif v.type == "Boolean":
+            self._call("fmi2SetBoolean", refs, 1, (ctypes.c_int * 1)(1 if value else 0))
+        else:
+            self._call("fmi2SetInteger", refs, 1, (ctypes.c_int * 1)(int(value)))
+
+    # -- hot path -----------------------------------------------------------
+
+    def real_refs(self, names: Iterable[str]) -> RealRefs:
+        """A reusable handle for `get_reals` / `set_reals` on the Real variables `names`."""
+        names = list(names)
+        refs = []
+        for name in names:
+            v = self.variable(name)
+            if v.type != "Real":
+                raise TypeError(f"{self.name}.{name} is {v.type}, not Real")
+            refs.append(v.value_reference)
+        return RealRefs(names, refs)
+
+    def get_reals(self, handle: RealRefs) -> list[float]:
+        """Values of the batch `handle`, in its order (one fmi2GetReal call)."""
+        status = self._c_get_real(self._c_component, handle.refs, handle.size, handle.buffer)
+        if status:
+            raise self._fail("fmi2GetReal", status)
+        return handle.buffer[:]
+
+    def set_reals(self, handle: RealRefs, values: Iterable[float]) -> None:
+        """Set the batch `handle` to `values`, in its order (one fmi2SetReal call)."""
+        handle.buffer[:] = values
+        status = self._c_set_real(self._c_component, handle.refs, handle.size, handle.buffer)
+        if status:
+            raise self._fail("fmi2SetReal", status)
+
+    def do_step(self, t: float, h: float) -> None:
+        """fmi2DoStep from communication point `t` [s] over `h` [s]."""
+        # noSetFMUStatePriorToCurrentPoint = true: no algorithm rolls back yet.
+        status = self._c_do_step(self._c_component, t, h, 1)
+        if status:
+            raise self._fail("fmi2DoStep", status, t)
+        self.time = t + h
+
+    # -- state --------------------------------------------------------------
+
+    def get_state(self) -> fmi2FMUstate:
+        """fmi2GetFMUstate: a new opaque state; release it with `free_state`."""
+        state = fmi2FMUstate()
+        self._call("fmi2GetFMUstate", ctypes.byref(state))
+        return state
+
+    def set_state(self, state: fmi2FMUstate) -> None:
+        """fmi2SetFMUstate: roll the instance back (or forward) to `state`."""
+        self._call("fmi2SetFMUstate", state)
+
+    def free_state(self, state: fmi2FMUstate) -> None:
+        """fmi2FreeFMUstate."""
+        self._call("fmi2FreeFMUstate", ctypes.byref(state))
