@@ -1,0 +1,288 @@
+"""Coupling algorithms: in which order slaves step and how values cross connections.
+
+A coupling algorithm is a strategy object. The contract, for a subclass of
+`CouplingAlgorithm`:
+
+1. The constructor takes `slaves` (instance name -> slave), `connections` and
+   an optional explicit `order`. The base class validates the connections,
+   fixes the order (see `dependency_order`) and builds the exchange plan: per
+   slave one batched get of its connected outputs and at most two batched sets
+   of its connected inputs, "early" ones (whose source comes before it in the
+   order) and "late" ones (source after it, or itself).
+2. A subclass implements `_step_impl(t, h)`: call `self._do_step(node, t, h)`
+   for every node of `self.nodes` and, when it returns, every connected input
+   must hold a value consistent with the outputs at t + h. The building blocks
+   are `_set_inputs(node.early | node.late)`, `_read(node)` and `_exchange()`.
+3. The public `initialize()` (initial exchange) and `step(t, h)` own the
+   bookkeeping: `n_steps`, `n_do_step_calls`, `n_get`, `n_set` (batched FMI
+   get/set calls, the initial exchange included).
+4. Every value that reaches an input is produced by `_input_values(inputs)`
+   from the cached outputs `node.values`. That is the one place where input
+   extrapolation (orders 0/1/2 over past communication points) will plug in;
+   today it is order 0: the latest output value.
+
+Register a subclass by name in `ALGORITHMS`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Iterable, Mapping, Sequence
+
+from .slave import ConfigurationError
+
+
+@dataclass(frozen=True)
+class Connection:
+    """Output `src_instance.src_variable` feeds input `dst_instance.dst_variable`."""
+
+    src_instance: str
+    src_variable: str
+    dst_instance: str
+    dst_variable: str
+
+    def __str__(self) -> str:
+        return (f"{self.src_instance}.{self.src_variable} -> "
+                f"{self.dst_instance}.{self.dst_variable}")
+
+
+def _feeds(slave, input_name: str) -> list[str]:
+    """Outputs of `slave` that depend directly on its input `input_name`."""
+    return [o for o, deps in slave.feedthrough.items() if input_name in deps]
+
+
+def validate_connections(slaves: Mapping, connections: Iterable[Connection]) -> list[str]:
+    """All problems with `connections` (unknown names, wrong causality or type, an input fed twice)."""
+    problems, fed = [], {}
+    for c in connections:
+        for role, inst, var, causality in (("source", c.src_instance, c.src_variable, "output"),
+                                           ("target", c.dst_instance, c.dst_variable, "input")):
+            if inst not in slaves:
+                problems.append(f"{c}: unknown {role} instance {inst!r}")
+                continue
+            try:
+                v = slaves[inst].variable(var)
+            except KeyError as e:
+                problems.append(f"{c}: {e}")
+                continue
+            if v.causality != causality:
+                problems.append(f"{c}: {inst}.{var} is {v.causality}, not {causality}")
+            if v.type != "Real":
+                problems.append(f"{c}: {inst}.{var} is {v.type}; only Real connections are supported")
+        dst = (c.dst_instance, c.dst_variable)
+        if dst in fed:
+            problems.append(f"{c}: input already fed by {fed[dst]}")
+        fed.setdefault(dst, c)
+    return problems
+
+
+def dependency_order(slaves: Mapping, connections: Sequence[Connection]) -> list[str]:
+    """Instance names sorted so that every algebraic connection goes forward.
+
+    A connection is algebraic when its input feeds through to some output of
+    its destination (per `slave.feedthrough`): the destination's outputs are
+    only right once that input is. Ties keep the order of `slaves`. A cycle
+    of algebraic connections (an algebraic loop) raises ConfigurationError
+    naming them.
+    """
+    names = list(slaves)
+    edges = {n: [] for n in names}
+    for c in connections:
+        if _feeds(slaves[c.dst_instance], c.dst_variable):
+            edges[c.src_instance].append(c)
+    indegree = {n: 0 for n in names}
+    for c in (c for out in edges.values() for c in out):
+        indegree[c.dst_instance] += 1
+    order = []
+    while len(order) < len(names):
+        ready = [n for n in names if indegree[n] == 0 and n not in order]
+        if not ready:
+            raise ConfigurationError([_describe_loop(slaves, edges, set(names) - set(order))])
+        order.append(ready[0])
+        for c in edges[ready[0]]:
+            indegree[c.dst_instance] -= 1
+    return order
+
+
+def _describe_loop(slaves, edges, remaining: set[str]) -> str:
+    # Every instance left over by the topological sort has an algebraic
+    # predecessor among the left-over ones, so walking predecessors must
+    # come back to an instance already visited: that closes the loop.
+    into = {n: [c for out in edges.values() for c in out
+                if c.dst_instance == n and c.src_instance in remaining] for n in remaining}
+    node = next(n for n in slaves if n in remaining)
+    walk, seen = [], {}
+    while node not in seen:
+        seen[node] = len(walk)
+        c = into[node][0]
+        walk.append(c)
+        node = c.src_instance
+    loop = walk[seen[node]:][::-1]
+    links = ", ".join(
+        f"{c} (feeds {', '.join(_feeds(slaves[c.dst_instance], c.dst_variable))})" for c in loop)
+    return f"algebraic loop: {links}; break it or give an explicit order"
+
+
+class _Inputs:
+    """A batch of one slave's connected inputs and where their values come from."""
+
+    __slots__ = ("slave", "handle", "sources")
+
+    def __init__(self, slave, handle, sources):
+        self.slave, self.handle, self.sources = slave, handle, sources
+
+
+class _Node:
+    """One slave in the plan: its connected outputs (cached) and inputs.
+
+    `values` is one list for the whole run, updated in place by every read.
+    """
+
+    __slots__ = ("name", "slave", "out_names", "out_handle", "values", "early", "late")
+
+    def __init__(self, name: str, slave):
+        self.name, self.slave = name, slave
+        self.out_names: list[str] = []
+        self.out_handle = None
+        self.values: list[float] = []
+        self.early: _Inputs | None = None
+        self.late: _Inputs | None = None
+
+
+class CouplingAlgorithm:
+    """Base class of coupling algorithms; see the module docstring for the contract."""
+
+    name = "abstract"
+
+    def __init__(self, slaves: Mapping, connections: Iterable[Connection],
+                 order: Sequence[str] | None = None):
+        self.slaves = slaves
+        self.connections = list(connections)
+        problems = validate_connections(slaves, self.connections)
+        if order is not None and sorted(order) != sorted(slaves):
+            problems.append(f"order {list(order)} is not a permutation of {list(slaves)}")
+        if problems:
+            raise ConfigurationError(problems)
+        # An explicit order is trusted as given, which is how a loop that is
+        # only declared (e.g. pythonfmu writes no output dependencies, so every
+        # output "depends" on every input) can be run.
+        self.order = list(order) if order is not None else dependency_order(slaves, self.connections)
+        self.nodes = self._plan()
+        self.n_steps = self.n_do_step_calls = self.n_get = self.n_set = 0
+
+    def _plan(self) -> list[_Node]:
+        nodes = {n: _Node(n, self.slaves[n]) for n in self.order}
+        position = {n: i for i, n in enumerate(self.order)}
+        for c in self.connections:
+            src = nodes[c.src_instance]
+            if c.src_variable not in src.out_names:
+                src.out_names.append(c.src_variable)
+        for node in nodes.values():
+            if node.out_names:
+                node.out_handle = node.slave.real_refs(node.out_names)
+                node.values = [math.nan] * len(node.out_names)
+        for node in nodes.values():
+            incoming = [c for c in self.connections if c.dst_instance == node.name]
+            early = [c for c in incoming if position[c.src_instance] < position[node.name]]
+            late = [c for c in incoming if c not in early]
+            node.early, node.late = (self._inputs(node, cs, nodes) for cs in (early, late))
+        return list(nodes.values())
+
+    @staticmethod
+    def _inputs(node: _Node, connections: list[Connection], nodes) -> _Inputs | None:
+        if not connections:
+            return None
+        sources = []
+        for c in connections:
+            src = nodes[c.src_instance]
+            sources.append((src, src.out_names.index(c.src_variable)))
+        handle = node.slave.real_refs([c.dst_variable for c in connections])
+        return _Inputs(node.slave, handle, sources)
+
+    # -- building blocks ----------------------------------------------------
+
+    def _input_values(self, inputs: _Inputs) -> list[float]:
+        return [src.values[i] for src, i in inputs.sources]
+
+    def _set_inputs(self, inputs: _Inputs | None) -> None:
+        if inputs is not None:
+            inputs.slave.set_reals(inputs.handle, self._input_values(inputs))
+            self.n_set += 1
+
+    def _read(self, node: _Node) -> None:
+        if node.out_handle is not None:
+            node.values[:] = node.slave.get_reals(node.out_handle)
+            self.n_get += 1
+
+    def _do_step(self, node: _Node, t: float, h: float) -> None:
+        node.slave.do_step(t, h)
+        self.n_do_step_calls += 1
+
+    def _exchange(self) -> None:
+        """Make all inputs consistent with outputs, respecting feedthrough.
+
+        In the order, each slave gets its early inputs (from slaves already
+        read) before its outputs are read; late inputs, which by construction
+        of the order feed through to no output, are set at the end.
+        """
+        for node in self.nodes:
+            self._set_inputs(node.early)
+            self._read(node)
+        for node in self.nodes:
+            self._set_inputs(node.late)
+
+    # -- public -------------------------------------------------------------
+
+    def initialize(self) -> None:
+        """Initial exchange, after initialization mode and before the first step."""
+        self._exchange()
+
+    def step(self, t: float, h: float) -> None:
+        """Advance every slave from `t` to `t + h` [s] and leave inputs consistent."""
+        self._step_impl(t, h)
+        self.n_steps += 1
+
+    def _step_impl(self, t: float, h: float) -> None:
+        raise NotImplementedError
+
+    def connected_outputs(self) -> list[tuple[str, list[str], list[float]]]:
+        """(instance, output names, values) for every slave with connected outputs.
+
+        The value lists are live: every exchange updates them in place.
+        """
+        return [(n.name, n.out_names, n.values) for n in self.nodes if n.out_handle is not None]
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """Cost so far: steps, do_step calls and batched get/set calls."""
+        return {"n_steps": self.n_steps, "n_do_step_calls": self.n_do_step_calls,
+                "n_get": self.n_get, "n_set": self.n_set}
+
+
+class Jacobi(CouplingAlgorithm):
+    """All slaves step from t with inputs held at their values at t, then exchange."""
+
+    name = "jacobi"
+
+    def _step_impl(self, t: float, h: float) -> None:
+        for node in self.nodes:
+            self._do_step(node, t, h)
+        self._exchange()
+
+
+class GaussSeidel(CouplingAlgorithm):
+    """Slaves step in order; each first gets the t + h outputs of those already stepped."""
+
+    name = "gauss-seidel"
+
+    def _step_impl(self, t: float, h: float) -> None:
+        for node in self.nodes:
+            self._set_inputs(node.early)
+            self._do_step(node, t, h)
+            self._read(node)
+        for node in self.nodes:
+            self._set_inputs(node.late)
+
+
+ALGORITHMS: dict[str, type[CouplingAlgorithm]] = {"jacobi": Jacobi, "gauss-seidel": GaussSeidel}
