@@ -1,0 +1,21 @@
+"""A general FMI 2.0 co-simulation master, one concept per module.
+
+- `slave`: one FMU instance (`FmuSlave`), its variables and errors.
+- `algorithms`: connections and coupling algorithms (`Jacobi`, `GaussSeidel`).
+- `events`: timed events applied between steps.
+- `execution`: the loop from start to stop (`Execution`).
+- `results`: the `RunResult`, observers (`CsvRecorder`) and the summary file.
+"""
+
+from .algorithms import ALGORITHMS, Connection, CouplingAlgorithm, GaussSeidel, Jacobi
+from .events import Event
+from .execution import Execution, NonFiniteError, TimeGrid
+from .results import CsvRecorder, Observer, RunResult, write_summary
+from .slave import ConfigurationError, FmuError, FmuSlave, UnknownVariableError, Variable
+
+__all__ = [
+    "ALGORITHMS", "Connection", "CouplingAlgorithm", "GaussSeidel", "Jacobi",
+    "Event", "Execution", "NonFiniteError", "TimeGrid",
+    "CsvRecorder", "Observer", "RunResult", "write_summary",
+    "ConfigurationError", "FmuError", "FmuSlave", "UnknownVariableError", "Variable",
+]

@@ -1,0 +1,312 @@
+"""The execution loop: initialize the slaves, step them to the stop time, report.
+
+Recording (observers), scenario events and the coupling algorithm plug in
+around this loop; it only keeps time, checks values and handles failure.
+Time is kept as integer ticks of 1 ns, like libcosim, so that n steps of h
+never drift and the last step lands exactly on the stop time.
+"""
+
+from __future__ import annotations
+
+import math
+import time as wallclock
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+from .algorithms import ALGORITHMS, Connection, CouplingAlgorithm
+from .events import Event, EventSchedule
+from .results import Observer, RunResult
+from .slave import ConfigurationError, FmuError, UnknownVariableError, format_time
+
+TICKS_PER_SECOND = 1_000_000_000
+PROGRESS_INTERVAL = 0.5
+"""Least wall-clock time [s] between two calls of the progress callback."""
+
+
+def to_ticks(t: float) -> int:
+    """Simulation time `t` [s] as an integer number of 1 ns ticks."""
+    return round(t * TICKS_PER_SECOND)
+
+
+@dataclass(frozen=True)
+class TimeGrid:
+    """Communication points start, start + step, ... up to stop, in ticks.
+
+    If the interval is not a whole number of steps the last step is shorter.
+    """
+
+    start: int
+    step: int
+    stop: int
+
+    @classmethod
+    def from_seconds(cls, start: float, step: float, stop: float) -> TimeGrid:
+        """The grid for `start`, `step`, `stop` in s (step at least 1 ns)."""
+        if not all(math.isfinite(x) for x in (start, step, stop)):
+            raise ConfigurationError([f"start {start!r}, step {step!r}, stop {stop!r} must be finite"])
+        grid = cls(to_ticks(start), to_ticks(step), to_ticks(stop))
+        if grid.step <= 0:
+            raise ConfigurationError([f"step {step!r} s must be at least 1 ns"])
+        if grid.stop <= grid.start:
+            raise ConfigurationError([f"stop time {stop!r} s must be after start time {start!r} s"])
+        return grid
+
+    @property
+    def n_steps(self) -> int:
+        """Number of steps from start to stop."""
+        return -((self.start - self.stop) // self.step)
+
+    def tick(self, n: int) -> int:
+        """Tick of communication point `n`."""
+        return min(self.start + n * self.step, self.stop)
+
+    def time(self, n: int) -> float:
+        """Time [s] of communication point `n`."""
+        return self.tick(n) / TICKS_PER_SECOND
+
+    def index_at_or_after(self, t: float) -> int:
+        """Index of the first communication point at or after time `t` [s] (negative before start)."""
+        return -((self.start - to_ticks(t)) // self.step)
+
+
+class NonFiniteError(ArithmeticError):
+    """A checked output became NaN or infinite."""
+
+    def __init__(self, instance: str, variable: str, value: float, t: float):
+        self.instance, self.variable, self.value, self.time = instance, variable, value, t
+        super().__init__(f"{instance}.{variable} is {value} at t={format_time(t)} s")
+
+
+def _check_finite(instance: str, names: list[str], values: list[float], t: float) -> None:
+    # One sum is NaN or inf if any term is; only then look for the culprit.
+    # A false alarm (finite terms overflowing the sum) finds none.
+    s = sum(values)
+    if s - s != 0.0:
+        for name, v in zip(names, values):
+            if not math.isfinite(v):
+                raise NonFiniteError(instance, name, v, t)
+
+
+class _Sampler:
+    """Reads the observed variables once per communication point and checks them.
+
+    Connected outputs come from the algorithm's cache (already read by the
+    exchange); other Real variables are read in one batch per instance.
+    """
+
+    def __init__(self, slaves: Mapping, algorithm: CouplingAlgorithm,
+                 columns: list[tuple[str, str]]):
+        self.outputs = outputs = algorithm.connected_outputs()
+        cached = {(inst, name): (k, i) for k, (inst, names, _) in enumerate(outputs)
+                  for i, name in enumerate(names)}
+        reals: dict[str, list[str]] = {}
+        others: list[tuple[str, str]] = []
+        for inst, name in columns:
+            if (inst, name) in cached:
+                continue
+            if slaves[inst].variable(name).type == "Real":
+                reals.setdefault(inst, []).append(name)
+            else:
+                others.append((inst, name))
+        self.batches = [(inst, names, slaves[inst], slaves[inst].real_refs(names))
+                        for inst, names in reals.items()]
+        self.singles = [(slaves[inst], name) for inst, name in others]
+        # sample() assembles rows: the cached outputs, one row per Real batch,
+        # then one row of the other variables; each column is (row, position).
+        batch_row = {inst: len(outputs) + k for k, inst in enumerate(reals)}
+
+        def locate(inst: str, name: str) -> tuple[int, int]:
+            if (inst, name) in cached:
+                return cached[(inst, name)]
+            if name in reals.get(inst, ()):
+                return batch_row[inst], reals[inst].index(name)
+            return len(outputs) + len(reals), others.index((inst, name))
+
+        self.where = [locate(inst, name) for inst, name in columns]
+
+    def sample(self, t: float) -> list:
+        """Values of all columns at `t` [s]; NonFiniteError if a checked one is not finite."""
+        rows = []
+        for inst, names, values in self.outputs:
+            _check_finite(inst, names, values, t)
+            rows.append(values)
+        for inst, names, slave, handle in self.batches:
+            values = slave.get_reals(handle)
+            _check_finite(inst, names, values, t)
+            rows.append(values)
+        rows.append([int(slave.get(name)) for slave, name in self.singles])
+        return [rows[k][i] for k, i in self.where]
+
+
+def _setting_problems(slaves: Mapping, values: Mapping, kind: str) -> list[str]:
+    problems = []
+    for inst, assignments in values.items():
+        if inst not in slaves:
+            problems.append(f"{kind}: unknown instance {inst!r}")
+            continue
+        for name in assignments:
+            try:
+                v = slaves[inst].variable(name)
+            except UnknownVariableError as e:
+                problems.append(f"{kind}: {e}")
+                continue
+            if kind == "parameters" and v.causality != "parameter":
+                problems.append(f"{kind}: {inst}.{name} is {v.causality}, not a parameter")
+            elif not v.settable_before_init:
+                problems.append(f"{kind}: {inst}.{name} cannot be set before initialization")
+    return problems
+
+
+class Execution:
+    """One co-simulation run of `slaves` (instance name -> FmuSlave-like) from start to stop [s].
+
+    `algorithm` is a name in ALGORITHMS, a CouplingAlgorithm subclass, or an
+    instance built on the same `slaves` and `connections`. `parameters` and
+    `start_values` ({instance: {variable: value}}) are set before
+    initialization; `events` are applied between steps (see module `events`);
+    `observers` (see `results.Observer`) see every communication point;
+    `progress(t, start, stop)` is
+    called at most every PROGRESS_INTERVAL of wall-clock time and once at
+    the end. Set-up errors raise ConfigurationError here, listing all found;
+    `run()` then never raises for a failing FMU, a non-finite value or
+    Ctrl-C, and frees the slaves at its end, so an Execution runs once.
+    """
+
+    def __init__(self, slaves: Mapping, connections: Iterable[Connection],
+                 algorithm: str | type[CouplingAlgorithm] | CouplingAlgorithm = "jacobi", *,
+                 step: float, start: float, stop: float, order: Sequence[str] | None = None,
+                 parameters: Mapping[str, Mapping[str, Any]] | None = None,
+                 start_values: Mapping[str, Mapping[str, Any]] | None = None,
+                 events: Iterable[Event] = (), observers: Iterable[Observer] = (),
+                 progress: Callable[[float, float, float], None] | None = None):
+        self.slaves = slaves
+        connections = list(connections)
+        self.grid = TimeGrid.from_seconds(start, step, stop)
+        self.start, self.stop, self.step = start, stop, step
+        self.parameters = {k: dict(v) for k, v in (parameters or {}).items()}
+        self.start_values = {k: dict(v) for k, v in (start_values or {}).items()}
+        self.observers = list(observers)
+        self.progress = progress
+        problems = [f"instance key {key!r} names slave {s.name!r}"
+                    for key, s in slaves.items() if key != s.name]
+        problems += _setting_problems(slaves, self.parameters, "parameters")
+        problems += _setting_problems(slaves, self.start_values, "start values")
+        self.columns = list(dict.fromkeys(
+            tuple(c) for o in self.observers for c in getattr(o, "columns", ())))
+        for inst, name in self.columns:
+            try:
+                if inst not in slaves:
+                    problems.append(f"recorded {inst}.{name}: unknown instance {inst!r}")
+                elif slaves[inst].variable(name).type == "String":
+                    problems.append(f"recorded {inst}.{name}: String variables cannot be recorded")
+            except UnknownVariableError as e:
+                problems.append(f"recorded: {e}")
+        if problems:
+            raise ConfigurationError(problems)
+        self.algorithm = self._algorithm(algorithm, connections, order)
+        self.events = EventSchedule(events, slaves, self.grid,
+                                    {(c.dst_instance, c.dst_variable) for c in connections})
+        self._sampler = _Sampler(slaves, self.algorithm, self.columns)
+        self._values: list = []
+        self.time = start
+        """Current communication point [s]: the one the observers are told about."""
+        self._ran = False
+
+    def reader(self, columns: Sequence[tuple[str, str]]) -> Callable[[], list]:
+        """A function returning the current values of `columns`, which an observer declared."""
+        try:
+            view = [self.columns.index(tuple(c)) for c in columns]
+        except ValueError:
+            raise ValueError(f"{list(columns)}: not all declared in an observer's `columns`") from None
+        return lambda: [self._values[i] for i in view]
+
+    def _algorithm(self, algorithm, connections, order) -> CouplingAlgorithm:
+        if isinstance(algorithm, CouplingAlgorithm):
+            if algorithm.slaves is not self.slaves or algorithm.connections != connections:
+                raise ConfigurationError(["the algorithm instance was built on other slaves or connections"])
+            return algorithm
+        if isinstance(algorithm, str):
+            if algorithm not in ALGORITHMS:
+                raise ConfigurationError([f"unknown algorithm {algorithm!r}; known: {', '.join(ALGORITHMS)}"])
+            algorithm = ALGORITHMS[algorithm]
+        return algorithm(self.slaves, connections, order)
+
+    def _initialize(self) -> None:
+        for slave in self.slaves.values():
+            slave.setup(self.start, self.stop)
+        for values in (self.parameters, self.start_values):
+            for inst, assignments in values.items():
+                for name, value in assignments.items():
+                    self.slaves[inst].set(name, value)
+        for slave in self.slaves.values():
+            slave.enter_initialization_mode()
+        for slave in self.slaves.values():
+            slave.exit_initialization_mode()
+        self.algorithm.initialize()
+
+    def run(self) -> RunResult:
+        """Run from start to stop; the result says whether it completed and, if not, why."""
+        if self._ran:
+            raise RuntimeError("an Execution runs once: its slaves are freed at the end of run()")
+        self._ran = True
+        wall_start = wallclock.perf_counter()
+        grid, algorithm, events, sampler = self.grid, self.algorithm, self.events, self._sampler
+        observers = self.observers
+        t_end, reason, unexpected = None, None, None
+        try:
+            self._initialize()
+            t = self.time = grid.time(0)
+            self._values = sampler.sample(t)
+            for observer in observers:
+                observer.on_start(self)
+            t_end = t
+            next_progress = wall_start + PROGRESS_INTERVAL
+            tick = grid.start
+            for n in range(grid.n_steps):
+                if n in events.due:
+                    events.apply(n)
+                next_tick = grid.tick(n + 1)
+                algorithm.step(t, (next_tick - tick) / TICKS_PER_SECOND)
+                tick, t = next_tick, next_tick / TICKS_PER_SECOND
+                self._values = sampler.sample(t)
+                self.time = t
+                for observer in observers:
+                    observer.on_step(t)
+                t_end = t
+                if self.progress is not None and wallclock.perf_counter() >= next_progress:
+                    self.progress(t, self.start, self.stop)
+                    next_progress = wallclock.perf_counter() + PROGRESS_INTERVAL
+        except (FmuError, NonFiniteError) as e:
+            reason = str(e)
+        except KeyboardInterrupt:
+            reached = self.start if t_end is None else t_end
+            reason = f"interrupted by the user after t={format_time(reached)} s"
+        except BaseException as e:
+            # Not a simulation failure but a bug or an environment problem:
+            # clean up, then let it through with its traceback.
+            unexpected, reason = e, f"{type(e).__name__}: {e}"
+        return self._finish(wall_start, t_end, reason, unexpected)
+
+    def _finish(self, wall_start: float, t_end: float | None, reason: str | None,
+                unexpected: BaseException | None) -> RunResult:
+        try:
+            for slave in self.slaves.values():
+                try:
+                    slave.terminate()
+                except FmuError as e:
+                    reason = reason or str(e)
+            result = RunResult(
+                status="completed" if reason is None else "failed", reason=reason,
+                start=self.start, stop=self.stop, t_end=self.start if t_end is None else t_end,
+                step=self.step, algorithm=self.algorithm.name, n_steps=self.algorithm.n_steps,
+                wall_time=wallclock.perf_counter() - wall_start, counters=self.algorithm.counters)
+            for observer in self.observers:
+                observer.on_end(result)
+        finally:
+            for slave in self.slaves.values():
+                slave.free()
+        if self.progress is not None and unexpected is None:
+            self.progress(result.t_end, self.start, self.stop)
+        if unexpected is not None:
+            raise unexpected
+        return result
