@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ctypes
 import difflib
+import itertools
 import shutil
 from collections import deque
 from dataclasses import dataclass
@@ -41,6 +42,23 @@ _LOG_KEPT = 10
 def format_time(t: float) -> str:
     """Simulation time [s] as written in every message of the master."""
     return f"{t:.10g}"
+
+
+def _dispatch_log(env, _instance, status, category, message) -> None:
+    sink = _LOG_SINKS.get(env or 0)
+    if sink is not None:
+        label = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
+        sink.append(f"[{label}] {message.decode('utf-8', 'replace') if message else ''}")
+
+
+# One set of callbacks for the whole process: fmpy's C logger proxy keeps a single
+# static pointer to the last Python logger it was given, so a per-instance callback,
+# freed with its instance, would crash the next FMU that logs through the proxy.
+_LOGGER = fmi2CallbackLoggerTYPE(_dispatch_log)
+_CALLOC = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
+_FREE = fmi2CallbackFreeMemoryTYPE(fmpy.free)
+_LOG_SINKS: dict[int, deque] = {}
+_LOG_KEYS = itertools.count(1)
 
 
 class FmuError(Exception):
@@ -218,9 +236,13 @@ class FmuSlave:
 
     def _instantiate(self) -> None:
         callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
-        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
-        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
+        callbacks.logger = _LOGGER
+        callbacks.allocateMemory = _CALLOC
+        callbacks.freeMemory = _FREE
+        # The logger finds this instance's log through the environment pointer.
+        self._log_key = next(_LOG_KEYS)
+        _LOG_SINKS[self._log_key] = self._log
+        callbacks.componentEnvironment = self._log_key
         try:
             # The C proxy formats the variadic log message that ctypes cannot.
             from fmpy.logging import addLoggerProxy
@@ -232,14 +254,10 @@ class FmuSlave:
             self._fmu.instantiate(callbacks=callbacks, loggingOn=True)
         except Exception:
             self._fmu.freeLibrary()
+            _LOG_SINKS.pop(self._log_key, None)
             raise FmuError(self.name, "fmi2Instantiate", self.time, _ERROR, self._log) from None
         self._component = self._fmu.component
         self._phase = "instantiated"
-
-    def _on_log(self, _env, _instance, status, category, message) -> None:
-        label = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
-        text = message.decode("utf-8", "replace") if message else ""
-        self._log.append(f"[{label}] {text}")
 
     def _fail(self, call: str, status: int, time: float | None = None) -> FmuError:
         if status >= _ERROR:
@@ -288,6 +306,7 @@ class FmuSlave:
             self._fmu.fmi2FreeInstance(self._component)
         self._fmu.freeLibrary()
         self._phase = "freed"
+        _LOG_SINKS.pop(self._log_key, None)
         shutil.rmtree(self._unzipdir, ignore_errors=True)
 
     def __enter__(self) -> FmuSlave:
