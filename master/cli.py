@@ -70,7 +70,8 @@ def cmd_run(args):
     progress = Progress()
     result = runner.run_scenario(sc, out, progress=progress)
     progress.done()
-    figures = plots.plot_results(out / "results.csv", out, title=sc.path.stem)
+    csv_path = out / "results.csv"
+    figures = plots.plot_results(csv_path, out, title=sc.path.stem) if csv_path.is_file() else []
     if result.status == "completed":
         print(f"completed: {result.n_steps} steps in {result.wall_time:.2f} s wall", file=sys.stderr)
     else:

@@ -6,8 +6,9 @@ from pathlib import Path
 from .algorithms import Connection
 from .events import Event
 from .execution import Execution
+from .plots import FIGURES
 from .results import CsvRecorder, RunResult, write_summary
-from .slave import FmuError, FmuSlave
+from .slave import FmuSlave
 
 
 class ParameterSnapshot:
@@ -33,6 +34,9 @@ def run_scenario(sc, out_dir, progress=None) -> RunResult:
     """Run scenario `sc` (from scenario.load) and write its results into out_dir; returns the RunResult."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    # Files of an earlier run in the same folder must not pass for this run's results.
+    for stale in ["results.csv", "summary.json", *(f"{stem}.png" for stem in FIGURES)]:
+        (out / stale).unlink(missing_ok=True)
     slaves = {}
     snapshot = ParameterSnapshot(slaves)
     extra = {
@@ -43,23 +47,24 @@ def run_scenario(sc, out_dir, progress=None) -> RunResult:
     try:
         for name, inst in sc.instances.items():
             slaves[name] = FmuSlave(inst.fmu, name)
-    except FmuError as err:
+        execution = Execution(
+            slaves,
+            [Connection(*c) for c in sc.connections],
+            algorithm=sc.algorithm, step=sc.step, start=sc.start, stop=sc.stop, order=sc.order,
+            parameters={n: i.parameters for n, i in sc.instances.items()},
+            start_values={n: i.start for n, i in sc.instances.items()},
+            events=[Event(*e) for e in sc.events],
+            observers=[snapshot, CsvRecorder(out / "results.csv", sc.record)],
+            progress=progress,
+        )
+    except Exception as err:  # an FMU that cannot be loaded or set up: fmpy raises many kinds
         for s in slaves.values():
             s.free()
-        result = RunResult(status="failed", reason=str(err), start=sc.start, stop=sc.stop, t_end=sc.start,
-                           step=sc.step, algorithm=sc.algorithm, n_steps=0, wall_time=0.0)
+        where = f"instantiating {name}" if name not in slaves else "setting up the execution"
+        result = RunResult(status="failed", reason=f"{where}: {err}", start=sc.start, stop=sc.stop,
+                           t_end=sc.start, step=sc.step, algorithm=sc.algorithm, n_steps=0, wall_time=0.0)
         write_summary(out / "summary.json", result, extra)
         return result
-    execution = Execution(
-        slaves,
-        [Connection(*c) for c in sc.connections],
-        algorithm=sc.algorithm, step=sc.step, start=sc.start, stop=sc.stop, order=sc.order,
-        parameters={n: i.parameters for n, i in sc.instances.items()},
-        start_values={n: i.start for n, i in sc.instances.items()},
-        events=[Event(*e) for e in sc.events],
-        observers=[snapshot, CsvRecorder(out / "results.csv", sc.record)],
-        progress=progress,
-    )
     result = execution.run()
     for name, values in snapshot.values.items():
         extra["instances"][name]["parameters"] = values

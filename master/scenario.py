@@ -150,8 +150,8 @@ def load(path, *, step=None, algorithm=None, stop=None, fmu_dir=None) -> Scenari
         elif not _is_number(v) or not math.isfinite(v):
             problems.append(f"{where[key]}: expected a number of seconds, got {_type_name(v)} {v!r}")
             settings[key] = None
-    if _is_number(settings["step"]) and settings["step"] <= 0:
-        problems.append(f"{where['step']}: expected a positive number of seconds, got {settings['step']!r}")
+    if _is_number(settings["step"]) and settings["step"] < 1e-9:
+        problems.append(f"{where['step']}: expected a positive number of seconds (at least 1e-9), got {settings['step']!r}")
     if _is_number(settings["start"]) and _is_number(settings["stop"]) and settings["stop"] <= settings["start"]:
         problems.append(f"{where['stop']}: stop time {settings['stop']!r} s must be after start time "
                         f"{settings['start']!r} s")

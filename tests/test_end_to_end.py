@@ -47,10 +47,11 @@ def test_default_scenario_lifts_the_bridge(lift):
     # The paper's headline: 144 deg -> about 53 deg in about 20 s.
     assert 48.0 < psi[-1] < 53.0
     assert 19.0 < t[np.argmax(psi < 53.0)] < 20.0
-    # Chassis oscillations die out within about 5-7 s: rates small after 7 s.
-    late = t > 7.0
-    for rate in ("mechanics.q_dot", "mechanics.y_dot"):
-        assert np.max(np.abs(r[rate][late])) < 0.01, rate
+    # Chassis oscillations die out within about 5-7 s: after 7 s the rates stay below 5 % of
+    # their peaks in the first second (what is left is mostly the slow drift of the lift).
+    late, early = t > 7.0, t < 1.0
+    for rate in ("mechanics.q_dot", "mechanics.y_dot", "mechanics.phi_dot"):
+        assert np.max(np.abs(r[rate][late])) < 0.05 * np.max(np.abs(r[rate][early])), rate
     assert np.max(np.abs(np.degrees(r["mechanics.phi"]))) < 2.0
 
 
@@ -96,14 +97,48 @@ def test_paper_table1_runs_and_does_not_lift(built_fmus, tmp_path):
 
 
 def test_failed_run_keeps_its_rows_and_says_why(built_fmus, tmp_path):
-    # Jacobi far beyond its stability limit diverges; the run must stop with a reason.
-    out = tmp_path / "unstable"
-    code = cli.main(["run", str(SCENARIOS / "tmm3m_lift.toml"), "--algorithm", "jacobi", "--step", "0.05",
-                     "--out", str(out), "--fmu-dir", str(built_fmus["Mechanics"].parent)])
+    # An event floods the chamber at t = 0.5 s: the Hydraulics FMU's integration fails there.
+    path = tmp_path / "flood.toml"
+    path.write_text((SCENARIOS / "tmm3m_lift.toml").read_text()
+                    + '\n[[events]]\ntime = 0.5\nvariable = "hydraulics.Q1"\nvalue = 1e300\n')
+    out = tmp_path / "flood"
+    code = cli.main(["run", str(path), "--stop", "2", "--out", str(out),
+                     "--fmu-dir", str(built_fmus["Mechanics"].parent)])
     assert code == 1
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "failed"
-    assert "t=" in summary["reason"] or "t =" in summary["reason"]
-    rows = (out / "results.csv").read_text().splitlines()
-    assert len(rows) > 2  # header, the initial point and at least one step
-    assert 0.0 < float(rows[-1].split(",")[0]) < 20.0
+    assert "hydraulics" in summary["reason"] and "fmi2DoStep" in summary["reason"]
+    assert "t=0.5 s" in summary["reason"], summary["reason"]
+    assert summary["t_end"] == pytest.approx(0.5)
+    r = read_results(out / "results.csv")
+    assert len(r["time"]) == 501 and r["time"][-1] == pytest.approx(0.5)
+    assert np.all(np.isfinite(r["mechanics.psi"]))
+
+
+def test_set_up_failure_is_reported_and_leaves_no_stale_results(built_fmus, tmp_path):
+    # Two cylinders driving each other's inputs through direct feedthrough: an algebraic loop.
+    hyd = built_fmus["Hydraulics"]
+    path = tmp_path / "loop.toml"
+    path.write_text(f"""
+[simulation]
+algorithm = "gauss-seidel"
+step = 1e-3
+stop = 0.01
+[fmus.a]
+fmu = "{hyd}"
+[fmus.b]
+fmu = "{hyd}"
+[[connections]]
+from = "a.F_n"
+to = "b.psi"
+[[connections]]
+from = "b.F_n"
+to = "a.psi"
+""")
+    out = tmp_path / "loop"
+    out.mkdir()
+    (out / "results.csv").write_text("time\n0.0\n")  # left by an earlier run
+    assert cli.main(["run", str(path), "--out", str(out)]) == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "failed" and "algebraic loop" in summary["reason"], summary["reason"]
+    assert not (out / "results.csv").exists()

@@ -75,8 +75,8 @@ def test_command_line_overrides(write):
 
 
 BAD = {
-    "unknown key": (GOOD.replace("stop = 0.01", "stop = 0.01\nstpe = 1"),
-                    "[simulation]: unknown key 'stpe' (did you mean 'step'?)"),
+    "unknown key": (GOOD.replace("stop = 0.01", "stop = 0.01\nsteps = 1"),
+                    "[simulation]: unknown key 'steps' (did you mean 'step'?)"),
     "missing fmu": (GOOD.replace('fmu = "{hyd}"', 'fmu = "nowhere/Hydraulics.fmu"'),
                     "[fmus.hydraulics] fmu: file not found"),
     "unknown variable": (GOOD.replace('to = "hydraulics.psi"\n', 'to = "hydraulics.psy"\n'),
@@ -86,7 +86,7 @@ BAD = {
     "wrong causality": (GOOD.replace('from = "mechanics.psi"', 'from = "hydraulics.psi"'),
                         "[[connections]] #1 from: 'hydraulics.psi' has causality 'input'; expected output"),
     "non-positive step": (GOOD.replace("step = 1e-3", "step = 0.0"),
-                          "[simulation] step: expected a positive number of seconds, got 0.0"),
+                          "[simulation] step: expected a positive number of seconds (at least 1e-9), got 0.0"),
     "stop before start": (GOOD.replace("stop = 0.01", "stop = -1.0"),
                           "[simulation] stop: stop time -1.0 s must be after start time 0.0 s"),
     "wrong type": (GOOD.replace("k3 = 1e6", 'k3 = "stiff"'),
@@ -136,7 +136,7 @@ def test_cli_bad_input_exits_2_and_writes_nothing(write, tmp_path, capsys):
 def test_cli_step_override_is_validated(write, tmp_path, capsys):
     out = tmp_path / "out"
     assert cli.main(["run", str(write(GOOD)), "--step", "-0.5", "--out", str(out)]) == 2
-    assert "--step: expected a positive number of seconds, got -0.5" in capsys.readouterr().err
+    assert "--step: expected a positive number of seconds (at least 1e-9), got -0.5" in capsys.readouterr().err
     assert not out.exists()
 
 
