@@ -21,6 +21,7 @@ from __future__ import annotations
 import ast
 import hashlib
 import importlib
+import logging
 import os
 import sys
 import tempfile
@@ -30,6 +31,8 @@ from typing import Dict, List, Tuple
 
 __all__ = ["BUILTIN", "build_fmu", "build_all", "ensure_built", "default_cache_dir",
            "source_files", "source_hash", "package_name", "embedded_package"]
+
+log = logging.getLogger(__name__)
 
 #: FMU name -> (module in bridgelift.fmus, class name).
 BUILTIN: Dict[str, Tuple[str, str]] = {
@@ -210,4 +213,5 @@ def ensure_built(name: str, directory=None) -> Path:
             same_sources = False
         if target.stat().st_mtime >= newest and same_sources:
             return target
+    log.info("building %s.fmu into %s", name, directory)
     return build_fmu(name, directory)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 import time
 from pathlib import Path
@@ -103,6 +104,8 @@ def build_parser():
 def main(argv=None):
     """Entry point of the `bridgelift` command; returns the exit code."""
     args = build_parser().parse_args(argv)
+    # Library modules report slow steps (such as building an FMU) through logging.
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
     return args.func(args)
 
 
