@@ -76,12 +76,16 @@ def _type_name(x):
     return type(x).__name__
 
 
+def _did_you_mean(name, candidates):
+    close = difflib.get_close_matches(name, list(candidates), n=1)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
 def _unknown_keys(where, table, allowed, problems):
     for key in table:
         if key not in allowed:
-            close = difflib.get_close_matches(key, sorted(allowed), n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ""
-            problems.append(f"{where}: unknown key '{key}'{hint}; expected one of {', '.join(sorted(allowed))}")
+            problems.append(f"{where}: unknown key '{key}'{_did_you_mean(key, sorted(allowed))}; "
+                            f"expected one of {', '.join(sorted(allowed))}")
 
 
 def _value_problem(var, value):
@@ -113,226 +117,253 @@ def load(path, *, step=None, algorithm=None, stop=None, fmu_dir=None) -> Scenari
 
     Raises ScenarioError listing every problem found.
     """
-    from ..fmus import build
-
     path = Path(path)
-    problems = []
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ScenarioError(path, ["file not found"]) from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ScenarioError(path, [f"not valid TOML: {err}"]) from None
+    return _Checker(path, data, fmu_dir).scenario({"step": step, "algorithm": algorithm, "stop": stop})
 
-    _unknown_keys("top level", data, _TOP_KEYS, problems)
-    description = data.get("description", "")
-    if not isinstance(description, str):
-        problems.append(f"description: expected a string, got {_type_name(description)}")
 
-    # [simulation]
-    sim = data.get("simulation", {})
-    if not isinstance(sim, dict):
-        problems.append("[simulation]: expected a table")
-        sim = {}
-    _unknown_keys("[simulation]", sim, _SIM_KEYS, problems)
-    overrides = {"step": step, "algorithm": algorithm, "stop": stop}
-    settings = {k: (overrides[k] if overrides.get(k) is not None else sim.get(k, d))
-                for k, d in (("algorithm", "jacobi"), ("step", None), ("start", 0.0),
-                             ("stop", None), ("order", None))}
-    where = {k: ("--" + k if overrides.get(k) is not None else f"[simulation] {k}") for k in settings}
-    if settings["algorithm"] not in ALGORITHMS:
-        problems.append(f"{where['algorithm']}: expected one of {', '.join(ALGORITHMS)}, "
-                        f"got {settings['algorithm']!r}")
-    for key in ("step", "start", "stop"):
-        v = settings[key]
-        if v is None:
-            problems.append(f"{where[key]}: missing; expected a number of seconds")
-        elif not _is_number(v) or not math.isfinite(v):
-            problems.append(f"{where[key]}: expected a number of seconds, got {_type_name(v)} {v!r}")
-            settings[key] = None
-    if _is_number(settings["step"]) and settings["step"] < 1e-9:
-        problems.append(f"{where['step']}: expected a positive number of seconds (at least 1e-9), got {settings['step']!r}")
-    if _is_number(settings["start"]) and _is_number(settings["stop"]) and settings["stop"] <= settings["start"]:
-        problems.append(f"{where['stop']}: stop time {settings['stop']!r} s must be after start time "
-                        f"{settings['start']!r} s")
+class _Checker:
+    """Validates one parsed scenario section by section, collecting every problem."""
 
-    # [fmus.<instance>]
-    instances = {}
-    fmus = data.get("fmus", {})
-    if not isinstance(fmus, dict) or not fmus:
-        problems.append("[fmus]: expected at least one table [fmus.<instance>] with key 'fmu'")
-        fmus = {}
-    for name, spec in fmus.items():
-        where_i = f"[fmus.{name}]"
-        if not isinstance(spec, dict):
-            problems.append(f"{where_i}: expected a table")
-            continue
-        _unknown_keys(where_i, spec, _FMU_KEYS, problems)
-        ref = spec.get("fmu")
-        if not isinstance(ref, str):
-            problems.append(f"{where_i} fmu: expected a path to an .fmu or a built-in model name "
-                            f"({', '.join(build.BUILTIN)}), got {ref!r}")
-            continue
-        fmu = resolve_fmu(ref, path.parent, fmu_dir)
-        if not fmu.is_file():
-            problems.append(f"{where_i} fmu: file not found: {fmu} (expected an .fmu file or a built-in "
-                            f"model name: {', '.join(build.BUILTIN)})")
-            continue
-        try:
-            md = fmpy.read_model_description(str(fmu), validate=False)
-        except Exception as err:  # fmpy raises many kinds for broken archives
-            problems.append(f"{where_i} fmu: {fmu} is not a readable FMU: {err}")
-            continue
-        if md.fmiVersion != "2.0" or md.coSimulation is None:
-            problems.append(f"{where_i} fmu: {fmu} is FMI {md.fmiVersion}"
-                            f"{'' if md.coSimulation else ' without co-simulation'}; expected FMI 2.0 co-simulation")
-            continue
-        inst = Instance(name, fmu, md)
-        variables = inst.variables
-        for table, check in (("parameters", lambda v: v.causality == "parameter"),
-                             ("start", lambda v: v.causality != "parameter" and
-                              (v.causality == "input" or v.initial in ("exact", "approx")))):
-            values = spec.get(table, {})
-            if not isinstance(values, dict):
-                problems.append(f"{where_i}.{table}: expected a table of name = value")
+    def __init__(self, path, data, fmu_dir):
+        self.path, self.data, self.fmu_dir = path, data, fmu_dir
+        self.problems = []
+        self.instances = {}
+        self.connected_inputs = {}  # (instance, input) -> "[[connections]] #n" that drives it
+
+    def scenario(self, overrides) -> Scenario:
+        """The validated Scenario, or ScenarioError with every problem."""
+        _unknown_keys("top level", self.data, _TOP_KEYS, self.problems)
+        description = self.data.get("description", "")
+        if not isinstance(description, str):
+            self.problems.append(f"description: expected a string, got {_type_name(description)}")
+        settings = self.simulation(overrides)
+        self.fmus()
+        connections = self.connections()
+        order = settings["order"]
+        if order is not None and (not isinstance(order, list) or sorted(order) != sorted(self.declared)):
+            self.problems.append(f"{settings['where']['order']}: expected a list naming every instance once "
+                                 f"({', '.join(self.declared)}), got {order!r}")
+        record = self.record()
+        events = self.events(settings["start"], settings["stop"])
+        if self.problems:
+            raise ScenarioError(self.path, self.problems)
+        return Scenario(path=self.path, description=description, instances=self.instances,
+                        connections=connections, algorithm=settings["algorithm"],
+                        step=float(settings["step"]), start=float(settings["start"]),
+                        stop=float(settings["stop"]), order=order, record=record,
+                        events=sorted(events, key=lambda e: e[0]))
+
+    def table(self, key, what):
+        """The table data[key] ({} when absent)."""
+        value = self.data.get(key, {})
+        if not isinstance(value, dict):
+            self.problems.append(f"[{key}]: expected a table {what}")
+            return {}
+        return value
+
+    def array_of_tables(self, key, keys):
+        """(position key, table) for each well-formed [[key]] entry."""
+        entries = self.data.get(key, [])
+        what = f"a table with {', '.join(sorted(keys))}"
+        if not isinstance(entries, list):
+            self.problems.append(f"{key}: expected an array of tables [[{key}]], each {what}")
+            return
+        for i, entry in enumerate(entries):
+            where = f"[[{key}]] #{i + 1}"
+            if not isinstance(entry, dict):
+                self.problems.append(f"{where}: expected {what}")
                 continue
-            for var_name, value in values.items():
-                key = f"[fmus.{name}.{table}] {var_name}"
-                var = variables.get(var_name)
-                if var is None:
-                    candidates = [v.name for v in variables.values() if check(v)]
-                    close = difflib.get_close_matches(var_name, candidates, n=1)
-                    hint = f" (did you mean '{close[0]}'?)" if close else ""
-                    problems.append(f"{key}: {fmu.name} has no variable '{var_name}'{hint}")
-                elif not check(var):
-                    what = ("a parameter" if table == "parameters"
-                            else "an input or a variable with an exact/approx start value")
-                    problems.append(f"{key}: '{var_name}' of {fmu.name} has causality '{var.causality}'; "
-                                    f"expected {what}")
-                elif (p := _value_problem(var, value)) is not None:
-                    problems.append(f"{key}: {p}")
-                else:
-                    getattr(inst, table)[var_name] = value
-        instances[name] = inst
+            _unknown_keys(where, entry, keys, self.problems)
+            yield where, entry
 
-    def variable(ref, key, causalities):
+    def simulation(self, overrides):
+        """Master settings from [simulation], command-line overrides applied."""
+        sim = self.table("simulation", "of master settings")
+        _unknown_keys("[simulation]", sim, _SIM_KEYS, self.problems)
+        settings = {k: (overrides[k] if overrides.get(k) is not None else sim.get(k, d))
+                    for k, d in (("algorithm", "jacobi"), ("step", None), ("start", 0.0),
+                                 ("stop", None), ("order", None))}
+        where = {k: ("--" + k if overrides.get(k) is not None else f"[simulation] {k}") for k in settings}
+        settings["where"] = where
+        if settings["algorithm"] not in ALGORITHMS:
+            self.problems.append(f"{where['algorithm']}: expected one of {', '.join(ALGORITHMS)}, "
+                                 f"got {settings['algorithm']!r}")
+        for key in ("step", "start", "stop"):
+            v = settings[key]
+            if v is None:
+                self.problems.append(f"{where[key]}: missing; expected a number of seconds")
+            elif not _is_number(v) or not math.isfinite(v):
+                self.problems.append(f"{where[key]}: expected a number of seconds, got {_type_name(v)} {v!r}")
+                settings[key] = None
+        step, start, stop = settings["step"], settings["start"], settings["stop"]
+        if step is not None and step < 1e-9:
+            self.problems.append(f"{where['step']}: expected a positive number of seconds "
+                                 f"(at least 1e-9), got {step!r}")
+        if start is not None and stop is not None and stop <= start:
+            self.problems.append(f"{where['stop']}: stop time {stop!r} s must be after start time {start!r} s")
+        return settings
+
+    def fmus(self):
+        """Fill self.instances from the [fmus.<instance>] tables."""
+        from ..fmus import build
+
+        fmus = self.table("fmus", "of [fmus.<instance>] tables")
+        if not fmus:
+            self.problems.append("[fmus]: expected at least one table [fmus.<instance>] with key 'fmu'")
+        self.declared = list(fmus)
+        for name, spec in fmus.items():
+            where = f"[fmus.{name}]"
+            if not isinstance(spec, dict):
+                self.problems.append(f"{where}: expected a table")
+                continue
+            _unknown_keys(where, spec, _FMU_KEYS, self.problems)
+            ref = spec.get("fmu")
+            if not isinstance(ref, str):
+                self.problems.append(f"{where} fmu: expected a path to an .fmu or a built-in model name "
+                                     f"({', '.join(build.BUILTIN)}), got {ref!r}")
+                continue
+            fmu = resolve_fmu(ref, self.path.parent, self.fmu_dir)
+            if not fmu.is_file():
+                self.problems.append(f"{where} fmu: file not found: {fmu} (expected an .fmu file or a "
+                                     f"built-in model name: {', '.join(build.BUILTIN)})")
+                continue
+            try:
+                md = fmpy.read_model_description(str(fmu), validate=False)
+            except Exception as err:  # fmpy raises many kinds for broken archives
+                self.problems.append(f"{where} fmu: {fmu} is not a readable FMU: {err}")
+                continue
+            if md.fmiVersion != "2.0" or md.coSimulation is None:
+                self.problems.append(f"{where} fmu: {fmu} is FMI {md.fmiVersion}"
+                                     f"{'' if md.coSimulation else ' without co-simulation'}; "
+                                     f"expected FMI 2.0 co-simulation")
+                continue
+            inst = self.instances[name] = Instance(name, fmu, md)
+            self.values(inst, spec, "parameters", lambda v: v.causality == "parameter",
+                        "a parameter")
+            self.values(inst, spec, "start", lambda v: v.causality != "parameter" and
+                        (v.causality == "input" or v.initial in ("exact", "approx")),
+                        "an input or a variable with an exact/approx start value")
+
+    def values(self, inst, spec, table, settable, what):
+        """Check [fmus.<instance>.<table>] name = value pairs into inst.<table>."""
+        values = spec.get(table, {})
+        if not isinstance(values, dict):
+            self.problems.append(f"[fmus.{inst.name}.{table}]: expected a table of name = value")
+            return
+        variables = inst.variables
+        for var_name, value in values.items():
+            key = f"[fmus.{inst.name}.{table}] {var_name}"
+            var = variables.get(var_name)
+            if var is None:
+                candidates = [v.name for v in variables.values() if settable(v)]
+                self.problems.append(f"{key}: {inst.fmu.name} has no variable '{var_name}'"
+                                     f"{_did_you_mean(var_name, candidates)}")
+            elif not settable(var):
+                self.problems.append(f"{key}: '{var_name}' of {inst.fmu.name} has causality "
+                                     f"'{var.causality}'; expected {what}")
+            elif (p := _value_problem(var, value)) is not None:
+                self.problems.append(f"{key}: {p}")
+            else:
+                getattr(inst, table)[var_name] = value
+
+    def variable(self, ref, key, causalities=()):
         """(instance, variable) for 'instance.variable', or None after recording a problem."""
         if not isinstance(ref, str) or "." not in ref:
-            problems.append(f"{key}: expected '<instance>.<variable>', got {ref!r}")
+            self.problems.append(f"{key}: expected '<instance>.<variable>', got {ref!r}")
             return None
         inst_name, var_name = ref.split(".", 1)
-        if inst_name not in instances:
-            if inst_name not in fmus:
-                problems.append(f"{key}: no FMU instance '{inst_name}'; instances: {', '.join(fmus) or 'none'}")
+        if inst_name not in self.instances:
+            if inst_name not in self.declared:  # else its [fmus] table was already reported
+                self.problems.append(f"{key}: no FMU instance '{inst_name}'; instances: "
+                                     f"{', '.join(self.declared) or 'none'}")
             return None
-        var = instances[inst_name].variables.get(var_name)
+        inst = self.instances[inst_name]
+        var = inst.variables.get(var_name)
         if var is None:
-            close = difflib.get_close_matches(var_name, list(instances[inst_name].variables), n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ""
-            problems.append(f"{key}: {instances[inst_name].fmu.name} has no variable '{var_name}'{hint}")
+            self.problems.append(f"{key}: {inst.fmu.name} has no variable '{var_name}'"
+                                 f"{_did_you_mean(var_name, list(inst.variables))}")
             return None
         if causalities and var.causality not in causalities:
-            problems.append(f"{key}: '{ref}' has causality '{var.causality}'; expected {' or '.join(causalities)}")
+            self.problems.append(f"{key}: '{ref}' has causality '{var.causality}'; "
+                                 f"expected {' or '.join(causalities)}")
             return None
         return inst_name, var_name
 
-    # [[connections]]
-    connections = []
-    connected_inputs = {}
-    raw_connections = data.get("connections", [])
-    if not isinstance(raw_connections, list):
-        problems.append("connections: expected an array of tables [[connections]] with 'from' and 'to'")
-        raw_connections = []
-    for i, c in enumerate(raw_connections):
-        key = f"[[connections]] #{i + 1}"
-        if not isinstance(c, dict):
-            problems.append(f"{key}: expected a table with 'from' and 'to'")
-            continue
-        _unknown_keys(key, c, _CONNECTION_KEYS, problems)
-        src = variable(c.get("from"), f"{key} from", ("output",))
-        dst = variable(c.get("to"), f"{key} to", ("input",))
-        if src and dst:
-            ts = instances[src[0]].variables[src[1]].type
-            td = instances[dst[0]].variables[dst[1]].type
+    def connections(self):
+        """(src_instance, src_variable, dst_instance, dst_variable) for each [[connections]]."""
+        connections = []
+        for where, c in self.array_of_tables("connections", _CONNECTION_KEYS):
+            src = self.variable(c.get("from"), f"{where} from", ("output",))
+            dst = self.variable(c.get("to"), f"{where} to", ("input",))
+            if not (src and dst):
+                continue
+            ts = self.instances[src[0]].variables[src[1]].type
+            td = self.instances[dst[0]].variables[dst[1]].type
             if ts != td:
-                problems.append(f"{key}: '{c['from']}' is {ts} but '{c['to']}' is {td}")
-            elif dst in connected_inputs:
-                problems.append(f"{key} to: input '{c['to']}' is already driven by connection "
-                                f"#{connected_inputs[dst]}")
+                self.problems.append(f"{where}: '{c['from']}' is {ts} but '{c['to']}' is {td}")
+            elif dst in self.connected_inputs:
+                self.problems.append(f"{where} to: input '{c['to']}' is already driven by "
+                                     f"{self.connected_inputs[dst]}")
             else:
-                connected_inputs[dst] = i + 1
+                self.connected_inputs[dst] = where
                 connections.append((*src, *dst))
+        return connections
 
-    # order
-    order = settings["order"]
-    if order is not None:
-        if (not isinstance(order, list) or sorted(order) != sorted(fmus)):
-            problems.append(f"{where['order']}: expected a list naming every instance once "
-                            f"({', '.join(fmus)}), got {order!r}")
-
-    # [record]
-    record = []
-    rec = data.get("record", {})
-    if not isinstance(rec, dict):
-        problems.append("[record]: expected a table with key 'variables'")
-        rec = {}
-    _unknown_keys("[record]", rec, _RECORD_KEYS, problems)
-    patterns = rec.get("variables")
-    if patterns is None:
-        record = [(n, v.name) for n, inst in instances.items()
-                  for v in inst.model_description.modelVariables if v.causality == "output"]
-    elif not isinstance(patterns, list) or not all(isinstance(p, str) for p in patterns):
-        problems.append(f"[record] variables: expected a list of '<instance>.<variable>' "
-                        f"(wildcards allowed), got {patterns!r}")
-    else:
-        all_names = [f"{n}.{v}" for n, inst in instances.items() for v in inst.variables]
+    def record(self):
+        """(instance, variable) to record: [record] variables, or every output."""
+        rec = self.table("record", "with key 'variables'")
+        _unknown_keys("[record]", rec, _RECORD_KEYS, self.problems)
+        patterns = rec.get("variables")
+        if patterns is None:
+            return [(n, v.name) for n, inst in self.instances.items()
+                    for v in inst.model_description.modelVariables if v.causality == "output"]
+        if not isinstance(patterns, list) or not all(isinstance(p, str) for p in patterns):
+            self.problems.append(f"[record] variables: expected a list of '<instance>.<variable>' "
+                                 f"(wildcards allowed), got {patterns!r}")
+            return []
+        record = []
+        all_names = [f"{n}.{v}" for n, inst in self.instances.items() for v in inst.variables]
         for pat in patterns:
             matches = fnmatch.filter(all_names, pat) if any(ch in pat for ch in "*?[") else [pat]
             if not matches:
-                problems.append(f"[record] variables: '{pat}' matches no variable")
+                self.problems.append(f"[record] variables: '{pat}' matches no variable")
             for m in matches:
-                ref = variable(m, f"[record] variables '{pat}'", ())
+                ref = self.variable(m, f"[record] variables '{pat}'")
                 if ref and ref not in record:
                     record.append(ref)
+        return record
 
-    # [[events]]
-    events = []
-    raw_events = data.get("events", [])
-    if not isinstance(raw_events, list):
-        problems.append("events: expected an array of tables [[events]] with time, variable, value")
-        raw_events = []
-    for i, ev in enumerate(raw_events):
-        key = f"[[events]] #{i + 1}"
-        if not isinstance(ev, dict):
-            problems.append(f"{key}: expected a table with time, variable, value")
-            continue
-        _unknown_keys(key, ev, _EVENT_KEYS, problems)
-        t = ev.get("time")
-        if not _is_number(t):
-            problems.append(f"{key} time: expected a number of seconds, got {t!r}")
-        elif _is_number(settings["start"]) and _is_number(settings["stop"]) and \
-                not settings["start"] <= t <= settings["stop"]:
-            problems.append(f"{key} time: {t!r} s is outside the run [{settings['start']}, {settings['stop']}] s")
-        ref = variable(ev.get("variable"), f"{key} variable", ())
-        if ref:
-            var = instances[ref[0]].variables[ref[1]]
+    def events(self, start, stop):
+        """(time, instance, variable, value) for each [[events]]."""
+        events = []
+        for where, ev in self.array_of_tables("events", _EVENT_KEYS):
+            t = ev.get("time")
+            if not _is_number(t):
+                self.problems.append(f"{where} time: expected a number of seconds, got {t!r}")
+                t = None
+            elif start is not None and stop is not None and not start <= t <= stop:
+                self.problems.append(f"{where} time: {t!r} s is outside the run [{start}, {stop}] s")
+            ref = self.variable(ev.get("variable"), f"{where} variable")
+            if not ref:
+                continue
+            var = self.instances[ref[0]].variables[ref[1]]
             if not (var.causality == "input" or
                     (var.causality == "parameter" and var.variability == "tunable")):
-                problems.append(f"{key} variable: '{ev['variable']}' is a {var.variability} {var.causality}; "
-                                f"events can set inputs and tunable parameters only")
-            elif ref in connected_inputs:
-                problems.append(f"{key} variable: '{ev['variable']}' is driven by connection "
-                                f"#{connected_inputs[ref]}; an event would be overwritten")
+                self.problems.append(f"{where} variable: '{ev['variable']}' is a {var.variability} "
+                                     f"{var.causality}; events can set inputs and tunable parameters only")
+            elif ref in self.connected_inputs:
+                self.problems.append(f"{where} variable: '{ev['variable']}' is driven by "
+                                     f"{self.connected_inputs[ref]}; an event would be overwritten")
             elif "value" not in ev:
-                problems.append(f"{key} value: missing")
+                self.problems.append(f"{where} value: missing")
             elif (p := _value_problem(var, ev["value"])) is not None:
-                problems.append(f"{key} value: {p}")
-            elif _is_number(t):
+                self.problems.append(f"{where} value: {p}")
+            elif t is not None:
                 events.append((t, ref[0], ref[1], ev["value"]))
-
-    if problems:
-        raise ScenarioError(path, problems)
-    return Scenario(path=path, description=description, instances=instances, connections=connections,
-                    algorithm=settings["algorithm"], step=float(settings["step"]),
-                    start=float(settings["start"]), stop=float(settings["stop"]),
-                    order=order, record=record, events=sorted(events, key=lambda e: e[0]))
+        return events

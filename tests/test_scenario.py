@@ -98,7 +98,7 @@ BAD = {
     "fixed parameter event": (GOOD.replace('variable = "hydraulics.Q1"', 'variable = "hydraulics.A1"'),
                               "[[events]] #1 variable: 'hydraulics.A1' is a fixed parameter"),
     "input driven twice": (GOOD + '[[connections]]\nfrom = "mechanics.q"\nto = "hydraulics.psi"\n',
-                           "[[connections]] #4 to: input 'hydraulics.psi' is already driven by connection #1"),
+                           "[[connections]] #4 to: input 'hydraulics.psi' is already driven by [[connections]] #1"),
     "not a parameter": (GOOD.replace("k3 = 1e6", "psi = 1.0"),
                         "[fmus.mechanics.parameters] psi: 'psi' of Mechanics.fmu has causality 'output'; expected a parameter"),
     "bad toml": ("[simulation\n", "not valid TOML"),
