@@ -1,0 +1,751 @@
+#!/usr/bin/env python3
+"""Wall-clock speed of the bridgelift master against libcosim on the default scenario.
+
+Everything compared is measured in this one process, in one run: the machine this was
+written on is shared and noisy, so only ratios of figures taken side by side mean much.
+Every case runs `--repeat` times, the cases interleaved and their order rotated from one
+repeat to the next; a case's figure is its best (least) wall time, the median is printed
+next to it.
+
+Cases (all on the same two FMUs, built once into a temporary folder):
+
+- `ours jacobi`, `ours gauss-seidel`: `bridgelift.master.Execution` on the default
+  scenario (its parameters, connections and its default recording: every output of both
+  instances), the values kept in memory by an observer.
+- `libcosim ts`: libcosim (through libcosimpy) with the same step, parameters and
+  connections, and a time-series observer on the same recorded variables (also in
+  memory).
+- `libcosim lv`: the same with a last-value observer, which makes libcosim read every
+  variable of every instance (parameters and locals included) after every step.
+- `libcosim ts 1cpu`: `libcosim ts` with the process confined to one CPU. libcosim's
+  fixed-step algorithm steps the FMUs in a pool of hardware_concurrency - 1 worker threads
+  and waits for them after every step; this case shows what that hand-over between CPUs
+  costs (Linux only).
+- `floor`: no master and no FMI at all: the FMUs' Python classes called directly
+  (do_step, get_real, set_real), making exactly our Jacobi's calls. What any master must
+  at least spend on these FMUs; everything above it is master and FMI-boundary overhead.
+- `floor+fmi`: the same calls through FMI (FmuSlave's ctypes hot path into pythonfmu's
+  binary) without our master: the difference to `ours jacobi` is our master's own cost.
+
+Sanity check: psi at the stop time from our Jacobi and from libcosim, and from our master
+running Jacobi in libcosim's exchange order (`JacobiLibcosimOrder`), which explains the
+difference.
+
+The wall time of a run is initialization to stop time: for our master `Execution.run()`
+(initialization, stepping, recording, terminate, free), for libcosim `simulate_until`
+(setup, initialization iterations, stepping, recording). Loading and instantiating the
+FMUs is excluded on both sides.
+
+Run: python benchmarks/bench_master.py [--stop T] [--step H] [--repeat N] [--json FILE]
+[--profile]. Without libcosimpy it says so and measures our master only (exit code 0).
+"""
+from __future__ import annotations
+
+import argparse
+import cProfile
+import datetime
+import gc
+import importlib
+import json
+import math
+import os
+import platform
+import pstats
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from bridgelift.fmus import build
+from bridgelift.master import scenario as scenario_module
+from bridgelift.master.algorithms import Connection, Jacobi, dependency_order
+from bridgelift.master.execution import Execution
+from bridgelift.master.results import Observer
+from bridgelift.master.slave import FmuSlave
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIO = REPO / "scenarios" / "tmm3m_lift.toml"
+NS_PER_S = 1_000_000_000
+CHECKED = ("mechanics", "psi")
+"""The variable whose end value the sanity check compares between the masters."""
+WARMUP_STOP = 0.05
+"""Simulated time [s] of the untimed warm-up run of every case (one-off imports, caches)."""
+TARGET_RATIO = 2.0
+
+
+class BenchmarkError(RuntimeError):
+    """A case that did not run to its stop time: its figures would mean nothing."""
+
+
+@dataclass
+class Sample:
+    """One timed run of one case: wall and process CPU time [s], steps, and what it computed."""
+
+    wall: float
+    cpu: float
+    n_steps: int
+    checked: list[float]  # CHECKED at communication points 1..n_steps
+    extra: dict = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------- our master
+
+class MemoryRecorder(Observer):
+    """Keeps `columns` at every communication point in memory, as libcosim's time-series observer does."""
+
+    def __init__(self, columns):
+        self.columns = list(columns)
+        self.rows: list[list[float]] = []
+        self._read = None
+
+    def on_start(self, execution) -> None:
+        """Get a reader for the columns and keep the initial point."""
+        self._read = execution.reader(self.columns)
+        self.rows.append(self._read())
+
+    def on_step(self, t: float) -> None:
+        """Keep the values of communication point `t` [s]."""
+        self.rows.append(self._read())
+
+
+class JacobiLibcosimOrder(Jacobi):
+    """Jacobi as libcosim's fixed-step algorithm orders it, for the sanity check only.
+
+    libcosim reads each slave's outputs right after its fmi2DoStep, before any input is set,
+    so an output with direct feedthrough (Hydraulics' F_n depends on psi, psi_dot) reaches
+    its destination computed from the inputs of the step's start. Our Jacobi sets the
+    feeding inputs first and reads it consistent with them. Initialization stays ours, which
+    is consistent like libcosim's initial iterations.
+    """
+
+    name = "jacobi-libcosim-order"
+
+    def _step_impl(self, t: float, h: float) -> None:
+        for node in self.nodes:
+            self._do_step(node, t, h)
+            self._read(node)
+        for node in self.nodes:
+            self._set_inputs(node.early)
+            self._set_inputs(node.late)
+
+
+def run_ours(sc, algorithm) -> Sample:
+    """Run scenario `sc` with our master and `algorithm` (a name or CouplingAlgorithm subclass)."""
+    slaves = {}
+    try:
+        for name, inst in sc.instances.items():
+            slaves[name] = FmuSlave(inst.fmu, name)
+        recorder = MemoryRecorder(sc.record)
+        execution = Execution(
+            slaves, [Connection(*c) for c in sc.connections], algorithm=algorithm,
+            step=sc.step, start=sc.start, stop=sc.stop, order=sc.order,
+            parameters={n: i.parameters for n, i in sc.instances.items()},
+            start_values={n: i.start for n, i in sc.instances.items()},
+            observers=[recorder])
+    except BaseException:
+        for slave in slaves.values():
+            slave.free()
+        raise
+    gc.collect()
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    result = execution.run()  # frees the slaves, also when it fails
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    if not result.ok:
+        raise BenchmarkError(f"our master ({result.algorithm}) failed: {result.reason}")
+    k = sc.record.index(CHECKED)
+    return Sample(wall, cpu, result.n_steps, [row[k] for row in recorder.rows[1:]],
+                  {"counters": result.counters})
+
+
+# --------------------------------------------------------------------------- the floor
+
+def coupling_order(sc) -> list[str]:
+    """The instance order our master steps and exchanges in (explicit, else from the output dependencies)."""
+    if sc.order is not None:
+        return list(sc.order)
+    slaves = {name: FmuSlave(inst.fmu, name) for name, inst in sc.instances.items()}
+    try:
+        return dependency_order(slaves, [Connection(*c) for c in sc.connections])
+    finally:
+        for slave in slaves.values():
+            slave.free()
+
+
+class _PythonDriver:
+    """The FMUs' Python classes called directly, as pythonfmu's binary calls them: no FMI."""
+
+    def __init__(self, sc):
+        self.slaves, self.refs = {}, {}
+        for name, inst in sc.instances.items():
+            if inst.fmu.stem not in build.BUILTIN:
+                raise BenchmarkError(f"floor: {inst.fmu.name} is not a built-in FMU")
+            module, cls = build.BUILTIN[inst.fmu.stem]
+            self.slaves[name] = getattr(importlib.import_module(f"bridgelift.fmus.{module}"),
+                                        cls)(instance_name=name)
+            self.refs[name] = {v.name: v.value_reference for v in self.slaves[name].vars.values()}
+
+    def handle(self, name, variables):
+        """What get/set take for `variables` of instance `name`: their value references."""
+        return [self.refs[name][v] for v in variables]
+
+    def initialize(self, sc):
+        """Setup, parameters and start values, initialization mode in and out."""
+        for name, slave in self.slaves.items():
+            slave.setup_experiment(sc.start, sc.stop, None)
+            inst = sc.instances[name]
+            for var, value in {**inst.parameters, **inst.start}.items():
+                slave.set_real([self.refs[name][var]], [float(value)])
+            slave.enter_initialization_mode()
+            slave.exit_initialization_mode()
+
+    def get(self, name, handle):
+        """Values of the outputs behind `handle`."""
+        return self.slaves[name].get_real(handle)
+
+    def set(self, name, handle, values):
+        """Set the inputs behind `handle`."""
+        self.slaves[name].set_real(handle, values)
+
+    def do_step(self, name, t, h):
+        """One communication step of instance `name`."""
+        if not self.slaves[name].do_step(t, h):
+            raise BenchmarkError(f"floor: {name}.do_step failed at t={t} s")
+
+    def close(self):
+        """Terminate every instance."""
+        for slave in self.slaves.values():
+            slave.terminate()
+
+
+class _FmiDriver:
+    """FmuSlave's hot path (ctypes into the FMUs' binaries) without our master around it."""
+
+    def __init__(self, sc):
+        self.slaves = {}
+        try:
+            for name, inst in sc.instances.items():
+                self.slaves[name] = FmuSlave(inst.fmu, name)
+        except BaseException:
+            self.close()
+            raise
+
+    def handle(self, name, variables):
+        """A RealRefs batch for `variables` of instance `name`."""
+        return self.slaves[name].real_refs(variables)
+
+    def initialize(self, sc):
+        """Setup, parameters and start values, initialization mode in and out."""
+        for name, slave in self.slaves.items():
+            slave.setup(sc.start, sc.stop)
+            inst = sc.instances[name]
+            for var, value in {**inst.parameters, **inst.start}.items():
+                slave.set(var, value)
+            slave.enter_initialization_mode()
+            slave.exit_initialization_mode()
+
+    def get(self, name, handle):
+        """Values of the outputs behind `handle` (one fmi2GetReal)."""
+        return self.slaves[name].get_reals(handle)
+
+    def set(self, name, handle, values):
+        """Set the inputs behind `handle` (one fmi2SetReal)."""
+        self.slaves[name].set_reals(handle, values)
+
+    def do_step(self, name, t, h):
+        """One fmi2DoStep of instance `name`."""
+        self.slaves[name].do_step(t, h)
+
+    def close(self):
+        """Terminate and free every instance."""
+        for slave in self.slaves.values():
+            slave.terminate()
+            slave.free()
+
+
+def run_floor(sc, order, driver_class) -> Sample:
+    """A hand-written Jacobi loop making exactly our master's calls, through `driver_class`.
+
+    Per step, like `Jacobi` plus the recording of `Execution`: every do_step; then in
+    `order` one set of the inputs fed by instances already read and one get of the
+    instance's connected outputs; then the remaining inputs; then one get per instance of
+    its other recorded outputs. With `_PythonDriver` this is the FMUs' own Python work, with
+    `_FmiDriver` that plus the FMI boundary (ctypes, pythonfmu's binary).
+    """
+    driver = driver_class(sc)
+    position = {name: i for i, name in enumerate(order)}
+    connected = {name: [] for name in order}
+    for src, var, _, _ in sc.connections:
+        if var not in connected[src]:
+            connected[src].append(var)
+    plan, late = [], []
+    for name in order:
+        incoming = [(dv, si, connected[si].index(sv))
+                    for si, sv, di, dv in sc.connections if di == name]
+        for group, keep in ((plan, lambda c: position[c[1]] < position[name]),
+                            (late, lambda c: position[c[1]] >= position[name])):
+            chosen = [c for c in incoming if keep(c)]
+            group.append((name, driver.handle(name, [c[0] for c in chosen]) if chosen else None,
+                          [(c[1], c[2]) for c in chosen],
+                          driver.handle(name, connected[name]) if group is plan else None))
+    others = []
+    for name in order:
+        variables = [v for i, v in sc.record if i == name and v not in connected[name]]
+        if variables:
+            others.append((name, driver.handle(name, variables), variables))
+    values = {name: [] for name in order}
+    if CHECKED[1] in connected[CHECKED[0]]:
+        i_checked = connected[CHECKED[0]].index(CHECKED[1])
+        pick = lambda recorded: values[CHECKED[0]][i_checked]
+    else:
+        k_checked = next(k for k, o in enumerate(others) if o[0] == CHECKED[0] and CHECKED[1] in o[2])
+        i_checked = others[k_checked][2].index(CHECKED[1])
+        pick = lambda recorded: recorded[k_checked][i_checked]
+
+    def exchange():
+        """Inputs consistent with outputs, in `order`, as `CouplingAlgorithm._exchange` does."""
+        for name, in_handle, sources, out_handle in plan:
+            if in_handle is not None:
+                driver.set(name, in_handle, [values[s][i] for s, i in sources])
+            values[name] = driver.get(name, out_handle) if connected[name] else []
+        for name, in_handle, sources, _ in late:
+            if in_handle is not None:
+                driver.set(name, in_handle, [values[s][i] for s, i in sources])
+
+    start, stop, step = (round(x * NS_PER_S) for x in (sc.start, sc.stop, sc.step))
+    n_steps = -((start - stop) // step)
+    rows, tick = [], start
+    gc.collect()
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    try:
+        driver.initialize(sc)
+        exchange()
+        for n in range(n_steps):
+            next_tick = min(start + (n + 1) * step, stop)
+            t, h = tick / NS_PER_S, (next_tick - tick) / NS_PER_S
+            for name in order:
+                driver.do_step(name, t, h)
+            exchange()
+            recorded = [driver.get(name, handle) for name, handle, _ in others]
+            rows.append(pick(recorded))
+            tick = next_tick
+    finally:
+        driver.close()
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    return Sample(wall, cpu, n_steps, rows)
+
+
+# --------------------------------------------------------------------------- libcosim
+
+def probe_libcosim() -> tuple[dict | None, str | None]:
+    """libcosim's version if libcosimpy and its native library load, else (None, why not)."""
+    try:
+        import ctypes
+
+        from libcosimpy import CosimLogging
+        from libcosimpy._internal import libcosimc
+
+        class Version(ctypes.Structure):
+            """libcosimc's `cosim_version`."""
+
+            _fields_ = [("major", ctypes.c_int), ("minor", ctypes.c_int), ("patch", ctypes.c_int)]
+
+        lib = libcosimc()
+        info = {}
+        for key, function in (("libcosim", "cosim_libcosim_version"),
+                              ("libcosimc", "cosim_libcosimc_version")):
+            f = lib[function]
+            f.restype, f.argtypes = Version, []
+            v = f()
+            info[key] = f"{v.major}.{v.minor}.{v.patch}"
+        try:
+            from importlib.metadata import version
+            info["libcosimpy"] = version("libcosimpy")
+        except Exception:  # only informative
+            info["libcosimpy"] = "?"
+        # libcosim logs every FMI call at debug level to stderr by default.
+        CosimLogging.log_output_level(CosimLogging.CosimLogLevel.WARNING)
+        return info, None
+    except ImportError as e:
+        return None, f"libcosimpy is not importable ({e})"
+    except (OSError, AttributeError) as e:
+        return None, f"libcosimpy is installed but its native library libcosimc does not load ({e})"
+
+
+def _thread_usage() -> dict[int, tuple[float, float, int]]:
+    """(user CPU [s], system CPU [s], voluntary context switches) so far of each thread, by native id.
+
+    Linux /proc only; {} elsewhere.
+    """
+    ticks = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    result = {}
+    try:
+        entries = os.listdir("/proc/self/task")
+    except OSError:
+        return result
+    for tid in entries:
+        try:
+            with open(f"/proc/self/task/{tid}/stat") as f:
+                # The command name may contain spaces: fields are counted after its ')'.
+                fields = f.read().rsplit(")", 1)[1].split()
+            with open(f"/proc/self/task/{tid}/status") as f:
+                switches = int(f.read().split("\nvoluntary_ctxt_switches:")[1].split()[0])
+        except (OSError, IndexError, ValueError):
+            continue
+        result[int(tid)] = (int(fields[11]) / ticks, int(fields[12]) / ticks, switches)
+    return result
+
+
+def _usage_of(before, after, tids, n_steps) -> dict:
+    """User and system CPU [s] and voluntary context switches per step of threads `tids` between two snapshots."""
+    user = sys_ = switches = 0.0
+    for tid in tids:
+        if tid in after:
+            b = before.get(tid, (0.0, 0.0, 0))
+            user += after[tid][0] - b[0]
+            sys_ += after[tid][1] - b[1]
+            switches += after[tid][2] - b[2]
+    return {"user_s": round(user, 2), "system_s": round(sys_, 2),
+            "voluntary_switches_per_step": round(switches / max(n_steps, 1), 2)}
+
+
+def run_libcosim(sc, observer_kind: str, one_cpu: bool = False) -> Sample:
+    """Run `sc` in libcosim's default execution (fixed-step algorithm), observer 'ts' or 'lv'.
+
+    'ts': a time-series observer on the scenario's recorded variables; 'lv': a last-value
+    observer, which exposes and reads every variable of every instance. `one_cpu` confines
+    the process to one CPU while the execution exists (Linux only): its worker threads
+    inherit that from the thread that creates them.
+    """
+    allowed = None
+    if one_cpu:
+        allowed = os.sched_getaffinity(0)
+        os.sched_setaffinity(0, {min(allowed)})
+    try:
+        return _run_libcosim(sc, observer_kind)
+    finally:
+        if allowed is not None:
+            os.sched_setaffinity(0, allowed)
+
+
+def _run_libcosim(sc, observer_kind: str) -> Sample:
+    from libcosimpy._internal import get_last_error_message
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    def check(ok, what):
+        """BenchmarkError with libcosim's last error message unless `ok`."""
+        if not ok:
+            raise BenchmarkError(f"libcosim: {what} failed: {get_last_error_message()}")
+
+    step_ns, stop_ns = round(sc.step * NS_PER_S), round(sc.stop * NS_PER_S)
+    if round(sc.start * NS_PER_S) != 0:
+        raise BenchmarkError("libcosimpy's from_step_size starts at t = 0; the scenario does not")
+    if sc.events:
+        raise BenchmarkError("scenario events have no libcosim counterpart in this benchmark")
+    threads_before = set(_thread_usage())
+    execution = CosimExecution.from_step_size(step_ns)
+    # The fixed-step algorithm spawns its worker threads when it is constructed.
+    workers = set(_thread_usage()) - threads_before
+    local_slaves, index, variables = [], {}, {}
+    for name, inst in sc.instances.items():
+        local_slaves.append(CosimLocalSlave(str(inst.fmu), name))
+        index[name] = execution.add_local_slave(local_slaves[-1])
+        check(index[name] >= 0, f"adding {inst.fmu.name} as {name}")
+        variables[name] = {v.name.decode(): (v.reference, CosimVariableType(v.type))
+                           for v in execution.slave_variables(index[name])}
+    setters = {CosimVariableType.REAL: execution.real_initial_value,
+               CosimVariableType.INTEGER: execution.integer_initial_value,
+               CosimVariableType.BOOLEAN: execution.boolean_initial_value,
+               CosimVariableType.STRING: execution.string_initial_value}
+    for name, inst in sc.instances.items():
+        for var, value in {**inst.parameters, **inst.start}.items():
+            ref, kind = variables[name][var]
+            check(setters[kind](index[name], ref, value), f"initial value {name}.{var} = {value!r}")
+    for si, sv, di, dv in sc.connections:
+        rc = execution.connect_real_variables(index[si], variables[si][sv][0],
+                                              index[di], variables[di][dv][0])
+        check(rc == 0, f"connecting {si}.{sv} -> {di}.{dv}")
+    n_expected = -(-stop_ns // step_ns)
+    if observer_kind == "ts":
+        observer = CosimObserver.create_time_series(buffer_size=n_expected + 1)
+    else:
+        observer = CosimObserver.create_last_value()
+    check(execution.add_observer(observer), "adding the observer")
+    if observer_kind == "ts":
+        for inst, var in sc.record:
+            ref, kind = variables[inst][var]
+            check(observer.start_time_series(index[inst], ref, kind), f"observing {inst}.{var}")
+    gc.collect()
+    main = threading.get_native_id()
+    usage_before = _thread_usage()
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    ok = execution.simulate_until(stop_ns)
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    usage_after = _thread_usage()
+    check(ok, "simulate_until")
+    status = execution.status()
+    n_steps = round(status.current_time / step_ns)
+    i_psi, r_psi = index[CHECKED[0]], variables[CHECKED[0]][CHECKED[1]][0]
+    if observer_kind == "ts":
+        # From step 1: libcosimpy trims as many samples as it finds step numbers equal to 0,
+        # so a read that starts at step 0 silently loses the last sample.
+        _, steps, checked = observer.time_series_real_samples(i_psi, r_psi, from_step=1,
+                                                              sample_count=n_steps)
+        if list(steps) != list(range(1, n_steps + 1)):
+            raise BenchmarkError(f"libcosim time series: steps {steps[:3]}...{steps[-3:]}, "
+                                 f"expected 1..{n_steps}")
+    else:
+        checked = [observer.last_real_values(i_psi, [r_psi])[0]]
+    others = set(usage_after) - workers - {main}
+    extra = {"worker_threads": len(workers),
+             "workers": _usage_of(usage_before, usage_after, workers, n_steps),
+             "main_thread": _usage_of(usage_before, usage_after, {main}, n_steps),
+             "other_threads": _usage_of(usage_before, usage_after, others, n_steps)}
+    del observer, execution, local_slaves  # frees the instances before the next case runs
+    gc.collect()
+    return Sample(wall, cpu, n_steps, checked, extra)
+
+
+# --------------------------------------------------------------------------- reporting
+
+CASES = {
+    "ours jacobi": "our master, Jacobi",
+    "ours gauss-seidel": "our master, Gauss-Seidel",
+    "libcosim ts": "libcosim fixed-step, time-series observer on the same variables",
+    "libcosim lv": "libcosim fixed-step, last-value observer (reads every variable)",
+    "libcosim ts 1cpu": "libcosim ts with the process confined to one CPU while it runs",
+    "floor": "FMU Python classes called directly, our master's calls: no master, no FMI",
+    "floor+fmi": "the same calls through FMI (FmuSlave's ctypes hot path), no master",
+}
+
+
+def figures(samples: list[Sample]) -> dict:
+    """Best and median wall time [s], steps per second and µs per step (from the best) of one case."""
+    walls = [s.wall for s in samples]
+    best = min(walls)
+    n = samples[0].n_steps
+    return {"steps": n, "wall_s": [round(w, 4) for w in walls], "best_s": round(best, 4),
+            "median_s": round(statistics.median(walls), 4),
+            "cpu_s_best_run": round(samples[walls.index(best)].cpu, 4),
+            "steps_per_s": round(n / best, 1), "us_per_step": round(best / n * 1e6, 2),
+            "us_per_step_median": round(statistics.median(walls) / n * 1e6, 2)}
+
+
+def print_table(results: dict) -> None:
+    """One line per case: best and median wall time, steps, steps/s, µs/step, CPU time."""
+    print(f"\n{'case':<19} {'best [s]':>9} {'median [s]':>10} {'steps':>7} {'steps/s':>9} "
+          f"{'µs/step':>9} {'median µs/step':>14} {'cpu [s]':>8}")
+    for name, f in results.items():
+        print(f"{name:<19} {f['best_s']:>9.3f} {f['median_s']:>10.3f} {f['steps']:>7d} "
+              f"{f['steps_per_s']:>9.0f} {f['us_per_step']:>9.1f} {f['us_per_step_median']:>14.1f} "
+              f"{f['cpu_s_best_run']:>8.3f}")
+    for name in results:
+        print(f"  {name:<17} {CASES[name]}")
+
+
+def profile_ours(sc, top: int = 12) -> dict:
+    """One Jacobi run of our master under cProfile; own time by where the code lives.
+
+    cProfile slows small Python functions most, i.e. the FMUs' model code; the shares are
+    indicative, the floor case is the unbiased figure for the FMUs' own cost.
+    """
+    profiler = cProfile.Profile()
+    profiler.enable()
+    sample = run_ours(sc, "jacobi")
+    profiler.disable()
+    stats = pstats.Stats(profiler)
+    master_dir = str(Path(importlib.import_module("bridgelift.master").__file__).parent)
+    categories: dict[str, float] = {}
+    rows = []
+    for (filename, line, function), (_, calls, own, _, _) in stats.stats.items():
+        if "bridgelift_fmu_" in filename:
+            category = "FMU model code (embedded bridgelift copy: rk, rhs, physics)"
+        elif "pythonfmu" in filename:
+            category = "pythonfmu Python side (Fmi2Slave dispatch, getters/setters)"
+        elif filename.startswith(master_dir):
+            category = "our master (bridgelift.master)"
+        elif filename == "~":
+            category = "builtins and C calls (ctypes FMI calls included)"
+        else:
+            category = "other Python (benchmark, stdlib)"
+        categories[category] = categories.get(category, 0.0) + own
+        rows.append((own, calls, f"{Path(filename).name}:{line}({function})"))
+    total = sum(categories.values())
+    print(f"\nProfile of one 'ours jacobi' run under cProfile ({sample.wall:.2f} s wall with the "
+          f"profiler, {total:.2f} s own time in total):")
+    for category, own in sorted(categories.items(), key=lambda kv: -kv[1]):
+        print(f"  {own:7.2f} s  {100 * own / total:5.1f} %  {category}")
+    print(f"  top {top} functions by own time:")
+    for own, calls, where in sorted(rows, reverse=True)[:top]:
+        print(f"  {own:7.2f} s  {calls:>9d} calls  {where}")
+    return {k: round(v, 3) for k, v in categories.items()}
+
+
+def main(argv=None) -> int:
+    """Run the benchmark; 0 when every case ran (also without libcosimpy), 1 when a case failed."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--stop", type=float, default=20.0, help="stop time [s] (default 20)")
+    parser.add_argument("--step", type=float, default=1e-3, help="communication step [s] (default 1e-3)")
+    parser.add_argument("--repeat", type=int, default=1, help="timed runs per case (default 1)")
+    parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
+    parser.add_argument("--profile", action="store_true",
+                        help="also profile one Jacobi run of our master with cProfile")
+    args = parser.parse_args(argv)
+    if args.repeat < 1 or not args.stop > 0 or not args.step > 0:
+        parser.error("--repeat must be >= 1, --stop and --step > 0")
+
+    libcosim, why_not = probe_libcosim()
+    print(f"bridgelift master vs libcosim, {datetime.date.today()}, {platform.node()}, "
+          f"{os.cpu_count()} CPUs, Python {platform.python_version()}")
+    if libcosim is None:
+        print(f"\n*** libcosim cases SKIPPED: {why_not}.\n*** Install it with "
+              f"`pip install -e \".[bench]\"`; our master is measured alone.\n")
+    else:
+        print("libcosim " + ", ".join(f"{k} {v}" for k, v in libcosim.items()))
+
+    with tempfile.TemporaryDirectory(prefix="bridgelift_bench_") as tmp:
+        t0 = time.perf_counter()
+        fmus = build.build_all(tmp)
+        print(f"FMUs built in {time.perf_counter() - t0:.1f} s: {', '.join(p.name for p in fmus.values())}")
+        load = lambda stop: scenario_module.load(SCENARIO, step=args.step, stop=stop, fmu_dir=tmp)
+        sc, warm = load(args.stop), load(min(args.stop, WARMUP_STOP))
+        order = coupling_order(sc)
+        print(f"scenario {SCENARIO.relative_to(REPO)}: step {sc.step:g} s, {sc.start:g} .. {sc.stop:g} s")
+        for name, inst in sc.instances.items():
+            print(f"  {name}: {inst.fmu.name}, parameters {inst.parameters}, start {inst.start}")
+        print("  connections: " + ", ".join(f"{a}.{b} -> {c}.{d}" for a, b, c, d in sc.connections))
+        print(f"  recorded (the scenario's default, on our side and by libcosim's time-series "
+              f"observer): {len(sc.record)} variables: " + ", ".join(f"{i}.{v}" for i, v in sc.record))
+        print(f"  coupling order: {' -> '.join(order)}")
+
+        runners = {
+            "ours jacobi": lambda s: run_ours(s, "jacobi"),
+            "ours gauss-seidel": lambda s: run_ours(s, "gauss-seidel"),
+            "libcosim ts": lambda s: run_libcosim(s, "ts"),
+            "libcosim lv": lambda s: run_libcosim(s, "lv"),
+            "libcosim ts 1cpu": lambda s: run_libcosim(s, "ts", one_cpu=True),
+            "floor": lambda s: run_floor(s, order, _PythonDriver),
+            "floor+fmi": lambda s: run_floor(s, order, _FmiDriver),
+        }
+        if libcosim is None:
+            runners = {k: v for k, v in runners.items() if not k.startswith("libcosim")}
+        elif not hasattr(os, "sched_setaffinity"):
+            del runners["libcosim ts 1cpu"]
+        names = list(runners)
+        samples: dict[str, list[Sample]] = {name: [] for name in names}
+        try:
+            for name in names:
+                runners[name](warm)
+            for r in range(args.repeat):
+                rotated = names[r % len(names):] + names[:r % len(names)]
+                for name in rotated:
+                    print(f"  repeat {r + 1}/{args.repeat}: {name} ...", end="", flush=True)
+                    samples[name].append(runners[name](sc))
+                    print(f" {samples[name][-1].wall:.3f} s", flush=True)
+            reference = run_ours(sc, JacobiLibcosimOrder) if libcosim is not None else None
+            profile = profile_ours(sc) if args.profile else None
+        except BenchmarkError as e:
+            print(f"\nbenchmark failed: {e}", file=sys.stderr)
+            return 1
+
+    results = {name: figures(s) for name, s in samples.items()}
+    print_table(results)
+    report = {"date": str(datetime.date.today()), "host": platform.node(), "cpus": os.cpu_count(),
+              "python": platform.python_version(), "libcosim": libcosim,
+              "libcosim_skipped": why_not,
+              "settings": {"scenario": str(SCENARIO.relative_to(REPO)), "step": sc.step,
+                           "start": sc.start, "stop": sc.stop, "repeat": args.repeat,
+                           "recorded": [f"{i}.{v}" for i, v in sc.record]},
+              "cases": results, "descriptions": CASES}
+    floor = results["floor"]["us_per_step"]
+    print(f"\nOverhead above the floor ({floor:.1f} µs/step of FMU Python work):")
+    for name, f in results.items():
+        if name != "floor":
+            print(f"  {name:<19} {f['us_per_step'] - floor:+8.1f} µs/step "
+                  f"({f['us_per_step'] / floor:.2f}x the floor)")
+
+    if libcosim is not None:
+        ratios = {}
+        print(f"\nlibcosim wall time / our wall time (best of {args.repeat}; median in brackets; "
+              f"target >= {TARGET_RATIO:g}x):")
+        for lc in (k for k in results if k.startswith("libcosim")):
+            for ours in ("ours jacobi", "ours gauss-seidel"):
+                best = results[lc]["best_s"] / results[ours]["best_s"]
+                median = results[lc]["median_s"] / results[ours]["median_s"]
+                ratios[f"{lc} / {ours}"] = {"best": round(best, 3), "median": round(median, 3)}
+                if lc.endswith("1cpu"):
+                    verdict = "(not libcosim as shipped: no target)"
+                else:
+                    verdict = ("meets" if best >= TARGET_RATIO else "BELOW") + " the target"
+                print(f"  {lc + ' / ' + ours:<37} {best:5.2f}x  ({median:.2f}x)  {verdict}")
+        report["ratios"] = ratios
+
+        lc = samples["libcosim ts"][0]
+        threads = lc.extra
+        print(f"\nlibcosim threads: its fixed-step algorithm started {threads['worker_threads']} "
+              f"worker thread(s). During simulate_until ({lc.n_steps} steps):")
+        for key, label in (("workers", "worker thread(s)"), ("main_thread", "main (Python) thread"),
+                           ("other_threads", "other threads")):
+            u = threads[key]
+            print(f"  {label:<21} user {u['user_s']:5.2f} s, system {u['system_s']:5.2f} s "
+                  f"({1e6 * u['system_s'] / lc.n_steps:5.1f} µs/step), "
+                  f"{u['voluntary_switches_per_step']:.2f} voluntary context switches/step")
+        one = samples.get("libcosim ts 1cpu")
+        if one:
+            u, m = one[0].extra["workers"], one[0].extra["main_thread"]
+            print(f"  on one CPU: system time worker {1e6 * u['system_s'] / one[0].n_steps:.1f} "
+                  f"µs/step, main {1e6 * m['system_s'] / one[0].n_steps:.1f} µs/step")
+        report["libcosim_threads"] = threads
+
+        ours_j = samples["ours jacobi"][0].checked
+        ours_gs = samples["ours gauss-seidel"][0].checked
+        lc_lv = samples["libcosim lv"][0].checked[-1]
+        same_grid = len(ours_j) == len(lc.checked)
+        sanity = {"psi_end_ours_jacobi": ours_j[-1], "psi_end_ours_gauss_seidel": ours_gs[-1],
+                  "psi_end_libcosim_ts": lc.checked[-1], "psi_end_libcosim_lv": lc_lv,
+                  "psi_end_ours_jacobi_libcosim_order": reference.checked[-1],
+                  "same_number_of_steps": same_grid}
+        d_end = ours_j[-1] - lc.checked[-1]
+        d_ref = reference.checked[-1] - lc.checked[-1]
+        sanity["diff_end_ours_jacobi_minus_libcosim_rad"] = d_end
+        sanity["diff_end_libcosim_order_minus_libcosim_rad"] = d_ref
+        print(f"\nSanity check, {'.'.join(CHECKED)} at t = {sc.stop:g} s [rad]:")
+        print(f"  ours jacobi        {ours_j[-1]:.12f}")
+        print(f"  ours gauss-seidel  {ours_gs[-1]:.12f}")
+        print(f"  libcosim           {lc.checked[-1]:.12f}  (last-value run: {lc_lv:.12f})")
+        print(f"  ours jacobi - libcosim = {d_end:+.3e} rad ({math.degrees(d_end):+.3e} deg)")
+        print(f"  ours jacobi in libcosim's exchange order (outputs read before inputs are set) "
+              f"- libcosim = {d_ref:+.3e} rad")
+        if same_grid:
+            max_j = max(abs(a - b) for a, b in zip(ours_j, lc.checked))
+            max_ref = max(abs(a - b) for a, b in zip(reference.checked, lc.checked))
+            sanity["max_abs_diff_ours_jacobi_rad"] = max_j
+            sanity["max_abs_diff_libcosim_order_rad"] = max_ref
+            print(f"  over all {len(ours_j)} points: max |ours jacobi - libcosim| = {max_j:.3e} rad, "
+                  f"max |libcosim order - libcosim| = {max_ref:.3e} rad")
+        else:
+            print(f"  step counts differ: ours {len(ours_j)}, libcosim {len(lc.checked)}")
+        report["sanity"] = sanity
+    for name in ("floor", "floor+fmi"):
+        # The floors must do our Jacobi's work, no less: same calls, so the same numbers.
+        same = samples[name][0].checked == samples["ours jacobi"][0].checked
+        report.setdefault("floor_identical_to_ours_jacobi", {})[name] = same
+        print(f"{name}: {'.'.join(CHECKED)} bit-identical to ours jacobi at every point: "
+              f"{'yes' if same else 'NO'}")
+    if profile is not None:
+        report["profile_own_time_s"] = profile
+
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=2) + "\n")
+        print(f"\nfigures written to {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
