@@ -139,7 +139,8 @@ class _Node:
     `values` is one list for the whole run, updated in place by every read.
     """
 
-    __slots__ = ("name", "slave", "out_names", "out_handle", "values", "early", "late")
+    __slots__ = ("name", "slave", "out_names", "out_handle", "values", "early", "late",
+                 "late_feeds_through")
 
     def __init__(self, name: str, slave):
         self.name, self.slave = name, slave
@@ -148,6 +149,8 @@ class _Node:
         self.values: list[float] = []
         self.early: _Inputs | None = None
         self.late: _Inputs | None = None
+        # Only an explicit order can give a node late inputs that reach its outputs.
+        self.late_feeds_through = False
 
 
 class CouplingAlgorithm:
@@ -187,6 +190,7 @@ class CouplingAlgorithm:
             early = [c for c in incoming if position[c.src_instance] < position[node.name]]
             late = [c for c in incoming if c not in early]
             node.early, node.late = (self._inputs(node, cs, nodes) for cs in (early, late))
+            node.late_feeds_through = any(_feeds(node.slave, c.dst_variable) for c in late)
         return list(nodes.values())
 
     @staticmethod
@@ -219,18 +223,29 @@ class CouplingAlgorithm:
         node.slave.do_step(t, h)
         self.n_do_step_calls += 1
 
+    def _set_late_inputs(self) -> None:
+        """Set every node's late inputs; re-read the outputs they feed through to.
+
+        With the order from `dependency_order` late inputs reach no output. An
+        explicit order may break that; the re-read keeps each slave's recorded
+        outputs consistent with its inputs, while slaves earlier in the order
+        have already taken the value from before (they lag by one exchange).
+        """
+        for node in self.nodes:
+            self._set_inputs(node.late)
+            if node.late_feeds_through:
+                self._read(node)
+
     def _exchange(self) -> None:
         """Make all inputs consistent with outputs, respecting feedthrough.
 
         In the order, each slave gets its early inputs (from slaves already
-        read) before its outputs are read; late inputs, which by construction
-        of the order feed through to no output, are set at the end.
+        read) before its outputs are read; late inputs are set at the end.
         """
         for node in self.nodes:
             self._set_inputs(node.early)
             self._read(node)
-        for node in self.nodes:
-            self._set_inputs(node.late)
+        self._set_late_inputs()
 
     # -- public -------------------------------------------------------------
 
@@ -281,8 +296,7 @@ class GaussSeidel(CouplingAlgorithm):
             self._set_inputs(node.early)
             self._do_step(node, t, h)
             self._read(node)
-        for node in self.nodes:
-            self._set_inputs(node.late)
+        self._set_late_inputs()
 
 
 ALGORITHMS: dict[str, type[CouplingAlgorithm]] = {"jacobi": Jacobi, "gauss-seidel": GaussSeidel}

@@ -240,6 +240,10 @@ class Execution:
                     self.slaves[inst].set(name, value)
         for slave in self.slaves.values():
             slave.enter_initialization_mode()
+        # Exchanged inside initialization mode, so that an FMU whose initial
+        # unknowns depend on its inputs initializes from its sources' values,
+        # and once more after it, since exiting may move the outputs.
+        self.algorithm.initialize()
         for slave in self.slaves.values():
             slave.exit_initialization_mode()
         self.algorithm.initialize()

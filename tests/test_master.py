@@ -191,9 +191,10 @@ def test_cost_counters(algorithm):
     n = 50
     result, _ = run(bridge_like(), algorithm, 0.01, n * 0.01)
     # Per exchange: one get per slave with connected outputs (mech: x, v;
-    # hyd: F), one set per slave with connected inputs. Plus the initial one.
+    # hyd: F), one set per slave with connected inputs. Plus the two initial ones,
+    # inside and after initialization mode.
     assert result.counters == {"n_steps": n, "n_do_step_calls": 2 * n,
-                               "n_get": 2 * (n + 1), "n_set": 2 * (n + 1)}
+                               "n_get": 2 * (n + 2), "n_set": 2 * (n + 2)}
     assert result.n_steps == n
 
 
@@ -489,3 +490,30 @@ def test_observers_need_only_the_three_methods():
     snapshot = Snapshot()
     run(bridge_like(), "jacobi", 0.1, 1.0, observers=[snapshot])
     assert (snapshot.start, snapshot.steps, snapshot.status) == (X0, 10, "completed")
+
+
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
+def test_explicit_order_against_feedthrough_keeps_outputs_consistent(algorithm):
+    # hyd first: its input v (from mech) is then "late" but feeds through to F.
+    columns = [("hyd", "F"), ("hyd", "x[0]"), ("mech", "v")]
+    result, memory = run(bridge_like(), algorithm, 0.01, 0.5, columns=columns, order=["hyd", "mech"])
+    assert result.status == "completed"
+    for F, p, v in memory.rows:
+        assert F == pytest.approx(p - C_ * v, abs=1e-15)
+
+
+class LoggingLinear(LinearSlave):
+    """A LinearSlave that logs its batched sets among its life-cycle calls."""
+
+    def set_reals(self, handle, values):
+        self.calls.append(("set_reals", tuple(handle)))
+        super().set_reals(handle, values)
+
+
+def test_initial_exchange_happens_inside_initialization_mode():
+    slaves = bridge_like(hyd_cls=LoggingLinear)
+    run(slaves, "jacobi", 0.1, 0.1)
+    calls = slaves["hyd"].calls
+    enter, leave = calls.index("enter"), calls.index("exit")
+    sets = [i for i, c in enumerate(calls) if isinstance(c, tuple) and c[0] == "set_reals"]
+    assert enter < sets[0] < leave < sets[1], calls
