@@ -93,7 +93,6 @@ class FmuBase(Fmi2Slave):
         self._h = None           # integrator's proposal for its next internal step [s]
         self._n_accepted = 0      # internal steps accepted since initialization
         self._n_rejected = 0
-        self._n_do_steps = 0
         self._initialized = False
         self._rtol = 1e-8
         self._atol = []
@@ -173,9 +172,12 @@ class FmuBase(Fmi2Slave):
     def set_parameter(self, name, value):
         """Set parameter `name` [SI]; before the end of initialization the state follows the *_0 values."""
         if self._initialized and name not in self._tunable:
-            self.log(f"{self.modelName} '{self.instance_name}': fixed parameter {name} set to "
-                     f"{value!r} after initialization; FMI 2.0 does not allow this, the value is "
-                     f"used from the next step on", Fmi2Status.warning)
+            # Raising makes pythonfmu's fmi2SetReal return an error, as FMI 2.0 requires.
+            message = (f"{self.modelName} '{self.instance_name}': {name} is a fixed parameter; "
+                       f"it cannot be set after initialization (tunable: "
+                       f"{', '.join(sorted(self._tunable)) or 'none'})")
+            self.log(message, Fmi2Status.error)
+            raise ValueError(message)
         self.params[name] = float(value)
         if name in ("rtol", "atol"):
             self._refresh_tolerances()
@@ -192,7 +194,7 @@ class FmuBase(Fmi2Slave):
         self.states = self.initial_state()
         self._refresh_tolerances()
         self._h = None
-        self._n_accepted = self._n_rejected = self._n_do_steps = 0
+        self._n_accepted = self._n_rejected = 0
 
     # ------------------------------------------------------------ FMI life cycle
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
@@ -229,7 +231,6 @@ class FmuBase(Fmi2Slave):
         self._h = h
         self._n_accepted += n_acc
         self._n_rejected += n_rej
-        self._n_do_steps += 1
         self.time = t1
         return True
 
@@ -245,7 +246,6 @@ class FmuBase(Fmi2Slave):
             "h": self._h,
             "n_accepted": self._n_accepted,
             "n_rejected": self._n_rejected,
-            "n_do_steps": self._n_do_steps,
             "initialized": self._initialized,
         }
 
@@ -261,7 +261,6 @@ class FmuBase(Fmi2Slave):
         self._h = state["h"]
         self._n_accepted = state["n_accepted"]
         self._n_rejected = state["n_rejected"]
-        self._n_do_steps = state["n_do_steps"]
         self._initialized = state["initialized"]
         self._refresh_tolerances()
 

@@ -278,6 +278,12 @@ def test_hydraulics_Q1_is_tunable_between_steps(open_fmu):
     assert h.get("p1")[0] - p_a == pytest.approx(p["E_o"] * 4.6e-4 / V * DT, rel=1e-12)
 
 
+def test_a_fixed_parameter_cannot_be_set_after_initialization(open_fmu):
+    h = open_fmu("Hydraulics").initialize()
+    with pytest.raises(FMICallException):
+        h.set(A1=0.02)
+
+
 def test_setting_psi_changes_F_n_and_x_cy_without_a_step(open_fmu):
     h = open_fmu("Hydraulics")
     p = parameters.values()
@@ -341,6 +347,28 @@ def test_state_save_restore_is_bit_identical(open_fmu):
     assert _drive(fmus, 40, 30) == first
     for f, s in zip(fmus, saved):
         f.fmu.freeFMUstate(s)
+
+
+def test_restore_brings_back_inputs_and_tunable_parameters(open_fmu):
+    fmus = m, h = open_fmu("Mechanics").initialize(), open_fmu("Hydraulics").initialize()
+    _drive(fmus, 10)
+    saved = [f.fmu.getFMUstate() for f in fmus]
+    t_saved = [f.t for f in fmus]
+
+    def five_steps_without_setting_inputs():
+        for _ in range(5):
+            m.step()
+            h.step()
+        return m.get("psi", "psi_dot", "y") + h.get("F_n", "p1", "x_cy")
+
+    first = five_steps_without_setting_inputs()
+    m.set(F_n=0.0)
+    h.set(psi=1.0, psi_dot=0.5, Q1=1e-3)
+    for f, s, t in zip(fmus, saved, t_saved):
+        f.fmu.setFMUstate(s)
+        f.t = t
+        f.fmu.freeFMUstate(s)
+    assert five_steps_without_setting_inputs() == first
 
 
 def test_serialized_state_round_trips(open_fmu):
