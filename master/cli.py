@@ -59,13 +59,19 @@ def cmd_run(args):
     """Run a scenario and write results.csv, summary.json and the figures into args.out."""
     from . import plots, runner
 
+    out = Path(args.out) if args.out else Path("out") / Path(args.scenario).stem
+    folders = [("--out", out)] + ([("--fmu-dir", Path(args.fmu_dir))] if args.fmu_dir else [])
+    not_folders = [f"{option}: {path} exists and is not a folder" for option, path in folders
+                   if path.exists() and not path.is_dir()]
+    if not_folders:
+        print("error: " + "; ".join(not_folders), file=sys.stderr)
+        return EXIT_USAGE
     try:
         sc = scenario_mod.load(args.scenario, step=args.step, algorithm=args.algorithm, stop=args.stop,
                                fmu_dir=args.fmu_dir)
     except scenario_mod.ScenarioError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
-    out = Path(args.out) if args.out else Path("out") / Path(args.scenario).stem
     print(f"bridgelift: {sc.path} ({sc.description or 'no description'})", file=sys.stderr)
     print(f"  {sc.algorithm}, step {sc.step:g} s, {sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
     progress = Progress()
@@ -77,7 +83,8 @@ def cmd_run(args):
         print(f"completed: {result.n_steps} steps in {result.wall_time:.2f} s wall", file=sys.stderr)
     else:
         print(f"FAILED at t = {result.t_end:g} s: {result.reason}", file=sys.stderr)
-    print(f"  wrote {out / 'results.csv'}, {out / 'summary.json'} and {len(figures)} figures", file=sys.stderr)
+    written = [str(p) for p in (csv_path, out / "summary.json") if p.is_file()]
+    print(f"  wrote {', '.join(written)} and {len(figures)} figures", file=sys.stderr)
     return EXIT_OK if result.status == "completed" else EXIT_FAILED
 
 

@@ -7,11 +7,11 @@ from .algorithms import Connection
 from .events import Event
 from .execution import Execution
 from .plots import FIGURES
-from .results import CsvRecorder, RunResult, write_summary
+from .results import CsvRecorder, Observer, RunResult, write_summary
 from .slave import FmuSlave
 
 
-class ParameterSnapshot:
+class ParameterSnapshot(Observer):
     """Observer that reads, after initialization, the value of every parameter each instance really uses."""
 
     def __init__(self, slaves):
@@ -22,12 +22,6 @@ class ParameterSnapshot:
         """Read every parameter of every slave."""
         for name, slave in self.slaves.items():
             self.values[name] = {p: slave.get(p) for p in slave.parameters}
-
-    def on_step(self, t):
-        """Nothing to do per step."""
-
-    def on_end(self, result):
-        """Nothing to do at the end."""
 
 
 def run_scenario(sc, out_dir, progress=None) -> RunResult:

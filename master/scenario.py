@@ -9,11 +9,15 @@ import fnmatch
 import math
 import tomllib
 from dataclasses import dataclass, field
+from functools import cached_property
+from types import SimpleNamespace
 from pathlib import Path
 
 import fmpy
 
-from .algorithms import ALGORITHMS
+from .algorithms import ALGORITHMS, Connection, dependency_order
+from .execution import TimeGrid
+from .slave import ConfigurationError, feedthrough
 
 
 class ScenarioError(Exception):
@@ -37,7 +41,7 @@ class Instance:
     parameters: dict = field(default_factory=dict)
     start: dict = field(default_factory=dict)
 
-    @property
+    @cached_property
     def variables(self):
         """Model variables by name."""
         return {v.name: v for v in self.model_description.modelVariables}
@@ -122,6 +126,8 @@ def load(path, *, step=None, algorithm=None, stop=None, fmu_dir=None) -> Scenari
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ScenarioError(path, ["file not found"]) from None
+    except OSError as err:
+        raise ScenarioError(path, [f"cannot be read: {err.strerror or err}"]) from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ScenarioError(path, [f"not valid TOML: {err}"]) from None
     return _Checker(path, data, fmu_dir).scenario({"step": step, "algorithm": algorithm, "stop": stop})
@@ -146,11 +152,18 @@ class _Checker:
         self.fmus()
         connections = self.connections()
         order = settings["order"]
-        if order is not None and (not isinstance(order, list) or sorted(order) != sorted(self.declared)):
+        if order is not None and (not isinstance(order, list) or not all(isinstance(n, str) for n in order)
+                                  or sorted(order) != sorted(self.declared)):
             self.problems.append(f"{settings['where']['order']}: expected a list naming every instance once "
                                  f"({', '.join(self.declared)}), got {order!r}")
+        elif order is None:
+            self.algebraic_loops(connections)
         record = self.record()
-        events = self.events(settings["start"], settings["stop"])
+        try:
+            grid = TimeGrid.from_seconds(settings["start"], settings["step"], settings["stop"])
+        except (ConfigurationError, TypeError):
+            grid = None  # the settings are wrong, and simulation() said so
+        events = self.events(grid)
         if self.problems:
             raise ScenarioError(self.path, self.problems)
         return Scenario(path=self.path, description=description, instances=self.instances,
@@ -219,6 +232,10 @@ class _Checker:
         self.declared = list(fmus)
         for name, spec in fmus.items():
             where = f"[fmus.{name}]"
+            if "." in name or not name:
+                self.problems.append(f"{where}: an instance name must be non-empty and without '.', "
+                                     f"since variables are named '<instance>.<variable>'")
+                continue
             if not isinstance(spec, dict):
                 self.problems.append(f"{where}: expected a table")
                 continue
@@ -339,16 +356,23 @@ class _Checker:
                     record.append(ref)
         return record
 
-    def events(self, start, stop):
-        """(time, instance, variable, value) for each [[events]]."""
+    def events(self, grid):
+        """(time, instance, variable, value) for each [[events]]; grid is None if the settings are bad."""
         events = []
         for where, ev in self.array_of_tables("events", _EVENT_KEYS):
             t = ev.get("time")
-            if not _is_number(t):
+            if not _is_number(t) or not math.isfinite(t):
                 self.problems.append(f"{where} time: expected a number of seconds, got {t!r}")
                 t = None
-            elif start is not None and stop is not None and not start <= t <= stop:
-                self.problems.append(f"{where} time: {t!r} s is outside the run [{start}, {stop}] s")
+            elif grid is not None:
+                n = grid.index_at_or_after(t)
+                if n < 0:
+                    self.problems.append(f"{where} time: {t!r} s is before the start time {grid.time(0)!r} s")
+                elif n >= grid.n_steps:
+                    self.problems.append(
+                        f"{where} time: {t!r} s would take effect at the stop time, after the last step; "
+                        f"expected at most {grid.time(grid.n_steps - 1)!r} s (an event acts at the first "
+                        f"communication point at or after its time)")
             ref = self.variable(ev.get("variable"), f"{where} variable")
             if not ref:
                 continue
@@ -367,3 +391,14 @@ class _Checker:
             elif t is not None:
                 events.append((t, ref[0], ref[1], ev["value"]))
         return events
+
+    def algebraic_loops(self, connections):
+        """Report a cycle of direct-feedthrough connections, which no stepping order can resolve."""
+        if any(c[0] not in self.instances or c[2] not in self.instances for c in connections):
+            return
+        stubs = {n: SimpleNamespace(feedthrough=feedthrough(i.model_description))
+                 for n, i in self.instances.items()}
+        try:
+            dependency_order(stubs, [Connection(*c) for c in connections])
+        except ConfigurationError as err:
+            self.problems.extend(f"[[connections]]: {p}" for p in err.problems)

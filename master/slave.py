@@ -157,11 +157,14 @@ def _variable(v) -> Variable:
                     v.initial, unit, _typed_start(v.type, v.start), v.description)
 
 
-def _feedthrough(model_description, inputs: list[str], outputs: list[str]) -> dict[str, set[str]]:
+def feedthrough(model_description) -> dict[str, set[str]]:
+    """Output name -> names of the inputs it depends on directly, from ModelStructure/Outputs."""
     # FMI 2.0 section 2.2.8: an output without a `dependencies` attribute
     # depends on all inputs; an output missing from ModelStructure is treated
     # the same way, the only safe reading.
-    result = {name: set(inputs) for name in outputs}
+    variables = model_description.modelVariables
+    inputs = [v.name for v in variables if v.causality == "input"]
+    result = {v.name: set(inputs) for v in variables if v.causality == "output"}
     for unknown in model_description.outputs:
         if unknown.dependencies is not None:
             result[unknown.variable.name] = {
@@ -211,7 +214,7 @@ class FmuSlave:
         by_causality = lambda c: [n for n, v in self.variables.items() if v.causality == c]
         self.inputs, self.outputs = by_causality("input"), by_causality("output")
         self.parameters = by_causality("parameter")
-        self.feedthrough = _feedthrough(md, self.inputs, self.outputs)
+        self.feedthrough = feedthrough(md)
         self.can_get_set_state = md.coSimulation.canGetAndSetFMUstate
         self.can_interpolate_inputs = md.coSimulation.canInterpolateInputs
 

@@ -9,7 +9,7 @@ from scipy.integrate import solve_ivp
 
 from bridgelift import parameters
 from bridgelift.hydraulics import chamber
-from bridgelift.master import cli
+from bridgelift.master import cli, runner, scenario
 from bridgelift.master.plots import read_results
 from bridgelift.mechanics import multibody
 
@@ -116,29 +116,18 @@ def test_failed_run_keeps_its_rows_and_says_why(built_fmus, tmp_path):
 
 
 def test_set_up_failure_is_reported_and_leaves_no_stale_results(built_fmus, tmp_path):
-    # Two cylinders driving each other's inputs through direct feedthrough: an algebraic loop.
-    hyd = built_fmus["Hydraulics"]
-    path = tmp_path / "loop.toml"
-    path.write_text(f"""
-[simulation]
-algorithm = "gauss-seidel"
-step = 1e-3
-stop = 0.01
-[fmus.a]
-fmu = "{hyd}"
-[fmus.b]
-fmu = "{hyd}"
-[[connections]]
-from = "a.F_n"
-to = "b.psi"
-[[connections]]
-from = "b.F_n"
-to = "a.psi"
-""")
-    out = tmp_path / "loop"
+    # The FMU file breaks between the scenario check and the run.
+    fmu = tmp_path / "Hydraulics.fmu"
+    fmu.write_bytes(built_fmus["Hydraulics"].read_bytes())
+    path = tmp_path / "s.toml"
+    path.write_text((SCENARIOS / "tmm3m_lift.toml").read_text().replace('fmu = "Hydraulics"', f'fmu = "{fmu}"'))
+    sc = scenario.load(path, fmu_dir=built_fmus["Mechanics"].parent)
+    fmu.write_bytes(b"not a zip archive")
+    out = tmp_path / "out"
     out.mkdir()
     (out / "results.csv").write_text("time\n0.0\n")  # left by an earlier run
-    assert cli.main(["run", str(path), "--out", str(out)]) == 1
+    result = runner.run_scenario(sc, out)
+    assert result.status == "failed" and result.reason.startswith("instantiating hydraulics"), result.reason
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["status"] == "failed" and "algebraic loop" in summary["reason"], summary["reason"]
+    assert summary["status"] == "failed" and summary["reason"] == result.reason
     assert not (out / "results.csv").exists()

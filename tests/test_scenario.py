@@ -102,6 +102,15 @@ BAD = {
     "not a parameter": (GOOD.replace("k3 = 1e6", "psi = 1.0"),
                         "[fmus.mechanics.parameters] psi: 'psi' of Mechanics.fmu has causality 'output'; expected a parameter"),
     "bad toml": ("[simulation\n", "not valid TOML"),
+    "event at the stop time": (GOOD.replace("time = 0.005", "time = 0.01"),
+                               "[[events]] #1 time: 0.01 s would take effect at the stop time"),
+    "event between the last point and stop": (GOOD.replace("time = 0.005", "time = 0.0095"),
+                                              "expected at most 0.009 s"),
+    "order not names": (GOOD.replace('algorithm = "jacobi"', 'algorithm = "jacobi"\norder = [1, "a"]'),
+                        "[simulation] order: expected a list naming every instance once"),
+    "dotted instance": (GOOD.replace("[fmus.mechanics]\n", '[fmus."mech.anics"]\nfmu = "{mech}"\n'
+                                     '[fmus.mechanics]\n'),
+                        "[fmus.mech.anics]: an instance name must be non-empty and without '.'"),
 }
 
 
@@ -145,6 +154,31 @@ def test_missing_scenario_file(tmp_path):
         scenario.load(tmp_path / "none.toml")
 
 
+def test_scenario_path_that_is_a_folder(tmp_path):
+    with pytest.raises(scenario.ScenarioError, match="cannot be read"):
+        scenario.load(tmp_path)
+
+
+def test_algebraic_loop_is_bad_input(write, built_fmus):
+    # Two cylinders driving each other's inputs through direct feedthrough.
+    text = GOOD.split("[fmus.mechanics]")[0] + """
+[fmus.a]
+fmu = "{hyd}"
+[fmus.b]
+fmu = "{hyd}"
+[[connections]]
+from = "a.F_n"
+to = "b.psi"
+[[connections]]
+from = "b.F_n"
+to = "a.psi"
+"""
+    with pytest.raises(scenario.ScenarioError) as info:
+        scenario.load(write(text))
+    assert "[[connections]]: algebraic loop: a.F_n -> b.psi" in str(info.value) or \
+        "[[connections]]: algebraic loop: b.F_n -> a.psi" in str(info.value), str(info.value)
+
+
 def test_the_documented_example_is_valid(built_fmus, tmp_path):
     doc = (SCENARIOS.parent / "docs" / "scenarios.md").read_text()
     example = doc.split("```toml\n", 1)[1].split("```", 1)[0]
@@ -153,3 +187,10 @@ def test_the_documented_example_is_valid(built_fmus, tmp_path):
     sc = scenario.load(path, fmu_dir=built_fmus["Mechanics"].parent)
     assert sc.events == [(10.0, "hydraulics", "Q1", 0.0)]
     assert sc.algorithm == "gauss-seidel" and len(sc.connections) == 3
+
+
+def test_cli_out_that_is_a_file_is_bad_input(write, tmp_path, capsys):
+    out = tmp_path / "taken"
+    out.write_text("")
+    assert cli.main(["run", str(write(GOOD)), "--out", str(out)]) == 2
+    assert f"--out: {out} exists and is not a folder" in capsys.readouterr().err
