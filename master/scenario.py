@@ -158,6 +158,7 @@ class _Checker:
                                  f"({', '.join(self.declared)}), got {order!r}")
         elif order is None:
             self.algebraic_loops(connections)
+        self.shared_parameters(connections)
         record = self.record()
         try:
             grid = TimeGrid.from_seconds(settings["start"], settings["step"], settings["stop"])
@@ -402,3 +403,24 @@ class _Checker:
             dependency_order(stubs, [Connection(*c) for c in connections])
         except ConfigurationError as err:
             self.problems.extend(f"[[connections]]: {p}" for p in err.problems)
+
+    def shared_parameters(self, connections):
+        """Connected built-in models must agree on the parameters they share (geometry, psi_0)."""
+        from ..fmus import build
+
+        builtin = {n for n, i in self.instances.items() if i.model_description.modelName in build.BUILTIN}
+        pairs = sorted({tuple(sorted((c[0], c[2]))) for c in connections
+                        if c[0] in builtin and c[2] in builtin and c[0] != c[2]})
+        for a, b in pairs:
+            ia, ib = self.instances[a], self.instances[b]
+            for name in sorted(set(ia.variables) & set(ib.variables)):
+                va, vb = ia.variables[name], ib.variables[name]
+                if va.causality != "parameter" or vb.causality != "parameter":
+                    continue
+                xa = ia.parameters.get(name, float(va.start))
+                xb = ib.parameters.get(name, float(vb.start))
+                if xa != xb:
+                    self.problems.append(
+                        f"[fmus.{b}.parameters] {name}: {xb!r}{'' if name in ib.parameters else ' (default)'} "
+                        f"differs from {xa!r}{'' if name in ia.parameters else ' (default)'} in {a}; "
+                        f"both models use it (cylinder geometry, initial angle), set the same value on both")

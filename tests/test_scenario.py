@@ -102,6 +102,9 @@ BAD = {
     "not a parameter": (GOOD.replace("k3 = 1e6", "psi = 1.0"),
                         "[fmus.mechanics.parameters] psi: 'psi' of Mechanics.fmu has causality 'output'; expected a parameter"),
     "bad toml": ("[simulation\n", "not valid TOML"),
+    "shared parameter differs": (GOOD.replace("k3 = 1e6", "k3 = 1e6\npsi_0 = 2.0"),
+                                 "[fmus.mechanics.parameters] psi_0: 2.0 differs from 2.512 (default) in "
+                                 "hydraulics"),
     "event at the stop time": (GOOD.replace("time = 0.005", "time = 0.01"),
                                "[[events]] #1 time: 0.01 s would take effect at the stop time"),
     "event between the last point and stop": (GOOD.replace("time = 0.005", "time = 0.0095"),
