@@ -5,9 +5,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
-from bridgelift import parameters
+from bridgelift import parameters, reference
 from bridgelift.hydraulics import chamber
 from bridgelift.master import cli, runner, scenario
 from bridgelift.master.plots import read_results
@@ -24,17 +23,6 @@ def lift(built_fmus, tmp_path_factory):
     code = cli.main(["run", str(SCENARIOS / "tmm3m_lift.toml"), "--out", str(out),
                      "--fmu-dir", str(built_fmus["Mechanics"].parent)])
     return code, out
-
-
-def monolithic(p, t_eval):
-    """Eqs. (17)-(21) as one system, from the same physics functions (scipy DOP853, tight tolerance)."""
-    def f(t, s):
-        x, v, p1 = s[:4], s[4:8], s[8]
-        F_n = chamber.F_n(p1, x[3], v[3], p)
-        return [*v, *multibody.accelerations(x, v, F_n, p), chamber.p1_dot(p1, x[3], v[3], p)]
-    s0 = [p["q_0"], p["y_0"], p["phi_0"], p["psi_0"], 0, 0, 0, 0, p["p1_0"]]
-    return solve_ivp(f, (t_eval[0], t_eval[-1]), s0, method="DOP853", rtol=1e-10, atol=1e-10,
-                     t_eval=t_eval).y
 
 
 def test_default_scenario_lifts_the_bridge(lift):
@@ -59,11 +47,11 @@ def test_default_scenario_matches_the_monolithic_solution(lift):
     _, out = lift
     r = read_results(out / "results.csv")
     p = {**parameters.values(), "k3": 1e6, "Q1": 4.6e-4, "b3": 2e4}
-    ref = monolithic(p, r["time"][::100])
-    err_psi = np.max(np.abs(r["mechanics.psi"][::100] - ref[3]))
-    err_p1 = np.max(np.abs(r["hydraulics.p1"][::100] - ref[8]))
-    # Gauss-Seidel at 1 ms: coupling error of order 1e-4 rad (model-findings.md measured 7.5e-5).
-    assert err_psi < 5e-4, err_psi
+    ref = reference.solve(p, r["time"][::100])
+    err_psi = np.max(np.abs(r["mechanics.psi"][::100] - ref["psi"]))
+    err_p1 = np.max(np.abs(r["hydraulics.p1"][::100] - ref["p1"]))
+    # Gauss-Seidel at 1 ms: measured 7.3e-5 rad and 0.28 MPa (Jacobi: 4.4e-4 rad, 1.3 MPa).
+    assert err_psi < 1.5e-4, err_psi
     assert err_p1 < 0.5e6, err_p1
 
 
