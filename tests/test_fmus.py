@@ -46,6 +46,7 @@ class Fmu:
             callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
         self.fmu.instantiate(callbacks=callbacks, loggingOn=logging)
         self.t = 0.0
+        self.fatal = False
 
     def _on_log(self, env, instance, status, category, message):
         self.messages.append((status, message.decode()))
@@ -73,8 +74,11 @@ class Fmu:
         self.t += dt
 
     def close(self):
-        self.fmu.terminate()
-        self.fmu.freeInstance()
+        # FMI 2.0: after fmi2Fatal no function of the instance may be called (pythonfmu
+        # crashes the process later on if it is).
+        if not self.fatal:
+            self.fmu.terminate()
+            self.fmu.freeInstance()
 
 
 @pytest.fixture
@@ -280,8 +284,9 @@ def test_hydraulics_Q1_is_tunable_between_steps(open_fmu):
 
 def test_a_fixed_parameter_cannot_be_set_after_initialization(open_fmu):
     h = open_fmu("Hydraulics").initialize()
-    with pytest.raises(FMICallException):
+    with pytest.raises(FMICallException) as info:
         h.set(A1=0.02)
+    h.fatal = info.value.status == 4  # pythonfmu reports any Python exception as fmi2Fatal
 
 
 def test_setting_psi_changes_F_n_and_x_cy_without_a_step(open_fmu):
