@@ -5,6 +5,8 @@
 - `events`: timed events applied between steps.
 - `execution`: the loop from start to stop (`Execution`).
 - `results`: the `RunResult`, observers (`CsvRecorder`) and the summary file.
+- `scenario`: loading and checking TOML scenario files; `runner`: running one into a folder;
+  `plots`: the figures; `cli`: the `bridgelift` command.
 """
 
 from .algorithms import ALGORITHMS, Connection, CouplingAlgorithm, GaussSeidel, Jacobi
