@@ -14,25 +14,56 @@ from .mechanics import multibody
 STATES = ("q", "y", "phi", "psi", "q_dot", "y_dot", "phi_dot", "psi_dot", "p1")
 
 
-def rhs(t, s, p):
-    """Time derivative of the coupled state s (see STATES) for parameters p [SI]."""
+def _paper_pressure_rate(t, p1, psi, psi_dot, p):
+    return chamber.p1_dot(p1, psi, psi_dot, p)
+
+
+#: Hydraulic FMU model name -> its chamber-pressure law dp1/dt(t, p1, psi, psi_dot, p) [Pa/s].
+#: Every hydraulic model shares the force law F_n of eq. (11); a new built-in hydraulic FMU
+#: registers its pressure law here so that the reference can solve its scenarios too.
+PRESSURE_RATES = {"Hydraulics": _paper_pressure_rate}
+
+
+def rhs(t, s, p, p1_dot=_paper_pressure_rate):
+    """Time derivative of the coupled state s (see STATES) at t [s] for parameters p [SI].
+
+    `p1_dot(t, p1, psi, psi_dot, p)` is the chamber-pressure law (default: eq. 12).
+    """
     x, v, p1 = s[:4], s[4:8], s[8]
     F_n = chamber.F_n(p1, x[3], v[3], p)
-    return [*v, *multibody.accelerations(x, v, F_n, p), chamber.p1_dot(p1, x[3], v[3], p)]
+    return [*v, *multibody.accelerations(x, v, F_n, p), p1_dot(t, p1, x[3], v[3], p)]
 
 
-def solve(p, t_eval, rtol=1e-10, atol=1e-10):
+def solve(p, t_eval, rtol=1e-10, atol=1e-10, model="Hydraulics", changes=()):
     """States (dict name -> array over t_eval [s]) from the paper's initial conditions in p.
 
+    `model` names the hydraulic law in PRESSURE_RATES. `changes` are (time [s], name, value)
+    parameter changes (tunable ones, such as Q1), applied from their time on: the
+    integration restarts there, so that the step-size control never straddles the jump.
     DOP853 (8th order); atol applies to every state but p1, whose absolute
     tolerance is scaled by 1e7 Pa.
     """
     t_eval = np.asarray(t_eval, float)
-    s0 = [p["q_0"], p["y_0"], p["phi_0"], p["psi_0"], 0.0, 0.0, 0.0, 0.0, p["p1_0"]]
-    atol = np.full(len(STATES), atol)
-    atol[-1] *= 1e7
-    sol = solve_ivp(rhs, (t_eval[0], t_eval[-1]), s0, method="DOP853", rtol=rtol, atol=atol,
-                    t_eval=t_eval, args=(p,))
-    if not sol.success:
-        raise RuntimeError(f"monolithic reference failed at rtol {rtol}: {sol.message}")
-    return dict(zip(STATES, sol.y))
+    p = dict(p)
+    p1_dot = PRESSURE_RATES[model]
+    s = np.array([p["q_0"], p["y_0"], p["phi_0"], p["psi_0"], 0.0, 0.0, 0.0, 0.0, p["p1_0"]])
+    atols = np.full(len(STATES), atol)
+    atols[-1] *= 1e7
+    t0, t_end = t_eval[0], t_eval[-1]
+    changes = sorted(changes, key=lambda c: c[0])
+    breaks = sorted({t for t, _, _ in changes if t0 < t < t_end})
+    out = np.empty((len(STATES), len(t_eval)))
+    for a, b in zip([t0, *breaks], [*breaks, t_end]):
+        p.update({name: value for t, name, value in changes if t <= a})
+        inside = (t_eval >= a) & (t_eval < b)
+        # b is evaluated as well: the next interval starts from the state there.
+        t_local = np.append(t_eval[inside], b)
+        sol = solve_ivp(rhs, (a, b), s, method="DOP853", rtol=rtol, atol=atols,
+                        t_eval=t_local, args=(p, p1_dot))
+        if not sol.success:
+            raise RuntimeError(f"monolithic reference failed after t={sol.t[-1] if len(sol.t) else a:g} s "
+                               f"(rtol {rtol}): {sol.message}")
+        out[:, inside] = sol.y[:, :-1]
+        s = sol.y[:, -1]
+    out[:, t_eval == t_end] = s[:, None]
+    return dict(zip(STATES, out))
