@@ -34,14 +34,24 @@ def rhs(t, s, p, p1_dot=_paper_pressure_rate):
     return [*v, *multibody.accelerations(x, v, F_n, p), p1_dot(t, p1, x[3], v[3], p)]
 
 
-def solve(p, t_eval, rtol=1e-10, atol=1e-10, model="Hydraulics", changes=()):
+class ReferenceFailure(RuntimeError):
+    """The integrator stopped before the end; `partial` holds the states up to `t_end` [s]."""
+
+    def __init__(self, message, partial, t_end):
+        super().__init__(message)
+        self.partial, self.t_end = partial, t_end
+
+
+def solve(p, t_eval, rtol=1e-10, atol=1e-10, model="Hydraulics", changes=(), stats=None):
     """States (dict name -> array over t_eval [s]) from the paper's initial conditions in p.
 
     `model` names the hydraulic law in PRESSURE_RATES. `changes` are (time [s], name, value)
     parameter changes (tunable ones, such as Q1), applied from their time on: the
     integration restarts there, so that the step-size control never straddles the jump.
     DOP853 (8th order); atol applies to every state but p1, whose absolute
-    tolerance is scaled by 1e7 Pa.
+    tolerance is scaled by 1e7 Pa. `stats`, a dict, receives the number of rhs
+    evaluations (`nfev`). Raises ReferenceFailure, with the states computed so far,
+    if the integrator gives up.
     """
     t_eval = np.asarray(t_eval, float)
     p = dict(p)
@@ -52,7 +62,8 @@ def solve(p, t_eval, rtol=1e-10, atol=1e-10, model="Hydraulics", changes=()):
     t0, t_end = t_eval[0], t_eval[-1]
     changes = sorted(changes, key=lambda c: c[0])
     breaks = sorted({t for t, _, _ in changes if t0 < t < t_end})
-    out = np.empty((len(STATES), len(t_eval)))
+    out = np.full((len(STATES), len(t_eval)), np.nan)
+    nfev = 0
     for a, b in zip([t0, *breaks], [*breaks, t_end]):
         p.update({name: value for t, name, value in changes if t <= a})
         inside = (t_eval >= a) & (t_eval < b)
@@ -60,10 +71,17 @@ def solve(p, t_eval, rtol=1e-10, atol=1e-10, model="Hydraulics", changes=()):
         t_local = np.append(t_eval[inside], b)
         sol = solve_ivp(rhs, (a, b), s, method="DOP853", rtol=rtol, atol=atols,
                         t_eval=t_local, args=(p, p1_dot))
+        nfev += sol.nfev
         if not sol.success:
-            raise RuntimeError(f"monolithic reference failed after t={sol.t[-1] if len(sol.t) else a:g} s "
-                               f"(rtol {rtol}): {sol.message}")
+            n = np.count_nonzero(t_eval < a) + sol.y.shape[1]
+            out[:, np.count_nonzero(t_eval < a):n] = sol.y
+            reached = t_eval[n - 1] if n else t0
+            raise ReferenceFailure(f"monolithic reference (DOP853, rtol {rtol:g}) stopped after "
+                                   f"t={reached:g} s: {sol.message}",
+                                   {k: v[:n] for k, v in zip(STATES, out)}, reached)
         out[:, inside] = sol.y[:, :-1]
         s = sol.y[:, -1]
     out[:, t_eval == t_end] = s[:, None]
+    if stats is not None:
+        stats["nfev"] = nfev
     return dict(zip(STATES, out))

@@ -1,4 +1,4 @@
-"""The `bridgelift` command line: `run` a scenario, build the `fmus`."""
+"""The `bridgelift` command line: `run` a scenario, solve its monolithic `reference`, build the `fmus`."""
 from __future__ import annotations
 
 import argparse
@@ -55,37 +55,81 @@ def cmd_fmus(args):
     return EXIT_OK
 
 
-def cmd_run(args):
-    """Run a scenario and write results.csv, summary.json and the figures into args.out."""
-    from . import plots, runner
-
+def _load(args):
+    """(scenario, output folder), or None after printing why not (bad options or scenario)."""
     out = Path(args.out) if args.out else Path("out") / Path(args.scenario).stem
     folders = [("--out", out)] + ([("--fmu-dir", Path(args.fmu_dir))] if args.fmu_dir else [])
     not_folders = [f"{option}: {path} exists and is not a folder" for option, path in folders
                    if path.exists() and not path.is_dir()]
     if not_folders:
         print("error: " + "; ".join(not_folders), file=sys.stderr)
-        return EXIT_USAGE
+        return None
     try:
-        sc = scenario_mod.load(args.scenario, step=args.step, algorithm=args.algorithm, stop=args.stop,
-                               fmu_dir=args.fmu_dir)
+        sc = scenario_mod.load(args.scenario, step=args.step, algorithm=getattr(args, "algorithm", None),
+                               stop=args.stop, fmu_dir=args.fmu_dir)
     except scenario_mod.ScenarioError as err:
         print(f"error: {err}", file=sys.stderr)
-        return EXIT_USAGE
+        return None
     print(f"bridgelift: {sc.path} ({sc.description or 'no description'})", file=sys.stderr)
+    return sc, out
+
+
+def _report(result, out, figures):
+    """Print how a run ended and what it wrote; the exit code."""
+    if result.status == "completed":
+        print(f"completed: {result.n_steps} steps in {result.wall_time:.2f} s wall", file=sys.stderr)
+    else:
+        print(f"FAILED at t = {result.t_end:g} s: {result.reason}", file=sys.stderr)
+    written = [str(p) for p in (out / "results.csv", out / "summary.json") if p.is_file()]
+    print(f"  wrote {', '.join(written)} and {len(figures)} figures", file=sys.stderr)
+    return EXIT_OK if result.status == "completed" else EXIT_FAILED
+
+
+def cmd_run(args):
+    """Run a scenario and write results.csv, summary.json and the figures into args.out."""
+    from . import plots, runner
+
+    loaded = _load(args)
+    if loaded is None:
+        return EXIT_USAGE
+    sc, out = loaded
     print(f"  {sc.algorithm}, step {sc.step:g} s, {sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
     progress = Progress()
     result = runner.run_scenario(sc, out, progress=progress)
     progress.done()
     csv_path = out / "results.csv"
     figures = plots.plot_results(csv_path, out, title=sc.path.stem) if csv_path.is_file() else []
-    if result.status == "completed":
-        print(f"completed: {result.n_steps} steps in {result.wall_time:.2f} s wall", file=sys.stderr)
-    else:
-        print(f"FAILED at t = {result.t_end:g} s: {result.reason}", file=sys.stderr)
-    written = [str(p) for p in (csv_path, out / "summary.json") if p.is_file()]
-    print(f"  wrote {', '.join(written)} and {len(figures)} figures", file=sys.stderr)
-    return EXIT_OK if result.status == "completed" else EXIT_FAILED
+    return _report(result, out, figures)
+
+
+def cmd_reference(args):
+    """Solve a scenario monolithically and write results.csv, summary.json and the figures."""
+    from . import monolithic, plots
+
+    loaded = _load(args)
+    if loaded is None:
+        return EXIT_USAGE
+    sc, out = loaded
+    print(f"  monolithic reference (scipy DOP853, rtol {args.rtol:g}), output every {sc.step:g} s, "
+          f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
+    try:
+        result = monolithic.run_reference(sc, out, rtol=args.rtol)
+    except scenario_mod.ScenarioError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    csv_path = out / "results.csv"
+    figures = plots.plot_results(csv_path, out, title=f"{sc.path.stem} (reference)") if csv_path.is_file() else []
+    return _report(result, out, figures)
+
+
+def _positive(text):
+    try:
+        value = float(text)
+    except ValueError:
+        value = None
+    if value is None or not value > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
 
 
 def build_parser():
@@ -101,6 +145,15 @@ def build_parser():
     run.add_argument("--out", help="output folder (default: out/<scenario name>)")
     run.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
     run.set_defaults(func=cmd_run)
+
+    ref = sub.add_parser("reference", help="solve a scenario's coupled equations as one system (scipy)")
+    ref.add_argument("scenario", help="TOML scenario file of the built-in bridge models")
+    ref.add_argument("--rtol", type=_positive, default=1e-10, help="relative tolerance (default 1e-10)")
+    ref.add_argument("--step", type=_seconds, help="output interval [s] (default: the scenario's step)")
+    ref.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
+    ref.add_argument("--out", help="output folder (default: out/<scenario name>)")
+    ref.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
+    ref.set_defaults(func=cmd_reference)
 
     fmus = sub.add_parser("fmus", help="build the built-in FMUs (Mechanics.fmu, Hydraulics.fmu)")
     fmus.add_argument("--out", required=True, help="folder to write the .fmu files into")

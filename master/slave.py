@@ -139,7 +139,8 @@ class RealRefs:
         self.buffer = (ctypes.c_double * n)()
 
 
-def _typed_start(type_: str, text: str | None) -> Any:
+def typed_start(type_: str, text: str | None) -> Any:
+    """A start value from the model description's text, as the Python type of FMI `type_`."""
     if text is None:
         return None
     if type_ == "Real":
@@ -154,7 +155,7 @@ def _typed_start(type_: str, text: str | None) -> Any:
 def _variable(v) -> Variable:
     unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
     return Variable(v.name, v.valueReference, v.type, v.causality, v.variability,
-                    v.initial, unit, _typed_start(v.type, v.start), v.description)
+                    v.initial, unit, typed_start(v.type, v.start), v.description)
 
 
 def feedthrough(model_description) -> dict[str, set[str]]:

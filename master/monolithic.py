@@ -1,0 +1,146 @@
+"""The monolithic reference of a scenario: the same system as one ODE, solved by scipy.
+
+`problem(sc)` maps a scenario of the built-in bridge models (one `Mechanics` instance and one
+hydraulic instance whose model is in `reference.PRESSURE_RATES`, connected by psi, psi_dot
+and F_n) onto `bridgelift.reference.solve`: every parameter as the instances use it (the
+FMUs' start values, overridden by the scenario), and scenario events on tunable parameters
+as changes at the communication point where the master applies them. `run_reference`
+writes `results.csv` with the same columns as `bridgelift run`, so that the difference
+between the two files is coupling error and nothing else.
+"""
+from __future__ import annotations
+
+import time as wallclock
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import reference
+from ..hydraulics import chamber, cylinder
+from .execution import TimeGrid
+from .results import RunResult, write_summary
+from .scenario import ScenarioError
+from .slave import typed_start
+
+MECHANICS = "Mechanics"
+#: The connections a bridge scenario must have: (from Mechanics, to hydraulics) and back.
+BRIDGE_CONNECTIONS = (("mechanics", "psi", "hydraulics", "psi"),
+                      ("mechanics", "psi_dot", "hydraulics", "psi_dot"),
+                      ("hydraulics", "F_n", "mechanics", "F_n"))
+
+
+@dataclass
+class ReferenceProblem:
+    """What `reference.solve` needs for a scenario, and which instance plays which part."""
+
+    parameters: dict  # name -> value [SI] (strings for string parameters)
+    model: str        # hydraulic law, a key of reference.PRESSURE_RATES
+    changes: list     # (time [s], parameter name, value)
+    instances: dict   # "mechanics"/"hydraulics" -> instance name
+    t: np.ndarray     # the scenario's communication points [s]
+
+
+def _start_values(md):
+    return {v.name: typed_start(v.type, v.start) for v in md.modelVariables
+            if v.causality == "parameter" and v.start is not None}
+
+
+def problem(sc) -> ReferenceProblem:
+    """The reference problem of scenario `sc`; ScenarioError if it is not a bridge of built-in models."""
+    problems, roles = [], {}
+    for name, inst in sc.instances.items():
+        model = inst.model_description.modelName
+        role = ("mechanics" if model == MECHANICS else
+                "hydraulics" if model in reference.PRESSURE_RATES else None)
+        if role is None:
+            problems.append(f"[fmus.{name}]: model {model!r} has no monolithic form; the reference "
+                            f"solves {MECHANICS} with one of {', '.join(reference.PRESSURE_RATES)}")
+        elif role in roles:
+            problems.append(f"[fmus.{name}]: a second {role} instance ({roles[role]} is the first); "
+                            f"the reference solves one bridge")
+        else:
+            roles[role] = name
+    for role in ("mechanics", "hydraulics"):
+        if role not in roles and not problems:
+            problems.append(f"[fmus]: no {role} instance; the reference needs {MECHANICS} and a "
+                            f"hydraulic model ({', '.join(reference.PRESSURE_RATES)})")
+    if not problems:
+        wanted = {(roles[a], b, roles[c], d) for a, b, c, d in BRIDGE_CONNECTIONS}
+        have = set(map(tuple, sc.connections))
+        for c in sorted(wanted - have):
+            problems.append(f"[[connections]]: missing {c[0]}.{c[1]} -> {c[2]}.{c[3]}")
+        for c in sorted(have - wanted):
+            problems.append(f"[[connections]]: {c[0]}.{c[1]} -> {c[2]}.{c[3]} is not part of the "
+                            f"monolithic model")
+    if problems:
+        raise ScenarioError(sc.path, problems)
+
+    p = {}
+    for role in ("hydraulics", "mechanics"):
+        inst = sc.instances[roles[role]]
+        p.update(_start_values(inst.model_description))
+        p.update(inst.parameters)
+    grid = TimeGrid.from_seconds(sc.start, sc.step, sc.stop)
+    changes = [(grid.time(grid.index_at_or_after(t)), var, value) for t, inst, var, value in sc.events]
+    # Initial conditions: the FMUs start from their *_0 parameters, set before initialization.
+    t = np.array([grid.time(n) for n in range(grid.n_steps + 1)])
+    model = sc.instances[roles["hydraulics"]].model_description.modelName
+    return ReferenceProblem(p, model, changes, roles, t)
+
+
+def outputs(states, p):
+    """Every output of the built-in models from the reference states: name -> array [SI]."""
+    psi, psi_dot, p1 = states["psi"], states["psi_dot"], states["p1"]
+    out = {name: states[name] for name in reference.STATES[:8]}
+    out["p1"] = p1
+    out["F_n"] = np.array([chamber.F_n(a, b, c, p) for a, b, c in zip(p1, psi, psi_dot)])
+    out["x_cy"] = np.array([cylinder.x_cy(a, p) for a in psi])
+    return out
+
+
+def run_reference(sc, out_dir, rtol=1e-10, atol=1e-10) -> RunResult:
+    """Solve scenario `sc` monolithically and write results.csv and summary.json into out_dir.
+
+    The rows are the scenario's communication points and the columns those `bridgelift run`
+    records (`time`, `<instance>.<variable>`). A solver failure keeps the rows computed
+    before it and is reported in the result, as for a co-simulation.
+    """
+    rp = problem(sc)
+    role_of = {name: role for role, name in rp.instances.items()}
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("results.csv", "summary.json"):
+        (out / stale).unlink(missing_ok=True)
+    wall = wallclock.perf_counter()
+    stats, reason = {}, None
+    try:
+        states = reference.solve(rp.parameters, rp.t, rtol=rtol, atol=atol, model=rp.model,
+                                 changes=rp.changes, stats=stats)
+    except reference.ReferenceFailure as err:
+        states, reason = err.partial, str(err)
+    n = len(states["psi"])
+    values = outputs(states, rp.parameters)
+    columns = []
+    for inst, var in sc.record:
+        if var in values:
+            columns.append(values[var])
+        elif var in rp.parameters and np.isscalar(rp.parameters[var]):
+            columns.append(np.full(n, rp.parameters[var]))
+        else:
+            raise ScenarioError(sc.path, [f"[record] {inst}.{var}: not a state, output or parameter "
+                                          f"of the {role_of[inst]} model the reference computes"])
+    with open(out / "results.csv", "w", newline="") as fh:
+        fh.write(",".join(["time"] + [f"{i}.{v}" for i, v in sc.record]) + "\n")
+        for k in range(n):
+            fh.write(",".join([repr(float(rp.t[k]))] + [repr(float(c[k])) for c in columns]) + "\n")
+    result = RunResult(status="completed" if reason is None else "failed", reason=reason,
+                       start=sc.start, stop=sc.stop, t_end=float(rp.t[n - 1]) if n else sc.start,
+                       step=sc.step, algorithm="monolithic", n_steps=max(n - 1, 0),
+                       wall_time=wallclock.perf_counter() - wall, counters={"nfev": stats.get("nfev", 0)})
+    write_summary(out / "summary.json", result, {
+        "scenario": str(sc.path), "description": sc.description,
+        "solver": {"method": "scipy DOP853", "rtol": rtol, "atol": atol, "atol_p1": atol * 1e7},
+        "model": rp.model, "instances": rp.instances, "parameters": rp.parameters,
+        "changes": rp.changes})
+    return result
