@@ -16,10 +16,18 @@ A coupling algorithm is a strategy object. The contract, for a subclass of
 3. The public `initialize()` (initial exchange) and `step(t, h)` own the
    bookkeeping: `n_steps`, `n_do_step_calls`, `n_get`, `n_set` (batched FMI
    get/set calls, the initial exchange included).
-4. Every value that reaches an input is produced by `_input_values(inputs)`
-   from the cached outputs `node.values`. That is the one place where input
-   extrapolation (orders 0/1/2 over past communication points) will plug in;
-   today it is order 0: the latest output value.
+4. At a communication point every input holds its source's latest output
+   value (`_input_values`), so that recorded outputs that feed through are
+   consistent. Over a step, a connection of extrapolation order k > 0 is
+   instead set to `_step_values`: the mean over the step [t, t + h] of the
+   polynomial through the source's latest value and its k previous
+   communication points (fewer at the start of the run), because a slave
+   that holds its input constant over the step then receives the same
+   integral of the input as from the polynomial itself. For a source that has
+   already stepped (Gauss-Seidel) the latest point is t + h, so the
+   polynomial interpolates. A destination that declares
+   `canInterpolateInputs` gets the polynomial's value and derivatives at t
+   instead (fmi2SetRealInputDerivatives) and follows it within the step.
 
 Register a subclass by name in `ALGORITHMS`.
 """
@@ -27,7 +35,10 @@ Register a subclass by name in `ALGORITHMS`.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
+from functools import lru_cache
+from math import factorial
 from typing import Iterable, Mapping, Sequence
 
 from .slave import ConfigurationError
@@ -41,10 +52,46 @@ class Connection:
     src_variable: str
     dst_instance: str
     dst_variable: str
+    extrapolation: int | None = None
+    """Order 0, 1 or 2 of the input extrapolation; None: the algorithm's global order."""
 
     def __str__(self) -> str:
         return (f"{self.src_instance}.{self.src_variable} -> "
                 f"{self.dst_instance}.{self.dst_variable}")
+
+
+EXTRAPOLATION_ORDERS = (0, 1, 2)
+
+
+def _lagrange_basis(times: Sequence[float], t: float) -> list[list[float]]:
+    """Coefficients, in powers of (tau - t), of the Lagrange basis polynomials through `times` [s]."""
+    s = [tj - t for tj in times]
+    basis = []
+    for j, sj in enumerate(s):
+        c, denominator = [1.0], 1.0
+        for m, sm in enumerate(s):
+            if m != j:
+                c = [(c[k - 1] if k else 0.0) - sm * (c[k] if k < len(c) else 0.0)
+                     for k in range(len(c) + 1)]
+                denominator *= sj - sm
+        basis.append([ck / denominator for ck in c])
+    return basis
+
+
+def mean_weights(times: Sequence[float], t: float, h: float) -> list[float]:
+    """Weights w: sum(w_j u_j) is the mean over [t, t + h] [s] of the polynomial through (times_j, u_j)."""
+    return [sum(ck * h ** k / (k + 1) for k, ck in enumerate(c)) for c in _lagrange_basis(times, t)]
+
+
+@lru_cache(maxsize=64)
+def _unit_mean_weights(positions: tuple[float, ...]) -> list[float]:
+    return mean_weights(positions, 0.0, 1.0)
+
+
+def derivative_weights(times: Sequence[float], t: float) -> list[list[float]]:
+    """Per order d = 0 .. len(times)-1, weights giving the d-th derivative at t [s] of that polynomial."""
+    basis = _lagrange_basis(times, t)
+    return [[c[d] * factorial(d) for c in basis] for d in range(len(times))]
 
 
 def _feeds(slave, input_name: str) -> list[str]:
@@ -70,6 +117,9 @@ def validate_connections(slaves: Mapping, connections: Iterable[Connection]) -> 
                 problems.append(f"{c}: {inst}.{var} is {v.causality}, not {causality}")
             if v.type != "Real":
                 problems.append(f"{c}: {inst}.{var} is {v.type}; only Real connections are supported")
+        if c.extrapolation is not None and c.extrapolation not in EXTRAPOLATION_ORDERS:
+            problems.append(f"{c}: extrapolation order {c.extrapolation!r}; expected one of "
+                            f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}")
         dst = (c.dst_instance, c.dst_variable)
         if dst in fed:
             problems.append(f"{c}: input already fed by {fed[dst]}")
@@ -125,30 +175,41 @@ def _describe_loop(slaves, edges, remaining: set[str]) -> str:
 
 
 class _Inputs:
-    """A batch of one slave's connected inputs and where their values come from."""
+    """A batch of one slave's connected inputs, where their values come from, and their orders."""
 
-    __slots__ = ("slave", "handle", "sources")
+    __slots__ = ("slave", "handle", "sources", "orders", "derivatives")
 
-    def __init__(self, slave, handle, sources):
-        self.slave, self.handle, self.sources = slave, handle, sources
+    def __init__(self, slave, handle, sources, orders):
+        self.slave, self.handle, self.sources, self.orders = slave, handle, sources, orders
+        self.derivatives = bool(getattr(slave, "can_interpolate_inputs", False))
 
 
 class _Node:
     """One slave in the plan: its connected outputs (cached) and inputs.
 
-    `values` is one list for the whole run, updated in place by every read.
+    `values` is one list for the whole run, updated in place by every read;
+    `time` [s] is when it was read, and `history` keeps the values of the
+    previous communication points that extrapolating connections need.
+    `early_x` and `late_x` are the subsets of `early` and `late` that
+    extrapolate over a step, `early_0` the rest of `early`.
     """
 
-    __slots__ = ("name", "slave", "out_names", "out_handle", "values", "early", "late",
-                 "late_feeds_through")
+    __slots__ = ("name", "slave", "out_names", "out_handle", "values", "time", "history",
+                 "early", "late", "early_x", "late_x", "early_0", "late_feeds_through", "early_x_feeds_through")
 
     def __init__(self, name: str, slave):
         self.name, self.slave = name, slave
         self.out_names: list[str] = []
         self.out_handle = None
         self.values: list[float] = []
+        self.time: float | None = None
+        self.history: deque | None = None
         self.early: _Inputs | None = None
         self.late: _Inputs | None = None
+        self.early_x: _Inputs | None = None
+        self.late_x: _Inputs | None = None
+        self.early_0: _Inputs | None = None
+        self.early_x_feeds_through = False
         # Only an explicit order can give a node late inputs that reach its outputs.
         self.late_feeds_through = False
 
@@ -159,10 +220,14 @@ class CouplingAlgorithm:
     name = "abstract"
 
     def __init__(self, slaves: Mapping, connections: Iterable[Connection],
-                 order: Sequence[str] | None = None):
+                 order: Sequence[str] | None = None, extrapolation: int = 0):
         self.slaves = slaves
         self.connections = list(connections)
+        self.extrapolation = extrapolation
         problems = validate_connections(slaves, self.connections)
+        if extrapolation not in EXTRAPOLATION_ORDERS:
+            problems.append(f"extrapolation order {extrapolation!r}; expected one of "
+                            f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}")
         if order is not None and sorted(order) != sorted(slaves):
             problems.append(f"order {list(order)} is not a permutation of {list(slaves)}")
         if problems:
@@ -172,7 +237,13 @@ class CouplingAlgorithm:
         # output "depends" on every input) can be run.
         self.order = list(order) if order is not None else dependency_order(slaves, self.connections)
         self.nodes = self._plan()
+        self.extrapolating = any(n.early_x or n.late_x for n in self.nodes)
+        self._now = 0.0  # time [s] the outputs being read belong to
         self.n_steps = self.n_do_step_calls = self.n_get = self.n_set = 0
+
+    def order_of(self, c: Connection) -> int:
+        """Extrapolation order of connection `c`: its own, else the global one."""
+        return self.extrapolation if c.extrapolation is None else c.extrapolation
 
     def _plan(self) -> list[_Node]:
         nodes = {n: _Node(n, self.slaves[n]) for n in self.order}
@@ -190,11 +261,20 @@ class CouplingAlgorithm:
             early = [c for c in incoming if position[c.src_instance] < position[node.name]]
             late = [c for c in incoming if c not in early]
             node.early, node.late = (self._inputs(node, cs, nodes) for cs in (early, late))
+            node.early_x, node.late_x = (self._inputs(node, [c for c in cs if self.order_of(c)], nodes)
+                                         for cs in (early, late))
+            node.early_0 = self._inputs(node, [c for c in early if not self.order_of(c)], nodes)
             node.late_feeds_through = any(_feeds(node.slave, c.dst_variable) for c in late)
+            node.early_x_feeds_through = any(_feeds(node.slave, c.dst_variable) for c in early
+                                             if self.order_of(c))
+        for c in self.connections:
+            src = nodes[c.src_instance]
+            keep = max(self.order_of(c), src.history.maxlen if src.history is not None else 0)
+            if keep:
+                src.history = deque(maxlen=keep)
         return list(nodes.values())
 
-    @staticmethod
-    def _inputs(node: _Node, connections: list[Connection], nodes) -> _Inputs | None:
+    def _inputs(self, node: _Node, connections: list[Connection], nodes) -> _Inputs | None:
         if not connections:
             return None
         sources = []
@@ -202,21 +282,60 @@ class CouplingAlgorithm:
             src = nodes[c.src_instance]
             sources.append((src, src.out_names.index(c.src_variable)))
         handle = node.slave.real_refs([c.dst_variable for c in connections])
-        return _Inputs(node.slave, handle, sources)
+        return _Inputs(node.slave, handle, sources, [self.order_of(c) for c in connections])
 
     # -- building blocks ----------------------------------------------------
 
     def _input_values(self, inputs: _Inputs) -> list[float]:
         return [src.values[i] for src, i in inputs.sources]
 
+    @staticmethod
+    def _points(src: _Node, i: int, k: int) -> tuple[list[float], list[float]]:
+        """Times [s] and values of output i of src: the latest and up to k before it."""
+        past = list(src.history)[-k:] if k else []
+        return [t for t, _ in past] + [src.time], [v[i] for _, v in past] + [src.values[i]]
+
+    def _step_values(self, inputs: _Inputs, t: float, h: float) -> list[float]:
+        values = []
+        for (src, i), k in zip(inputs.sources, inputs.orders):
+            past = list(src.history)[-k:]
+            # The weights depend only on where the points lie relative to the step, the same
+            # at every step of a uniform grid. Rounding those positions to 1e-12 of the step
+            # lets them be reused and moves the polynomial by about 1e-12 h du/dt.
+            w = _unit_mean_weights(tuple(round((tp - t) / h, 12) for tp, _ in past)
+                                   + (round((src.time - t) / h, 12),))
+            values.append(sum(wj * v[i] for wj, (_, v) in zip(w, past)) + w[-1] * src.values[i])
+        return values
+
     def _set_inputs(self, inputs: _Inputs | None) -> None:
         if inputs is not None:
             inputs.slave.set_reals(inputs.handle, self._input_values(inputs))
             self.n_set += 1
 
+    def _set_step_inputs(self, inputs: _Inputs | None, t: float, h: float) -> None:
+        """Set extrapolating inputs for the step from t over h [s] (see the module docstring, 4)."""
+        if inputs is None:
+            return
+        if not inputs.derivatives:
+            inputs.slave.set_reals(inputs.handle, self._step_values(inputs, t, h))
+            self.n_set += 1
+            return
+        weights = []
+        for (src, i), k in zip(inputs.sources, inputs.orders):
+            times, u = self._points(src, i, k)
+            weights.append([[w * x for w, x in zip(ws, u)] for ws in derivative_weights(times, t)])
+        inputs.slave.set_reals(inputs.handle, [sum(d[0]) for d in weights])
+        for order in range(1, max(inputs.orders) + 1):
+            inputs.slave.set_real_input_derivatives(
+                inputs.handle, order, [sum(d[order]) if order < len(d) else 0.0 for d in weights])
+        self.n_set += 1
+
     def _read(self, node: _Node) -> None:
         if node.out_handle is not None:
+            if node.history is not None and node.time is not None and node.time != self._now:
+                node.history.append((node.time, tuple(node.values)))
             node.values[:] = node.slave.get_reals(node.out_handle)
+            node.time = self._now
             self.n_get += 1
 
     def _do_step(self, node: _Node, t: float, h: float) -> None:
@@ -249,14 +368,24 @@ class CouplingAlgorithm:
 
     # -- public -------------------------------------------------------------
 
-    def initialize(self) -> None:
-        """Initial exchange, after initialization mode and before the first step."""
+    def initialize(self, t: float = 0.0) -> None:
+        """Initial exchange at the start time `t` [s], in and after initialization mode."""
+        self._now = t
         self._exchange()
 
     def step(self, t: float, h: float) -> None:
         """Advance every slave from `t` to `t + h` [s] and leave inputs consistent."""
+        self._now = t + h
         self._step_impl(t, h)
         self.n_steps += 1
+
+    def _restore_consistency(self) -> None:
+        """After a step with extrapolated early inputs: set their latest values, re-read what they reach."""
+        for node in self.nodes:
+            if node.early_x is not None:
+                self._set_inputs(node.early_x)
+                if node.early_x_feeds_through:
+                    self._read(node)
 
     def _step_impl(self, t: float, h: float) -> None:
         raise NotImplementedError
@@ -281,6 +410,10 @@ class Jacobi(CouplingAlgorithm):
     name = "jacobi"
 
     def _step_impl(self, t: float, h: float) -> None:
+        if self.extrapolating:
+            for node in self.nodes:
+                self._set_step_inputs(node.early_x, t, h)
+                self._set_step_inputs(node.late_x, t, h)
         for node in self.nodes:
             self._do_step(node, t, h)
         self._exchange()
@@ -293,9 +426,17 @@ class GaussSeidel(CouplingAlgorithm):
 
     def _step_impl(self, t: float, h: float) -> None:
         for node in self.nodes:
-            self._set_inputs(node.early)
+            if self.extrapolating:
+                # Late sources have not stepped (extrapolate from t), early ones have (interpolate).
+                self._set_inputs(node.early_0)
+                self._set_step_inputs(node.late_x, t, h)
+                self._set_step_inputs(node.early_x, t, h)
+            else:
+                self._set_inputs(node.early)
             self._do_step(node, t, h)
             self._read(node)
+        if self.extrapolating:
+            self._restore_consistency()
         self._set_late_inputs()
 
 

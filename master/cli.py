@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from . import scenario as scenario_mod
-from .algorithms import ALGORITHMS
+from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -66,7 +66,8 @@ def _load(args):
         return None
     try:
         sc = scenario_mod.load(args.scenario, step=args.step, algorithm=getattr(args, "algorithm", None),
-                               stop=args.stop, fmu_dir=args.fmu_dir)
+                               stop=args.stop, extrapolation=getattr(args, "extrapolation", None),
+                               fmu_dir=args.fmu_dir)
     except scenario_mod.ScenarioError as err:
         print(f"error: {err}", file=sys.stderr)
         return None
@@ -93,7 +94,8 @@ def cmd_run(args):
     if loaded is None:
         return EXIT_USAGE
     sc, out = loaded
-    print(f"  {sc.algorithm}, step {sc.step:g} s, {sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
+    print(f"  {sc.algorithm}, step {sc.step:g} s, extrapolation order {sc.extrapolation}, "
+          f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
     progress = Progress()
     result = runner.run_scenario(sc, out, progress=progress)
     progress.done()
@@ -141,6 +143,8 @@ def build_parser():
     run.add_argument("scenario", help="TOML scenario file (see docs/scenarios.md)")
     run.add_argument("--step", type=_seconds, help="communication step [s] (overrides the scenario)")
     run.add_argument("--algorithm", choices=sorted(ALGORITHMS), help="coupling algorithm (overrides the scenario)")
+    run.add_argument("--extrapolation", type=int, choices=EXTRAPOLATION_ORDERS,
+                     help="global input-extrapolation order (overrides the scenario)")
     run.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
     run.add_argument("--out", help="output folder (default: out/<scenario name>)")
     run.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")

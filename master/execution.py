@@ -161,7 +161,9 @@ class Execution:
     """One co-simulation run of `slaves` (instance name -> FmuSlave-like) from start to stop [s].
 
     `algorithm` is a name in ALGORITHMS, a CouplingAlgorithm subclass, or an
-    instance built on the same `slaves` and `connections`. `parameters` and
+    instance built on the same `slaves` and `connections`; `extrapolation`
+    (0, 1, 2) is the global input-extrapolation order of the connections that
+    set none. `parameters` and
     `start_values` ({instance: {variable: value}}) are set before
     initialization; `events` are applied between steps (see module `events`);
     `observers` (see `results.Observer`) see every communication point;
@@ -175,6 +177,7 @@ class Execution:
     def __init__(self, slaves: Mapping, connections: Iterable[Connection],
                  algorithm: str | type[CouplingAlgorithm] | CouplingAlgorithm = "jacobi", *,
                  step: float, start: float, stop: float, order: Sequence[str] | None = None,
+                 extrapolation: int = 0,
                  parameters: Mapping[str, Mapping[str, Any]] | None = None,
                  start_values: Mapping[str, Mapping[str, Any]] | None = None,
                  events: Iterable[Event] = (), observers: Iterable[Observer] = (),
@@ -203,7 +206,7 @@ class Execution:
                 problems.append(f"recorded: {e}")
         if problems:
             raise ConfigurationError(problems)
-        self.algorithm = self._algorithm(algorithm, connections, order)
+        self.algorithm = self._algorithm(algorithm, connections, order, extrapolation)
         self.events = EventSchedule(events, slaves, self.grid,
                                     {(c.dst_instance, c.dst_variable) for c in connections})
         self._sampler = _Sampler(slaves, self.algorithm, self.columns)
@@ -220,7 +223,7 @@ class Execution:
             raise ValueError(f"{list(columns)}: not all declared in an observer's `columns`") from None
         return lambda: [self._values[i] for i in view]
 
-    def _algorithm(self, algorithm, connections, order) -> CouplingAlgorithm:
+    def _algorithm(self, algorithm, connections, order, extrapolation) -> CouplingAlgorithm:
         if isinstance(algorithm, CouplingAlgorithm):
             if algorithm.slaves is not self.slaves or algorithm.connections != connections:
                 raise ConfigurationError(["the algorithm instance was built on other slaves or connections"])
@@ -229,7 +232,7 @@ class Execution:
             if algorithm not in ALGORITHMS:
                 raise ConfigurationError([f"unknown algorithm {algorithm!r}; known: {', '.join(ALGORITHMS)}"])
             algorithm = ALGORITHMS[algorithm]
-        return algorithm(self.slaves, connections, order)
+        return algorithm(self.slaves, connections, order, extrapolation)
 
     def _initialize(self) -> None:
         for slave in self.slaves.values():
@@ -243,10 +246,10 @@ class Execution:
         # Exchanged inside initialization mode, so that an FMU whose initial
         # unknowns depend on its inputs initializes from its sources' values,
         # and once more after it, since exiting may move the outputs.
-        self.algorithm.initialize()
+        self.algorithm.initialize(self.start)
         for slave in self.slaves.values():
             slave.exit_initialization_mode()
-        self.algorithm.initialize()
+        self.algorithm.initialize(self.start)
 
     def run(self) -> RunResult:
         """Run from start to stop; the result says whether it completed and, if not, why."""

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .algorithms import Connection
 from .events import Event
 from .execution import Execution
 from .plots import FIGURES
@@ -36,6 +35,7 @@ def run_scenario(sc, out_dir, progress=None) -> RunResult:
     extra = {
         "scenario": str(sc.path),
         "description": sc.description,
+        "extrapolation": sc.extrapolation,
         "instances": {n: {"fmu": str(i.fmu.resolve())} for n, i in sc.instances.items()},
     }
     try:
@@ -43,8 +43,9 @@ def run_scenario(sc, out_dir, progress=None) -> RunResult:
             slaves[name] = FmuSlave(inst.fmu, name)
         execution = Execution(
             slaves,
-            [Connection(*c) for c in sc.connections],
+            sc.master_connections(),
             algorithm=sc.algorithm, step=sc.step, start=sc.start, stop=sc.stop, order=sc.order,
+            extrapolation=sc.extrapolation,
             parameters={n: i.parameters for n, i in sc.instances.items()},
             start_values={n: i.start for n, i in sc.instances.items()},
             events=[Event(*e) for e in sc.events],

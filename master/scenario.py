@@ -15,7 +15,7 @@ from pathlib import Path
 
 import fmpy
 
-from .algorithms import ALGORITHMS, Connection, dependency_order
+from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS, Connection, dependency_order
 from .execution import TimeGrid
 from .slave import ConfigurationError, feedthrough
 
@@ -62,18 +62,28 @@ class Scenario:
     order: list | None
     record: list  # of (instance, variable)
     events: list  # of (time, instance, variable, value)
+    extrapolation: int = 0  # global input-extrapolation order
+    connection_extrapolation: dict = field(default_factory=dict)  # connection tuple -> own order
+
+    def master_connections(self) -> list:
+        """The connections as the master's `Connection`s, each with its own extrapolation order."""
+        return [Connection(*c, self.connection_extrapolation.get(c)) for c in self.connections]
 
 
 _TOP_KEYS = {"description", "simulation", "fmus", "connections", "record", "events"}
-_SIM_KEYS = {"algorithm", "step", "start", "stop", "order"}
+_SIM_KEYS = {"algorithm", "step", "start", "stop", "order", "extrapolation"}
 _FMU_KEYS = {"fmu", "parameters", "start"}
-_CONNECTION_KEYS = {"from", "to"}
+_CONNECTION_KEYS = {"from", "to", "extrapolation"}
 _RECORD_KEYS = {"variables"}
 _EVENT_KEYS = {"time", "variable", "value"}
 
 
 def _is_number(x):
     return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _is_order(x):
+    return isinstance(x, int) and not isinstance(x, bool) and x in EXTRAPOLATION_ORDERS
 
 
 def _type_name(x):
@@ -116,8 +126,9 @@ def resolve_fmu(ref, base_dir, fmu_dir=None):
     return path if path.is_absolute() else (Path(base_dir) / path)
 
 
-def load(path, *, step=None, algorithm=None, stop=None, fmu_dir=None) -> Scenario:
-    """Read and validate a scenario file; command-line overrides (step [s], algorithm, stop [s]) win.
+def load(path, *, step=None, algorithm=None, stop=None, extrapolation=None, fmu_dir=None) -> Scenario:
+    """Read and validate a scenario file; command-line overrides (step [s], algorithm, stop [s],
+    global extrapolation order) win.
 
     Raises ScenarioError listing every problem found.
     """
@@ -130,7 +141,8 @@ def load(path, *, step=None, algorithm=None, stop=None, fmu_dir=None) -> Scenari
         raise ScenarioError(path, [f"cannot be read: {err.strerror or err}"]) from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ScenarioError(path, [f"not valid TOML: {err}"]) from None
-    return _Checker(path, data, fmu_dir).scenario({"step": step, "algorithm": algorithm, "stop": stop})
+    return _Checker(path, data, fmu_dir).scenario({"step": step, "algorithm": algorithm, "stop": stop,
+                                                   "extrapolation": extrapolation})
 
 
 class _Checker:
@@ -141,6 +153,7 @@ class _Checker:
         self.problems = []
         self.instances = {}
         self.connected_inputs = {}  # (instance, input) -> "[[connections]] #n" that drives it
+        self.connection_extrapolation = {}
 
     def scenario(self, overrides) -> Scenario:
         """The validated Scenario, or ScenarioError with every problem."""
@@ -171,7 +184,9 @@ class _Checker:
                         connections=connections, algorithm=settings["algorithm"],
                         step=float(settings["step"]), start=float(settings["start"]),
                         stop=float(settings["stop"]), order=order, record=record,
-                        events=sorted(events, key=lambda e: e[0]))
+                        events=sorted(events, key=lambda e: e[0]),
+                        extrapolation=settings["extrapolation"],
+                        connection_extrapolation=self.connection_extrapolation)
 
     def table(self, key, what):
         """The table data[key] ({} when absent)."""
@@ -202,12 +217,15 @@ class _Checker:
         _unknown_keys("[simulation]", sim, _SIM_KEYS, self.problems)
         settings = {k: (overrides[k] if overrides.get(k) is not None else sim.get(k, d))
                     for k, d in (("algorithm", "jacobi"), ("step", None), ("start", 0.0),
-                                 ("stop", None), ("order", None))}
+                                 ("stop", None), ("order", None), ("extrapolation", 0))}
         where = {k: ("--" + k if overrides.get(k) is not None else f"[simulation] {k}") for k in settings}
         settings["where"] = where
         if settings["algorithm"] not in ALGORITHMS:
             self.problems.append(f"{where['algorithm']}: expected one of {', '.join(ALGORITHMS)}, "
                                  f"got {settings['algorithm']!r}")
+        if not _is_order(settings["extrapolation"]):
+            self.problems.append(f"{where['extrapolation']}: expected an extrapolation order "
+                                 f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}, got {settings['extrapolation']!r}")
         for key in ("step", "start", "stop"):
             v = settings[key]
             if v is None:
@@ -331,6 +349,13 @@ class _Checker:
             else:
                 self.connected_inputs[dst] = where
                 connections.append((*src, *dst))
+                if "extrapolation" in c:
+                    if _is_order(c["extrapolation"]):
+                        self.connection_extrapolation[(*src, *dst)] = c["extrapolation"]
+                    else:
+                        self.problems.append(f"{where} extrapolation: expected an order "
+                                             f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}, "
+                                             f"got {c['extrapolation']!r}")
         return connections
 
     def record(self):

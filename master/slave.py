@@ -390,6 +390,13 @@ class FmuSlave:
         if status:
             raise self._fail("fmi2SetReal", status)
 
+    def set_real_input_derivatives(self, handle: RealRefs, order: int, values: Iterable[float]) -> None:
+        """fmi2SetRealInputDerivatives: the `order`-th time derivatives [unit/s^order] of the batch
+        `handle` at the current time, for FMUs that can interpolate inputs over the next step."""
+        orders = (ctypes.c_int * handle.size.value)(*[order] * handle.size.value)
+        buffer = (ctypes.c_double * handle.size.value)(*values)
+        self._call("fmi2SetRealInputDerivatives", handle.refs, handle.size, orders, buffer)
+
     def do_step(self, t: float, h: float) -> None:
         """fmi2DoStep from communication point `t` [s] over `h` [s]."""
         # noSetFMUStatePriorToCurrentPoint = true: no algorithm rolls back yet.

@@ -19,9 +19,9 @@ from scipy.linalg import expm
 from bridgelift.master import (
     ConfigurationError, Connection, CsvRecorder, Event, Execution, FmuError, GaussSeidel,
     Jacobi, Observer, write_summary)
-from bridgelift.master.algorithms import dependency_order
+from bridgelift.master.algorithms import dependency_order, derivative_weights, mean_weights
 
-from toy_slaves import EchoSlave, LinearSlave, NanAfter, RaiseAt
+from toy_slaves import Clock, EchoSlave, InterpolatingIntegrator, LinearSlave, NanAfter, RaiseAt
 
 M, K1, C1_, A_, B_, C_ = 1.0, 4.0, 0.1, 0.5, 20.0, 0.5
 MECH = dict(A=[[0, 1], [-K1 / M, -C1_ / M]], B=[[0], [1 / M]], C=np.eye(2), D=np.zeros((2, 1)),
@@ -134,6 +134,76 @@ def test_jacobi_goes_unstable_at_a_large_step_where_gauss_seidel_does_not():
         amplitude[algorithm] = x[-10:].max() / x[0]
     assert amplitude["jacobi"] > 1e3  # growing
     assert amplitude["gauss-seidel"] < 1
+
+
+# -- input extrapolation ---------------------------------------------------------
+
+def test_mean_weights_average_the_polynomial_over_the_step():
+    # Through (0, u0), (1, u1): the mean over [1, 3] of the line is its value at 2.
+    np.testing.assert_allclose(mean_weights([0.0, 1.0], 1.0, 2.0), [-1.0, 2.0])
+    # A quadratic through three points is reproduced: mean of t^2 over [2, 3] is 19/3.
+    w = mean_weights([0.0, 1.0, 2.0], 2.0, 1.0)
+    assert sum(wj * tj ** 2 for wj, tj in zip(w, [0.0, 1.0, 2.0])) == pytest.approx(19 / 3)
+    assert mean_weights([5.0], 5.0, 0.1) == [1.0]
+    d = derivative_weights([0.0, 1.0, 2.0], 2.0)  # of t^2 at 2: 4, 4, 2
+    for order, expected in enumerate([4.0, 4.0, 2.0]):
+        assert sum(w * t ** 2 for w, t in zip(d[order], [0.0, 1.0, 2.0])) == pytest.approx(expected)
+
+
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
+def test_first_order_extrapolation_makes_the_coupling_second_order(algorithm):
+    # With a held input a scheme cannot do better than second order, so order 2 gives
+    # order 2 too, only with a smaller error (measured 8e-6 against 3e-5 for order 1 at 5 ms).
+    errors = {1: [], 2: []}
+    for k in errors:
+        for h in (0.02, 0.01, 0.005):
+            _, memory = run(bridge_like(), algorithm, h, 2.0, extrapolation=k)
+            errors[k].append(np.max(np.abs(np.array(memory.rows)[:, 0] - monolithic(memory.times)[:, 0])))
+        orders = np.log2(np.array(errors[k][:-1]) / errors[k][1:])
+        assert np.all((1.7 < orders) & (orders < 2.3)), (k, errors[k], orders)
+    _, zoh = run(bridge_like(), algorithm, 0.005, 2.0)
+    err0 = np.max(np.abs(np.array(zoh.rows)[:, 0] - monolithic(zoh.times)[:, 0]))
+    assert errors[2][-1] < errors[1][-1] < err0 / 20
+
+
+def test_extrapolated_values_are_the_step_mean_and_outputs_stay_consistent():
+    # A quadratic source into a plain integrator: with order 2 every step from the third
+    # on gets the exact mean of the source over the step, so the integral is exact.
+    slaves = {"c": Clock("c", 1.0, 2.0, 3.0), "i": integrator()}
+    h = 0.1
+    result, memory = run(slaves, "jacobi", h, 1.0, connections=[Connection("c", "y", "i", "u", 2)],
+                         columns=[("i", "y"), ("i", "u")], start_values={})
+    assert result.status == "completed"
+    t = np.array(memory.times)
+    y, u = np.array(memory.rows).T
+    exact = t + t ** 2 + t ** 3  # the integral of 1 + 2t + 3t^2
+    # Steps 1 and 2 have fewer past points (orders 0 and 1); their error stays constant after.
+    startup = (exact - y)[2]
+    np.testing.assert_allclose(exact[2:] - y[2:], startup, atol=1e-12)
+    assert startup > 1e-3
+    # At the communication points the input holds the source's own value, not the mean.
+    np.testing.assert_allclose(u, 1 + 2 * t + 3 * t ** 2, atol=1e-12)
+
+
+def test_an_fmu_that_interpolates_inputs_gets_the_derivatives():
+    slaves = {"c": Clock("c", 1.0, 2.0, 3.0), "i": InterpolatingIntegrator("i")}
+    h = 0.1
+    result, memory = run(slaves, "jacobi", h, 1.0, connections=[Connection("c", "y", "i", "u")],
+                         columns=[("i", "y")], start_values={}, extrapolation=2)
+    assert result.status == "completed"
+    received = np.array(slaves["i"].received)
+    t = received[:, 0]
+    np.testing.assert_allclose(received[2:, 1], 1 + 2 * t[2:] + 3 * t[2:] ** 2, atol=1e-12)
+    np.testing.assert_allclose(received[2:, 2], 2 + 6 * t[2:], atol=1e-9)
+    np.testing.assert_allclose(received[2:, 3], 6.0, atol=1e-6)
+    assert received[0, 2] == 0.0 and received[1, 3] == 0.0  # fewer points at the start
+
+
+def test_extrapolation_order_is_checked():
+    with pytest.raises(ConfigurationError, match="extrapolation order 3"):
+        Jacobi(bridge_like(), CONNECTIONS, extrapolation=3)
+    with pytest.raises(ConfigurationError, match="extrapolation order -1"):
+        Jacobi(bridge_like(), [Connection("mech", "x", "hyd", "x", -1)])
 
 
 # -- ordering and cost ----------------------------------------------------------

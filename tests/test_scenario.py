@@ -197,3 +197,25 @@ def test_cli_out_that_is_a_file_is_bad_input(write, tmp_path, capsys):
     out.write_text("")
     assert cli.main(["run", str(write(GOOD)), "--out", str(out)]) == 2
     assert f"--out: {out} exists and is not a folder" in capsys.readouterr().err
+
+
+def test_extrapolation_orders_global_and_per_connection(write):
+    text = GOOD.replace('stop = 0.01', 'stop = 0.01\nextrapolation = 1').replace(
+        'to = "hydraulics.psi_dot"', 'to = "hydraulics.psi_dot"\nextrapolation = 2')
+    sc = scenario.load(write(text))
+    assert sc.extrapolation == 1
+    orders = {str(c): c.extrapolation for c in sc.master_connections()}
+    assert orders == {"mechanics.psi -> hydraulics.psi": None,
+                      "mechanics.psi_dot -> hydraulics.psi_dot": 2,
+                      "hydraulics.F_n -> mechanics.F_n": None}
+    assert scenario.load(write(text), extrapolation=0).extrapolation == 0  # the command line wins
+
+
+def test_bad_extrapolation_orders_are_reported_with_their_keys(write):
+    text = GOOD.replace('stop = 0.01', 'stop = 0.01\nextrapolation = 3').replace(
+        'to = "hydraulics.psi_dot"', 'to = "hydraulics.psi_dot"\nextrapolation = "linear"')
+    with pytest.raises(scenario.ScenarioError) as err:
+        scenario.load(write(text))
+    problems = err.value.problems
+    assert "[simulation] extrapolation: expected an extrapolation order 0, 1, 2, got 3" in problems
+    assert "[[connections]] #2 extrapolation: expected an order 0, 1, 2, got 'linear'" in problems

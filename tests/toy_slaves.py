@@ -187,3 +187,37 @@ class EchoSlave(ToySlave):
         values = self.values
         for y, u in self._pairs:
             values[y] = values[u]
+
+
+class Clock(ToySlave):
+    """Output y = a + b t + c t^2 of its own time t [s]: a source whose every past point is exact."""
+
+    def __init__(self, name: str, a=0.0, b=0.0, c=0.0):
+        self.coefficients = (a, b, c)
+        super().__init__(name, [Variable("y", 0, "Real", "output", start=a)])
+
+    def _update_outputs(self) -> None:
+        a, b, c = self.coefficients
+        self.values["y"] = a + b * self.time + c * self.time ** 2
+
+
+class InterpolatingIntegrator(LinearSlave):
+    """x' = u, y = x, declaring canInterpolateInputs: over a step it integrates exactly
+    u(t + s) = u + u' s + u'' s^2 / 2 from the value and the derivatives it was given."""
+
+    can_interpolate_inputs = True
+
+    def __init__(self, name: str):
+        super().__init__(name, A=[[0.0]], B=[[1.0]], C=[[1.0]], D=[[0.0]], inputs=["u"], outputs=["y"])
+        self.derivatives = {}
+        self.received = []
+        """(t, u, u', u'') at every do_step."""
+
+    def set_real_input_derivatives(self, handle, order, values) -> None:
+        self.derivatives[order] = list(values)
+
+    def _advance(self, t: float, h: float) -> None:
+        u, d1, d2 = self.values["u"], self.derivatives.get(1, [0.0])[0], self.derivatives.get(2, [0.0])[0]
+        self.received.append((t, u, d1, d2))
+        self.values["x[0]"] += u * h + d1 * h ** 2 / 2 + d2 * h ** 3 / 6
+        self.derivatives.clear()  # as FMI 2.0 says: they hold for one step
