@@ -10,8 +10,9 @@ from scipy.integrate import solve_ivp
 from .hydraulics import chamber
 from .mechanics import multibody
 
-#: State vector of the coupled system, in SI units [m, m, rad, rad, m/s, m/s, rad/s, rad/s, Pa].
-STATES = ("q", "y", "phi", "psi", "q_dot", "y_dot", "phi_dot", "psi_dot", "p1")
+#: State vector of the coupled system, in SI units [m, m, rad, rad, m/s, m/s, rad/s, rad/s, Pa, J]:
+#: the last, W, is the work of the cylinder, which both FMUs integrate on their side.
+STATES = ("q", "y", "phi", "psi", "q_dot", "y_dot", "phi_dot", "psi_dot", "p1", "W")
 
 
 def _paper_pressure_rate(t, p1, psi, psi_dot, p):
@@ -31,7 +32,8 @@ def rhs(t, s, p, p1_dot=_paper_pressure_rate):
     """
     x, v, p1 = s[:4], s[4:8], s[8]
     F_n = chamber.F_n(p1, x[3], v[3], p)
-    return [*v, *multibody.accelerations(x, v, F_n, p), p1_dot(t, p1, x[3], v[3], p)]
+    return [*v, *multibody.accelerations(x, v, F_n, p), p1_dot(t, p1, x[3], v[3], p),
+            multibody.Q_psi(F_n, x[3], p) * v[3]]
 
 
 class ReferenceFailure(RuntimeError):
@@ -48,17 +50,18 @@ def solve(p, t_eval, rtol=1e-10, atol=1e-10, model="Hydraulics", changes=(), sta
     `model` names the hydraulic law in PRESSURE_RATES. `changes` are (time [s], name, value)
     parameter changes (tunable ones, such as Q1), applied from their time on: the
     integration restarts there, so that the step-size control never straddles the jump.
-    DOP853 (8th order); atol applies to every state but p1, whose absolute
-    tolerance is scaled by 1e7 Pa. `stats`, a dict, receives the number of rhs
+    DOP853 (8th order); atol applies to every state but p1 and W, whose absolute
+    tolerances are scaled by 1e7 Pa and 1e6 J. `stats`, a dict, receives the number of rhs
     evaluations (`nfev`). Raises ReferenceFailure, with the states computed so far,
     if the integrator gives up.
     """
     t_eval = np.asarray(t_eval, float)
     p = dict(p)
     p1_dot = PRESSURE_RATES[model]
-    s = np.array([p["q_0"], p["y_0"], p["phi_0"], p["psi_0"], 0.0, 0.0, 0.0, 0.0, p["p1_0"]])
+    s = np.array([p["q_0"], p["y_0"], p["phi_0"], p["psi_0"], 0.0, 0.0, 0.0, 0.0, p["p1_0"], 0.0])
     atols = np.full(len(STATES), atol)
-    atols[-1] *= 1e7
+    atols[8] *= 1e7
+    atols[9] *= 1e6
     t0, t_end = t_eval[0], t_eval[-1]
     changes = sorted(changes, key=lambda c: c[0])
     breaks = sorted({t for t, _, _ in changes if t0 < t < t_end})

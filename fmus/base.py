@@ -38,7 +38,11 @@ UNITS = {
     "N/m": {"kg": 1, "s": -2},
     "N.s/m": {"kg": 1, "s": -1},
     "Pa": {"kg": 1, "m": -1, "s": -2},
+    "J": {"kg": 1, "m": 2, "s": -2},
 }
+
+#: Nominal interface work [J]: the atol of the work states is relative to it (1e-10 -> 1e-4 J).
+W_NOMINAL = 1e6
 
 #: Order of the BaseUnit attributes in the FMI 2.0 schema.
 _BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")

@@ -1,12 +1,13 @@
 """The Hydraulics FMU: the lifting cylinder's piston chamber, eqs. (11)-(15), (21).
 
 Inputs: the block angle psi [rad] and its rate psi_dot [rad/s]. Outputs: the cylinder force
-F_n [N], the chamber pressure p1 [Pa] and the piston position x_cy [m]. A thin shell over
+F_n [N], the chamber pressure p1 [Pa], the piston position x_cy [m] and the work W_n [J] the
+cylinder force has done (for the interface energy balance). A thin shell over
 `bridgelift.hydraulics.chamber` and `cylinder`; travels inside the FMU.
 """
 from .. import parameters
 from ..hydraulics import chamber, cylinder
-from .base import FmuBase
+from .base import W_NOMINAL, FmuBase
 
 #: Nominal chamber pressure [Pa]: atol is relative to it (atol 1e-10 -> 1e-3 Pa).
 P1_NOMINAL = 1e7
@@ -15,8 +16,8 @@ P1_NOMINAL = 1e7
 class Hydraulics(FmuBase):
     """FMI 2.0 co-simulation slave of the hydraulic side: psi [rad], psi_dot [rad/s] in; F_n [N], p1 [Pa], x_cy [m] out.
 
-    State: p1, started from the parameter p1_0. Dynamics: `chamber.p1_dot` with psi and
-    psi_dot held over each communication step. F_n and x_cy are computed from the current
+    States: p1, started from the parameter p1_0, and W_n from 0. Dynamics: `pressure_rate`
+    (eq. 12) with psi and psi_dot held over each communication step. F_n and x_cy are computed from the current
     inputs on every read, so they follow fmi2SetReal(psi, psi_dot) without a step. The oil
     flow Q1 is tunable: a master may change it between steps.
     """
@@ -27,8 +28,8 @@ class Hydraulics(FmuBase):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.modelName = "Hydraulics"
-        self.state_names = ("p1",)
-        self.state_nominal = (P1_NOMINAL,)
+        self.state_names = ("p1", "W_n")
+        self.state_nominal = (P1_NOMINAL, W_NOMINAL)
         geometry = cylinder.GEOMETRY
 
         self.add_input("psi", parameters.ALL["psi_0"].value, "rad",
@@ -45,6 +46,10 @@ class Hydraulics(FmuBase):
             "x_cy", lambda: cylinder.x_cy(self.psi, self.params), "m",
             "piston position x_cy = S(psi) - S(psi_0) + x0, eq. (13)",
             depends_on=("psi",), initial_depends_on=("psi", "psi_0", "x0") + geometry)
+        self.add_output("W_n", lambda: self.states[1], "J",
+                        "work done by the cylinder force on the piston, the integral of "
+                        "F_n dS/dt dt (equals Mechanics' W_psi in the exact coupled solution)",
+                        nominal=W_NOMINAL)
         for name in chamber.PARAMETERS:
             self.add_parameter(name, tunable=(name == "Q1"))
         self.add_parameter("psi_0", description="bridge-block angle at which x_cy = x0 "
@@ -54,9 +59,15 @@ class Hydraulics(FmuBase):
         self.reset_state()
 
     def initial_state(self):
-        """[p1_0] [Pa]."""
-        return [self.params["p1_0"]]
+        """[p1_0 [Pa], W_n = 0 [J]]."""
+        return [self.params["p1_0"], 0.0]
+
+    def pressure_rate(self, t, p1):
+        """dp1/dt [Pa/s] at t [s] with psi, psi_dot held: eq. (12). Other pressure laws override this."""
+        return chamber.p1_dot(p1, self.psi, self.psi_dot, self.params)
 
     def rhs(self, t, s):
-        """[dp1/dt] [Pa/s] with psi, psi_dot held."""
-        return [chamber.p1_dot(s[0], self.psi, self.psi_dot, self.params)]
+        """[dp1/dt [Pa/s], dW_n/dt = F_n dS/dt [W]] with psi, psi_dot held."""
+        p, psi, psi_dot = self.params, self.psi, self.psi_dot
+        return [self.pressure_rate(t, s[0]),
+                chamber.F_n(s[0], psi, psi_dot, p) * cylinder.S_dot(psi, psi_dot, p)]

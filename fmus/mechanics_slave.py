@@ -1,10 +1,11 @@
 """The Mechanics FMU: the plane 4-DOF chassis + bridge-block model, eqs. (17)-(20).
 
-Input: the cylinder force F_n [N]. Outputs: the generalized coordinates and their rates.
+Input: the cylinder force F_n [N]. Outputs: the generalized coordinates and their rates, and
+the work W_psi [J] the cylinder has done on the block (for the interface energy balance).
 A thin shell over `bridgelift.mechanics.multibody`; travels inside the FMU.
 """
 from ..mechanics import multibody
-from .base import FmuBase
+from .base import W_NOMINAL, FmuBase
 
 _COORDINATES = {  # name: (unit, description)
     "q": ("m", "front-axle (unsprung mass m1) vertical displacement"),
@@ -29,9 +30,9 @@ class Mechanics(FmuBase):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.modelName = "Mechanics"
-        self.state_names = tuple(_COORDINATES) + tuple(n + "_dot" for n in _COORDINATES)
-        # atol is relative to these: metres and radians of order 1 (see FmuBase).
-        self.state_nominal = (1.0,) * 8
+        self.state_names = tuple(_COORDINATES) + tuple(n + "_dot" for n in _COORDINATES) + ("W_psi",)
+        # atol is relative to these: metres and radians of order 1, work of order 1 MJ (see FmuBase).
+        self.state_nominal = (1.0,) * 8 + (W_NOMINAL,)
 
         self.add_input("F_n", 0.0, "N", "cylinder pushing force on the bridge block (from Hydraulics)")
         for i, (name, (unit, text)) in enumerate(_COORDINATES.items()):
@@ -40,6 +41,9 @@ class Mechanics(FmuBase):
         for i, (name, (unit, text)) in enumerate(_COORDINATES.items()):
             self.add_output(name + "_dot", lambda i=i: self.states[4 + i], _RATE_UNITS[unit],
                             "rate of " + text)
+        self.add_output("W_psi", lambda: self.states[8], "J",
+                        "work done on the block by the cylinder, the integral of Q_psi psi_dot dt "
+                        "(equals Hydraulics' W_n in the exact coupled solution)", nominal=W_NOMINAL)
         for name in multibody.PARAMETERS:
             self.add_parameter(name)
         for name in ("q_0", "y_0", "phi_0", "psi_0"):
@@ -48,11 +52,12 @@ class Mechanics(FmuBase):
         self.reset_state()
 
     def initial_state(self):
-        """(q, y, phi, psi) from the *_0 parameters [m, m, rad, rad], rates zero."""
+        """(q, y, phi, psi) from the *_0 parameters [m, m, rad, rad], rates and W_psi zero."""
         p = self.params
-        return [p["q_0"], p["y_0"], p["phi_0"], p["psi_0"], 0.0, 0.0, 0.0, 0.0]
+        return [p["q_0"], p["y_0"], p["phi_0"], p["psi_0"], 0.0, 0.0, 0.0, 0.0, 0.0]
 
     def rhs(self, t, s):
-        """(x_dot, x_ddot) for s = (x, x_dot) with F_n held [m/s, rad/s, m/s2, rad/s2]."""
-        v = s[4:]
-        return v + multibody.accelerations(s[:4], v, self.F_n, self.params)
+        """(x_dot, x_ddot, dW_psi/dt) for s = (x, x_dot, W_psi) with F_n held [SI]."""
+        v = s[4:8]
+        return (v + multibody.accelerations(s[:4], v, self.F_n, self.params)
+                + [multibody.Q_psi(self.F_n, s[3], self.params) * v[3]])

@@ -96,6 +96,7 @@ def outputs(states, p):
     out["p1"] = p1
     out["F_n"] = np.array([chamber.F_n(a, b, c, p) for a, b, c in zip(p1, psi, psi_dot)])
     out["x_cy"] = np.array([cylinder.x_cy(a, p) for a in psi])
+    out["W_n"] = out["W_psi"] = states["W"]  # one work in the monolithic system
     return out
 
 

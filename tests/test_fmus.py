@@ -158,11 +158,11 @@ def test_mechanics_variables(built_fmus):
     md = read_model_description(str(built_fmus["Mechanics"]))
     c = _by_causality(md)
     assert c["input"] == ["F_n"]
-    assert c["output"] == ["q", "y", "phi", "psi", "q_dot", "y_dot", "phi_dot", "psi_dot"]
+    assert c["output"] == ["q", "y", "phi", "psi", "q_dot", "y_dot", "phi_dot", "psi_dot", "W_psi"]
     assert set(c["parameter"]) == set(multibody.PARAMETERS) | {"q_0", "y_0", "phi_0", "psi_0",
                                                                "rtol", "atol"}
     units = {v.name: v.unit for v in md.modelVariables}
-    assert [units[n] for n in c["output"]] == ["m", "m", "rad", "rad", "m/s", "m/s", "rad/s", "rad/s"]
+    assert [units[n] for n in c["output"]] == ["m", "m", "rad", "rad", "m/s", "m/s", "rad/s", "rad/s", "J"]
     assert units["F_n"] == "N"
     for v in md.modelVariables:
         if v.causality == "parameter":
@@ -176,7 +176,7 @@ def test_hydraulics_variables(built_fmus):
     md = read_model_description(str(built_fmus["Hydraulics"]))
     c = _by_causality(md)
     assert c["input"] == ["psi", "psi_dot"]
-    assert c["output"] == ["F_n", "p1", "x_cy"]
+    assert c["output"] == ["F_n", "p1", "x_cy", "W_n"]
     assert set(c["parameter"]) == set(chamber.PARAMETERS) | {"psi_0", "p1_0", "rtol", "atol"}
     variability = {v.name: v.variability for v in md.modelVariables if v.causality == "parameter"}
     assert variability.pop("Q1") == "tunable"
@@ -194,10 +194,10 @@ def _dependencies(unknowns):
 
 def test_output_dependencies(built_fmus):
     hyd = read_model_description(str(built_fmus["Hydraulics"]))
-    assert _dependencies(hyd.outputs) == {"F_n": ["psi", "psi_dot"], "p1": [], "x_cy": ["psi"]}
+    assert _dependencies(hyd.outputs) == {"F_n": ["psi", "psi_dot"], "p1": [], "x_cy": ["psi"], "W_n": []}
     mech = read_model_description(str(built_fmus["Mechanics"]))
     deps = _dependencies(mech.outputs)
-    assert set(deps) == {"q", "y", "phi", "psi", "q_dot", "y_dot", "phi_dot", "psi_dot"}
+    assert set(deps) == {"q", "y", "phi", "psi", "q_dot", "y_dot", "phi_dot", "psi_dot", "W_psi"}
     assert all(d == [] for d in deps.values())
 
 
@@ -243,7 +243,11 @@ def test_mechanics_block_falls_without_cylinder_force(open_fmu):
     lifted = open_fmu("Mechanics").initialize(F_n=6.0e5)
     for _ in range(100):
         lifted.step()
-    assert lifted.get("psi")[0] < got[3]
+    psi, W_psi = lifted.get("psi", "W_psi")
+    assert psi < got[3]
+    # Under a constant force the work done is F_n times the cylinder's extension.
+    p = parameters.values()
+    assert W_psi == pytest.approx(6.0e5 * (cylinder.S(psi, p) - cylinder.S(p_psi0(), p)), rel=1e-8)
 
 
 def p_psi0():
@@ -265,7 +269,8 @@ def test_hydraulics_pressure_rises_at_E_o_Q1_over_V_when_the_block_is_still(open
     rate = p["E_o"] * p["Q1"] / (p["V01"] + p["A1"] * p["x0"])  # x_cy = x0 at psi_0
     for _ in range(10):
         h.step()
-    F_n, p1, x_cy = h.get("F_n", "p1", "x_cy")
+    F_n, p1, x_cy, W_n = h.get("F_n", "p1", "x_cy", "W_n")
+    assert W_n == 0.0  # the piston does not move
     assert x_cy == pytest.approx(p["x0"], abs=1e-15)
     assert p1 == pytest.approx(p["p1_0"] + rate * 10 * DT, rel=1e-13)
     assert F_n == pytest.approx(p1 * p["A1"] - p["p2"] * p["A2"], rel=1e-13)
