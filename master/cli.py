@@ -76,7 +76,9 @@ def _load(args):
 
 
 def _report(result, out, figures):
-    """Print how a run ended and what it wrote; the exit code."""
+    """Print how a run ended, its warnings and what it wrote; the exit code."""
+    for warning in result.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
     if result.status == "completed":
         print(f"completed: {result.n_steps} steps in {result.wall_time:.2f} s wall", file=sys.stderr)
     else:

@@ -213,7 +213,12 @@ class Execution:
         self._values: list = []
         self.time = start
         """Current communication point [s]: the one the observers are told about."""
+        self.warnings: list[str] = []
         self._ran = False
+
+    def warn(self, message: str) -> None:
+        """Record a warning of an observer; it ends up in the RunResult (and summary.json)."""
+        self.warnings.append(message)
 
     def reader(self, columns: Sequence[tuple[str, str]]) -> Callable[[], list]:
         """A function returning the current values of `columns`, which an observer declared."""
@@ -309,6 +314,7 @@ class Execution:
                 wall_time=wallclock.perf_counter() - wall_start, counters=self.algorithm.counters)
             for observer in self.observers:
                 observer.on_end(result)
+            result.warnings = list(self.warnings)  # on_end may add the last ones
         finally:
             for slave in self.slaves.values():
                 slave.free()

@@ -18,6 +18,7 @@ import numpy as np
 
 from .. import reference
 from ..hydraulics import chamber, cylinder
+from ..validity import RegionCheck
 from .execution import TimeGrid
 from .results import RunResult, write_summary
 from .scenario import ScenarioError
@@ -46,9 +47,10 @@ def _start_values(md):
             if v.causality == "parameter" and v.start is not None}
 
 
-def problem(sc) -> ReferenceProblem:
-    """The reference problem of scenario `sc`; ScenarioError if it is not a bridge of built-in models."""
-    problems, roles = [], {}
+def roles(sc) -> tuple[dict, list[str]]:
+    """({"mechanics": instance, "hydraulics": instance}, problems) of a scenario: no problems
+    when it is one bridge of built-in models, connected by psi, psi_dot and F_n."""
+    problems, found = [], {}
     for name, inst in sc.instances.items():
         model = inst.model_description.modelName
         role = ("mechanics" if model == MECHANICS else
@@ -56,37 +58,43 @@ def problem(sc) -> ReferenceProblem:
         if role is None:
             problems.append(f"[fmus.{name}]: model {model!r} has no monolithic form; the reference "
                             f"solves {MECHANICS} with one of {', '.join(reference.PRESSURE_RATES)}")
-        elif role in roles:
-            problems.append(f"[fmus.{name}]: a second {role} instance ({roles[role]} is the first); "
+        elif role in found:
+            problems.append(f"[fmus.{name}]: a second {role} instance ({found[role]} is the first); "
                             f"the reference solves one bridge")
         else:
-            roles[role] = name
+            found[role] = name
     for role in ("mechanics", "hydraulics"):
-        if role not in roles and not problems:
+        if role not in found and not problems:
             problems.append(f"[fmus]: no {role} instance; the reference needs {MECHANICS} and a "
                             f"hydraulic model ({', '.join(reference.PRESSURE_RATES)})")
     if not problems:
-        wanted = {(roles[a], b, roles[c], d) for a, b, c, d in BRIDGE_CONNECTIONS}
+        wanted = {(found[a], b, found[c], d) for a, b, c, d in BRIDGE_CONNECTIONS}
         have = set(map(tuple, sc.connections))
         for c in sorted(wanted - have):
             problems.append(f"[[connections]]: missing {c[0]}.{c[1]} -> {c[2]}.{c[3]}")
         for c in sorted(have - wanted):
             problems.append(f"[[connections]]: {c[0]}.{c[1]} -> {c[2]}.{c[3]} is not part of the "
                             f"monolithic model")
+    return found, problems
+
+
+def problem(sc) -> ReferenceProblem:
+    """The reference problem of scenario `sc`; ScenarioError if it is not a bridge of built-in models."""
+    found, problems = roles(sc)
     if problems:
         raise ScenarioError(sc.path, problems)
-
+    roles_ = found
     p = {}
     for role in ("hydraulics", "mechanics"):
-        inst = sc.instances[roles[role]]
+        inst = sc.instances[roles_[role]]
         p.update(_start_values(inst.model_description))
         p.update(inst.parameters)
     grid = TimeGrid.from_seconds(sc.start, sc.step, sc.stop)
     changes = [(grid.time(grid.index_at_or_after(t)), var, value) for t, inst, var, value in sc.events]
     # Initial conditions: the FMUs start from their *_0 parameters, set before initialization.
     t = np.array([grid.time(n) for n in range(grid.n_steps + 1)])
-    model = sc.instances[roles["hydraulics"]].model_description.modelName
-    return ReferenceProblem(p, model, changes, roles, t)
+    model = sc.instances[roles_["hydraulics"]].model_description.modelName
+    return ReferenceProblem(p, model, changes, roles_, t)
 
 
 def outputs(states, p):
@@ -135,10 +143,14 @@ def run_reference(sc, out_dir, rtol=1e-10, atol=1e-10) -> RunResult:
         fh.write(",".join(["time"] + [f"{i}.{v}" for i, v in sc.record]) + "\n")
         for k in range(n):
             fh.write(",".join([repr(float(rp.t[k]))] + [repr(float(c[k])) for c in columns]) + "\n")
+    check = RegionCheck(rp.parameters)
+    for k in range(n):
+        check.update(rp.t[k], states["p1"][k], states["psi"][k], states["phi"][k])
     result = RunResult(status="completed" if reason is None else "failed", reason=reason,
                        start=sc.start, stop=sc.stop, t_end=float(rp.t[n - 1]) if n else sc.start,
                        step=sc.step, algorithm="monolithic", n_steps=max(n - 1, 0),
-                       wall_time=wallclock.perf_counter() - wall, counters={"nfev": stats.get("nfev", 0)})
+                       wall_time=wallclock.perf_counter() - wall, counters={"nfev": stats.get("nfev", 0)},
+                       warnings=check.messages(**rp.instances))
     write_summary(out / "summary.json", result, {
         "scenario": str(sc.path), "description": sc.description,
         "solver": {"method": "scipy DOP853", "rtol": rtol, "atol": atol, "atol_p1": atol * 1e7},

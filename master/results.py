@@ -32,6 +32,8 @@ class RunResult:
     n_steps: int
     wall_time: float
     counters: dict[str, int] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    """What observers noticed (an instability, a model outside its physics), each with its time."""
 
     @property
     def ok(self) -> bool:
@@ -52,7 +54,10 @@ class Observer:
     columns: Sequence[tuple[str, str]] = ()
 
     def on_start(self, execution) -> None:
-        """After initialization and the initial exchange, at `execution.time` = start [s]."""
+        """After initialization and the initial exchange, at `execution.time` = start [s].
+
+        An observer that notices something worth a warning calls `execution.warn(message)`.
+        """
 
     def on_step(self, t: float) -> None:
         """Communication point `t` [s] reached and its values checked."""
@@ -92,7 +97,7 @@ class CsvRecorder(Observer):
             self._file = None
 
 
-_SUMMARY_KEYS = ("status", "reason", "algorithm", "start", "stop", "t_end", "step",
+_SUMMARY_KEYS = ("status", "reason", "warnings", "algorithm", "start", "stop", "t_end", "step",
                  "steps", "wall_time", "counters")
 
 

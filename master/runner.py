@@ -5,6 +5,7 @@ from pathlib import Path
 
 from .events import Event
 from .execution import Execution
+from .monitors import DivergenceMonitor, RegionMonitor
 from .plots import FIGURES
 from .results import CsvRecorder, Observer, RunResult, write_summary
 from .slave import FmuSlave
@@ -38,9 +39,16 @@ def run_scenario(sc, out_dir, progress=None) -> RunResult:
         "extrapolation": sc.extrapolation,
         "instances": {n: {"fmu": str(i.fmu.resolve())} for n, i in sc.instances.items()},
     }
+    from .monolithic import roles
+
+    bridge, not_bridge = roles(sc)
     try:
         for name, inst in sc.instances.items():
             slaves[name] = FmuSlave(inst.fmu, name)
+        monitors = [DivergenceMonitor()]
+        if not not_bridge:
+            monitors.append(RegionMonitor(bridge["mechanics"], bridge["hydraulics"],
+                                          slaves[bridge["mechanics"]]))
         execution = Execution(
             slaves,
             sc.master_connections(),
@@ -49,7 +57,7 @@ def run_scenario(sc, out_dir, progress=None) -> RunResult:
             parameters={n: i.parameters for n, i in sc.instances.items()},
             start_values={n: i.start for n, i in sc.instances.items()},
             events=[Event(*e) for e in sc.events],
-            observers=[snapshot, CsvRecorder(out / "results.csv", sc.record)],
+            observers=[snapshot, CsvRecorder(out / "results.csv", sc.record), *monitors],
             progress=progress,
         )
     except Exception as err:  # an FMU that cannot be loaded or set up: fmpy raises many kinds

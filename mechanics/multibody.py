@@ -6,7 +6,7 @@ The generalized force of the cylinder is Q_psi = F_n dS/dpsi (virtual work with
 delta A = F_n delta S), not F_n r with r of eq. (6): eqs. (6) and (14) describe
 different cylinders, see docs/model.md.
 """
-from math import cos, sin
+from math import cos, pi, sin
 
 from ..hydraulics import cylinder
 
@@ -81,3 +81,12 @@ def accelerations(x, v, F_n, p):
             (A11 * r1 + A12 * r2 + A13 * r3) / det,
             (A12 * r1 + A22 * r2 + A23 * r3) / det,
             (A13 * r1 + A23 * r2 + A33 * r3) / det]
+
+
+def psi_upright(phi, p):
+    """Block angle psi [rad] at which its centre of mass is above hinge E, for chassis pitch phi [rad].
+
+    There the gravity moment of eq. (20), -m_s g n4 cos(phi + psi + alpha3), changes sign:
+    below it, gravity pulls the block on over, away from the cylinder.
+    """
+    return pi / 2 - p["alpha3"] - phi

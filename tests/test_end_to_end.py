@@ -59,6 +59,11 @@ def test_default_scenario_outputs(lift):
     _, out = lift
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "completed"
+    # The lift goes past upright and p1 below vacuum; nothing looks unstable.
+    warnings = summary["warnings"]
+    assert len(warnings) == 2 and not any("unstable" in w for w in warnings), warnings
+    assert warnings[0].startswith("hydraulics.p1 < 0 (below vacuum) from t=16.7"), warnings
+    assert warnings[1].startswith("mechanics.psi past upright (below 72.5 deg at zero pitch) from t=16.0")
     assert summary["algorithm"] == "gauss-seidel" and summary["step"] == 1e-3
     assert summary["steps"] == 20000
     mech = summary["instances"]["mechanics"]
