@@ -126,6 +126,51 @@ def cmd_reference(args):
     return _report(result, out, figures)
 
 
+def _list(kind, allowed=None):
+    """An argparse type for a comma-separated list of `kind` values (each in `allowed`, if given)."""
+    def parse(text):
+        try:
+            values = [kind(item) for item in text.split(",") if item.strip()]
+        except ValueError:
+            values = None
+        if not values or (allowed is not None and any(v not in allowed for v in values)):
+            expected = f"one or more of {', '.join(map(str, allowed))}" if allowed else f"{kind.__name__}s"
+            raise argparse.ArgumentTypeError(f"expected a comma-separated list of {expected}, got {text!r}")
+        return values
+    return parse
+
+
+def cmd_study(args):
+    """Run a coupling-error study of a scenario against its monolithic reference."""
+    from . import monolithic, study
+
+    out = Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}_study"
+    bad = [h for h in args.steps if not h >= 1e-9]
+    if bad:
+        print(f"error: --steps: every step must be at least 1e-9 s, got {bad}", file=sys.stderr)
+        return EXIT_USAGE
+    if out.exists() and not out.is_dir():
+        print(f"error: --out: {out} exists and is not a folder", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        rows, pairs = study.run_study(args.scenario, steps=args.steps, algorithms=args.algorithms,
+                                      orders=args.extrapolation, out=out, stop=args.stop, jobs=args.jobs,
+                                      fmu_dir=args.fmu_dir, progress=lambda line: print(line, file=sys.stderr))
+    except scenario_mod.ScenarioError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    print("| algorithm | extrapolation | observed order (psi) | observed order (p1) | largest stable step [s] |"
+          "\n|---|---|---|---|---|")
+    def show(x, fmt):
+        return "-" if x is None else format(x, fmt)
+
+    for s in pairs:
+        print(f"| {s['algorithm']} | {s['extrapolation']} | {show(s['order_psi'], '.2f')} | "
+              f"{show(s['order_p1'], '.2f')} | {show(s['largest_stable_step'], 'g')} |")
+    print(f"wrote {out / 'study.csv'}, {out / 'study.json'} and 3 figures", file=sys.stderr)
+    return EXIT_OK if all(r["status"] != "error" for r in rows) else EXIT_FAILED
+
+
 def _positive(text):
     try:
         value = float(text)
@@ -160,6 +205,20 @@ def build_parser():
     ref.add_argument("--out", help="output folder (default: out/<scenario name>)")
     ref.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
     ref.set_defaults(func=cmd_reference)
+
+    st = sub.add_parser("study", help="coupling error of every algorithm, extrapolation and step against the reference")
+    st.add_argument("scenario", help="TOML scenario file of the built-in bridge models")
+    st.add_argument("--steps", type=_list(float), default=[0.25e-3, 0.5e-3, 1e-3, 2e-3, 4e-3, 8e-3],
+                    help="communication steps [s], comma-separated (default 0.25e-3,...,8e-3)")
+    st.add_argument("--algorithms", type=_list(str, sorted(ALGORITHMS)), default=sorted(ALGORITHMS),
+                    help="coupling algorithms, comma-separated (default: all)")
+    st.add_argument("--extrapolation", type=_list(int, EXTRAPOLATION_ORDERS), default=list(EXTRAPOLATION_ORDERS),
+                    help="extrapolation orders, comma-separated (default 0,1,2)")
+    st.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
+    st.add_argument("--jobs", type=int, help="parallel runs (default: the number of CPUs)")
+    st.add_argument("--out", help="output folder (default: out/<scenario name>_study)")
+    st.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
+    st.set_defaults(func=cmd_study)
 
     fmus = sub.add_parser("fmus", help="build the built-in FMUs (Mechanics.fmu, Hydraulics.fmu)")
     fmus.add_argument("--out", required=True, help="folder to write the .fmu files into")

@@ -1,0 +1,247 @@
+"""Coupling-error studies: every (algorithm, extrapolation order, step) of a scenario against its reference.
+
+`run_study` runs the combinations in parallel worker processes (each a plain `bridgelift
+run` into its own folder), compares every run with the monolithic reference at the run's
+own communication points, and writes:
+
+- `study.csv`: one row per run (see COLUMNS), written as runs finish, so a study that is
+  stopped keeps what it measured;
+- `study.json`: per (algorithm, extrapolation) the observed order of the max psi error,
+  fitted on the stable steps, and the largest stable step;
+- `error_vs_step.png`, `error_vs_wall.png`, `energy_residual.png`.
+
+A run is stable when it completed without the master's divergence warning (see
+`monitors.DivergenceMonitor`). A failed or diverging run is a row of the table, never an
+abort of the study.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time as wallclock
+import traceback
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from .. import reference
+from . import monolithic, runner, scenario as scenario_mod
+from .plots import read_results
+
+#: Compared variables: (column suffix, which instance role).
+VARIABLES = (("psi", "mechanics"), ("psi_dot", "mechanics"), ("F_n", "hydraulics"),
+             ("p1", "hydraulics"), ("q", "mechanics"), ("y", "mechanics"), ("phi", "mechanics"))
+COLUMNS = (["algorithm", "extrapolation", "step", "status", "stable", "steps", "wall_time"]
+           + [f"{kind}_{v}" for v, _ in VARIABLES for kind in ("max", "rms", "end")]
+           + ["energy_residual_max", "energy_residual_end", "work_end", "t_end", "reason"])
+
+
+@dataclass(frozen=True)
+class Combination:
+    """One run of a study: coupling algorithm, extrapolation order and communication step [s]."""
+
+    algorithm: str
+    extrapolation: int
+    step: float
+
+    @property
+    def folder(self) -> str:
+        """Name of the run's output folder."""
+        return f"{self.algorithm}_x{self.extrapolation}_h{self.step:g}"
+
+
+def _run_one(path, combination, out, stop, fmu_dir):
+    """Worker: run one combination; (summary dict or None, error text or None)."""
+    try:
+        sc = scenario_mod.load(path, step=combination.step, algorithm=combination.algorithm,
+                               extrapolation=combination.extrapolation, stop=stop, fmu_dir=fmu_dir)
+        runner.run_scenario(sc, out)
+        return json.loads((Path(out) / "summary.json").read_text()), None
+    except Exception:  # reported in the table, with its traceback's last line
+        return None, traceback.format_exc(limit=3).strip().splitlines()[-1]
+
+
+def compare(results, ref, roles):
+    """Errors of a run's results (columns) against the reference outputs at the same times: a row dict.
+
+    Both may have stopped early; they are compared over the times both reached.
+    """
+    n = min(len(results["time"]), len(ref["psi"]))
+    row = {}
+    for var, role in VARIABLES:
+        column = f"{roles[role]}.{var}"
+        if column not in results or n == 0:
+            continue
+        err = np.abs(results[column][:n] - ref[var][:n])
+        row.update({f"max_{var}": float(np.max(err)), f"rms_{var}": float(np.sqrt(np.mean(err ** 2))),
+                    f"end_{var}": float(err[-1])})
+    w_n, w_psi = (f"{roles['hydraulics']}.W_n", f"{roles['mechanics']}.W_psi")
+    if w_n in results and w_psi in results and n:
+        residual = results[w_n][:n] - results[w_psi][:n]
+        row.update(energy_residual_max=float(np.max(np.abs(residual))),
+                   energy_residual_end=float(residual[-1]), work_end=float(results[w_n][n - 1]))
+    return row
+
+
+def fit_order(steps, errors):
+    """Least-squares slope of log(error) against log(step): the observed order (None if < 2 points)."""
+    pts = [(math.log(h), math.log(e)) for h, e in zip(steps, errors) if e > 0 and math.isfinite(e)]
+    if len(pts) < 2:
+        return None
+    x, y = np.array(pts).T
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def summarize(rows):
+    """Per (algorithm, extrapolation): observed order on the stable steps and the largest stable step."""
+    pairs = {}
+    for r in rows:
+        pairs.setdefault((r["algorithm"], r["extrapolation"]), []).append(r)
+    out = []
+    for (alg, k), rs in sorted(pairs.items()):
+        rs = sorted(rs, key=lambda r: r["step"])
+        stable = [r for r in rs if r["stable"] and "max_psi" in r]
+        out.append({"algorithm": alg, "extrapolation": k,
+                    "order_psi": fit_order([r["step"] for r in stable], [r["max_psi"] for r in stable]),
+                    "order_p1": fit_order([r["step"] for r in stable], [r["max_p1"] for r in stable]),
+                    "largest_stable_step": max((r["step"] for r in stable), default=None),
+                    "unstable_steps": [r["step"] for r in rs if not r["stable"]],
+                    "monotone": all(a["max_psi"] < b["max_psi"] for a, b in zip(stable, stable[1:]))})
+    return out
+
+
+class _Table:
+    """study.csv, one row appended (and flushed) per finished run."""
+
+    def __init__(self, path):
+        self.path = path
+        self.rows = []
+        with open(path, "w", newline="") as fh:
+            csv.writer(fh).writerow(COLUMNS)
+
+    def add(self, row):
+        self.rows.append(row)
+        with open(self.path, "a", newline="") as fh:
+            csv.writer(fh).writerow([_cell(row.get(c)) for c in COLUMNS])
+
+    def rewrite_sorted(self):
+        self.rows.sort(key=lambda r: (r["algorithm"], r["extrapolation"], r["step"]))
+        with open(self.path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(COLUMNS)
+            for row in self.rows:
+                w.writerow([_cell(row.get(c)) for c in COLUMNS])
+
+
+def _cell(value):
+    if value is None:
+        return ""
+    return repr(value) if isinstance(value, float) else value
+
+
+def _reference(path, step, stop, fmu_dir, rtol, progress):
+    """Reference outputs at the communication points of `step` [s] (up to where the solver got)."""
+    p = monolithic.problem(scenario_mod.load(path, step=step, stop=stop, fmu_dir=fmu_dir))
+    try:
+        states = reference.solve(p.parameters, p.t, rtol=rtol, model=p.model, changes=p.changes)
+    except reference.ReferenceFailure as err:
+        progress(f"  reference for step {step:g} s: {err}; runs are compared up to t={err.t_end:g} s")
+        states = err.partial
+    return monolithic.outputs(states, p.parameters)
+
+
+def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu_dir=None, rtol=1e-10,
+              progress=print):
+    """Run every combination of `algorithms` x `orders` x `steps` [s] of scenario `path` into `out`.
+
+    `stop` [s] overrides the scenario's stop time; `jobs` is the number of worker processes
+    (default: the CPUs); `rtol` is the reference's tolerance.
+    Returns (rows, summary). The scenario is checked first (ScenarioError, nothing run) and
+    must be a bridge of built-in models, which the reference can solve.
+    """
+    out = Path(out)
+    base = scenario_mod.load(path, stop=stop, fmu_dir=fmu_dir)  # also builds the built-in FMUs, once
+    rp = monolithic.problem(base)
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("study.csv", "study.json", "error_vs_step.png", "error_vs_wall.png", "energy_residual.png"):
+        (out / stale).unlink(missing_ok=True)
+    combinations = [Combination(a, k, h) for a in algorithms for k in orders for h in steps]
+    jobs = jobs or os.cpu_count() or 1
+    table = _Table(out / "study.csv")
+    references = {}
+    t0 = wallclock.perf_counter()
+    progress(f"study of {base.path}: {len(combinations)} runs on {jobs} processes -> {out}")
+    ctx = get_context("spawn")  # a clean interpreter per worker: no inherited FMU or plotting state
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+        futures = {pool.submit(_run_one, str(base.path), c, str(out / "runs" / c.folder), stop,
+                               None if fmu_dir is None else str(fmu_dir)): c for c in combinations}
+        for done, future in enumerate(as_completed(futures), 1):
+            c = futures[future]
+            summary, error = future.result()
+            row = {"algorithm": c.algorithm, "extrapolation": c.extrapolation, "step": c.step}
+            if summary is None:
+                row.update(status="error", stable=False, reason=error)
+            else:
+                warnings = summary.get("warnings") or []
+                row.update(status=summary["status"], steps=summary["steps"], wall_time=summary["wall_time"],
+                           t_end=summary["t_end"], reason=summary["reason"] or "; ".join(
+                               w for w in warnings if w.startswith("coupling looks unstable")) or None)
+                row["stable"] = summary["status"] == "completed" and not any(
+                    w.startswith("coupling looks unstable") for w in warnings)
+                results = read_results(out / "runs" / c.folder / "results.csv")
+                if c.step not in references:
+                    references[c.step] = _reference(path, c.step, stop, fmu_dir, rtol, progress)
+                row.update(compare(results, references[c.step], rp.instances))
+            table.add(row)
+            err = row.get("max_psi")
+            progress(f"  [{done}/{len(combinations)}] {c.algorithm:12s} x{c.extrapolation} h={c.step:<8g} "
+                     f"{row['status']:9s} {'stable' if row['stable'] else 'UNSTABLE':8s} "
+                     f"max psi err {'-' if err is None else f'{err:.2e}'} rad, "
+                     f"{row.get('wall_time') or 0:.2f} s")
+    table.rewrite_sorted()
+    summary = summarize(table.rows)
+    (out / "study.json").write_text(json.dumps(
+        {"scenario": str(base.path), "reference_rtol": rtol, "wall_time": wallclock.perf_counter() - t0,
+         "pairs": summary}, indent=2) + "\n")
+    plot_study(table.rows, out, title=base.path.stem)
+    return table.rows, summary
+
+
+def plot_study(rows, out, title=""):
+    """Log-log figures of a study: max psi error against step and against wall time, energy residual."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pairs = {}
+    for r in rows:
+        if "max_psi" in r:
+            pairs.setdefault((r["algorithm"], r["extrapolation"]), []).append(r)
+    figures = [("error_vs_step.png", "step", "communication step [s]", "max_psi", "max |psi error| [rad]"),
+               ("error_vs_wall.png", "wall_time", "wall time [s]", "max_psi", "max |psi error| [rad]"),
+               ("energy_residual.png", "step", "communication step [s]", "energy_residual_max",
+                "max |W_n - W_psi| [J]")]
+    for name, xkey, xlabel, ykey, ylabel in figures:
+        fig, ax = plt.subplots(figsize=(7, 5), constrained_layout=True)
+        for (alg, k), rs in sorted(pairs.items()):
+            rs = sorted((r for r in rs if r.get(ykey) is not None and r.get(xkey)), key=lambda r: r["step"])
+            if not rs:
+                continue
+            line, = ax.loglog([r[xkey] for r in rs], [r[ykey] for r in rs], "o-" if alg == "jacobi" else "s--",
+                              label=f"{alg}, extrapolation {k}")
+            bad = [r for r in rs if not r["stable"]]
+            if bad:
+                ax.loglog([r[xkey] for r in bad], [r[ykey] for r in bad], "x", color="red", ms=10)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+        ax.set_title(f"{title}: {ylabel.split(' [')[0]} (red x: unstable)", fontsize=9)
+        fig.savefig(Path(out) / name, dpi=110)
+        plt.close(fig)

@@ -1,0 +1,72 @@
+"""Coupling-error studies: observed orders, monotone errors, instability found, failures tabulated."""
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from bridgelift.master import cli, study
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+
+
+@pytest.fixture(scope="module")
+def orders(built_fmus, tmp_path_factory):
+    """A 10 s study at 0.5, 1 and 2 ms, both algorithms, extrapolation orders 0 and 1."""
+    out = tmp_path_factory.mktemp("study")
+    rows, pairs = study.run_study(SCENARIOS / "tmm3m_lift.toml", steps=[0.5e-3, 1e-3, 2e-3],
+                                  algorithms=["jacobi", "gauss-seidel"], orders=[0, 1], out=out, stop=10.0,
+                                  fmu_dir=built_fmus["Mechanics"].parent, progress=lambda line: None)
+    return out, rows, {(p["algorithm"], p["extrapolation"]): p for p in pairs}
+
+
+def test_zero_order_hold_is_first_order_and_extrapolation_second(orders):
+    _, _, pairs = orders
+    # Measured (10 s): Jacobi 1.11 / 2.00, Gauss-Seidel 1.00 / 2.00.
+    for algorithm in ("jacobi", "gauss-seidel"):
+        assert 0.85 < pairs[(algorithm, 0)]["order_psi"] < 1.25, pairs[(algorithm, 0)]
+        assert 1.8 < pairs[(algorithm, 1)]["order_psi"] < 2.2, pairs[(algorithm, 1)]
+        for k in (0, 1):
+            assert pairs[(algorithm, k)]["monotone"] and pairs[(algorithm, k)]["largest_stable_step"] == 2e-3
+
+
+def test_study_table_and_figures(orders):
+    out, rows, _ = orders
+    with open(out / "study.csv", newline="") as fh:
+        table = list(csv.DictReader(fh))
+    assert len(table) == 12 and list(table[0]) == study.COLUMNS
+    assert [(r["algorithm"], r["extrapolation"], float(r["step"])) for r in table[:3]] == [
+        ("gauss-seidel", "0", 0.5e-3), ("gauss-seidel", "0", 1e-3), ("gauss-seidel", "0", 2e-3)]
+    for r in table:
+        assert r["status"] == "completed" and r["stable"] == "True" and int(r["steps"]) == round(10 / float(r["step"]))
+        for v, _ in study.VARIABLES:
+            assert 0 < float(r[f"rms_{v}"]) <= float(r[f"max_{v}"]), (r, v)
+    # The interface energy residual shrinks with the step, and faster with extrapolation.
+    gs = {(int(r["extrapolation"]), float(r["step"])): float(r["energy_residual_max"])
+          for r in table if r["algorithm"] == "gauss-seidel"}
+    assert gs[(0, 0.5e-3)] < gs[(0, 1e-3)] < gs[(0, 2e-3)]
+    assert gs[(1, 2e-3)] / gs[(1, 0.5e-3)] > 1.5 * gs[(0, 2e-3)] / gs[(0, 0.5e-3)]
+    summary = json.loads((out / "study.json").read_text())
+    assert len(summary["pairs"]) == 4 and summary["reference_rtol"] == 1e-10
+    for name in ("error_vs_step.png", "error_vs_wall.png", "energy_residual.png"):
+        assert (out / name).stat().st_size > 10_000
+
+
+def test_jacobi_well_past_its_limit_is_unstable_and_a_broken_run_is_a_row(built_fmus, tmp_path):
+    rows, pairs = study.run_study(SCENARIOS / "tmm3m_lift.toml", steps=[4e-3, 32e-3],
+                                  algorithms=["jacobi", "no-such-algorithm"], orders=[0], out=tmp_path,
+                                  stop=10.0, fmu_dir=built_fmus["Mechanics"].parent, progress=lambda line: None)
+    by = {(r["algorithm"], r["step"]): r for r in rows}
+    assert by[("jacobi", 4e-3)]["stable"] and not by[("jacobi", 32e-3)]["stable"]
+    assert by[("jacobi", 32e-3)]["status"] == "completed"
+    assert "coupling looks unstable" in by[("jacobi", 32e-3)]["reason"]
+    jacobi = next(p for p in pairs if p["algorithm"] == "jacobi")
+    assert jacobi["largest_stable_step"] == 4e-3 and jacobi["unstable_steps"] == [32e-3]
+    broken = by[("no-such-algorithm", 4e-3)]
+    assert broken["status"] == "error" and "no-such-algorithm" in broken["reason"]
+
+
+def test_cli_study_refuses_bad_lists(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["study", str(SCENARIOS / "tmm3m_lift.toml"), "--extrapolation", "0,3"])
+    assert "expected a comma-separated list of one or more of 0, 1, 2" in capsys.readouterr().err
