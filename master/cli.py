@@ -171,6 +171,16 @@ def cmd_study(args):
     return EXIT_OK if all(r["status"] != "error" for r in rows) else EXIT_FAILED
 
 
+def cmd_fidelity(args):
+    """Regenerate docs/fidelity.md: the paper's claims next to the reference and the co-simulation."""
+    from . import fidelity
+
+    path = fidelity.generate(Path(args.docs), fmu_dir=args.fmu_dir, with_study=not args.no_study,
+                             progress=lambda line: print(line, file=sys.stderr))
+    print(f"wrote {path}", file=sys.stderr)
+    return EXIT_OK
+
+
 def _positive(text):
     try:
         value = float(text)
@@ -219,6 +229,13 @@ def build_parser():
     st.add_argument("--out", help="output folder (default: out/<scenario name>_study)")
     st.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
     st.set_defaults(func=cmd_study)
+
+    fid = sub.add_parser("fidelity", help="regenerate docs/fidelity.md (the paper's claims against our runs)")
+    fid.add_argument("--docs", default=str(Path(__file__).resolve().parents[1] / "docs"),
+                     help="folder to write fidelity.md and img/ into (default: the package's docs/)")
+    fid.add_argument("--no-study", action="store_true", help="leave out the coupling-error study (about 1 min)")
+    fid.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
+    fid.set_defaults(func=cmd_fidelity)
 
     fmus = sub.add_parser("fmus", help="build the built-in FMUs (Mechanics.fmu, Hydraulics.fmu)")
     fmus.add_argument("--out", required=True, help="folder to write the .fmu files into")

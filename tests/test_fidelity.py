@@ -1,0 +1,24 @@
+"""docs/fidelity.md stays true: its claims section is what the code measures today."""
+from pathlib import Path
+
+from bridgelift.master import fidelity
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "fidelity.md"
+
+
+def test_claims_section_of_docs_fidelity_md_is_up_to_date(built_fmus, tmp_path):
+    measured = {name: fidelity.runs(name, tmp_path, built_fmus["Mechanics"].parent)
+                for name in fidelity.SCENARIOS}
+    fresh = fidelity.HEADER + "\n" + fidelity.claims_section(measured)
+    committed = DOC.read_text()
+    # The study section after the claims has wall times; only the claims must match exactly.
+    assert committed.startswith(fresh), "docs/fidelity.md is stale: run `bridgelift fidelity`"
+
+
+def test_claims_are_measured_as_documented(built_fmus, tmp_path):
+    cosim, ref, run, ref_run, _ = fidelity.runs("tmm3m_lift", tmp_path, built_fmus["Mechanics"].parent)
+    m = fidelity.measure(ref)
+    assert abs(m["psi_start"] - 143.93) < 0.01 and 48 < m["psi_end"] < 53
+    assert 19 < m["lift_time"] < 20 and m["damping_time"] < 7
+    assert -14 < m["y_settled"] < -11 and m["psi_dot_rises"][1] > m["psi_dot_rises"][0]
+    assert run.status == ref_run.status == "completed"
