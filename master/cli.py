@@ -1,4 +1,4 @@
-"""The `bridgelift` command line: `run` a scenario, build the `fmus`."""
+"""The `bridgelift` command line: `run` a scenario, build the `fmus`, `export-ssp` a scenario."""
 from __future__ import annotations
 
 import argparse
@@ -67,8 +67,7 @@ def cmd_run(args):
         print("error: " + "; ".join(not_folders), file=sys.stderr)
         return EXIT_USAGE
     try:
-        sc = scenario_mod.load(args.scenario, step=args.step, algorithm=args.algorithm, stop=args.stop,
-                               fmu_dir=args.fmu_dir)
+        sc = _load(args)
     except scenario_mod.ScenarioError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
@@ -88,13 +87,52 @@ def cmd_run(args):
     return EXIT_OK if result.status == "completed" else EXIT_FAILED
 
 
+SSP_SUFFIXES = (".ssp", ".ssd")
+
+
+def _load(args):
+    """The checked scenario of args.scenario, with the command-line overrides: TOML, or SSP by suffix."""
+    if Path(args.scenario).suffix.lower() in SSP_SUFFIXES:
+        from . import ssp
+
+        return ssp.load_ssp(args.scenario, step=args.step, algorithm=args.algorithm, stop=args.stop)
+    return scenario_mod.load(args.scenario, step=args.step, algorithm=args.algorithm, stop=args.stop,
+                             fmu_dir=args.fmu_dir)
+
+
+def cmd_export_ssp(args):
+    """Write a scenario (TOML or SSP) as an SSP 1.0 archive: FMUs, connections, parameter values, settings."""
+    from . import ssp
+
+    output = Path(args.output)
+    if output.suffix.lower() != ".ssp":
+        print(f"error: -o: {output}: an SSP archive's name must end in .ssp", file=sys.stderr)
+        return EXIT_USAGE
+    if output.is_dir():
+        print(f"error: -o: {output} is a folder; expected a file name ending in .ssp", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        sc = _load(args)
+    except scenario_mod.ScenarioError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    ssp.export_ssp(sc, output)
+    print(f"wrote {output}: {len(sc.instances)} FMU instances, {len(sc.connections)} connections, "
+          f"{sc.algorithm} step {sc.step:g} s, {sc.start:g} s to {sc.stop:g} s", file=sys.stderr)
+    if sc.events or sc.order is not None:
+        print("  events and the explicit order are bridgelift annotations: other SSP tools ignore them",
+              file=sys.stderr)
+    return EXIT_OK
+
+
 def build_parser():
     """The argument parser of the `bridgelift` command."""
     parser = argparse.ArgumentParser(prog="bridgelift", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="run a scenario file through the co-simulation master")
-    run.add_argument("scenario", help="TOML scenario file (see docs/scenarios.md)")
+    run.add_argument("scenario", help="TOML scenario file (see docs/scenarios.md), or an SSP archive .ssp "
+                                      "(or a bare .ssd) made by export-ssp or another tool (docs/interop.md)")
     run.add_argument("--step", type=_seconds, help="communication step [s] (overrides the scenario)")
     run.add_argument("--algorithm", choices=sorted(ALGORITHMS), help="coupling algorithm (overrides the scenario)")
     run.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
@@ -105,6 +143,16 @@ def build_parser():
     fmus = sub.add_parser("fmus", help="build the built-in FMUs (Mechanics.fmu, Hydraulics.fmu)")
     fmus.add_argument("--out", required=True, help="folder to write the .fmu files into")
     fmus.set_defaults(func=cmd_fmus)
+
+    export = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 archive (FMUs, connections, "
+                                                "parameter values, settings) for other FMI tools")
+    export.add_argument("scenario", help="TOML scenario file, or an SSP archive to rewrite")
+    export.add_argument("-o", "--output", required=True, help="the .ssp file to write")
+    export.add_argument("--step", type=_seconds, help="communication step [s] (overrides the scenario)")
+    export.add_argument("--algorithm", choices=sorted(ALGORITHMS), help="coupling algorithm (overrides the scenario)")
+    export.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
+    export.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
+    export.set_defaults(func=cmd_export_ssp)
     return parser
 
 
