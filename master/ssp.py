@@ -307,9 +307,10 @@ def load_ssp(path, *, step=None, algorithm=None, stop=None) -> Scenario:
                 raise
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    # The Scenario must name the files that stay.
+    # The Scenario must name the files that stay (a file: source outside the archive stays as it is).
     for inst in sc.instances.values():
-        inst.fmu = final / Path(inst.fmu).relative_to(tmp)
+        if Path(inst.fmu).is_relative_to(tmp):
+            inst.fmu = final / Path(inst.fmu).relative_to(tmp)
     return sc
 
 
@@ -354,7 +355,7 @@ class _Reader:
         self.path, self.ssd_path, self.base_dir = Path(path), Path(ssd_path), Path(base_dir)
         self.problems = []
         self.fmus = {}          # component name -> {"fmu", "parameters", "start"}
-        self.components = {}    # component name -> (element, model description or None, connectors)
+        self.components = {}    # name -> (element, variables or None, checked connectors, declared connector names)
         self.data = {}
 
     # -- reporting -----------------------------------------------------------
