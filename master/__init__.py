@@ -7,6 +7,8 @@
 - `results`: the `RunResult`, observers (`CsvRecorder`) and the summary file.
 - `scenario`: loading and checking TOML scenario files; `runner`: running one into a folder;
   `plots`: the figures; `cli`: the `bridgelift` command.
+- `ssp`: SSP 1.0 archives: `export_ssp` writes a scenario as one, `load_ssp` reads one (ours
+  or another tool's) into the same `Scenario`.
 """
 
 from .algorithms import ALGORITHMS, Connection, CouplingAlgorithm, GaussSeidel, Jacobi
