@@ -349,6 +349,15 @@ def test_export_then_load_gives_the_same_scenario(built_fmus, tmp_path, monkeypa
     # Overrides win, as with TOML.
     over = ssp.load_ssp(first, step=2e-3, algorithm="jacobi", stop=4.0)
     assert (over.step, over.algorithm, over.stop) == (2e-3, "jacobi", 4.0)
+    # A bare .ssd reads its sources relative to itself, unpacked nowhere.
+    with zipfile.ZipFile(first) as zf:
+        zf.extractall(tmp_path / "unzipped")
+    bare = ssp.load_ssp(tmp_path / "unzipped" / "SystemStructure.ssd")
+    same_scenario(sc, bare)
+    assert bare.instances["mechanics"].fmu == tmp_path / "unzipped" / "resources" / "Mechanics.fmu"
+    # The command line wants an .ssp name.
+    assert cli.main(["export-ssp", str(toml), "-o", str(tmp_path / "rich.zip"),
+                     "--fmu-dir", str(fmu_dir(built_fmus))]) == cli.EXIT_USAGE
 
 
 def test_bridgelift_run_ssp_gives_the_toml_results(built_fmus, exported, tmp_path):
