@@ -146,11 +146,17 @@ def _resource_names(sc) -> dict:
 
 
 def _typed_element(parent, ns, var, *, value=None):
-    """<ns:Real unit=.../> (or Integer, Boolean, String) for model variable `var`; None for others."""
-    if var.type not in ("Real", "Integer", "Boolean", "String"):
+    """<ns:Real unit=.../> (or Integer, Boolean, String) for model variable `var`, or None.
+
+    A value of an Enumeration variable is written as its integer (<ssv:Integer>), which needs
+    no enumeration definitions; an Enumeration connector is written without a type, which
+    SSP allows.
+    """
+    kind = "Integer" if var.type == "Enumeration" and value is not None else var.type
+    if kind not in ("Real", "Integer", "Boolean", "String"):
         return None
-    attrs = {} if value is None else {"value": _format(var.type, value)}
-    el = etree.SubElement(parent, _q(ns, var.type), attrs)
+    attrs = {} if value is None else {"value": _format(kind, value)}
+    el = etree.SubElement(parent, _q(ns, kind), attrs)
     unit = var.unit or (var.declaredType.unit if var.declaredType is not None else None)
     if var.type == "Real" and unit:
         el.set("unit", unit)
