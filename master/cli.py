@@ -1,4 +1,4 @@
-"""The `bridgelift` command line: `run` a scenario, build the `fmus`, `export-ssp` a scenario."""
+"""The `bridgelift` command line: `run` a scenario, build the `fmus`."""
 from __future__ import annotations
 
 import argparse

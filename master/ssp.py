@@ -92,7 +92,7 @@ def _schema():
     d = schema_dir()
     for name in ("SystemStructureDescription.xsd", "SystemStructureParameterValues.xsd"):
         if not (d / name).is_file():
-            raise FileNotFoundError(f"{d / name}: FMPy's SSP schema is missing; expected FMPy >= 0.3.20")
+            raise FileNotFoundError(f"{d / name}: FMPy's SSP schema is missing; expected an FMPy that ships fmpy/ssp/schema (0.3.32 does)")
     wrapper = (f'<xs:schema xmlns:xs="http://www.w3.org/2001/XMLSchema">'
                f'<xs:import namespace="{SSD}" schemaLocation="{(d / "SystemStructureDescription.xsd").as_uri()}"/>'
                f'<xs:import namespace="{SSV}" schemaLocation="{(d / "SystemStructureParameterValues.xsd").as_uri()}"/>'
