@@ -55,7 +55,7 @@ def cmd_fmus(args):
     return EXIT_OK
 
 
-def _load(args):
+def _prepare(args):
     """(scenario, output folder), or None after printing why not (bad options or scenario)."""
     out = Path(args.out) if args.out else Path("out") / Path(args.scenario).stem
     folders = [("--out", out)] + ([("--fmu-dir", Path(args.fmu_dir))] if args.fmu_dir else [])
@@ -65,9 +65,7 @@ def _load(args):
         print("error: " + "; ".join(not_folders), file=sys.stderr)
         return None
     try:
-        sc = scenario_mod.load(args.scenario, step=args.step, algorithm=getattr(args, "algorithm", None),
-                               stop=args.stop, extrapolation=getattr(args, "extrapolation", None),
-                               fmu_dir=args.fmu_dir)
+        sc = _load_scenario(args)
     except scenario_mod.ScenarioError as err:
         print(f"error: {err}", file=sys.stderr)
         return None
@@ -92,7 +90,7 @@ def cmd_run(args):
     """Run a scenario and write results.csv, summary.json and the figures into args.out."""
     from . import plots, runner
 
-    loaded = _load(args)
+    loaded = _prepare(args)
     if loaded is None:
         return EXIT_USAGE
     sc, out = loaded
@@ -110,7 +108,7 @@ def cmd_reference(args):
     """Solve a scenario monolithically and write results.csv, summary.json and the figures."""
     from . import monolithic, plots
 
-    loaded = _load(args)
+    loaded = _prepare(args)
     if loaded is None:
         return EXIT_USAGE
     sc, out = loaded
@@ -191,13 +189,56 @@ def _positive(text):
     return value
 
 
+SSP_SUFFIXES = (".ssp", ".ssd")
+
+
+def _load_scenario(args):
+    """The checked scenario of args.scenario, with the command-line overrides: TOML, or SSP by suffix."""
+    algorithm, extrapolation = getattr(args, "algorithm", None), getattr(args, "extrapolation", None)
+    if Path(args.scenario).suffix.lower() in SSP_SUFFIXES:
+        from . import ssp
+
+        sc = ssp.load_ssp(args.scenario, step=args.step, algorithm=algorithm, stop=args.stop)
+        if extrapolation is not None:  # SSP has no such setting: only the command line gives one
+            sc.extrapolation = extrapolation
+        return sc
+    return scenario_mod.load(args.scenario, step=args.step, algorithm=algorithm, stop=args.stop,
+                             extrapolation=extrapolation, fmu_dir=args.fmu_dir)
+
+
+def cmd_export_ssp(args):
+    """Write a scenario (TOML or SSP) as an SSP 1.0 archive: FMUs, connections, parameter values, settings."""
+    from . import ssp
+
+    output = Path(args.output)
+    if output.suffix.lower() != ".ssp":
+        print(f"error: -o: {output}: an SSP archive's name must end in .ssp", file=sys.stderr)
+        return EXIT_USAGE
+    if output.is_dir():
+        print(f"error: -o: {output} is a folder; expected a file name ending in .ssp", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        sc = _load_scenario(args)
+    except scenario_mod.ScenarioError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    ssp.export_ssp(sc, output)
+    print(f"wrote {output}: {len(sc.instances)} FMU instances, {len(sc.connections)} connections, "
+          f"{sc.algorithm} step {sc.step:g} s, {sc.start:g} s to {sc.stop:g} s", file=sys.stderr)
+    if sc.events or sc.order is not None:
+        print("  events and the explicit order are bridgelift annotations: other SSP tools ignore them",
+              file=sys.stderr)
+    return EXIT_OK
+
+
 def build_parser():
     """The argument parser of the `bridgelift` command."""
     parser = argparse.ArgumentParser(prog="bridgelift", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="run a scenario file through the co-simulation master")
-    run.add_argument("scenario", help="TOML scenario file (see docs/scenarios.md)")
+    run.add_argument("scenario", help="TOML scenario file (see docs/scenarios.md), or an SSP archive .ssp "
+                                      "(or a bare .ssd) made by export-ssp or another tool (docs/interop.md)")
     run.add_argument("--step", type=_seconds, help="communication step [s] (overrides the scenario)")
     run.add_argument("--algorithm", choices=sorted(ALGORITHMS), help="coupling algorithm (overrides the scenario)")
     run.add_argument("--extrapolation", type=int, choices=EXTRAPOLATION_ORDERS,
@@ -240,6 +281,16 @@ def build_parser():
     fmus = sub.add_parser("fmus", help="build the built-in FMUs (Mechanics.fmu, Hydraulics.fmu)")
     fmus.add_argument("--out", required=True, help="folder to write the .fmu files into")
     fmus.set_defaults(func=cmd_fmus)
+
+    export = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 archive (FMUs, connections, "
+                                                "parameter values, settings) for other FMI tools")
+    export.add_argument("scenario", help="TOML scenario file, or an SSP archive to rewrite")
+    export.add_argument("-o", "--output", required=True, help="the .ssp file to write")
+    export.add_argument("--step", type=_seconds, help="communication step [s] (overrides the scenario)")
+    export.add_argument("--algorithm", choices=sorted(ALGORITHMS), help="coupling algorithm (overrides the scenario)")
+    export.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
+    export.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
+    export.set_defaults(func=cmd_export_ssp)
     return parser
 
 
