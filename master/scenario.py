@@ -90,7 +90,8 @@ def _type_name(x):
     return type(x).__name__
 
 
-def _did_you_mean(name, candidates):
+def did_you_mean(name, candidates):
+    """' (did you mean ...?)' for the closest of candidates to name, or ''."""
     close = difflib.get_close_matches(name, list(candidates), n=1)
     return f" (did you mean '{close[0]}'?)" if close else ""
 
@@ -98,7 +99,7 @@ def _did_you_mean(name, candidates):
 def _unknown_keys(where, table, allowed, problems):
     for key in table:
         if key not in allowed:
-            problems.append(f"{where}: unknown key '{key}'{_did_you_mean(key, sorted(allowed))}; "
+            problems.append(f"{where}: unknown key '{key}'{did_you_mean(key, sorted(allowed))}; "
                             f"expected one of {', '.join(sorted(allowed))}")
 
 
@@ -141,8 +142,50 @@ def load(path, *, step=None, algorithm=None, stop=None, extrapolation=None, fmu_
         raise ScenarioError(path, [f"cannot be read: {err.strerror or err}"]) from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ScenarioError(path, [f"not valid TOML: {err}"]) from None
-    return _Checker(path, data, fmu_dir).scenario({"step": step, "algorithm": algorithm, "stop": stop,
-                                                   "extrapolation": extrapolation})
+    overrides = {"step": step, "algorithm": algorithm, "stop": stop, "extrapolation": extrapolation}
+    if "ssp" in data:
+        return _from_ssp(path, data, overrides)
+    return check(path, data, overrides=overrides, fmu_dir=fmu_dir)
+
+
+def check(path, data, *, overrides=None, fmu_dir=None) -> Scenario:
+    """Validate scenario `data` (parsed TOML, or what another format maps onto it) read from `path`.
+
+    Raises ScenarioError listing every problem, each naming the key.
+    """
+    return _Checker(Path(path), data, fmu_dir).scenario(overrides or {})
+
+
+_SSP_KEYS = {"description", "ssp", "simulation"}
+
+
+def _from_ssp(path, data, overrides):
+    """A TOML file that points to an SSP archive (key `ssp`); its [simulation] settings win over the SSP's."""
+    from .ssp import load_ssp
+
+    problems = []
+    _unknown_keys("top level (with 'ssp')", data, _SSP_KEYS, problems)
+    sim = data.get("simulation", {})
+    if not isinstance(sim, dict):
+        problems.append("[simulation]: expected a table of master settings")
+        sim = {}
+    _unknown_keys("[simulation] (with 'ssp')", sim, {"algorithm", "step", "stop", "extrapolation"}, problems)
+    if not isinstance(data["ssp"], str):
+        problems.append(f"ssp: expected the path of an .ssp archive, got {data['ssp']!r}")
+    if problems:
+        raise ScenarioError(path, problems)
+    settings = {k: overrides.get(k) if overrides.get(k) is not None else sim.get(k)
+                for k in ("algorithm", "step", "stop", "extrapolation")}
+    ssp_path = Path(data["ssp"]) if Path(data["ssp"]).is_absolute() else path.parent / data["ssp"]
+    sc = load_ssp(ssp_path, step=settings["step"], algorithm=settings["algorithm"], stop=settings["stop"])
+    if settings["extrapolation"] is not None:
+        if not _is_order(settings["extrapolation"]):
+            raise ScenarioError(path, [f"[simulation] extrapolation: expected an extrapolation order "
+                                       f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}, got {settings['extrapolation']!r}"])
+        sc.extrapolation = settings["extrapolation"]
+    if "description" in data:
+        sc.description = data["description"]
+    return sc
 
 
 class _Checker:
@@ -299,7 +342,7 @@ class _Checker:
             if var is None:
                 candidates = [v.name for v in variables.values() if settable(v)]
                 self.problems.append(f"{key}: {inst.fmu.name} has no variable '{var_name}'"
-                                     f"{_did_you_mean(var_name, candidates)}")
+                                     f"{did_you_mean(var_name, candidates)}")
             elif not settable(var):
                 self.problems.append(f"{key}: '{var_name}' of {inst.fmu.name} has causality "
                                      f"'{var.causality}'; expected {what}")
@@ -323,7 +366,7 @@ class _Checker:
         var = inst.variables.get(var_name)
         if var is None:
             self.problems.append(f"{key}: {inst.fmu.name} has no variable '{var_name}'"
-                                 f"{_did_you_mean(var_name, list(inst.variables))}")
+                                 f"{did_you_mean(var_name, list(inst.variables))}")
             return None
         if causalities and var.causality not in causalities:
             self.problems.append(f"{key}: '{ref}' has causality '{var.causality}'; "

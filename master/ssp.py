@@ -51,7 +51,7 @@ from lxml import etree
 
 from .. import __version__
 from .algorithms import ALGORITHMS
-from .scenario import Scenario, ScenarioError, _Checker, _did_you_mean
+from .scenario import Scenario, ScenarioError, check, did_you_mean
 
 SSD_FILE = "SystemStructure.ssd"
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -406,8 +406,7 @@ class _Reader:
         data = {"description": description, "simulation": settings, "fmus": self.fmus,
                 "connections": connections, **self.data}
         try:
-            return _Checker(self.path, data, None).scenario(
-                {"step": step, "algorithm": algorithm, "stop": stop})
+            return check(self.path, data, overrides={"step": step, "algorithm": algorithm, "stop": stop})
         except ScenarioError as err:
             raise ScenarioError(self.path, [f"{self.ssd_path.name}: {_in_ssp_terms(p)}"
                                             for p in err.problems]) from None
@@ -509,7 +508,7 @@ class _Reader:
             name, kind = c.get("name"), c.get("kind")
             var = variables.get(name)
             if var is None:
-                self.problem(c, f"the FMU has no variable {name!r}{_did_you_mean(name or '', variables)}", comp_name)
+                self.problem(c, f"the FMU has no variable {name!r}{did_you_mean(name or '', variables)}", comp_name)
                 continue
             expected = _KIND_OF.get(var.causality)
             if expected is None:
@@ -603,7 +602,7 @@ class _Reader:
         on = f"component {comp_name!r}"
         if var is None:
             self.problems.append(f"{where}: {on} has no variable {var_name!r}"
-                                 f"{_did_you_mean(var_name, variables)} (SSP would ignore it; bridgelift "
+                                 f"{did_you_mean(var_name, variables)} (SSP would ignore it; bridgelift "
                                  f"refuses a value that would silently not be used)")
             return
         if var.variability == "constant" or not (var.causality in ("parameter", "input")
@@ -656,7 +655,7 @@ class _Reader:
                 if conn not in connectors:
                     if conn not in declared:  # else its <ssd:Connector> was reported already
                         self.problem(c, f"{end}Connector {conn!r}: component {comp!r} declares no such "
-                                        f"connector{_did_you_mean(conn or '', connectors)}")
+                                        f"connector{did_you_mean(conn or '', connectors)}")
                     break
                 if variables[conn].causality != kind:
                     self.problem(c, f"{end}Connector {comp}.{conn} is {variables[conn].causality!r}; "

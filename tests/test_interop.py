@@ -611,3 +611,17 @@ def test_extrapolation_orders_survive_the_ssp_round_trip(built_fmus, tmp_path):
     back = ssp.load_ssp(tmp_path / "x.ssp")
     assert back.extrapolation == 1
     assert back.master_connections() == sc.master_connections()
+
+
+def test_a_toml_scenario_can_point_to_an_ssp(built_fmus, tmp_path):
+    from bridgelift.master import scenario, ssp
+
+    sc = scenario.load(LIFT, fmu_dir=built_fmus["Mechanics"].parent)
+    ssp.export_ssp(sc, tmp_path / "lift.ssp")
+    (tmp_path / "via.toml").write_text('ssp = "lift.ssp"\n[simulation]\nstep = 2e-3\nextrapolation = 1\n')
+    via = scenario.load(tmp_path / "via.toml")
+    assert via.step == 2e-3 and via.extrapolation == 1 and via.stop == sc.stop
+    assert via.connections == sc.connections and set(via.instances) == set(sc.instances)
+    (tmp_path / "bad.toml").write_text('ssp = "lift.ssp"\n[fmus.x]\nfmu = "Mechanics"\n')
+    with pytest.raises(scenario.ScenarioError, match="top level \\(with 'ssp'\\): unknown key 'fmus'"):
+        scenario.load(tmp_path / "bad.toml")
