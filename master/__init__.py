@@ -1,12 +1,17 @@
 """A general FMI 2.0 co-simulation master, one concept per module.
 
 - `slave`: one FMU instance (`FmuSlave`), its variables and errors.
-- `algorithms`: connections and coupling algorithms (`Jacobi`, `GaussSeidel`).
+- `algorithms`: connections and coupling algorithms (`Jacobi`, `GaussSeidel`), with input
+  extrapolation of order 0, 1 or 2.
 - `events`: timed events applied between steps.
 - `execution`: the loop from start to stop (`Execution`).
 - `results`: the `RunResult`, observers (`CsvRecorder`) and the summary file.
+- `monitors`: observers that warn: `DivergenceMonitor` (a coupling going unstable) and
+  `RegionMonitor` (the bridge model outside its physics).
 - `scenario`: loading and checking TOML scenario files; `runner`: running one into a folder;
   `plots`: the figures; `cli`: the `bridgelift` command.
+- `monolithic`: a bridge scenario as one ODE system (`bridgelift reference`); `study`:
+  coupling-error studies against it (`bridgelift study`); `fidelity`: docs/fidelity.md.
 - `ssp`: SSP 1.0 archives: `export_ssp` writes a scenario as one, `load_ssp` reads one (ours
   or another tool's) into the same `Scenario`.
 """

@@ -73,8 +73,12 @@ def _prepare(args):
     return sc, out
 
 
-def _report(result, out, figures):
-    """Print how a run ended, its warnings and what it wrote; the exit code."""
+def _report(result, out, title):
+    """Draw the figures of out/results.csv, print how the run ended, its warnings and what it wrote; the exit code."""
+    from . import plots
+
+    csv_path = out / "results.csv"
+    figures = plots.plot_results(csv_path, out, title=title) if csv_path.is_file() else []
     for warning in result.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     if result.status == "completed":
@@ -88,7 +92,7 @@ def _report(result, out, figures):
 
 def cmd_run(args):
     """Run a scenario and write results.csv, summary.json and the figures into args.out."""
-    from . import plots, runner
+    from . import runner
 
     loaded = _prepare(args)
     if loaded is None:
@@ -99,14 +103,12 @@ def cmd_run(args):
     progress = Progress()
     result = runner.run_scenario(sc, out, progress=progress)
     progress.done()
-    csv_path = out / "results.csv"
-    figures = plots.plot_results(csv_path, out, title=sc.path.stem) if csv_path.is_file() else []
-    return _report(result, out, figures)
+    return _report(result, out, sc.path.stem)
 
 
 def cmd_reference(args):
     """Solve a scenario monolithically and write results.csv, summary.json and the figures."""
-    from . import monolithic, plots
+    from . import monolithic
 
     loaded = _prepare(args)
     if loaded is None:
@@ -119,9 +121,7 @@ def cmd_reference(args):
     except scenario_mod.ScenarioError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
-    csv_path = out / "results.csv"
-    figures = plots.plot_results(csv_path, out, title=f"{sc.path.stem} (reference)") if csv_path.is_file() else []
-    return _report(result, out, figures)
+    return _report(result, out, f"{sc.path.stem} (reference)")
 
 
 def _list(kind, allowed=None):
@@ -140,7 +140,7 @@ def _list(kind, allowed=None):
 
 def cmd_study(args):
     """Run a coupling-error study of a scenario against its monolithic reference."""
-    from . import monolithic, study
+    from . import study
 
     out = Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}_study"
     bad = [h for h in args.steps if not h >= 1e-9]
