@@ -3,10 +3,11 @@ full FMU-state save/restore and an embedded Dormand-Prince integrator in `do_ste
 
 This module travels inside the FMUs: standard library, pythonfmu and relative imports only.
 
-A subclass declares its variables in `__init__` with `add_parameter`, `add_input` and
-`add_output`, sets `self.state_names` / `self.state_nominal`, and implements
-`initial_state()` (the state vector from the current parameters) and `rhs(t, y)` (the
-state derivative with the inputs held at their current values).
+A subclass declares its variables in `__init__` with `add_parameter` (or
+`add_string_parameter`), `add_input` and `add_output`, sets `self.state_names` /
+`self.state_nominal`, and implements `initial_state()` (the state vector from the current
+parameters) and `rhs(t, y)` (the state derivative with the inputs held at their current
+values); `check_parameters()` may refuse parameter values when initialization ends.
 """
 from math import isfinite
 from xml.etree.ElementTree import Element, SubElement
@@ -15,6 +16,7 @@ from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variabili
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 from pythonfmu.variables import Integer as _Integer
 from pythonfmu.variables import Real as _Real
+from pythonfmu.variables import String as _String
 
 from .. import __version__
 from .. import parameters as _parameters
@@ -30,6 +32,7 @@ UNITS = {
     "m2": {"m": 2},
     "m3": {"m": 3},
     "m3/s": {"m": 3, "s": -1},
+    "m3/(s.Pa)": {"kg": -1, "m": 4, "s": 1},
     "rad": {"rad": 1},
     "rad/s": {"rad": 1, "s": -1},
     "kg": {"kg": 1},
@@ -88,6 +91,7 @@ class FmuBase(Fmi2Slave):
         self.params = {}
         self._input_names = []
         self._tunable = set()    # parameters a master may change after initialization
+        self._strings = set()    # String parameters (the others are Real)
         self._output_deps = {}   # name -> names of inputs the output depends on directly
         self._initial_deps = {}  # name -> names of inputs/parameters it depends on in initialization
         self.state_names = ()
@@ -116,6 +120,19 @@ class FmuBase(Fmi2Slave):
         self.register_variable(Real(
             name, unit, description, causality=Fmi2Causality.parameter,
             variability=variability, initial=Fmi2Initial.exact,
+            getter=lambda: self.params[name], setter=lambda v: self.set_parameter(name, v)))
+
+    def add_string_parameter(self, name, value, description):
+        """Register a fixed String parameter `name`, kept as text in self.params.
+
+        For data FMI 2.0 cannot pass as a Real, such as a table: the model parses and checks
+        it when initialization ends.
+        """
+        self.params[name] = str(value)
+        self._strings.add(name)
+        self.register_variable(_String(
+            name, description=description, causality=Fmi2Causality.parameter,
+            variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact,
             getter=lambda: self.params[name], setter=lambda v: self.set_parameter(name, v)))
 
     def add_input(self, name, start, unit, description):
@@ -174,7 +191,7 @@ class FmuBase(Fmi2Slave):
 
     # ------------------------------------------------------------ parameters and state
     def set_parameter(self, name, value):
-        """Set parameter `name` [SI]; before the end of initialization the state follows the *_0 values."""
+        """Set parameter `name` [SI, or text for a String]; before the end of initialization the state follows the *_0 values."""
         if self._initialized and name not in self._tunable:
             # Raising makes pythonfmu's fmi2SetReal return an error, as FMI 2.0 requires.
             message = (f"{self.modelName} '{self.instance_name}': {name} is a fixed parameter; "
@@ -182,7 +199,7 @@ class FmuBase(Fmi2Slave):
                        f"{', '.join(sorted(self._tunable)) or 'none'})")
             self.log(message, Fmi2Status.error)
             raise ValueError(message)
-        self.params[name] = float(value)
+        self.params[name] = str(value) if name in self._strings else float(value)
         if name in ("rtol", "atol"):
             self._refresh_tolerances()
         if not self._initialized:
@@ -210,8 +227,21 @@ class FmuBase(Fmi2Slave):
         self._initialized = False
         self.reset_state()
 
+    def check_parameters(self):
+        """Raise ValueError naming the parameter and what was expected, for values the model cannot use.
+
+        Called when initialization ends, once every parameter has been set (default: no checks).
+        """
+
     def exit_initialization_mode(self):
-        """End of initialization: states start from the *_0 parameters set so far."""
+        """End of initialization: parameters checked, states start from the *_0 parameters set so far."""
+        try:
+            self.check_parameters()
+        except ValueError as err:
+            # pythonfmu turns the exception into fmi2Fatal; the log is what the user reads.
+            message = f"{self.modelName} '{self.instance_name}': {err}"
+            self.log(message, Fmi2Status.error)
+            raise ValueError(message) from None
         self.reset_state()
         self._initialized = True
 
