@@ -54,6 +54,22 @@ if globals() is not locals():
     # ("module has no attribute") or crashes.
     _ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))
 
+import os as _os
+import sys as _sys
+
+# Every FMU built from the same sources carries the same package, and the first one loaded
+# in a process is the copy that gets imported. Once that FMU's extracted folder is deleted
+# (a master frees it), a module of the package not imported yet (this FMU's slave class,
+# when an FMU of another model comes next) is no longer found. Each package of the copy
+# therefore also looks in this FMU's identical copy.
+_resources = _os.path.dirname(_os.path.abspath(__file__))
+for _name, _module in list(_sys.modules.items()):
+    if _name == "{package}" or _name.startswith("{package}."):
+        _path = getattr(_module, "__path__", None)
+        _here = _os.path.join(_resources, *_name.split("."))
+        if isinstance(_path, list) and _here not in _path:
+            _path.append(_here)
+
 from {package}.fmus.{module} import {cls}
 '''
 
