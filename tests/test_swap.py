@@ -1,5 +1,149 @@
 """Swappable hydraulic FMUs: the Q1(t) profile and the relief valve, as functions, as FMUs and
 swapped into the default scenario through the same master run, against the monolithic reference."""
+import math
+
+import pytest
+
+from bridgelift import parameters, reference
+from bridgelift.hydraulics import chamber, flow, relief_valve
+
+P = {**parameters.values(), "k3": 1e6, "Q1": 4.6e-4, "b3": 2e4}
+
+
+# ------------------------------------------------------------------ the flow table
+
+def test_table_parses_rows_separated_by_semicolons_or_lines_numbers_by_blanks_or_commas():
+    assert flow.parse_table("0 0; 2 5e-4;18 5e-4 ; 20 0;") == ((0.0, 0.0), (2.0, 5e-4), (18.0, 5e-4),
+                                                              (20.0, 0.0))
+    assert flow.parse_table("0, 1e-4\n  3.5,2e-4\n\n") == ((0.0, 1e-4), (3.5, 2e-4))
+    assert flow.parse_table("") == () and flow.parse_table("  ;\n ") == ()
+    points = ((0.0, 0.0), (2.0, 5.111e-4), (18.0, 5.111e-4), (20.0, 0.0))
+    assert flow.parse_table(flow.format_table(points)) == points
+
+
+@pytest.mark.parametrize("text, row, expected", [
+    ("0 0; 2", "row 2 '2'", "expected two numbers 'time flow'"),
+    ("0 0 1", "row 1 '0 0 1'", "expected two numbers 'time flow'"),
+    ("0 0; two 1e-4", "row 2 'two 1e-4'", "expected two numbers 'time flow'"),
+    ("0 nan", "row 1 '0 nan'", "must be finite"),
+    ("0 0; inf 1e-4", "row 2 'inf 1e-4'", "must be finite"),
+    ("0 0; 2 5e-4; 1 5e-4", "row 3 '1 5e-4'", "times must not decrease"),
+    ("0 0; 1 0; 1 1e-4; 1 2e-4", "row 4 '1 2e-4'", "at most two rows may share a time"),
+])
+def test_a_malformed_table_names_the_parameter_the_row_and_what_was_expected(text, row, expected):
+    with pytest.raises(flow.ProfileError) as info:
+        flow.parse_table(text)
+    message = str(info.value)
+    assert message.startswith(f"Q1_table: {row}: ") and expected in message, message
+
+
+def test_a_table_that_is_not_text_is_refused():
+    with pytest.raises(flow.ProfileError, match="Q1_table: expected a string"):
+        flow.parse_table(4.6e-4)
+
+
+def test_evaluation_is_linear_between_points_and_holds_the_end_values():
+    points = flow.parse_table("1 0; 3 4e-4; 5 4e-4; 6 1e-4")
+    assert [flow.evaluate(points, t) for t in (1.0, 3.0, 5.0, 6.0)] == [0.0, 4e-4, 4e-4, 1e-4]
+    assert flow.evaluate(points, 2.0) == pytest.approx(2e-4, rel=1e-15)
+    assert flow.evaluate(points, 5.5) == pytest.approx(2.5e-4, rel=1e-15)
+    # Outside the table the end values hold: the first before it, the last after it.
+    assert flow.evaluate(points, -10.0) == 0.0 and flow.evaluate(points, 0.999) == 0.0
+    assert flow.evaluate(points, 6.001) == 1e-4 and flow.evaluate(points, 1e6) == 1e-4
+    assert flow.evaluate(flow.parse_table("7 3e-4"), 0.0) == flow.evaluate(((7.0, 3e-4),), 99.0) == 3e-4
+
+
+def test_two_points_at_one_time_are_a_step_that_applies_from_that_time_on():
+    points = flow.parse_table("0 1e-4; 2 1e-4; 2 5e-4; 4 5e-4")
+    assert flow.evaluate(points, 2.0 - 1e-12) == pytest.approx(1e-4)
+    assert flow.evaluate(points, 2.0) == 5e-4 and flow.evaluate(points, 3.0) == 5e-4
+
+
+def test_ramp_hold_ramp_shortcut():
+    Q = 5e-4
+    assert flow.ramp_hold_ramp(Q, 2.0, 16.0, 2.0) == ((0.0, 0.0), (2.0, Q), (18.0, Q), (20.0, 0.0))
+    assert flow.ramp_hold_ramp(Q, 0.0, 0.0, 0.0) == ((0.0, Q),)  # constant Q1, as Hydraulics
+    ramp_only = flow.ramp_hold_ramp(Q, 3.0, 0.0, 0.0)           # t_hold = 0: held to the end
+    assert flow.evaluate(ramp_only, 1.5) == pytest.approx(Q / 2) and flow.evaluate(ramp_only, 1e4) == Q
+    stop = flow.ramp_hold_ramp(Q, 0.0, 5.0, 0.0)                # t_ramp_down = 0: stops at once
+    assert flow.evaluate(stop, 4.999) == Q and flow.evaluate(stop, 5.0) == 0.0
+
+
+@pytest.mark.parametrize("durations, message", [
+    ((-1.0, 0.0, 0.0), "t_ramp_up: expected a duration >= 0 s"),
+    ((0.0, math.nan, 0.0), "t_hold: expected a duration >= 0 s"),
+    ((0.0, 1.0, math.inf), "t_ramp_down: expected a duration >= 0 s"),
+    ((2.0, 0.0, 2.0), "t_ramp_down = 2.0 s has no effect with t_hold = 0 s"),
+])
+def test_a_shortcut_that_makes_no_sense_is_refused(durations, message):
+    with pytest.raises(flow.ProfileError, match=message.replace("(", r"\(")):
+        flow.ramp_hold_ramp(4.6e-4, *durations)
+
+
+def test_a_non_empty_table_wins_over_the_shortcut():
+    p = {"Q1": 4.6e-4, "Q1_table": "", "t_ramp_up": 2.0, "t_hold": 16.0, "t_ramp_down": 2.0}
+    assert flow.profile(p) == flow.ramp_hold_ramp(4.6e-4, 2.0, 16.0, 2.0)
+    assert flow.Q1(1.0, p) == pytest.approx(2.3e-4)
+    p["Q1_table"] = "0 1e-4; 10 3e-4"
+    assert flow.profile(p) == ((0.0, 1e-4), (10.0, 3e-4))
+    assert flow.Q1(5.0, p) == pytest.approx(2e-4)
+
+
+def test_variable_flow_pressure_law_is_eq12_with_Q1_of_t():
+    p = {**P, "Q1_table": "0 0; 2 5e-4", "t_ramp_up": 0.0, "t_hold": 0.0, "t_ramp_down": 0.0}
+    for t, psi, psi_dot in [(0.5, 2.5, -0.01), (1.7, 2.2, -0.07), (3.0, 1.5, 0.02)]:
+        expected = chamber.p1_dot(3e7, psi, psi_dot, p, Q1=flow.evaluate(((0, 0), (2, 5e-4)), t))
+        assert flow.p1_dot(t, 3e7, psi, psi_dot, p) == expected
+    assert reference.PRESSURE_RATES["HydraulicsVariableFlow"] is flow.p1_dot
+
+
+# ------------------------------------------------------------------ the relief valve
+
+def _valve(**kw):
+    return {**P, **{k: v[0] for k, v in relief_valve.DEFAULTS.items()}, **kw}
+
+
+def test_relief_valve_is_shut_up_to_p_set_and_linear_with_gain_K_v_above_the_opening_band():
+    p = _valve()
+    p_set, K_v, w = p["p_set"], p["K_v"], p["dp_open"]
+    assert (p_set, K_v, w) == (45e6, 4.6e-10, 1e5)
+    assert relief_valve.Q_relief(0.0, p) == relief_valve.Q_relief(p_set, p) == 0.0
+    for d in (w, 2 * w, 1e6, 5e6):
+        assert relief_valve.Q_relief(p_set + d, p) == pytest.approx(K_v * (d - w / 2), rel=1e-12)
+    # The default gain returns the default pump flow 1 MPa above p_set (plus half the band).
+    assert relief_valve.Q_relief(p_set + 1e6 + w / 2, p) == pytest.approx(4.6e-4, rel=1e-12)
+
+
+def test_relief_valve_characteristic_is_continuously_differentiable():
+    p = _valve()
+    p_set, K_v, w = p["p_set"], p["K_v"], p["dp_open"]
+    h = 1.0  # Pa
+
+    def slope(x):
+        return (relief_valve.Q_relief(x + h, p) - relief_valve.Q_relief(x - h, p)) / (2 * h)
+
+    for x, expected in [(p_set, 0.0), (p_set + w, K_v), (p_set + w / 2, K_v / 2)]:
+        assert slope(x) == pytest.approx(expected, abs=1e-4 * K_v), x
+    # dp_open = 0 is the plain kinked linear law.
+    kinked = _valve(dp_open=0.0)
+    assert relief_valve.Q_relief(p_set + 1e5, kinked) == pytest.approx(K_v * 1e5, rel=1e-12)
+
+
+def test_relief_valve_pressure_law_is_eq12_with_the_relieved_flow_taken_off():
+    p = _valve()
+    for p1 in (12.5e6, 45.05e6, 47e6, 90e6):
+        expected = chamber.p1_dot(p1, 2.4, -0.05, p, Q1=p["Q1"] - relief_valve.Q_relief(p1, p))
+        assert relief_valve.p1_dot(0.3, p1, 2.4, -0.05, p) == expected
+    assert relief_valve.p1_dot(0.3, 12.5e6, 2.4, -0.05, p) == chamber.p1_dot(12.5e6, 2.4, -0.05, p)
+    assert reference.PRESSURE_RATES["HydraulicsReliefValve"] is relief_valve.p1_dot
+
+
+@pytest.mark.parametrize("name, value", [("p_set", math.inf), ("K_v", -1e-10), ("dp_open", -1.0),
+                                         ("dp_open", math.nan)])
+def test_relief_valve_refuses_parameters_it_cannot_use(name, value):
+    with pytest.raises(ValueError, match=f"^{name}: expected"):
+        relief_valve.check(_valve(**{name: value}))
+
 
 
 # ------------------------------------------------------------------ several models in one process
