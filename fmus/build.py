@@ -38,6 +38,8 @@ log = logging.getLogger(__name__)
 BUILTIN: Dict[str, Tuple[str, str]] = {
     "Mechanics": ("mechanics_slave", "Mechanics"),
     "Hydraulics": ("hydraulics_slave", "Hydraulics"),
+    "HydraulicsVariableFlow": ("hydraulics_variable_flow", "HydraulicsVariableFlow"),
+    "HydraulicsReliefValve": ("hydraulics_relief_valve", "HydraulicsReliefValve"),
 }
 
 #: Capabilities written into <CoSimulation>: the state hooks are complete and JSON-able.

@@ -24,6 +24,8 @@ class Hydraulics(FmuBase):
 
     description = ("TMM-3M heavy mechanized bridge: lifting cylinder and piston-chamber pressure, "
                    "eqs. (11)-(15), (21)")
+    #: Parameter name -> description, where a subclass gives a parameter another meaning.
+    PARAMETER_DESCRIPTIONS = {}
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -51,7 +53,8 @@ class Hydraulics(FmuBase):
                         "F_n dS/dt dt (equals Mechanics' W_psi in the exact coupled solution)",
                         nominal=W_NOMINAL)
         for name in chamber.PARAMETERS:
-            self.add_parameter(name, tunable=(name == "Q1"))
+            self.add_parameter(name, tunable=(name == "Q1"),
+                               description=self.PARAMETER_DESCRIPTIONS.get(name))
         self.add_parameter("psi_0", description="bridge-block angle at which x_cy = x0 "
                            "(initial angle, 144 deg)")
         self.add_parameter("p1_0")

@@ -1,4 +1,4 @@
-"""Shared fixtures: the two FMUs, built once per test session."""
+"""Shared fixtures: the built-in FMUs, built once per test session."""
 from pathlib import Path
 
 import pytest
@@ -6,7 +6,7 @@ import pytest
 
 @pytest.fixture(scope="session")
 def built_fmus(request, tmp_path_factory):
-    """name -> Path of the built Mechanics.fmu and Hydraulics.fmu, in one directory.
+    """name -> Path of every FMU of bridgelift.fmus.build.BUILTIN, built into one directory.
 
     Cached in pytest's cache directory under the hash of the FMUs' sources, so an unchanged
     tree reuses the FMUs of an earlier session; without the cache plugin

@@ -3,11 +3,16 @@ swapped into the default scenario through the same master run, against the monol
 import math
 
 import pytest
+from fmpy import read_model_description
+from fmpy.validation import validate_fmu
 
 from bridgelift import parameters, reference
 from bridgelift.hydraulics import chamber, flow, relief_valve
+from bridgelift.master.slave import FmuError, FmuSlave
 
+NEW = ("HydraulicsVariableFlow", "HydraulicsReliefValve")
 P = {**parameters.values(), "k3": 1e6, "Q1": 4.6e-4, "b3": 2e4}
+DT = 1e-3
 
 
 # ------------------------------------------------------------------ the flow table
@@ -143,6 +148,110 @@ def test_relief_valve_pressure_law_is_eq12_with_the_relieved_flow_taken_off():
 def test_relief_valve_refuses_parameters_it_cannot_use(name, value):
     with pytest.raises(ValueError, match=f"^{name}: expected"):
         relief_valve.check(_valve(**{name: value}))
+
+
+# ------------------------------------------------------------------ the FMUs
+
+@pytest.mark.parametrize("name", NEW)
+def test_new_fmus_validate_and_keep_the_hydraulics_interface(built_fmus, name):
+    assert validate_fmu(str(built_fmus[name])) == []
+    md = read_model_description(str(built_fmus[name]))
+    assert md.modelName == name and md.coSimulation.modelIdentifier == name
+    assert md.coSimulation.canGetAndSetFMUstate
+    base = read_model_description(str(built_fmus["Hydraulics"]))
+
+    def interface(m):
+        return [(v.name, v.causality, v.unit) for v in m.modelVariables
+                if v.causality in ("input", "output")]
+
+    assert interface(md) == interface(base)
+    own = {v.name: v for v in md.modelVariables if v.causality == "parameter"}
+    inherited = {v.name for v in base.modelVariables if v.causality == "parameter"}
+    assert inherited <= set(own)
+    extra = set(own) - inherited
+    assert extra == set(flow.PARAMETERS if name == "HydraulicsVariableFlow" else relief_valve.PARAMETERS)
+    assert own["Q1"].variability == "tunable"
+    assert all(own[n].variability == "fixed" for n in extra)
+
+
+def test_Q1_table_is_a_string_parameter(built_fmus):
+    md = read_model_description(str(built_fmus["HydraulicsVariableFlow"]))
+    v = {v.name: v for v in md.modelVariables}
+    assert (v["Q1_table"].type, v["Q1_table"].start) == ("String", "")
+    assert (v["t_ramp_up"].unit, v["t_hold"].unit, v["t_ramp_down"].unit) == ("s", "s", "s")
+    assert {u.name for u in read_model_description(
+        str(built_fmus["HydraulicsReliefValve"])).unitDefinitions} >= {"Pa", "m3/(s.Pa)"}
+
+
+@pytest.fixture
+def open_slave(built_fmus):
+    opened = []
+
+    def _open(name, **values):
+        s = FmuSlave(built_fmus[name], f"{name.lower()}{len(opened)}")
+        opened.append(s)
+        s.setup(0.0)
+        for k, v in values.items():
+            s.set(k, v)
+        s.enter_initialization_mode()
+        s.exit_initialization_mode()
+        return s
+
+    yield _open
+    for s in opened:
+        s.free()
+
+
+def _steps(slave, n, t0=0.0):
+    for k in range(n):
+        slave.do_step(t0 + k * DT, DT)
+    return slave.get("p1")
+
+
+def test_variable_flow_with_default_parameters_is_the_hydraulics_fmu(open_slave):
+    plain = open_slave("Hydraulics", psi=2.45, psi_dot=-0.03, Q1=4.6e-4)
+    swapped = open_slave("HydraulicsVariableFlow", psi=2.45, psi_dot=-0.03, Q1=4.6e-4)
+    assert _steps(swapped, 50) == _steps(plain, 50)
+    assert swapped.get("F_n") == plain.get("F_n") and swapped.get("x_cy") == plain.get("x_cy")
+
+
+def test_variable_flow_fmu_follows_Q1_of_t_inside_each_step(open_slave):
+    # The block held at psi_0 (x_cy = x0, dS/dt = 0): p1 - p1_0 = E_o/V times the pumped volume,
+    # the integral of the profile. Dormand-Prince integrates a linear Q1(t) exactly when it is
+    # evaluated at the stage times; holding Q1 over each step would be off by Q1' DT / 2 per step.
+    h = open_slave("HydraulicsVariableFlow", psi_dot=0.0, Q1_table="0 0; 0.02 4e-4; 0.03 4e-4; 0.05 1e-4")
+    p = parameters.values()
+    V = p["V01"] + p["A1"] * p["x0"]
+    volume = 0.5 * 0.02 * 4e-4 + 0.01 * 4e-4 + 0.5 * 0.02 * (4e-4 + 1e-4) + 0.01 * 1e-4
+    p1 = _steps(h, 60)
+    assert p1 == pytest.approx(p["p1_0"] + p["E_o"] / V * volume, rel=1e-12)
+
+
+def test_relief_valve_fmu_settles_where_the_valve_returns_the_pump_flow(open_slave):
+    # Block still: dp1/dt = E_o/V (Q1 - Q_relief(p1)), a lag of V/(E_o K_v) = 3 ms towards
+    # the pressure at which the valve passes all of Q1.
+    h = open_slave("HydraulicsReliefValve", psi_dot=0.0, Q1=4.6e-4, p1_0=44.9e6)
+    p = _valve()
+    p_end = p["p_set"] + p["dp_open"] / 2 + 4.6e-4 / p["K_v"]
+    p1 = [_steps(h, 1, k * DT) for k in range(100)]
+    assert max(p1) <= p_end * (1 + 1e-9) and p1[-1] == pytest.approx(p_end, rel=1e-9)
+    plain = open_slave("Hydraulics", psi_dot=0.0, Q1=4.6e-4, p1_0=44.9e6)
+    assert _steps(plain, 100) > 70e6  # eq. (12) alone: no limit
+
+
+def test_a_malformed_table_fails_initialization_with_a_message_naming_it(built_fmus):
+    s = FmuSlave(built_fmus["HydraulicsVariableFlow"], "vf")
+    try:
+        s.setup(0.0)
+        s.set("Q1_table", "0 0; 2 5e-4 1")
+        s.enter_initialization_mode()
+        with pytest.raises(FmuError) as info:
+            s.exit_initialization_mode()
+    finally:
+        s.free()
+    assert info.value.call == "fmi2ExitInitializationMode"
+    assert ("HydraulicsVariableFlow 'vf': Q1_table: row 2 '2 5e-4 1': expected two numbers "
+            "'time flow' (time [s], flow [m^3/s]), got 3 fields") in str(info.value)
 
 
 
