@@ -1,15 +1,20 @@
 """Swappable hydraulic FMUs: the Q1(t) profile and the relief valve, as functions, as FMUs and
 swapped into the default scenario through the same master run, against the monolithic reference."""
 import math
+from pathlib import Path
 
+import numpy as np
 import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from bridgelift import parameters, reference
-from bridgelift.hydraulics import chamber, flow, relief_valve
+from bridgelift.hydraulics import chamber, cylinder, flow, relief_valve
+from bridgelift.master import runner, scenario
+from bridgelift.master.plots import read_results
 from bridgelift.master.slave import FmuError, FmuSlave
 
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 NEW = ("HydraulicsVariableFlow", "HydraulicsReliefValve")
 P = {**parameters.values(), "k3": 1e6, "Q1": 4.6e-4, "b3": 2e4}
 DT = 1e-3
@@ -254,6 +259,107 @@ def test_a_malformed_table_fails_initialization_with_a_message_naming_it(built_f
             "'time flow' (time [s], flow [m^3/s]), got 3 fields") in str(info.value)
 
 
+# ------------------------------------------------------------------ swapped into the scenario
+
+def scenario_parameters(sc):
+    """Parameter values [SI, text for Strings] of every instance: model-description start values, then the scenario's."""
+    p = {}
+    for inst in sc.instances.values():
+        for v in inst.model_description.modelVariables:
+            if v.causality == "parameter":
+                p[v.name] = v.start if v.type == "String" else float(v.start)
+        p.update(inst.parameters)
+    return p
+
+
+STOP = 5.0  # s: the valve acts within the first 1.6 s, the ramp within the first 2 s
+
+
+@pytest.fixture(scope="module")
+def runs(built_fmus, tmp_path_factory):
+    """name -> (scenario, results) of the default scenario and the two swaps, run to STOP by the same master."""
+    out = {}
+    for name in ("tmm3m_lift", "tmm3m_lift_variable_flow", "tmm3m_lift_relief_valve"):
+        sc = scenario.load(SCENARIOS / f"{name}.toml", stop=STOP, fmu_dir=built_fmus["Mechanics"].parent)
+        folder = tmp_path_factory.mktemp(name)
+        result = runner.run_scenario(sc, folder)
+        assert result.status == "completed", result.reason
+        out[name] = sc, read_results(folder / "results.csv")
+    return out
+
+
+def _reference(sc, r):
+    model = sc.instances["hydraulics"].model_description.modelName
+    return reference.solve(scenario_parameters(sc), r["time"], model=model)
+
+
+def _at(r, t):
+    return r["mechanics.psi"][int(round(t / DT))]
+
+
+def test_the_scenarios_pick_the_fmu_and_change_nothing_else(runs):
+    default = runs["tmm3m_lift"][0]
+    for name, fmu in (("tmm3m_lift_variable_flow", "HydraulicsVariableFlow"),
+                      ("tmm3m_lift_relief_valve", "HydraulicsReliefValve")):
+        sc = runs[name][0]
+        assert sc.instances["hydraulics"].fmu.name == f"{fmu}.fmu"
+        assert (sc.algorithm, sc.step, sc.connections) == (default.algorithm, default.step,
+                                                           default.connections)
+        assert sc.instances["mechanics"].parameters == default.instances["mechanics"].parameters
+
+
+def test_ramped_flow_starts_the_lift_more_slowly_and_matches_the_reference(runs):
+    _, const = runs["tmm3m_lift"]
+    sc, ramp = runs["tmm3m_lift_variable_flow"]
+    psi_0 = ramp["mechanics.psi"][0]
+    # psi decreases while lifting: the ramp has lifted less at every point of the first seconds.
+    for t in (1.0, 2.0, 3.0, 5.0):
+        assert psi_0 - _at(ramp, t) < psi_0 - _at(const, t) - math.radians(1.0), t
+    # Measured: 4.7 deg (ramp) against 8.8 deg (constant flow) at 2 s.
+    assert math.degrees(psi_0 - _at(ramp, 2.0)) == pytest.approx(4.67, abs=0.05)
+    ref = _reference(sc, ramp)
+    err_psi = np.max(np.abs(ramp["mechanics.psi"] - ref["psi"]))
+    err_p1 = np.max(np.abs(ramp["hydraulics.p1"] - ref["p1"]))
+    # Gauss-Seidel at 1 ms: measured 4.9e-5 rad and 0.29 MPa, as the default scenario's coupling
+    # error. A ramp 50 ms longer in the reference alone moves psi by 2.4e-3 rad.
+    assert err_psi < 2e-4, err_psi
+    assert err_p1 < 0.45e6, err_p1
+
+
+def test_relief_valve_caps_p1_and_matches_the_reference(runs):
+    _, const = runs["tmm3m_lift"]
+    sc, valve = runs["tmm3m_lift_relief_valve"]
+    p = scenario_parameters(sc)
+    p1 = valve["hydraulics.p1"]
+    S_dot = np.array([cylinder.S_dot(a, b, p) for a, b in zip(valve["mechanics.psi"],
+                                                                valve["mechanics.psi_dot"])])
+    # At the peak dp1/dt = 0: the valve passes Q1 plus the oil the falling piston pushes out.
+    allowed = p["p_set"] + p["dp_open"] / 2 + (p["Q1"] + p["A1"] * np.max(-S_dot)) / p["K_v"]
+    assert p["p_set"] < np.max(p1) <= allowed + 0.05e6, (np.max(p1), allowed)
+    assert np.max(p1) < 50e6 and np.max(const["hydraulics.p1"]) > 85e6
+    # The relieved oil is missing from the lift, but the block is held and rises.
+    assert _at(valve, 5.0) < valve["mechanics.psi"][0] - math.radians(10.0)
+    assert _at(valve, 5.0) > _at(const, 5.0)
+    ref = _reference(sc, valve)
+    err_psi = np.max(np.abs(valve["mechanics.psi"] - ref["psi"]))
+    err_p1 = np.max(np.abs(p1 - ref["p1"]))
+    # Measured: 7.4e-5 rad and 0.28 MPa. p_set 0.05 MPa higher in the reference alone moves
+    # psi by 1.2e-3 rad.
+    assert err_psi < 2e-4, err_psi
+    assert err_p1 < 0.45e6, err_p1
+
+
+
+def test_a_malformed_table_in_a_scenario_fails_the_run_saying_why(built_fmus, tmp_path):
+    path = tmp_path / "bad_table.toml"
+    path.write_text((SCENARIOS / "tmm3m_lift_variable_flow.toml").read_text()
+                    .replace("t_ramp_up = 2.0", 'Q1_table = "0 0; 2 5e-4; 1 5e-4"'))
+    sc = scenario.load(path, fmu_dir=built_fmus["Mechanics"].parent)
+    result = runner.run_scenario(sc, tmp_path / "out")
+    assert result.status == "failed" and result.t_end == 0.0
+    assert "hydraulics: fmi2ExitInitializationMode" in result.reason
+    assert ("Q1_table: row 3 '1 5e-4': time 1.0 s is before the previous row's 2.0 s; "
+            "times must not decrease") in result.reason
 
 # ------------------------------------------------------------------ several models in one process
 
