@@ -244,6 +244,17 @@ def test_relief_valve_fmu_settles_where_the_valve_returns_the_pump_flow(open_sla
     assert _steps(plain, 100) > 70e6  # eq. (12) alone: no limit
 
 
+def test_variable_flow_state_round_trips_with_its_table(open_slave):
+    h = open_slave("HydraulicsVariableFlow", psi_dot=-0.01, Q1_table="0 0; 0.01 4e-4; 0.02 1e-4")
+    _steps(h, 5)
+    state = h.get_state()
+    blob = h._fmu.serializeFMUstate(state)  # pythonfmu writes JSON: the table must survive it
+    h.free_state(state)
+    first = _steps(h, 20, 5 * DT)
+    h.set_state(h._fmu.deSerializeFMUstate(blob))
+    assert h.get("Q1_table") == "0 0; 0.01 4e-4; 0.02 1e-4"
+    assert _steps(h, 20, 5 * DT) == first
+
 def test_a_malformed_table_fails_initialization_with_a_message_naming_it(built_fmus):
     s = FmuSlave(built_fmus["HydraulicsVariableFlow"], "vf")
     try:
