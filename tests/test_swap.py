@@ -10,7 +10,7 @@ from fmpy.validation import validate_fmu
 
 from bridgelift import parameters, reference
 from bridgelift.hydraulics import chamber, cylinder, flow, relief_valve
-from bridgelift.master import runner, scenario
+from bridgelift.master import monolithic, runner, scenario
 from bridgelift.master.plots import read_results
 from bridgelift.master.slave import FmuError, FmuSlave
 
@@ -272,17 +272,6 @@ def test_a_malformed_table_fails_initialization_with_a_message_naming_it(built_f
 
 # ------------------------------------------------------------------ swapped into the scenario
 
-def scenario_parameters(sc):
-    """Parameter values [SI, text for Strings] of every instance: model-description start values, then the scenario's."""
-    p = {}
-    for inst in sc.instances.values():
-        for v in inst.model_description.modelVariables:
-            if v.causality == "parameter":
-                p[v.name] = v.start if v.type == "String" else float(v.start)
-        p.update(inst.parameters)
-    return p
-
-
 STOP = 5.0  # s: the valve acts within the first 1.6 s, the ramp within the first 2 s
 
 
@@ -300,8 +289,12 @@ def runs(built_fmus, tmp_path_factory):
 
 
 def _reference(sc, r):
-    model = sc.instances["hydraulics"].model_description.modelName
-    return reference.solve(scenario_parameters(sc), r["time"], model=model)
+    # As `bridgelift reference` poses it: every parameter as the FMUs use it (start values,
+    # strings included, overridden by the scenario) and the hydraulic FMU's own pressure law.
+    rp = monolithic.problem(sc)
+    assert rp.model == sc.instances["hydraulics"].model_description.modelName
+    assert np.array_equal(rp.t, r["time"])
+    return reference.solve(rp.parameters, rp.t, model=rp.model, changes=rp.changes)
 
 
 def _at(r, t):
@@ -340,7 +333,7 @@ def test_ramped_flow_starts_the_lift_more_slowly_and_matches_the_reference(runs)
 def test_relief_valve_caps_p1_and_matches_the_reference(runs):
     _, const = runs["tmm3m_lift"]
     sc, valve = runs["tmm3m_lift_relief_valve"]
-    p = scenario_parameters(sc)
+    p = monolithic.problem(sc).parameters
     p1 = valve["hydraulics.p1"]
     S_dot = np.array([cylinder.S_dot(a, b, p) for a, b in zip(valve["mechanics.psi"],
                                                                 valve["mechanics.psi_dot"])])
