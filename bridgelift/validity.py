@@ -1,7 +1,7 @@
 """Where the paper's model leaves its physics, as a run goes: a plain check shared by runs and the reference.
 
-Eq. (12) has no cavitation and no relief valve, so nothing keeps the chamber pressure p1
-above vacuum; and p2 is constant, so once the block is past upright (gravity pulls it on
+No hydraulic model here (eq. 12 or the swapped ones) has cavitation, so nothing keeps the
+chamber pressure p1 above vacuum; and p2 is constant, so once the block is past upright (gravity pulls it on
 over) only p1 < 0 can hold it back. Results in either region are the equations' answer,
 not the machine's.
 """
@@ -52,7 +52,7 @@ class RegionCheck:
             if key == "p1_negative":
                 out.append(f"{hydraulics}.p1 < 0 (below vacuum) from t={f['first']:g} s, "
                            f"{f['duration']:.3g} s in all, down to {f['extreme'] / 1e6:.3g} MPa: "
-                           f"outside the model's physics (eq. 12 has no cavitation or relief valve)")
+                           f"outside the model's physics (no hydraulic model here has cavitation)")
             else:
                 upright = degrees(multibody.psi_upright(0.0, self.p))
                 out.append(f"{mechanics}.psi past upright (below {upright:.1f} deg at zero pitch) from "

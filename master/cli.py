@@ -278,7 +278,7 @@ def build_parser():
     fid.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
     fid.set_defaults(func=cmd_fidelity)
 
-    fmus = sub.add_parser("fmus", help="build the built-in FMUs (Mechanics.fmu, Hydraulics.fmu)")
+    fmus = sub.add_parser("fmus", help="build the built-in FMUs (Mechanics, Hydraulics and the swappable hydraulic models)")
     fmus.add_argument("--out", required=True, help="folder to write the .fmu files into")
     fmus.set_defaults(func=cmd_fmus)
 

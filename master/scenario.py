@@ -215,6 +215,7 @@ class _Checker:
         elif order is None:
             self.algebraic_loops(connections)
         self.shared_parameters(connections)
+        self.builtin_parameters()
         record = self.record()
         try:
             grid = TimeGrid.from_seconds(settings["start"], settings["step"], settings["stop"])
@@ -471,6 +472,23 @@ class _Checker:
             dependency_order(stubs, [Connection(*c) for c in connections])
         except ConfigurationError as err:
             self.problems.extend(f"[[connections]]: {p}" for p in err.problems)
+
+    def builtin_parameters(self):
+        """Parameter values a built-in model would refuse when initialization ends (a bad Q1_table ...)."""
+        from ..fmus import build
+        from .slave import typed_start
+
+        for name, inst in self.instances.items():
+            check = build.parameter_check(inst.model_description.modelName)
+            if check is None:
+                continue
+            p = {v.name: typed_start(v.type, v.start) for v in inst.model_description.modelVariables
+                 if v.causality == "parameter"}
+            p.update(inst.parameters)
+            try:
+                check(p)
+            except ValueError as err:
+                self.problems.append(f"[fmus.{name}.parameters] {err}")
 
     def shared_parameters(self, connections):
         """Connected built-in models must agree on the parameters they share (geometry, psi_0)."""

@@ -10,7 +10,7 @@ from fmpy.validation import validate_fmu
 
 from bridgelift import parameters, reference
 from bridgelift.hydraulics import chamber, cylinder, flow, relief_valve
-from bridgelift.master import monolithic, runner, scenario
+from bridgelift.master import cli, monolithic, runner, scenario
 from bridgelift.master.plots import read_results
 from bridgelift.master.slave import FmuError, FmuSlave
 
@@ -354,16 +354,19 @@ def test_relief_valve_caps_p1_and_matches_the_reference(runs):
 
 
 
-def test_a_malformed_table_in_a_scenario_fails_the_run_saying_why(built_fmus, tmp_path):
+def test_a_malformed_table_in_a_scenario_is_bad_input_named_by_its_key(built_fmus, tmp_path):
     path = tmp_path / "bad_table.toml"
     path.write_text((SCENARIOS / "tmm3m_lift_variable_flow.toml").read_text()
                     .replace("t_ramp_up = 2.0", 'Q1_table = "0 0; 2 5e-4; 1 5e-4"'))
-    sc = scenario.load(path, fmu_dir=built_fmus["Mechanics"].parent)
-    result = runner.run_scenario(sc, tmp_path / "out")
-    assert result.status == "failed" and result.t_end == 0.0
-    assert "hydraulics: fmi2ExitInitializationMode" in result.reason
-    assert ("Q1_table: row 3 '1 5e-4': time 1.0 s is before the previous row's 2.0 s; "
-            "times must not decrease") in result.reason
+    with pytest.raises(scenario.ScenarioError) as err:
+        scenario.load(path, fmu_dir=built_fmus["Mechanics"].parent)
+    assert err.value.problems == [
+        "[fmus.hydraulics.parameters] Q1_table: row 3 '1 5e-4': time 1.0 s is before the previous "
+        "row's 2.0 s; times must not decrease"]
+    assert cli.main(["run", str(path), "--out", str(tmp_path / "out"),
+                     "--fmu-dir", str(built_fmus["Mechanics"].parent)]) == 2
+    assert not (tmp_path / "out").exists()
+
 
 # ------------------------------------------------------------------ several models in one process
 
