@@ -30,6 +30,6 @@ class HydraulicsReliefValve(Hydraulics):
         """p_set finite, K_v and dp_open >= 0 (ValueError otherwise)."""
         relief_valve.check(self.params)
 
-    def pressure_rate(self, t, p1):
-        """dp1/dt [Pa/s] at t [s]: psi, psi_dot held, the valve's flow from the stage's p1 [Pa]."""
-        return relief_valve.p1_dot(t, p1, self.psi, self.psi_dot, self.params)
+    def inflow(self, t, p1):
+        """The pump's Q1 less the valve's flow to tank at the stage's p1 [Pa] [m^3/s]."""
+        return self.params["Q1"] - relief_valve.Q_relief(p1, self.params)

@@ -16,8 +16,8 @@ P1_NOMINAL = 1e7
 class Hydraulics(FmuBase):
     """FMI 2.0 co-simulation slave of the hydraulic side: psi [rad], psi_dot [rad/s] in; F_n [N], p1 [Pa], x_cy [m] out.
 
-    States: p1, started from the parameter p1_0, and W_n from 0. Dynamics: `pressure_rate`
-    (eq. 12) with psi and psi_dot held over each communication step. F_n and x_cy are computed from the current
+    States: p1, started from the parameter p1_0, and W_n from 0. Dynamics: eq. (12) with psi
+    and psi_dot held over each communication step and the net inflow of `inflow`. F_n and x_cy are computed from the current
     inputs on every read, so they follow fmi2SetReal(psi, psi_dot) without a step. The oil
     flow Q1 is tunable: a master may change it between steps.
     """
@@ -59,18 +59,27 @@ class Hydraulics(FmuBase):
                            "(initial angle, 144 deg)")
         self.add_parameter("p1_0")
         self.add_solver_parameters()
+        self._V = self._S_dot = None  # chamber volume [m^3] and piston speed [m/s] of the current step
         self.reset_state()
 
     def initial_state(self):
         """[p1_0 [Pa], W_n = 0 [J]]."""
         return [self.params["p1_0"], 0.0]
 
-    def pressure_rate(self, t, p1):
-        """dp1/dt [Pa/s] at t [s] with psi, psi_dot held: eq. (12). Other pressure laws override this."""
-        return chamber.p1_dot(p1, self.psi, self.psi_dot, self.params)
+    def inflow(self, t, p1):
+        """Net oil flow into the chamber [m^3/s] at t [s] and pressure p1 [Pa]: the pump's Q1.
+        The other hydraulic models override this (a flow profile, a relief valve)."""
+        return self.params["Q1"]
+
+    def do_step(self, current_time, step_size):
+        """As FmuBase.do_step; the geometry of the held psi, psi_dot is computed once per step."""
+        p = self.params
+        self._V = chamber.volume(self.psi, p)
+        self._S_dot = cylinder.S_dot(self.psi, self.psi_dot, p)
+        return super().do_step(current_time, step_size)
 
     def rhs(self, t, s):
-        """[dp1/dt [Pa/s], dW_n/dt = F_n dS/dt [W]] with psi, psi_dot held."""
-        p, psi, psi_dot = self.params, self.psi, self.psi_dot
-        return [self.pressure_rate(t, s[0]),
-                chamber.F_n(s[0], psi, psi_dot, p) * cylinder.S_dot(psi, psi_dot, p)]
+        """[dp1/dt [Pa/s], dW_n/dt = F_n dS/dt [W]] with psi, psi_dot held (eqs. 11, 12)."""
+        p, p1, S_dot = self.params, s[0], self._S_dot
+        return [chamber.pressure_rate(self._V, S_dot, self.inflow(t, p1), p),
+                chamber.force(p1, S_dot, p) * S_dot]

@@ -41,6 +41,6 @@ class HydraulicsVariableFlow(Hydraulics):
         """The table or the shortcut must make a profile (flow.ProfileError otherwise)."""
         flow.profile(self.params)
 
-    def pressure_rate(self, t, p1):
-        """dp1/dt [Pa/s] at t [s]: psi, psi_dot held, Q1 from the profile at that very time."""
-        return flow.p1_dot(t, p1, self.psi, self.psi_dot, self.params)
+    def inflow(self, t, p1):
+        """Q1 [m^3/s] of the profile at that very time t [s]."""
+        return flow.Q1(t, self.params)

@@ -9,9 +9,25 @@ from . import cylinder
 PARAMETERS = ("E_o", "V01", "A1", "A2", "p2", "f_v", "x0", "Q1") + cylinder.GEOMETRY
 
 
+def force(p1, S_dot, p):
+    """Cylinder pushing force p1 A1 - p2 A2 - f_v S_dot [N], eq. (11), from p1 [Pa] and the piston speed S_dot [m/s]."""
+    return p1 * p["A1"] - p["p2"] * p["A2"] - p["f_v"] * S_dot
+
+
+def volume(psi, p):
+    """Piston-chamber volume V01 + A1 x_cy [m^3] at block angle psi [rad]."""
+    return p["V01"] + p["A1"] * cylinder.x_cy(psi, p)
+
+
+def pressure_rate(V, S_dot, Q, p):
+    """dp1/dt = E_o / V (Q - A1 S_dot) [Pa/s], eq. (12), from the chamber volume V [m^3], the piston
+    speed S_dot [m/s] and the net oil flow into the chamber Q [m^3/s]."""
+    return p["E_o"] / V * (Q - p["A1"] * S_dot)
+
+
 def F_n(p1, psi, psi_dot, p):
     """Cylinder pushing force F_n = p1 A1 - p2 A2 - f_v x_cy_dot [N], eq. (11); p1 [Pa]."""
-    return p1 * p["A1"] - p["p2"] * p["A2"] - p["f_v"] * cylinder.S_dot(psi, psi_dot, p)
+    return force(p1, cylinder.S_dot(psi, psi_dot, p), p)
 
 
 def p1_dot(p1, psi, psi_dot, p, Q1=None):
@@ -20,6 +36,4 @@ def p1_dot(p1, psi, psi_dot, p, Q1=None):
     Q1 [m^3/s] overrides p["Q1"] (for flow profiles). p1 does not enter eq. (12);
     it is an argument so that all pressure models share one signature.
     """
-    Q1 = p["Q1"] if Q1 is None else Q1
-    V = p["V01"] + p["A1"] * cylinder.x_cy(psi, p)
-    return p["E_o"] / V * (Q1 - p["A1"] * cylinder.S_dot(psi, psi_dot, p))
+    return pressure_rate(volume(psi, p), cylinder.S_dot(psi, psi_dot, p), p["Q1"] if Q1 is None else Q1, p)
