@@ -298,7 +298,7 @@ class CouplingAlgorithm:
     def _step_values(self, inputs: _Inputs, t: float, h: float) -> list[float]:
         values = []
         for (src, i), k in zip(inputs.sources, inputs.orders):
-            past = list(src.history)[-k:]
+            past = list(src.history)[-k:] if k else []
             # The weights depend only on where the points lie relative to the step, the same
             # at every step of a uniform grid. Rounding those positions to 1e-12 of the step
             # lets them be reused and moves the polynomial by about 1e-12 h du/dt.

@@ -6,6 +6,7 @@ from pathlib import Path
 from .events import Event
 from .execution import Execution
 from .monitors import DivergenceMonitor, RegionMonitor
+from .monolithic import roles
 from .plots import FIGURES
 from .results import CsvRecorder, Observer, RunResult, write_summary
 from .slave import FmuSlave
@@ -39,14 +40,12 @@ def run_scenario(sc, out_dir, progress=None) -> RunResult:
         "extrapolation": sc.extrapolation,
         "instances": {n: {"fmu": str(i.fmu.resolve())} for n, i in sc.instances.items()},
     }
-    from .monolithic import roles
-
-    bridge, not_bridge = roles(sc)
+    bridge, not_a_bridge = roles(sc)
     try:
         for name, inst in sc.instances.items():
             slaves[name] = FmuSlave(inst.fmu, name)
         monitors = [DivergenceMonitor()]
-        if not not_bridge:
+        if not not_a_bridge:  # the model-region warnings are the bridge's
             monitors.append(RegionMonitor(bridge["mechanics"], bridge["hydraulics"],
                                           slaves[bridge["mechanics"]]))
         execution = Execution(
