@@ -173,7 +173,12 @@ def cmd_fidelity(args):
     """Regenerate docs/fidelity.md: the paper's claims next to the reference and the co-simulation."""
     from . import fidelity
 
-    path = fidelity.generate(Path(args.docs), fmu_dir=args.fmu_dir, with_study=not args.no_study,
+    root = Path(args.root)
+    missing = [str(root / d) for d in ("scenarios", "docs") if not (root / d).is_dir()]
+    if missing:
+        print(f"error: --root: {root} is not a bridgelift checkout (no {' or '.join(missing)})", file=sys.stderr)
+        return EXIT_USAGE
+    path = fidelity.generate(root, fmu_dir=args.fmu_dir, with_study=not args.no_study,
                              progress=lambda line: print(line, file=sys.stderr))
     print(f"wrote {path}", file=sys.stderr)
     return EXIT_OK
@@ -272,8 +277,8 @@ def build_parser():
     st.set_defaults(func=cmd_study)
 
     fid = sub.add_parser("fidelity", help="regenerate docs/fidelity.md (the paper's claims against our runs)")
-    fid.add_argument("--docs", default=str(Path(__file__).resolve().parents[1] / "docs"),
-                     help="folder to write fidelity.md and img/ into (default: the package's docs/)")
+    fid.add_argument("--root", default=".", help="the bridgelift checkout: scenarios/ are read, "
+                     "docs/fidelity.md and docs/img/ written (default: the current folder)")
     fid.add_argument("--no-study", action="store_true", help="leave out the coupling-error study (about 1 min)")
     fid.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
     fid.set_defaults(func=cmd_fidelity)

@@ -17,7 +17,6 @@ import numpy as np
 from . import monolithic, runner, scenario as scenario_mod
 from .plots import read_results
 
-ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ("paper_table1", "tmm3m_lift")
 #: Settling tolerance: a rate has settled once it stays below this fraction of its first-second peak.
 SETTLED = 0.05
@@ -137,9 +136,10 @@ def _fmt(value, unit):
     return f"{value:.3g} {unit}" if abs(value) < 1e4 else f"{value:.3e} {unit}"
 
 
-def runs(name, work, fmu_dir=None):
-    """(co-simulation results, reference results, co-simulation RunResult) of a shipped scenario."""
-    sc = scenario_mod.load(ROOT / "scenarios" / f"{name}.toml", fmu_dir=fmu_dir)
+def runs(name, work, root, fmu_dir=None):
+    """(co-simulation results, reference results, co-simulation RunResult, reference RunResult,
+    scenario) of the scenario root/scenarios/<name>.toml, run in folder `work`."""
+    sc = scenario_mod.load(Path(root) / "scenarios" / f"{name}.toml", fmu_dir=fmu_dir)
     roles = monolithic.problem(sc).instances
     cosim = runner.run_scenario(sc, Path(work) / name / "cosim")
     ref = monolithic.run_reference(sc, Path(work) / name / "reference")
@@ -203,11 +203,11 @@ from the paper is the model reading, explained per claim (docs/model.md has the 
 """
 
 
-def study_section(out, fmu_dir=None, progress=None):
-    """Markdown of a coupling-error study of the default scenario (steps 0.5-16 ms)."""
+def study_section(out, root, fmu_dir=None, progress=None):
+    """Markdown of a coupling-error study of root/scenarios/tmm3m_lift.toml (steps 0.5-16 ms)."""
     from . import study
 
-    rows, pairs = study.run_study(ROOT / "scenarios" / "tmm3m_lift.toml",
+    rows, pairs = study.run_study(Path(root) / "scenarios" / "tmm3m_lift.toml",
                                   steps=[0.5e-3, 1e-3, 2e-3, 4e-3, 8e-3, 16e-3],
                                   algorithms=["jacobi", "gauss-seidel"], orders=[0, 1, 2], out=out,
                                   fmu_dir=fmu_dir, progress=progress or (lambda line: None))
@@ -236,19 +236,20 @@ def study_section(out, fmu_dir=None, progress=None):
     return "\n".join(lines)
 
 
-def generate(docs=ROOT / "docs", fmu_dir=None, with_study=True, progress=None):
-    """Write docs/fidelity.md and its figures (docs/img/fidelity_*.png, study_*.png); returns the path."""
+def generate(root, fmu_dir=None, with_study=True, progress=None):
+    """Write root/docs/fidelity.md and its figures (docs/img/fidelity_*.png, study_*.png) from the
+    scenarios of the checkout `root`; returns the path."""
     import shutil
 
-    docs = Path(docs)
+    docs = Path(root) / "docs"
     (docs / "img").mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as work:
-        measured = {name: runs(name, work, fmu_dir) for name in SCENARIOS}
+        measured = {name: runs(name, work, root, fmu_dir) for name in SCENARIOS}
         for name, (cosim, ref, *_rest) in measured.items():
             plot_overlay(cosim, ref, docs / "img" / f"fidelity_{name}.png", f"{name}: reference and co-simulation")
         text = HEADER + "\n" + claims_section(measured)
         if with_study:
-            text += "\n" + study_section(Path(work) / "study", fmu_dir, progress)
+            text += "\n" + study_section(Path(work) / "study", root, fmu_dir, progress)
             shutil.copy(Path(work) / "study" / "error_vs_step.png", docs / "img" / "study_error_vs_step.png")
     path = docs / "fidelity.md"
     path.write_text(text)

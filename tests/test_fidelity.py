@@ -3,11 +3,12 @@ from pathlib import Path
 
 from bridgelift.master import fidelity
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "fidelity.md"
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "fidelity.md"
 
 
 def test_claims_section_of_docs_fidelity_md_is_up_to_date(built_fmus, tmp_path):
-    measured = {name: fidelity.runs(name, tmp_path, built_fmus["Mechanics"].parent)
+    measured = {name: fidelity.runs(name, tmp_path, ROOT, built_fmus["Mechanics"].parent)
                 for name in fidelity.SCENARIOS}
     fresh = fidelity.HEADER + "\n" + fidelity.claims_section(measured)
     committed = DOC.read_text()
@@ -16,7 +17,7 @@ def test_claims_section_of_docs_fidelity_md_is_up_to_date(built_fmus, tmp_path):
 
 
 def test_claims_are_measured_as_documented(built_fmus, tmp_path):
-    cosim, ref, run, ref_run, _ = fidelity.runs("tmm3m_lift", tmp_path, built_fmus["Mechanics"].parent)
+    cosim, ref, run, ref_run, _ = fidelity.runs("tmm3m_lift", tmp_path, ROOT, built_fmus["Mechanics"].parent)
     m = fidelity.measure(ref)
     assert abs(m["psi_start"] - 143.93) < 0.01 and 48 < m["psi_end"] < 53
     assert 19 < m["lift_time"] < 20 and m["damping_time"] < 7
