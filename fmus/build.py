@@ -43,7 +43,6 @@ BUILTIN: Dict[str, Tuple[str, str]] = {
 }
 
 
-
 def parameter_check(name):
     """The plain check of built-in model `name`'s parameter values (p: name -> value [SI]; raises
     ValueError naming the parameter), the same its FMU runs when initialization ends; None if none."""

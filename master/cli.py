@@ -150,6 +150,9 @@ def cmd_study(args):
     if out.exists() and not out.is_dir():
         print(f"error: --out: {out} exists and is not a folder", file=sys.stderr)
         return EXIT_USAGE
+    if args.jobs is not None and args.jobs < 1:
+        print(f"error: --jobs: expected at least 1 process, got {args.jobs}", file=sys.stderr)
+        return EXIT_USAGE
     try:
         rows, pairs = study.run_study(args.scenario, steps=args.steps, algorithms=args.algorithms,
                                       orders=args.extrapolation, out=out, stop=args.stop, jobs=args.jobs,
