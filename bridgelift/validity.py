@@ -1,9 +1,10 @@
 """Where the paper's model leaves its physics, as a run goes: a plain check shared by runs and the reference.
 
 No hydraulic model here (eq. 12 or the swapped ones) has cavitation, so nothing keeps the
-chamber pressure p1 above vacuum; and p2 is constant, so once the block is past upright (gravity pulls it on
-over) only p1 < 0 can hold it back. Results in either region are the equations' answer,
-not the machine's.
+chamber pressure p1 above vacuum; and p2 is constant, so once the block is past upright
+(gravity pulls it on over) the cylinder must hold it back with F_n < 0, which drives p1 down
+towards and below vacuum. Results in either region are the equations' answer, not the
+machine's.
 """
 from math import degrees
 
@@ -57,6 +58,6 @@ class RegionCheck:
                 upright = degrees(multibody.psi_upright(0.0, self.p))
                 out.append(f"{mechanics}.psi past upright (below {upright:.1f} deg at zero pitch) from "
                            f"t={f['first']:g} s, {f['duration']:.3g} s in all, down to "
-                           f"{degrees(f['extreme']):.1f} deg: gravity pulls the block over and, with "
-                           f"constant p2, only p1 < 0 holds it")
+                           f"{degrees(f['extreme']):.1f} deg: gravity pulls the block over, the cylinder must "
+                           f"hold it back (F_n < 0) and, with constant p2, that drives p1 towards vacuum")
         return out

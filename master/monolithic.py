@@ -83,18 +83,17 @@ def problem(sc) -> ReferenceProblem:
     found, problems = roles(sc)
     if problems:
         raise ScenarioError(sc.path, problems)
-    roles_ = found
     p = {}
     for role in ("hydraulics", "mechanics"):
-        inst = sc.instances[roles_[role]]
+        inst = sc.instances[found[role]]
         p.update(_start_values(inst.model_description))
         p.update(inst.parameters)
     grid = TimeGrid.from_seconds(sc.start, sc.step, sc.stop)
     changes = [(grid.time(grid.index_at_or_after(t)), var, value) for t, inst, var, value in sc.events]
     # Initial conditions: the FMUs start from their *_0 parameters, set before initialization.
     t = np.array([grid.time(n) for n in range(grid.n_steps + 1)])
-    model = sc.instances[roles_["hydraulics"]].model_description.modelName
-    return ReferenceProblem(p, model, changes, roles_, t)
+    model = sc.instances[found["hydraulics"]].model_description.modelName
+    return ReferenceProblem(p, model, changes, found, t)
 
 
 def outputs(states, p):
