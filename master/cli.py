@@ -197,21 +197,11 @@ def _positive(text):
     return value
 
 
-SSP_SUFFIXES = (".ssp", ".ssd")
-
-
 def _load_scenario(args):
-    """The checked scenario of args.scenario, with the command-line overrides: TOML, or SSP by suffix."""
-    algorithm, extrapolation = getattr(args, "algorithm", None), getattr(args, "extrapolation", None)
-    if Path(args.scenario).suffix.lower() in SSP_SUFFIXES:
-        from . import ssp
-
-        sc = ssp.load_ssp(args.scenario, step=args.step, algorithm=algorithm, stop=args.stop)
-        if extrapolation is not None:  # SSP has no such setting: only the command line gives one
-            sc.extrapolation = extrapolation
-        return sc
-    return scenario_mod.load(args.scenario, step=args.step, algorithm=algorithm, stop=args.stop,
-                             extrapolation=extrapolation, fmu_dir=args.fmu_dir)
+    """The checked scenario of args.scenario (TOML, or SSP by suffix) with the command-line overrides."""
+    return scenario_mod.load(args.scenario, step=args.step, algorithm=getattr(args, "algorithm", None),
+                             stop=args.stop, extrapolation=getattr(args, "extrapolation", None),
+                             fmu_dir=args.fmu_dir)
 
 
 def cmd_export_ssp(args):

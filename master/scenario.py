@@ -127,13 +127,20 @@ def resolve_fmu(ref, base_dir, fmu_dir=None):
     return path if path.is_absolute() else (Path(base_dir) / path)
 
 
-def load(path, *, step=None, algorithm=None, stop=None, extrapolation=None, fmu_dir=None) -> Scenario:
-    """Read and validate a scenario file; command-line overrides (step [s], algorithm, stop [s],
-    global extrapolation order) win.
+#: Files that are SSP 1.0 systems rather than TOML scenarios (master/ssp.py reads them).
+SSP_SUFFIXES = (".ssp", ".ssd")
 
+
+def load(path, *, step=None, algorithm=None, stop=None, extrapolation=None, fmu_dir=None) -> Scenario:
+    """Read and validate a scenario: a TOML file, or an SSP archive (.ssp) or bare .ssd by suffix.
+
+    Command-line overrides (step [s], algorithm, stop [s], global extrapolation order) win.
     Raises ScenarioError listing every problem found.
     """
     path = Path(path)
+    overrides = {"step": step, "algorithm": algorithm, "stop": stop, "extrapolation": extrapolation}
+    if path.suffix.lower() in SSP_SUFFIXES:
+        return _load_ssp(path, path, overrides, "--extrapolation")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -142,7 +149,6 @@ def load(path, *, step=None, algorithm=None, stop=None, extrapolation=None, fmu_
         raise ScenarioError(path, [f"cannot be read: {err.strerror or err}"]) from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ScenarioError(path, [f"not valid TOML: {err}"]) from None
-    overrides = {"step": step, "algorithm": algorithm, "stop": stop, "extrapolation": extrapolation}
     if "ssp" in data:
         return _from_ssp(path, data, overrides)
     return check(path, data, overrides=overrides, fmu_dir=fmu_dir)
@@ -161,8 +167,6 @@ _SSP_KEYS = {"description", "ssp", "simulation"}
 
 def _from_ssp(path, data, overrides):
     """A TOML file that points to an SSP archive (key `ssp`); its [simulation] settings win over the SSP's."""
-    from .ssp import load_ssp
-
     problems = []
     _unknown_keys("top level (with 'ssp')", data, _SSP_KEYS, problems)
     sim = data.get("simulation", {})
@@ -177,14 +181,24 @@ def _from_ssp(path, data, overrides):
     settings = {k: overrides.get(k) if overrides.get(k) is not None else sim.get(k)
                 for k in ("algorithm", "step", "stop", "extrapolation")}
     ssp_path = Path(data["ssp"]) if Path(data["ssp"]).is_absolute() else path.parent / data["ssp"]
-    sc = load_ssp(ssp_path, step=settings["step"], algorithm=settings["algorithm"], stop=settings["stop"])
-    if settings["extrapolation"] is not None:
-        if not _is_order(settings["extrapolation"]):
-            raise ScenarioError(path, [f"[simulation] extrapolation: expected an extrapolation order "
-                                       f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}, got {settings['extrapolation']!r}"])
-        sc.extrapolation = settings["extrapolation"]
+    sc = _load_ssp(path, ssp_path, settings, "[simulation] extrapolation")
     if "description" in data:
         sc.description = data["description"]
+    return sc
+
+
+def _load_ssp(path, ssp_path, settings, key):
+    """load_ssp of ssp_path with settings; the extrapolation order, which SSP has no place for,
+    comes only from `settings` (checked and reported as `key` of `path`)."""
+    from .ssp import load_ssp
+
+    order = settings["extrapolation"]
+    if order is not None and not _is_order(order):
+        raise ScenarioError(path, [f"{key}: expected an extrapolation order "
+                                   f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}, got {order!r}"])
+    sc = load_ssp(ssp_path, step=settings["step"], algorithm=settings["algorithm"], stop=settings["stop"])
+    if order is not None:
+        sc.extrapolation = order
     return sc
 
 

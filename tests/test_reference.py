@@ -97,3 +97,14 @@ def test_scenarios_that_are_not_the_bridge_are_refused(tmp_path, built_fmus):
         monolithic.problem(sc)
     assert cli.main(["reference", str(path), "--out", str(tmp_path / "o"),
                      "--fmu-dir", str(built_fmus["Mechanics"].parent)]) == 2
+
+
+def test_the_reference_of_an_ssp_is_that_of_its_toml(tmp_path, built_fmus):
+    from bridgelift.master import ssp
+
+    fmu_dir = built_fmus["Mechanics"].parent
+    sc = scenario.load(_scenario(tmp_path, built_fmus), fmu_dir=fmu_dir)
+    ssp.export_ssp(sc, tmp_path / "lift.ssp")
+    monolithic.run_reference(sc, tmp_path / "toml")
+    monolithic.run_reference(scenario.load(tmp_path / "lift.ssp"), tmp_path / "ssp")
+    assert (tmp_path / "toml" / "results.csv").read_bytes() == (tmp_path / "ssp" / "results.csv").read_bytes()
