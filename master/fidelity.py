@@ -82,8 +82,8 @@ EXPLANATIONS = {
                  "-3.5 .. +1 cm for every k3 (docs/model.md). The front-axle deflection is set by k1, k2 "
                  "and the share of the weight on the front axle, none of which the paper's lost "
                  "exponents touch.",
-    "q_dot_settled": "Settles earlier than the paper's 5 s: the front axle's own mode is well damped "
-                     "(b1, b2); what is left after 1.4 s is the slow drift of the lift.",
+    "q_dot_settled": "Settles earlier than the paper's 5 s; the paper's Fig. 4b cannot be read "
+                     "closely enough to say why.",
     "y_settled": "Close, with k3 read as 1e6 N/m (printed 107): k3 sets how far the rear sinks, and "
                  "the lost exponent of the printed value can only be guessed.",
     "y_dot_settled": "Earlier than the paper's 7 s, with b3 read as 2e4 N s/m (printed 200): with 200 "
