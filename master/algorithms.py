@@ -195,7 +195,8 @@ class _Node:
     """
 
     __slots__ = ("name", "slave", "out_names", "out_handle", "values", "time", "history",
-                 "early", "late", "early_x", "late_x", "early_0", "late_feeds_through", "early_x_feeds_through")
+                 "early", "late", "early_x", "late_x", "early_0", "late_feeds_through", "early_x_feeds_through",
+                 "early_feeds_through")
 
     def __init__(self, name: str, slave):
         self.name, self.slave = name, slave
@@ -209,7 +210,7 @@ class _Node:
         self.early_x: _Inputs | None = None
         self.late_x: _Inputs | None = None
         self.early_0: _Inputs | None = None
-        self.early_x_feeds_through = False
+        self.early_x_feeds_through = self.early_feeds_through = False
         # Only an explicit order can give a node late inputs that reach its outputs.
         self.late_feeds_through = False
 
@@ -267,6 +268,7 @@ class CouplingAlgorithm:
             node.late_feeds_through = any(_feeds(node.slave, c.dst_variable) for c in late)
             node.early_x_feeds_through = any(_feeds(node.slave, c.dst_variable) for c in early
                                              if self.order_of(c))
+            node.early_feeds_through = any(_feeds(node.slave, c.dst_variable) for c in early)
         for c in self.connections:
             src = nodes[c.src_instance]
             keep = max(self.order_of(c), src.history.maxlen if src.history is not None else 0)
@@ -380,12 +382,22 @@ class CouplingAlgorithm:
         self.n_steps += 1
 
     def _restore_consistency(self) -> None:
-        """After a step with extrapolated early inputs: set their latest values, re-read what they reach."""
+        """After a step with extrapolated early inputs: give every early input its source's latest
+        value again and re-read the outputs that reach, in order, so that a re-read source's
+        new value travels on to the slaves after it."""
+        reread = set()
         for node in self.nodes:
-            if node.early_x is not None:
+            if node.early is not None and any(src.name in reread for src, _ in node.early.sources):
+                self._set_inputs(node.early)
+                feeds = node.early_feeds_through
+            elif node.early_x is not None:
                 self._set_inputs(node.early_x)
-                if node.early_x_feeds_through:
-                    self._read(node)
+                feeds = node.early_x_feeds_through
+            else:
+                continue
+            if feeds:
+                self._read(node)
+                reread.add(node.name)
 
     def _step_impl(self, t: float, h: float) -> None:
         raise NotImplementedError

@@ -199,6 +199,21 @@ def test_an_fmu_that_interpolates_inputs_gets_the_derivatives():
     assert received[0, 2] == 0.0 and received[1, 3] == 0.0  # fewer points at the start
 
 
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
+def test_a_chain_with_mixed_orders_is_consistent_at_every_communication_point(algorithm):
+    # a -> b extrapolates, b -> c does not; b and c pass their input straight through.
+    def passthrough(name):
+        return LinearSlave(name, A=[[0.0]], B=[[0.0]], C=[[0.0]], D=[[1.0]], inputs=["u"], outputs=["y"])
+
+    slaves = {"a": Clock("a", 0.0, 1.0), "b": passthrough("b"), "c": passthrough("c")}
+    connections = [Connection("a", "y", "b", "u", 1), Connection("b", "y", "c", "u", 0)]
+    columns = [("a", "y"), ("b", "y"), ("c", "u"), ("c", "y")]
+    result, memory = run(slaves, algorithm, 0.1, 1.0, connections=connections, columns=columns, start_values={})
+    assert result.status == "completed"
+    for t, row in zip(memory.times, memory.rows):
+        np.testing.assert_allclose(row, [t] * 4, atol=1e-12, err_msg=f"t={t}")
+
+
 def test_extrapolation_order_is_checked():
     with pytest.raises(ConfigurationError, match="extrapolation order 3"):
         Jacobi(bridge_like(), CONNECTIONS, extrapolation=3)

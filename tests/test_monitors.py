@@ -2,10 +2,12 @@
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from bridgelift import parameters
 from bridgelift.master import cli
+from bridgelift.master.monitors import SwingTracker
 from bridgelift.validity import RegionCheck
 
 from test_master import bridge_like, run
@@ -28,17 +30,39 @@ def test_toy_jacobi_past_its_stability_limit_is_flagged_and_gauss_seidel_is_not(
         assert result.warnings == [], (algorithm, h)
 
 
-@pytest.mark.parametrize("algorithm, step, unstable", [("jacobi", 0.016, True), ("jacobi", 0.008, False),
-                                                       ("gauss-seidel", 0.05, False)])
-def test_bridge_divergence_is_flagged_only_past_jacobis_limit(built_fmus, tmp_path, algorithm, step, unstable):
+@pytest.mark.parametrize("algorithm, step, stop, unstable", [
+    ("jacobi", 0.016, 20.0, True), ("jacobi", 0.016, 4.0, True), ("jacobi", 0.008, 20.0, False),
+    ("gauss-seidel", 0.05, 20.0, False), ("gauss-seidel", 2.5e-4, 0.5, False)])
+def test_bridge_divergence_is_flagged_only_past_jacobis_limit(built_fmus, tmp_path, algorithm, step, stop,
+                                                              unstable):
     out = tmp_path / "out"
     cli.main(["run", str(SCENARIOS / "tmm3m_lift.toml"), "--algorithm", algorithm, "--step", str(step),
-              "--out", str(out), "--fmu-dir", str(built_fmus["Mechanics"].parent)])
+              "--stop", str(stop), "--out", str(out), "--fmu-dir", str(built_fmus["Mechanics"].parent)])
     warnings = json.loads((out / "summary.json").read_text())["warnings"]
     flagged = [w for w in warnings if w.startswith("coupling looks unstable")]
     assert bool(flagged) == unstable, warnings
-    if unstable:
-        assert "hydraulics.F_n" in " ".join(flagged) and "from t=0.5" in flagged[0]
+    if unstable:  # measured: F_n from 0.69 s to 1.73 s
+        assert any(w.startswith("coupling looks unstable: hydraulics.F_n oscillates") for w in flagged)
+
+
+T = np.linspace(0.0, 20.0, 20001)
+
+
+def _first_flag(u, t=T):
+    tracker = SwingTracker(t[0], u[0])
+    return next((tk for tk, uk in zip(t[1:], u[1:]) if tracker.update(tk, uk)), None)
+
+
+@pytest.mark.parametrize("signal, flagged", [
+    (1 + T ** 2 / 2, False),                                                    # motion from rest
+    (np.where(T < 1, 0.0, T - 1), False),                                       # at rest, then a ramp
+    (40e6 + 1e6 * np.exp(-0.5 * T) * np.sin(2 * np.pi * 1.3 * T), False),     # decaying oscillation
+    (1.0 + 1e-12 * np.random.default_rng(1).standard_normal(T.size), False),  # round-off noise
+    (40e6 + 1e3 * np.exp(0.5 * T) * np.sin(2 * np.pi * 1.3 * T), True),       # growing, on an offset
+    (1.0 + 1e-6 * (-1.01) ** np.arange(T.size), True),                          # growing step-to-step chatter
+])
+def test_swings_that_grow_are_flagged_and_smooth_or_decaying_signals_are_not(signal, flagged):
+    assert (_first_flag(signal) is not None) == flagged
 
 
 def test_region_check_reports_first_time_duration_and_extreme():
