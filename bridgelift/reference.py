@@ -76,12 +76,19 @@ def solve(p, t_eval, rtol=1e-10, atol=1e-10, model="Hydraulics", changes=(), sta
         inside = (t_eval >= a) & (t_eval < b)
         # b is evaluated as well: the next interval starts from the state there.
         t_local = np.append(t_eval[inside], b)
-        sol = solve_ivp(rhs, (a, b), s, method="DOP853", rtol=rtol, atol=atols,
-                        t_eval=t_local, args=(p, p1_dot))
+        done = np.count_nonzero(t_eval < a)
+        try:
+            sol = solve_ivp(rhs, (a, b), s, method="DOP853", rtol=rtol, atol=atols,
+                            t_eval=t_local, args=(p, p1_dot))
+        except (ArithmeticError, ValueError) as err:  # the equations themselves failed (NaN angle ...)
+            reached = t_eval[done - 1] if done else t0
+            raise ReferenceFailure(f"monolithic reference (DOP853, rtol {rtol:g}): the equations failed "
+                                   f"after t={reached:g} s: {type(err).__name__}: {err}",
+                                   {k: v[:done] for k, v in zip(STATES, out)}, reached) from None
         nfev += sol.nfev
         if not sol.success:
-            n = np.count_nonzero(t_eval < a) + sol.y.shape[1]
-            out[:, np.count_nonzero(t_eval < a):n] = sol.y
+            n = done + sol.y.shape[1]
+            out[:, done:n] = sol.y
             reached = t_eval[n - 1] if n else t0
             raise ReferenceFailure(f"monolithic reference (DOP853, rtol {rtol:g}) stopped after "
                                    f"t={reached:g} s: {sol.message}",

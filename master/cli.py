@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import sys
 import time
@@ -169,7 +170,8 @@ def cmd_study(args):
         print(f"| {s['algorithm']} | {s['extrapolation']} | {show(s['order_psi'], '.2f')} | "
               f"{show(s['order_p1'], '.2f')} | {show(s['largest_stable_step'], 'g')} |")
     print(f"wrote {out / 'study.csv'}, {out / 'study.json'} and 3 figures", file=sys.stderr)
-    return EXIT_OK if all(r["status"] != "error" for r in rows) else EXIT_FAILED
+    interrupted = json.loads((out / "study.json").read_text())["interrupted"]
+    return EXIT_OK if not interrupted and all(r["status"] != "error" for r in rows) else EXIT_FAILED
 
 
 def cmd_fidelity(args):

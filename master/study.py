@@ -38,7 +38,7 @@ VARIABLES = (("psi", "mechanics"), ("psi_dot", "mechanics"), ("F_n", "hydraulics
              ("p1", "hydraulics"), ("q", "mechanics"), ("y", "mechanics"), ("phi", "mechanics"))
 COLUMNS = (["algorithm", "extrapolation", "step", "status", "stable", "steps", "wall_time"]
            + [f"{kind}_{v}" for v, _ in VARIABLES for kind in ("max", "rms", "end")]
-           + ["energy_residual_max", "energy_residual_end", "work_end", "t_end", "reason"])
+           + ["energy_residual_max", "energy_residual_end", "work_end", "t_end", "compared_to", "reason"])
 
 
 @dataclass(frozen=True)
@@ -72,7 +72,7 @@ def compare(results, ref, roles):
     Both may have stopped early; they are compared over the times both reached.
     """
     n = min(len(results["time"]), len(ref["psi"]))
-    row = {}
+    row = {"compared_to": float(results["time"][n - 1]) if n else None}
     for var, role in VARIABLES:
         column = f"{roles[role]}.{var}"
         if column not in results or n == 0:
@@ -105,13 +105,15 @@ def summarize(rows):
     out = []
     for (alg, k), rs in sorted(pairs.items()):
         rs = sorted(rs, key=lambda r: r["step"])
-        stable = [r for r in rs if r["stable"] and "max_psi" in r]
+        # Only runs compared over their whole time span are fitted (the reference may have stopped early).
+        fitted = [r for r in rs if r["stable"] and "max_psi" in r and r["compared_to"] == r["t_end"]]
         out.append({"algorithm": alg, "extrapolation": k,
-                    "order_psi": fit_order([r["step"] for r in stable], [r["max_psi"] for r in stable]),
-                    "order_p1": fit_order([r["step"] for r in stable], [r["max_p1"] for r in stable]),
-                    "largest_stable_step": max((r["step"] for r in stable), default=None),
+                    "order_psi": fit_order([r["step"] for r in fitted], [r["max_psi"] for r in fitted]),
+                    "order_p1": fit_order([r["step"] for r in fitted], [r["max_p1"] for r in fitted]),
+                    "fitted_steps": [r["step"] for r in fitted],
+                    "largest_stable_step": max((r["step"] for r in rs if r["stable"]), default=None),
                     "unstable_steps": [r["step"] for r in rs if not r["stable"]],
-                    "monotone": all(a["max_psi"] < b["max_psi"] for a, b in zip(stable, stable[1:]))})
+                    "monotone": all(a["max_psi"] < b["max_psi"] for a, b in zip(fitted, fitted[1:]))})
     return out
 
 
@@ -144,6 +146,29 @@ def _cell(value):
     return repr(value) if isinstance(value, float) else value
 
 
+def _row(c, future, out, reference_for, instances):
+    """The study.csv row of combination c from its worker's future; never raises for a bad run."""
+    row = {"algorithm": c.algorithm, "extrapolation": c.extrapolation, "step": c.step}
+    try:
+        summary, error = future.result()
+    except Exception as err:  # the worker process itself died (BrokenProcessPool, ...)
+        summary, error = None, f"{type(err).__name__}: {err}"
+    if summary is None:
+        row.update(status="error", stable=False, reason=error)
+        return row
+    warnings = summary.get("warnings") or []
+    unstable = [w for w in warnings if w.startswith("coupling looks unstable")]
+    row.update(status=summary["status"], steps=summary["steps"], wall_time=summary["wall_time"],
+               t_end=summary["t_end"], reason=summary["reason"] or "; ".join(unstable) or None,
+               stable=summary["status"] == "completed" and not unstable)
+    try:
+        results = read_results(out / "runs" / c.folder / "results.csv")
+    except (OSError, ValueError, StopIteration):  # failed before its first row: nothing to compare
+        return row
+    row.update(compare(results, reference_for(c.step), instances))
+    return row
+
+
 def _reference(path, step, stop, fmu_dir, rtol, progress):
     """Reference outputs at the communication points of `step` [s] (up to where the solver got)."""
     p = monolithic.problem(scenario_mod.load(path, step=step, stop=stop, fmu_dir=fmu_dir))
@@ -174,40 +199,40 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
     jobs = jobs or os.cpu_count() or 1
     table = _Table(out / "study.csv")
     references = {}
+
+    def reference_for(h):
+        if h not in references:
+            references[h] = _reference(path, h, stop, fmu_dir, rtol, progress)
+        return references[h]
+
     t0 = wallclock.perf_counter()
     progress(f"study of {base.path}: {len(combinations)} runs on {jobs} processes -> {out}")
     ctx = get_context("spawn")  # a clean interpreter per worker: no inherited FMU or plotting state
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-        futures = {pool.submit(_run_one, str(base.path), c, str(out / "runs" / c.folder), stop,
-                               None if fmu_dir is None else str(fmu_dir)): c for c in combinations}
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
+    # Workers load `path` itself: a TOML that points to an SSP keeps its own [simulation] settings.
+    futures = {pool.submit(_run_one, str(path), c, str(out / "runs" / c.folder), stop,
+                           None if fmu_dir is None else str(fmu_dir)): c for c in combinations}
+    interrupted = False
+    try:
         for done, future in enumerate(as_completed(futures), 1):
             c = futures[future]
-            summary, error = future.result()
-            row = {"algorithm": c.algorithm, "extrapolation": c.extrapolation, "step": c.step}
-            if summary is None:
-                row.update(status="error", stable=False, reason=error)
-            else:
-                warnings = summary.get("warnings") or []
-                row.update(status=summary["status"], steps=summary["steps"], wall_time=summary["wall_time"],
-                           t_end=summary["t_end"], reason=summary["reason"] or "; ".join(
-                               w for w in warnings if w.startswith("coupling looks unstable")) or None)
-                row["stable"] = summary["status"] == "completed" and not any(
-                    w.startswith("coupling looks unstable") for w in warnings)
-                results = read_results(out / "runs" / c.folder / "results.csv")
-                if c.step not in references:
-                    references[c.step] = _reference(path, c.step, stop, fmu_dir, rtol, progress)
-                row.update(compare(results, references[c.step], rp.instances))
+            row = _row(c, future, out, reference_for, rp.instances)
             table.add(row)
             err = row.get("max_psi")
             progress(f"  [{done}/{len(combinations)}] {c.algorithm:12s} x{c.extrapolation} h={c.step:<8g} "
                      f"{row['status']:9s} {'stable' if row['stable'] else 'UNSTABLE':8s} "
                      f"max psi err {'-' if err is None else f'{err:.2e}'} rad, "
                      f"{row.get('wall_time') or 0:.2f} s")
+    except KeyboardInterrupt:
+        interrupted = True
+        progress(f"  interrupted: {len(table.rows)} of {len(combinations)} runs in the table; the rest cancelled")
+    finally:
+        pool.shutdown(wait=not interrupted, cancel_futures=True)
     table.rewrite_sorted()
     summary = summarize(table.rows)
     (out / "study.json").write_text(json.dumps(
-        {"scenario": str(base.path), "reference_rtol": rtol, "wall_time": wallclock.perf_counter() - t0,
-         "pairs": summary}, indent=2) + "\n")
+        {"scenario": str(path), "reference_rtol": rtol, "wall_time": wallclock.perf_counter() - t0,
+         "interrupted": interrupted, "pairs": summary}, indent=2) + "\n")
     plot_study(table.rows, out, title=base.path.stem)
     return table.rows, summary
 
@@ -241,7 +266,8 @@ def plot_study(rows, out, title=""):
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
         ax.set_title(f"{title}: {ylabel.split(' [')[0]} (red x: unstable)", fontsize=9)
         fig.savefig(Path(out) / name, dpi=110)
         plt.close(fig)

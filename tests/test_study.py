@@ -70,3 +70,43 @@ def test_cli_study_refuses_bad_lists(tmp_path, capsys):
     with pytest.raises(SystemExit):
         cli.main(["study", str(SCENARIOS / "tmm3m_lift.toml"), "--extrapolation", "0,3"])
     assert "expected a comma-separated list of one or more of 0, 1, 2" in capsys.readouterr().err
+
+
+def _scenario(tmp_path, extra_parameters="", stop=0.05):
+    text = (SCENARIOS / "tmm3m_lift.toml").read_text().replace("stop = 20.0", f"stop = {stop}")
+    text = text.replace("[fmus.hydraulics.parameters]\n", "[fmus.hydraulics.parameters]\n" + extra_parameters)
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    return path
+
+
+def test_a_run_that_fails_before_its_first_row_is_a_row(built_fmus, tmp_path):
+    # p1_0 A1 overflows: F_n is infinite at the initial point, where the run fails.
+    path = _scenario(tmp_path, "p1_0 = 1.7e308\nA1 = 10.0\n")
+    rows, pairs = study.run_study(path, steps=[1e-3], algorithms=["jacobi"], orders=[0], out=tmp_path / "out",
+                                  fmu_dir=built_fmus["Mechanics"].parent, progress=lambda line: None)
+    assert len(rows) == 1 and rows[0]["status"] == "failed" and not rows[0]["stable"]
+    assert "hydraulics.F_n is inf at t=0 s" in rows[0]["reason"], rows[0]["reason"]
+    assert not (tmp_path / "out" / "runs" / "jacobi_x0_h0.001" / "results.csv").exists()
+    assert (tmp_path / "out" / "study.json").is_file()
+
+
+def test_runs_compared_to_a_reference_that_stopped_early_are_not_fitted(built_fmus, tmp_path, monkeypatch):
+    from bridgelift import reference
+
+    real = reference.solve_ivp
+
+    def gives_up_at_a_tenth(fun, span, y0, **kw):
+        sol = real(fun, span, y0, **kw)
+        keep = sol.t <= span[0] + 0.1 * (span[1] - span[0])
+        sol.t, sol.y, sol.success, sol.message = sol.t[keep], sol.y[:, keep], False, "gave up"
+        return sol
+
+    monkeypatch.setattr(reference, "solve_ivp", gives_up_at_a_tenth)
+    rows, pairs = study.run_study(_scenario(tmp_path, stop=0.2), steps=[1e-3, 2e-3], algorithms=["gauss-seidel"],
+                                  orders=[0], out=tmp_path / "out", fmu_dir=built_fmus["Mechanics"].parent,
+                                  progress=lambda line: None)
+    for r in rows:
+        assert r["stable"] and r["t_end"] == pytest.approx(0.2) and r["compared_to"] == pytest.approx(0.02)
+    assert pairs[0]["order_psi"] is None and pairs[0]["fitted_steps"] == []
+    assert pairs[0]["largest_stable_step"] == 2e-3
