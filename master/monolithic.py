@@ -40,6 +40,7 @@ class ReferenceProblem:
     changes: list     # (time [s], parameter name, value)
     instances: dict   # "mechanics"/"hydraulics" -> instance name
     t: np.ndarray     # the scenario's communication points [s]
+    events: list      # (time [s], instance, parameter name, value): the changes, by instance
 
 
 def _start_values(md):
@@ -89,11 +90,12 @@ def problem(sc) -> ReferenceProblem:
         p.update(_start_values(inst.model_description))
         p.update(inst.parameters)
     grid = TimeGrid.from_seconds(sc.start, sc.step, sc.stop)
-    changes = [(grid.time(grid.index_at_or_after(t)), var, value) for t, inst, var, value in sc.events]
+    # Events act at the first communication point at or after their time, as in the master.
+    events = [(grid.time(grid.index_at_or_after(t)), inst, var, value) for t, inst, var, value in sc.events]
     # Initial conditions: the FMUs start from their *_0 parameters, set before initialization.
     t = np.array([grid.time(n) for n in range(grid.n_steps + 1)])
     model = sc.instances[found["hydraulics"]].model_description.modelName
-    return ReferenceProblem(p, model, changes, found, t)
+    return ReferenceProblem(p, model, [(t_, var, value) for t_, _, var, value in events], found, t, events)
 
 
 def outputs(states, p):
@@ -115,7 +117,15 @@ def run_reference(sc, out_dir, rtol=1e-10, atol=1e-10) -> RunResult:
     before it and is reported in the result, as for a co-simulation.
     """
     rp = problem(sc)
+    known = set(outputs({k: np.zeros(1) for k in reference.STATES}, rp.parameters))
+    own = {name: {**_start_values(sc.instances[name].model_description), **sc.instances[name].parameters}
+           for name in rp.instances.values()}
     role_of = {name: role for role, name in rp.instances.items()}
+    bad = [f"[record] {inst}.{var}: not a state, output or Real parameter of the {role_of[inst]} model "
+           f"the reference computes" for inst, var in sc.record
+           if var not in known and not isinstance(own[inst].get(var), float)]
+    if bad:
+        raise ScenarioError(sc.path, bad)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("results.csv", "summary.json"):
@@ -131,13 +141,15 @@ def run_reference(sc, out_dir, rtol=1e-10, atol=1e-10) -> RunResult:
     values = outputs(states, rp.parameters)
     columns = []
     for inst, var in sc.record:
-        if var in values:
+        if var in known:
             columns.append(values[var])
-        elif var in rp.parameters and np.isscalar(rp.parameters[var]):
-            columns.append(np.full(n, rp.parameters[var]))
-        else:
-            raise ScenarioError(sc.path, [f"[record] {inst}.{var}: not a state, output or parameter "
-                                          f"of the {role_of[inst]} model the reference computes"])
+            continue
+        column = np.full(n, own[inst][var])
+        for t, ev_inst, ev_var, value in rp.events:
+            if (ev_inst, ev_var) == (inst, var):
+                # As a run records it: the event acts at t, so the rows after t show it.
+                column[rp.t[:n] > t] = value
+        columns.append(column)
     with open(out / "results.csv", "w", newline="") as fh:
         fh.write(",".join(["time"] + [f"{i}.{v}" for i, v in sc.record]) + "\n")
         for k in range(n):

@@ -164,6 +164,9 @@ def check(path, data, *, overrides=None, fmu_dir=None) -> Scenario:
 
 _SSP_KEYS = {"description", "ssp", "simulation"}
 
+#: Parameters every built-in FMU has for its own integrator: each instance may set its own.
+SOLVER_PARAMETERS = {"rtol", "atol"}
+
 
 def _from_ssp(path, data, overrides):
     """A TOML file that points to an SSP archive (key `ssp`); its [simulation] settings win over the SSP's."""
@@ -513,7 +516,7 @@ class _Checker:
                         if c[0] in builtin and c[2] in builtin and c[0] != c[2]})
         for a, b in pairs:
             ia, ib = self.instances[a], self.instances[b]
-            for name in sorted(set(ia.variables) & set(ib.variables)):
+            for name in sorted(set(ia.variables) & set(ib.variables) - SOLVER_PARAMETERS):
                 va, vb = ia.variables[name], ib.variables[name]
                 if va.causality != "parameter" or vb.causality != "parameter":
                     continue

@@ -108,3 +108,27 @@ def test_the_reference_of_an_ssp_is_that_of_its_toml(tmp_path, built_fmus):
     monolithic.run_reference(sc, tmp_path / "toml")
     monolithic.run_reference(scenario.load(tmp_path / "lift.ssp"), tmp_path / "ssp")
     assert (tmp_path / "toml" / "results.csv").read_bytes() == (tmp_path / "ssp" / "results.csv").read_bytes()
+
+
+def test_recorded_parameters_follow_events_and_each_instance_its_own_values(tmp_path, built_fmus):
+    text = (_scenario(tmp_path, built_fmus).read_text()
+            .replace("[fmus.hydraulics.parameters]\n", "[fmus.hydraulics.parameters]\nrtol = 1e-9\n")
+            + '\n[record]\nvariables = ["mechanics.psi", "hydraulics.Q1", "hydraulics.rtol", "mechanics.rtol"]\n'
+            + '\n[[events]]\ntime = 0.3\nvariable = "hydraulics.Q1"\nvalue = 1e-4\n')
+    path = tmp_path / "ev.toml"
+    path.write_text(text)
+    fmu_dir = str(built_fmus["Mechanics"].parent)
+    assert cli.main(["reference", str(path), "--out", str(tmp_path / "ref"), "--fmu-dir", fmu_dir]) == 0
+    assert cli.main(["run", str(path), "--out", str(tmp_path / "run"), "--fmu-dir", fmu_dir]) == 0
+    ref, run = (read_results(tmp_path / d / "results.csv") for d in ("ref", "run"))
+    for column in ("hydraulics.Q1", "hydraulics.rtol", "mechanics.rtol"):
+        np.testing.assert_array_equal(ref[column], run[column], err_msg=column)
+    assert ref["hydraulics.rtol"][0] == 1e-9 != ref["mechanics.rtol"][0]
+
+
+def test_an_unknown_recorded_variable_is_refused_before_solving(tmp_path, built_fmus, monkeypatch):
+    sc = scenario.load(_scenario(tmp_path, built_fmus), fmu_dir=built_fmus["Mechanics"].parent)
+    sc.record.append(("hydraulics", "solver.n_accepted"))
+    monkeypatch.setattr(reference, "solve", lambda *a, **k: pytest.fail("solved before checking"))
+    with pytest.raises(scenario.ScenarioError, match="hydraulics.solver.n_accepted: not a state"):
+        monolithic.run_reference(sc, tmp_path / "out")
