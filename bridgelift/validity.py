@@ -29,8 +29,8 @@ class RegionCheck:
 
     def update(self, t, p1, psi, phi):
         """Account for the output point at time t [s]."""
-        upright = multibody.psi_upright(phi, self.p)
-        for key, value, inside in (("p1_negative", p1, p1 < 0.0), ("past_upright", psi, psi < upright)):
+        for key, value, inside in (("p1_negative", p1, p1 < 0.0),
+                                   ("past_upright", psi, multibody.past_upright(phi, psi, self.p))):
             r = self.regions[key]
             if not inside:
                 r.last = None
@@ -56,8 +56,9 @@ class RegionCheck:
                            f"outside the model's physics (no hydraulic model here has cavitation)")
             else:
                 upright = degrees(multibody.psi_upright(0.0, self.p))
-                out.append(f"{mechanics}.psi past upright (below {upright:.1f} deg at zero pitch) from "
-                           f"t={f['first']:g} s, {f['duration']:.3g} s in all, down to "
-                           f"{degrees(f['extreme']):.1f} deg: gravity pulls the block over, the cylinder must "
+                out.append(f"{mechanics}.psi past upright (the block's centre of mass beyond hinge E: psi "
+                           f"below {upright:.1f} deg at zero pitch) from t={f['first']:g} s, "
+                           f"{f['duration']:.3g} s in all, lowest psi {degrees(f['extreme']):.1f} deg: "
+                           f"gravity pulls the block over, the cylinder must "
                            f"hold it back (F_n < 0) and, with constant p2, that drives p1 towards vacuum")
         return out

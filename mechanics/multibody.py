@@ -90,3 +90,9 @@ def psi_upright(phi, p):
     below it, gravity pulls the block on over, away from the cylinder.
     """
     return pi / 2 - p["alpha3"] - phi
+
+
+def past_upright(phi, psi, p):
+    """True when the block [rad] is past upright: its gravity moment, -m_s g n4 cos(phi + psi + alpha3),
+    pulls psi on down (the way the cylinder lifts it), whichever turn the angles are on."""
+    return cos(phi + psi + p["alpha3"]) > 0.0

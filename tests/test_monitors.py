@@ -76,5 +76,17 @@ def test_region_check_reports_first_time_duration_and_extreme():
     assert f["past_upright"]["first"] == 0.4 and f["past_upright"]["duration"] == pytest.approx(0.1)
     messages = check.messages(hydraulics="hyd", mechanics="mech")
     assert messages[0].startswith("hyd.p1 < 0 (below vacuum) from t=0.1 s, 0.2 s in all, down to -5 MPa")
-    assert messages[1].startswith("mech.psi past upright (below 72.5 deg")
+    assert messages[1].startswith("mech.psi past upright (the block's centre of mass beyond hinge E: psi below 72.5 deg")
     assert RegionCheck(parameters.values()).messages() == []
+
+
+def test_past_upright_does_not_depend_on_which_turn_the_angles_are_on():
+    from bridgelift.mechanics import multibody
+
+    p = parameters.values()
+    upright = multibody.psi_upright(0.0, p)
+    for turns in (-2, 0, 3):
+        shift = 2 * np.pi * turns
+        assert multibody.past_upright(0.0, upright - 0.1 + shift, p)
+        assert not multibody.past_upright(0.0, upright + 0.1 + shift, p)
+        assert multibody.past_upright(shift, upright - 0.1, p)  # the chassis turned over
