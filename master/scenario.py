@@ -179,6 +179,13 @@ def _from_ssp(path, data, overrides):
     _unknown_keys("[simulation] (with 'ssp')", sim, {"algorithm", "step", "stop", "extrapolation"}, problems)
     if not isinstance(data["ssp"], str):
         problems.append(f"ssp: expected the path of an .ssp archive, got {data['ssp']!r}")
+    # Checked here, where they are written: the SSP reader would report them as its overrides.
+    for key in ("step", "stop"):
+        v = sim.get(key)
+        if v is not None and not (_is_number(v) and math.isfinite(v) and v >= 1e-9):
+            problems.append(f"[simulation] {key}: expected a positive number of seconds, got {v!r}")
+    if sim.get("algorithm") is not None and sim["algorithm"] not in ALGORITHMS:
+        problems.append(f"[simulation] algorithm: expected one of {', '.join(ALGORITHMS)}, got {sim['algorithm']!r}")
     if problems:
         raise ScenarioError(path, problems)
     settings = {k: overrides.get(k) if overrides.get(k) is not None else sim.get(k)

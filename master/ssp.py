@@ -50,7 +50,7 @@ import fmpy
 from lxml import etree
 
 from .. import __version__
-from .algorithms import ALGORITHMS
+from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS
 from .scenario import Scenario, ScenarioError, check, did_you_mean
 
 SSD_FILE = "SystemStructure.ssd"
@@ -723,6 +723,15 @@ class _Reader:
             self.problem(where, "no stop time; expected <ssd:DefaultExperiment stopTime=...> or --stop")
         return settings
 
+    def order(self, el, attribute):
+        """The extrapolation order in attribute `attribute` of `el`, or 0 after reporting a bad one."""
+        text = el.get(attribute)
+        if text not in [str(k) for k in EXTRAPOLATION_ORDERS]:
+            self.problem(el, f"{attribute} {text!r}: expected an extrapolation order "
+                             f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}")
+            return 0
+        return int(text)
+
     def master(self, annotation, settings, steps):
         """Our own annotation: algorithm, step, order, record, events."""
         m = annotation.find(_q(BL, "Master"))
@@ -736,9 +745,9 @@ class _Reader:
         if m.get("step") is not None:
             steps["<bl:Master step>"] = (m, m.get("step"))
         if m.get("extrapolation") is not None:
-            settings["extrapolation"] = _order(m.get("extrapolation"))
+            settings["extrapolation"] = self.order(m, "extrapolation")
         for x in m.iterfind(_q(BL, "Extrapolation")):
-            self.extrapolations[(x.get("from"), x.get("to"))] = (x, _order(x.get("order")))
+            self.extrapolations[(x.get("from"), x.get("to"))] = (x, self.order(x, "order"))
         order = m.find(_q(BL, "Order"))
         if order is not None:
             settings["order"] = [i.get("name") for i in order.iterfind(_q(BL, "Instance"))]
@@ -767,14 +776,6 @@ class _Reader:
             events.append(entry)
         if events:
             self.data["events"] = events
-
-
-def _order(text):
-    """An extrapolation order from its attribute text (left as text if not an integer: the check reports it)."""
-    try:
-        return int(text)
-    except (TypeError, ValueError):
-        return text
 
 
 def _unit(var):

@@ -625,3 +625,27 @@ def test_a_toml_scenario_can_point_to_an_ssp(built_fmus, tmp_path):
     (tmp_path / "bad.toml").write_text('ssp = "lift.ssp"\n[fmus.x]\nfmu = "Mechanics"\n')
     with pytest.raises(scenario.ScenarioError, match="top level \\(with 'ssp'\\): unknown key 'fmus'"):
         scenario.load(tmp_path / "bad.toml")
+
+
+def test_bad_settings_are_named_where_they_are_written(built_fmus, tmp_path):
+    from bridgelift.master import scenario, ssp
+
+    sc = scenario.load(LIFT, fmu_dir=built_fmus["Mechanics"].parent)
+    ssp.export_ssp(sc, tmp_path / "lift.ssp")
+    (tmp_path / "via.toml").write_text('ssp = "lift.ssp"\n[simulation]\nalgorithm = "newton"\nstep = "fast"\n')
+    with pytest.raises(scenario.ScenarioError) as err:
+        scenario.load(tmp_path / "via.toml")
+    assert err.value.path == tmp_path / "via.toml"
+    assert err.value.problems == ["[simulation] step: expected a positive number of seconds, got 'fast'",
+                                  "[simulation] algorithm: expected one of jacobi, gauss-seidel, got 'newton'"]
+    # A bad order in our own annotation is reported at its element, with its line.
+    folder = tmp_path / "x"
+    with zipfile.ZipFile(tmp_path / "lift.ssp") as z:
+        z.extractall(folder)
+    ssd = folder / "SystemStructure.ssd"
+    ssd.write_text(ssd.read_text().replace('<bl:Master ', '<bl:Master extrapolation="5" ', 1))
+    with pytest.raises(scenario.ScenarioError) as err:
+        scenario.load(ssd)
+    assert len(err.value.problems) == 1
+    assert "extrapolation '5': expected an extrapolation order 0, 1, 2" in err.value.problems[0]
+    assert " line " in err.value.problems[0] and "bl:Master" in err.value.problems[0], err.value.problems
