@@ -74,9 +74,7 @@ CLAIMS = [
 EXPLANATIONS = {
     "paper_table1": "with k3 = 107 N/m the rear outriggers carry almost nothing and the chassis "
                     "sinks without bound (no ground contact in the model) and pitches over many turns, "
-                    "so no chassis claim can hold, and the growing oscillation the co-simulation's "
-                    "divergence monitor reports is the reference's too: physics, not coupling. "
-                    "Q1 = 1.33e-5 m3/s moves the piston about 1 mm/s, so psi barely moves in 20 s "
+                    "so no chassis claim can hold. Q1 = 1.33e-5 m3/s moves the piston about 1 mm/s, so psi barely moves in 20 s "
                     "(the 0.72 m stroke would take about 690 s).",
     "q_settled": "Not reproduced by any reading of Table 1: with this geometry q stays within about "
                  "-3.5 .. +1 cm for every k3 (docs/model.md). The front-axle deflection is set by k1, k2 "
