@@ -52,7 +52,7 @@ class Combination:
     @property
     def folder(self) -> str:
         """Name of the run's output folder."""
-        return f"{self.algorithm}_x{self.extrapolation}_h{self.step:g}"
+        return f"{self.algorithm}_x{self.extrapolation}_h{self.step!r}"
 
 
 def _run_one(path, combination, out, stop, fmu_dir):
@@ -195,7 +195,8 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("study.csv", "study.json", "error_vs_step.png", "error_vs_wall.png", "energy_residual.png"):
         (out / stale).unlink(missing_ok=True)
-    combinations = [Combination(a, k, h) for a in algorithms for k in orders for h in steps]
+    # Each combination once: two runs of the same one would write into the same folder.
+    combinations = list(dict.fromkeys(Combination(a, k, h) for a in algorithms for k in orders for h in steps))
     jobs = jobs or os.cpu_count() or 1
     table = _Table(out / "study.csv")
     references = {}
