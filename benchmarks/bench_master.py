@@ -61,7 +61,7 @@ from pathlib import Path
 
 from bridgelift.fmus import build
 from bridgelift.master import scenario as scenario_module
-from bridgelift.master.algorithms import Connection, Jacobi, dependency_order
+from bridgelift.master.algorithms import Connection, JacobiLibcosimOrder, dependency_order
 from bridgelift.master.execution import Execution
 from bridgelift.master.results import Observer
 from bridgelift.master.slave import FmuSlave
@@ -109,27 +109,6 @@ class MemoryRecorder(Observer):
     def on_step(self, t: float) -> None:
         """Keep the values of communication point `t` [s]."""
         self.rows.append(self._read())
-
-
-class JacobiLibcosimOrder(Jacobi):
-    """Jacobi as libcosim's fixed-step algorithm orders it, for the sanity check only.
-
-    libcosim reads each slave's outputs right after its fmi2DoStep, before any input is set,
-    so an output with direct feedthrough (Hydraulics' F_n depends on psi, psi_dot) reaches
-    its destination computed from the inputs of the step's start. Our Jacobi sets the
-    feeding inputs first and reads it consistent with them. Initialization stays ours, which
-    is consistent like libcosim's initial iterations.
-    """
-
-    name = "jacobi-libcosim-order"
-
-    def _step_impl(self, t: float, h: float) -> None:
-        for node in self.nodes:
-            self._do_step(node, t, h)
-            self._read(node)
-        for node in self.nodes:
-            self._set_inputs(node.early)
-            self._set_inputs(node.late)
 
 
 def run_ours(sc, algorithm) -> Sample:

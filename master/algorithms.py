@@ -431,6 +431,28 @@ class Jacobi(CouplingAlgorithm):
         self._exchange()
 
 
+class JacobiLibcosimOrder(Jacobi):
+    """Jacobi in libcosim's exchange order, to reproduce libcosim's results; not for use otherwise.
+
+    libcosim's fixed-step algorithm reads each slave's outputs right after its fmi2DoStep and
+    only then sets the inputs, so an output with direct feedthrough (Hydraulics' F_n depends
+    on psi and psi_dot) reaches the next slave computed from the inputs of the step's start,
+    while `Jacobi` sets the inputs first and reads outputs consistent with them. Not in
+    ALGORITHMS: it ignores declared dependencies on purpose (docs/interop.md has the figures).
+    Input extrapolation is not applied.
+    """
+
+    name = "jacobi-libcosim-order"
+
+    def _step_impl(self, t: float, h: float) -> None:
+        for node in self.nodes:
+            self._do_step(node, t, h)
+            self._read(node)
+        for node in self.nodes:
+            self._set_inputs(node.early)
+            self._set_inputs(node.late)
+
+
 class GaussSeidel(CouplingAlgorithm):
     """Slaves step in order; each first gets the t + h outputs of those already stepped."""
 

@@ -19,7 +19,7 @@ import pytest
 
 from bridgelift import parameters
 from bridgelift.master import cli, runner, scenario, ssp
-from bridgelift.master.algorithms import Connection, Jacobi
+from bridgelift.master.algorithms import Connection, JacobiLibcosimOrder
 from bridgelift.master.execution import Execution
 from bridgelift.master.plots import read_results
 from bridgelift.master.results import Observer
@@ -59,27 +59,6 @@ class Memory(Observer):
     def on_step(self, t):
         self.t.append(t)
         self.rows.append(self.read())
-
-
-class JacobiLibcosimOrder(Jacobi):
-    """Jacobi with libcosim's exchange order, for comparing with libcosim only.
-
-    libcosim's fixed-step algorithm reads each slave's outputs right after its fmi2DoStep and
-    only then sets the inputs. An output with direct feedthrough (Hydraulics' F_n depends on
-    psi and psi_dot) so reaches Mechanics computed from the inputs of the step's start, while
-    our Jacobi sets psi, psi_dot first and reads F_n consistent with them. Initialization
-    stays ours: it is consistent, as libcosim's initialization iterations are.
-    """
-
-    name = "jacobi-libcosim-order"
-
-    def _step_impl(self, t, h):
-        for node in self.nodes:
-            self._do_step(node, t, h)
-            self._read(node)
-        for node in self.nodes:
-            self._set_inputs(node.early)
-            self._set_inputs(node.late)
 
 
 def run_ours(sc, algorithm, columns=(("mechanics", "psi"),)):
