@@ -22,8 +22,9 @@ from bridgelift.master import cli, runner, scenario, ssp
 from bridgelift.master.algorithms import Connection, JacobiLibcosimOrder
 from bridgelift.master.execution import Execution
 from bridgelift.master.plots import read_results
-from bridgelift.master.results import Observer
 from bridgelift.master.slave import FmuSlave
+
+from test_master import Memory
 
 REPO = Path(__file__).resolve().parents[1]
 LIFT = REPO / "scenarios" / "tmm3m_lift.toml"
@@ -45,22 +46,6 @@ def _own_cache(tmp_path_factory):
         yield
 
 
-class Memory(Observer):
-    """Keeps the values of `columns` at every communication point."""
-
-    def __init__(self, columns):
-        self.columns = list(columns)
-        self.t, self.rows = [], []
-
-    def on_start(self, execution):
-        self.read = execution.reader(self.columns)
-        self.on_step(execution.time)
-
-    def on_step(self, t):
-        self.t.append(t)
-        self.rows.append(self.read())
-
-
 def run_ours(sc, algorithm, columns=(("mechanics", "psi"),)):
     """(times, {column: values}) of scenario `sc` run by our master with `algorithm`."""
     slaves = {n: FmuSlave(i.fmu, n) for n, i in sc.instances.items()}
@@ -72,7 +57,7 @@ def run_ours(sc, algorithm, columns=(("mechanics", "psi"),)):
                           events=[], observers=[memory])
     result = execution.run()
     assert result.ok, result.reason
-    return memory.t, {c: np.array([row[k] for row in memory.rows]) for k, c in enumerate(columns)}
+    return memory.times, {c: np.array([row[k] for row in memory.rows]) for k, c in enumerate(columns)}
 
 
 def libcosim():
