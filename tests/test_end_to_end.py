@@ -1,6 +1,5 @@
 """Both shipped scenarios end to end through the CLI, checked against the paper and a monolithic solution."""
 import json
-import math
 from pathlib import Path
 
 import numpy as np

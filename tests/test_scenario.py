@@ -1,5 +1,4 @@
 """Scenario files: the shipped ones load, and every kind of bad input is reported at once, by file and key."""
-import shutil
 from pathlib import Path
 
 import pytest
