@@ -7,7 +7,7 @@ Not embedded in the FMUs (it needs numpy and scipy).
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .hydraulics import chamber, flow, relief_valve
+from .hydraulics import chamber, models
 from .mechanics import multibody
 
 #: State vector of the coupled system, in SI units [m, m, rad, rad, m/s, m/s, rad/s, rad/s, Pa, J]:
@@ -15,21 +15,12 @@ from .mechanics import multibody
 STATES = ("q", "y", "phi", "psi", "q_dot", "y_dot", "phi_dot", "psi_dot", "p1", "W")
 
 
-def _paper_pressure_rate(t, p1, psi, psi_dot, p):
-    return chamber.p1_dot(p1, psi, psi_dot, p)
+#: Hydraulic FMU model name -> its chamber-pressure law dp1/dt(t, p1, psi, psi_dot, p) [Pa/s],
+#: from `hydraulics.models`. Every hydraulic model shares the force law F_n of eq. (11).
+PRESSURE_RATES = {name: model.p1_dot for name, model in models.MODELS.items()}
 
 
-#: Hydraulic FMU model name -> its chamber-pressure law dp1/dt(t, p1, psi, psi_dot, p) [Pa/s].
-#: Every hydraulic model shares the force law F_n of eq. (11); a new built-in hydraulic FMU
-#: registers its pressure law here so that the reference can solve its scenarios too.
-PRESSURE_RATES = {
-    "Hydraulics": _paper_pressure_rate,
-    "HydraulicsVariableFlow": flow.p1_dot,
-    "HydraulicsReliefValve": relief_valve.p1_dot,
-}
-
-
-def rhs(t, s, p, p1_dot=_paper_pressure_rate):
+def rhs(t, s, p, p1_dot=chamber.p1_rate):
     """Time derivative of the coupled state s (see STATES) at t [s] for parameters p [SI].
 
     `p1_dot(t, p1, psi, psi_dot, p)` is the chamber-pressure law (default: eq. 12).

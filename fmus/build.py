@@ -29,7 +29,7 @@ import zipfile
 from pathlib import Path
 from typing import Dict, List, Tuple
 
-__all__ = ["BUILTIN", "parameter_check", "build_fmu", "build_all", "ensure_built", "default_cache_dir",
+__all__ = ["BUILTIN", "build_fmu", "build_all", "ensure_built", "default_cache_dir",
            "source_files", "source_hash", "package_name", "embedded_package"]
 
 log = logging.getLogger(__name__)
@@ -41,14 +41,6 @@ BUILTIN: Dict[str, Tuple[str, str]] = {
     "HydraulicsVariableFlow": ("hydraulics_variable_flow", "HydraulicsVariableFlow"),
     "HydraulicsReliefValve": ("hydraulics_relief_valve", "HydraulicsReliefValve"),
 }
-
-
-def parameter_check(name):
-    """The plain check of built-in model `name`'s parameter values (p: name -> value [SI]; raises
-    ValueError naming the parameter), the same its FMU runs when initialization ends; None if none."""
-    from ..hydraulics import flow, relief_valve
-
-    return {"HydraulicsVariableFlow": flow.profile, "HydraulicsReliefValve": relief_valve.check}.get(name)
 
 
 #: Capabilities written into <CoSimulation>: the state hooks are complete and JSON-able.

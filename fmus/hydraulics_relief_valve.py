@@ -25,11 +25,3 @@ class HydraulicsReliefValve(Hydraulics):
         for name in relief_valve.PARAMETERS:
             value, unit, description = relief_valve.DEFAULTS[name]
             self.add_parameter(name, value, unit, description)
-
-    def check_parameters(self):
-        """p_set finite, K_v and dp_open >= 0 (ValueError otherwise)."""
-        relief_valve.check(self.params)
-
-    def inflow(self, t, p1):
-        """The pump's Q1 less the valve's flow to tank at the stage's p1 [Pa] [m^3/s]."""
-        return self.params["Q1"] - relief_valve.Q_relief(p1, self.params)

@@ -6,7 +6,7 @@ cylinder force has done (for the interface energy balance). A thin shell over
 `bridgelift.hydraulics.chamber` and `cylinder`; travels inside the FMU.
 """
 from .. import parameters
-from ..hydraulics import chamber, cylinder
+from ..hydraulics import chamber, cylinder, models
 from .base import W_NOMINAL, FmuBase
 
 #: Nominal chamber pressure [Pa]: atol is relative to it (atol 1e-10 -> 1e-3 Pa).
@@ -17,7 +17,8 @@ class Hydraulics(FmuBase):
     """FMI 2.0 co-simulation slave of the hydraulic side: psi [rad], psi_dot [rad/s] in; F_n [N], p1 [Pa], x_cy [m] out.
 
     States: p1, started from the parameter p1_0, and W_n from 0. Dynamics: eq. (12) with psi
-    and psi_dot held over each communication step and the net inflow of `inflow`. F_n and x_cy are computed from the current
+    and psi_dot held over each communication step and the net inflow of the model
+    (`hydraulics.models`, by modelName). F_n and x_cy are computed from the current
     inputs on every read, so they follow fmi2SetReal(psi, psi_dot) without a step. The oil
     flow Q1 is tunable: a master may change it between steps.
     """
@@ -59,21 +60,24 @@ class Hydraulics(FmuBase):
                            "(initial angle, 144 deg)")
         self.add_parameter("p1_0")
         self.add_solver_parameters()
-        self._V = self._S_dot = None  # chamber volume [m^3] and piston speed [m/s] of the current step
+        # The current step's chamber volume [m^3], piston speed [m/s] and inflow law.
+        self._V = self._S_dot = self._inflow = None
         self.reset_state()
 
     def initial_state(self):
         """[p1_0 [Pa], W_n = 0 [J]]."""
         return [self.params["p1_0"], 0.0]
 
-    def inflow(self, t, p1):
-        """Net oil flow into the chamber [m^3/s] at t [s] and pressure p1 [Pa]: the pump's Q1.
-        The other hydraulic models override this (a flow profile, a relief valve)."""
-        return self.params["Q1"]
+    def check_parameters(self):
+        """The model's own check of its parameters (`hydraulics.models`; ValueError naming one)."""
+        check = models.MODELS[self.modelName].check
+        if check is not None:
+            check(self.params)
 
     def do_step(self, current_time, step_size):
         """As FmuBase.do_step; the geometry of the held psi, psi_dot is computed once per step."""
         p = self.params
+        self._inflow = models.MODELS[self.modelName].inflow
         self._V = chamber.volume(self.psi, p)
         self._S_dot = cylinder.S_dot(self.psi, self.psi_dot, p)
         return super().do_step(current_time, step_size)
@@ -81,5 +85,5 @@ class Hydraulics(FmuBase):
     def rhs(self, t, s):
         """[dp1/dt [Pa/s], dW_n/dt = F_n dS/dt [W]] with psi, psi_dot held (eqs. 11, 12)."""
         p, p1, S_dot = self.params, s[0], self._S_dot
-        return [chamber.pressure_rate(self._V, S_dot, self.inflow(t, p1), p),
+        return [chamber.pressure_rate(self._V, S_dot, self._inflow(t, p1, p), p),
                 chamber.force(p1, S_dot, p) * S_dot]

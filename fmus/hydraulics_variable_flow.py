@@ -4,7 +4,7 @@ Same inputs, outputs and parameters as `Hydraulics`, plus the profile's: `Q1_tab
 "t0 Q0; t1 Q1; ...") or the ramp-hold-ramp shortcut `t_ramp_up`, `t_hold`, `t_ramp_down`
 with Q1 as its peak (`bridgelift.hydraulics.flow`). A thin shell; travels inside the FMU.
 """
-from ..hydraulics import flow
+
 from .hydraulics_slave import Hydraulics
 
 
@@ -36,11 +36,3 @@ class HydraulicsVariableFlow(Hydraulics):
                            "(0: to the end of the run)")
         self.add_parameter("t_ramp_down", 0.0, "s", "shortcut: time for Q1 to fall to 0 after "
                            "the hold (0: stops at once)")
-
-    def check_parameters(self):
-        """The table or the shortcut must make a profile (flow.ProfileError otherwise)."""
-        flow.profile(self.params)
-
-    def inflow(self, t, p1):
-        """Q1 [m^3/s] of the profile at that very time t [s]."""
-        return flow.Q1(t, self.params)

@@ -30,6 +30,16 @@ def F_n(p1, psi, psi_dot, p):
     return force(p1, cylinder.S_dot(psi, psi_dot, p), p)
 
 
+def inflow(t, p1, p):
+    """Net oil flow into the chamber [m^3/s] at t [s], p1 [Pa]: the pump's constant Q1 (eq. 12)."""
+    return p["Q1"]
+
+
+def p1_rate(t, p1, psi, psi_dot, p):
+    """dp1/dt [Pa/s], eq. (12), in the signature every hydraulic model's law shares (see `models`)."""
+    return p1_dot(p1, psi, psi_dot, p)
+
+
 def p1_dot(p1, psi, psi_dot, p, Q1=None):
     """Rate of the piston-chamber pressure dp1/dt [Pa/s], eq. (12).
 

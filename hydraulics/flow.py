@@ -133,6 +133,11 @@ def Q1(t, p):
     return evaluate(profile(p), t)
 
 
+def inflow(t, p1, p):
+    """Net oil flow into the chamber [m^3/s] at t [s]: Q1(t) of the profile (p1 [Pa] does not enter)."""
+    return evaluate(profile(p), t)
+
+
 def p1_dot(t, p1, psi, psi_dot, p):
     """dp1/dt [Pa/s], eq. (12) with Q1 = Q1(t) of the profile; t [s], p1 [Pa], psi [rad], psi_dot [rad/s]."""
-    return chamber.p1_dot(p1, psi, psi_dot, p, Q1=evaluate(profile(p), t))
+    return chamber.p1_dot(p1, psi, psi_dot, p, Q1=inflow(t, p1, p))

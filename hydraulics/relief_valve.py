@@ -53,12 +53,17 @@ def Q_relief(p1, p):
     return p["K_v"] * (d - 0.5 * w)
 
 
+def inflow(t, p1, p):
+    """Net oil flow into the chamber [m^3/s]: the pump's Q1 less Q_relief(p1); p1 [Pa] (t [s] unused)."""
+    return p["Q1"] - Q_relief(p1, p)
+
+
 def p1_dot(t, p1, psi, psi_dot, p):
     """dp1/dt [Pa/s], eq. (12) with the pump flow Q1 less Q_relief(p1); p1 [Pa], psi [rad], psi_dot [rad/s].
 
     t [s] is unused (the pump flow is constant); it is there for the common signature.
     """
-    return chamber.p1_dot(p1, psi, psi_dot, p, Q1=p["Q1"] - Q_relief(p1, p))
+    return chamber.p1_dot(p1, psi, psi_dot, p, Q1=inflow(t, p1, p))
 
 
 def check(p):

@@ -499,11 +499,12 @@ class _Checker:
 
     def builtin_parameters(self):
         """Parameter values a built-in model would refuse when initialization ends (a bad Q1_table ...)."""
-        from ..fmus import build
+        from ..hydraulics.models import MODELS
         from .slave import typed_start
 
         for name, inst in self.instances.items():
-            check = build.parameter_check(inst.model_description.modelName)
+            model = MODELS.get(inst.model_description.modelName)
+            check = model.check if model is not None else None
             if check is None:
                 continue
             p = {v.name: typed_start(v.type, v.start) for v in inst.model_description.modelVariables
