@@ -402,6 +402,21 @@ class CouplingAlgorithm:
     def _step_impl(self, t: float, h: float) -> None:
         raise NotImplementedError
 
+    def checkpoint(self) -> tuple:
+        """The algorithm's own state at this communication point (outputs read, their history), for `rollback`."""
+        return self._now, [(n.values[:], n.time, None if n.history is None else tuple(n.history))
+                           for n in self.nodes]
+
+    def rollback(self, checkpoint: tuple) -> None:
+        """Return to a `checkpoint()`; the slaves' own states are restored by master.rollback.Snapshot."""
+        self._now, nodes = checkpoint
+        for node, (values, time, history) in zip(self.nodes, nodes):
+            node.values[:] = values
+            node.time = time
+            if history is not None:
+                node.history.clear()
+                node.history.extend(history)
+
     def connected_outputs(self) -> list[tuple[str, list[str], list[float]]]:
         """(instance, output names, values) for every slave with connected outputs.
 

@@ -218,6 +218,8 @@ class FmuSlave:
         self.feedthrough = feedthrough(md)
         self.can_get_set_state = md.coSimulation.canGetAndSetFMUstate
         self.can_interpolate_inputs = md.coSimulation.canInterpolateInputs
+        self.rolls_back = False
+        """True while a master may restore an earlier state (fmi2DoStep's noSetFMUStatePriorToCurrentPoint false)."""
 
         # Extracted once per instance; removed again by free().
         self._unzipdir = fmpy.extract(str(self.path))
@@ -399,8 +401,9 @@ class FmuSlave:
 
     def do_step(self, t: float, h: float) -> None:
         """fmi2DoStep from communication point `t` [s] over `h` [s]."""
-        # noSetFMUStatePriorToCurrentPoint = true: no algorithm rolls back yet.
-        status = self._c_do_step(self._c_component, t, h, 1)
+        # noSetFMUStatePriorToCurrentPoint tells the FMU whether it may drop what a
+        # rollback (master/rollback.py) would need.
+        status = self._c_do_step(self._c_component, t, h, 0 if self.rolls_back else 1)
         if status:
             raise self._fail("fmi2DoStep", status, t)
         self.time = t + h
