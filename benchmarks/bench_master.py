@@ -73,7 +73,10 @@ CHECKED = ("mechanics", "psi")
 """The variable whose end value the sanity check compares between the masters."""
 WARMUP_STOP = 0.05
 """Simulated time [s] of the untimed warm-up run of every case (one-off imports, caches)."""
-TARGET_RATIO = 2.0
+TARGET_RATIO = 3.5
+"""libcosim's wall time over ours that issue 9 asks for (it was 2 before)."""
+FLOOR_TARGET_US = 25.0
+"""FMU Python work per step [µs], Mechanics and Hydraulics together, that issue 9 asks for."""
 
 
 class BenchmarkError(RuntimeError):
@@ -197,6 +200,79 @@ class _PythonDriver:
         """Terminate every instance."""
         for slave in self.slaves.values():
             slave.terminate()
+
+
+class _SplitDriver(_PythonDriver):
+    """_PythonDriver that times every call by instance (do_step and get/set apart) or, with
+    `count`, counts the rhs evaluations of each FMU's integrator instead (then untimed)."""
+
+    def __init__(self, sc, count=False):
+        super().__init__(sc)
+        self.seconds = {name: {"do_step": 0.0, "get/set": 0.0} for name in self.slaves}
+        self.rhs_calls = {name: 0 for name in self.slaves}
+        self.count = count
+        if count:
+            for name, slave in self.slaves.items():
+                slave.step_rhs = self._counting(name, slave.step_rhs)
+
+    def _counting(self, name, step_rhs):
+        def counted_step_rhs():
+            f = step_rhs()
+
+            def counted(t, y):
+                self.rhs_calls[name] += 1
+                return f(t, y)
+            return counted
+        return counted_step_rhs
+
+    def _timed(self, name, kind, call, *args):
+        t0 = time.perf_counter()
+        result = call(*args)
+        self.seconds[name][kind] += time.perf_counter() - t0
+        return result
+
+    def get(self, name, handle):
+        """As _PythonDriver.get, timed."""
+        return self._timed(name, "get/set", super().get, name, handle)
+
+    def set(self, name, handle, values):
+        """As _PythonDriver.set, timed."""
+        self._timed(name, "get/set", super().set, name, handle, values)
+
+    def do_step(self, name, t, h):
+        """As _PythonDriver.do_step, timed."""
+        self._timed(name, "do_step", super().do_step, name, t, h)
+
+    def close(self):
+        """Keep the integrators' step counts, then terminate."""
+        self.steps = {name: (s._n_accepted, s._n_rejected) for name, s in self.slaves.items()}
+        super().close()
+
+
+def floor_split(sc, order) -> dict:
+    """Per instance: µs/step in do_step and in get/set (every call timed), rhs evaluations and
+    internal steps per communication step (a second, counting run)."""
+    timed, counted = (_SplitDriver(sc, count) for count in (False, True))
+    n = run_floor(sc, order, lambda _: timed).n_steps
+    run_floor(sc, order, lambda _: counted)
+    return {name: {"do_step_us": round(1e6 * timed.seconds[name]["do_step"] / n, 2),
+                   "get_set_us": round(1e6 * timed.seconds[name]["get/set"] / n, 2),
+                   "rhs_per_step": round(counted.rhs_calls[name] / n, 3),
+                   "accepted_per_step": round(counted.steps[name][0] / n, 3),
+                   "rejected_per_step": round(counted.steps[name][1] / n, 3)}
+            for name in order}
+
+
+def print_floor_split(split: dict, floor_us: float) -> None:
+    """The floor by FMU: where the FMUs' Python time goes and how many rhs evaluations it buys."""
+    total = sum(f["do_step_us"] + f["get_set_us"] for f in split.values())
+    print(f"\nFloor by FMU (every call timed, {total:.1f} µs/step in all, against "
+          f"{floor_us:.1f} untimed; rhs evaluations from a second run):")
+    for name, f in split.items():
+        print(f"  {name:<12} do_step {f['do_step_us']:6.1f} µs/step, get/set {f['get_set_us']:5.1f} "
+              f"µs/step; {f['rhs_per_step']:.2f} rhs evaluations/step "
+              f"({f['accepted_per_step']:.2f} accepted, {f['rejected_per_step']:.2f} rejected "
+              f"internal steps/step)")
 
 
 class _FmiDriver:
@@ -574,6 +650,8 @@ def main(argv=None) -> int:
     parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     parser.add_argument("--profile", action="store_true",
                         help="also profile one Jacobi run of our master with cProfile")
+    parser.add_argument("--cases", help="comma-separated cases to run (default: all); "
+                        "'floor' is always run, the other figures are relative to it")
     args = parser.parse_args(argv)
     if args.repeat < 1 or not args.stop > 0 or not args.step > 0:
         parser.error("--repeat must be >= 1, --stop and --step > 0")
@@ -611,10 +689,16 @@ def main(argv=None) -> int:
             "floor": lambda s: run_floor(s, order, _PythonDriver),
             "floor+fmi": lambda s: run_floor(s, order, _FmiDriver),
         }
+        if args.cases:
+            wanted = {c.strip() for c in args.cases.split(",")} | {"floor"}
+            unknown = wanted - set(runners)
+            if unknown:
+                parser.error(f"--cases: unknown {', '.join(sorted(unknown))}; known: {', '.join(runners)}")
+            runners = {k: v for k, v in runners.items() if k in wanted}
         if libcosim is None:
             runners = {k: v for k, v in runners.items() if not k.startswith("libcosim")}
         elif not hasattr(os, "sched_setaffinity"):
-            del runners["libcosim ts 1cpu"]
+            runners.pop("libcosim ts 1cpu", None)
         names = list(runners)
         samples: dict[str, list[Sample]] = {name: [] for name in names}
         try:
@@ -626,7 +710,9 @@ def main(argv=None) -> int:
                     print(f"  repeat {r + 1}/{args.repeat}: {name} ...", end="", flush=True)
                     samples[name].append(runners[name](sc))
                     print(f" {samples[name][-1].wall:.3f} s", flush=True)
-            reference = run_ours(sc, JacobiLibcosimOrder) if libcosim is not None else None
+            split = floor_split(sc, order) if "floor" in runners else None
+            reference = (run_ours(sc, JacobiLibcosimOrder)
+                         if libcosim is not None and "libcosim ts" in runners else None)
             profile = profile_ours(sc) if args.profile else None
         except BenchmarkError as e:
             print(f"\nbenchmark failed: {e}", file=sys.stderr)
@@ -642,13 +728,18 @@ def main(argv=None) -> int:
                            "recorded": [f"{i}.{v}" for i, v in sc.record]},
               "cases": results, "descriptions": CASES}
     floor = results["floor"]["us_per_step"]
+    print_floor_split(split, floor)
+    print(f"  floor {floor:.1f} µs/step: {'meets' if floor <= FLOOR_TARGET_US else 'ABOVE'} "
+          f"the target of {FLOOR_TARGET_US:g} µs/step")
+    report["floor_split"] = split
     print(f"\nOverhead above the floor ({floor:.1f} µs/step of FMU Python work):")
     for name, f in results.items():
         if name != "floor":
             print(f"  {name:<19} {f['us_per_step'] - floor:+8.1f} µs/step "
                   f"({f['us_per_step'] / floor:.2f}x the floor)")
 
-    if libcosim is not None:
+    full_set = {"ours jacobi", "ours gauss-seidel", "libcosim ts", "libcosim lv"} <= set(results)
+    if libcosim is not None and full_set:
         ratios = {}
         print(f"\nlibcosim wall time / our wall time (best of {args.repeat}; median in brackets; "
               f"target >= {TARGET_RATIO:g}x):")
@@ -710,7 +801,7 @@ def main(argv=None) -> int:
         else:
             print(f"  step counts differ: ours {len(ours_j)}, libcosim {len(lc.checked)}")
         report["sanity"] = sanity
-    for name in ("floor", "floor+fmi"):
+    for name in [n for n in ("floor", "floor+fmi") if n in samples and "ours jacobi" in samples]:
         # The floors must do our Jacobi's work, no less: same calls, so the same numbers.
         same = samples[name][0].checked == samples["ours jacobi"][0].checked
         report.setdefault("floor_identical_to_ours_jacobi", {})[name] = same

@@ -20,15 +20,18 @@ STATES = ("q", "y", "phi", "psi", "q_dot", "y_dot", "phi_dot", "psi_dot", "p1", 
 PRESSURE_RATES = {name: model.p1_dot for name, model in models.MODELS.items()}
 
 
-def rhs(t, s, p, p1_dot=chamber.p1_rate):
+def rhs(t, s, p, p1_dot=chamber.p1_rate, held=None):
     """Time derivative of the coupled state s (see STATES) at t [s] for parameters p [SI].
 
-    `p1_dot(t, p1, psi, psi_dot, p)` is the chamber-pressure law (default: eq. 12).
+    `p1_dot(t, p1, psi, psi_dot, p)` is the chamber-pressure law (default: eq. 12). `held`
+    is `multibody.bind(p)`, the Mechanics FMU's own code for eqs. (17)-(20) (bound here when
+    not given; pass it to bind once per solve).
     """
-    x, v, p1 = s[:4], s[4:8], s[8]
-    F_n = chamber.F_n(p1, x[3], v[3], p)
-    return [*v, *multibody.accelerations(x, v, F_n, p), p1_dot(t, p1, x[3], v[3], p),
-            multibody.Q_psi(F_n, x[3], p) * v[3]]
+    held = multibody.bind(p) if held is None else held
+    psi, psi_dot, p1 = s[3], s[7], s[8]
+    F_n = chamber.F_n(p1, psi, psi_dot, p)
+    mechanics = held(F_n)(t, s)  # reads s[0:8]; the last entry is dW/dt = Q_psi psi_dot
+    return [*mechanics[:8], p1_dot(t, p1, psi, psi_dot, p), mechanics[8]]
 
 
 class ReferenceFailure(RuntimeError):
@@ -70,7 +73,7 @@ def solve(p, t_eval, rtol=1e-10, atol=1e-10, model="Hydraulics", changes=(), sta
         done = np.count_nonzero(t_eval < a)
         try:
             sol = solve_ivp(rhs, (a, b), s, method="DOP853", rtol=rtol, atol=atols,
-                            t_eval=t_local, args=(p, p1_dot))
+                            t_eval=t_local, args=(p, p1_dot, multibody.bind(p)))
         except (ArithmeticError, ValueError) as err:  # the equations themselves failed (NaN angle ...)
             reached = t_eval[done - 1] if done else t0
             raise ReferenceFailure(f"monolithic reference (DOP853, rtol {rtol:g}): the equations failed "

@@ -6,8 +6,9 @@ This module travels inside the FMUs: standard library, pythonfmu and relative im
 A subclass declares its variables in `__init__` with `add_parameter` (or
 `add_string_parameter`), `add_input` and `add_output`, sets `self.state_names` /
 `self.state_nominal`, and implements `initial_state()` (the state vector from the current
-parameters) and `rhs(t, y)` (the state derivative with the inputs held at their current
-values); `check_parameters()` may refuse parameter values when initialization ends.
+parameters) and `step_rhs()` (the state derivative f(t, y) with the inputs held at their
+current values); `bind()` may bind the parameters' values into fast functions whenever they
+change, and `check_parameters()` may refuse parameter values when initialization ends.
 """
 from math import isfinite
 from xml.etree.ElementTree import Element, SubElement
@@ -104,6 +105,10 @@ class FmuBase(Fmi2Slave):
         self._initialized = False
         self._rtol = 1e-8
         self._atol = []
+        # value reference -> getter / setter of every Real variable, made at the first access
+        # (after every variable is registered): one dict lookup per value, not pythonfmu's
+        # lookup and isinstance check.
+        self._real_getters = self._real_setters = None
 
     # ------------------------------------------------------------ declarations
     def add_parameter(self, name, value=None, unit=None, description=None, tunable=False):
@@ -185,8 +190,16 @@ class FmuBase(Fmi2Slave):
         """The state vector at the start time, from the current parameter values."""
         raise NotImplementedError
 
-    def rhs(self, t, y):
-        """dy/dt at time t [s] for state list y, inputs held at their current values."""
+    def bind(self):
+        """Bind the current parameter values into the model's fast functions (default: nothing).
+
+        Called whenever a parameter may have changed, so that do_step and the getters can use
+        functions made once instead of looking every parameter up at every call.
+        """
+
+    def step_rhs(self):
+        """The state derivative f(t, y) [SI] for the coming step, inputs held at their current
+        values: called once per do_step, f at every stage of the integrator."""
         raise NotImplementedError
 
     # ------------------------------------------------------------ parameters and state
@@ -204,6 +217,7 @@ class FmuBase(Fmi2Slave):
             self._refresh_tolerances()
         if not self._initialized:
             self.states = self.initial_state()
+        self.bind()
 
     def _refresh_tolerances(self):
         # Done when a tolerance changes, not in every do_step.
@@ -212,6 +226,7 @@ class FmuBase(Fmi2Slave):
 
     def reset_state(self):
         """(Re)initialize states, solver memory and counters from the parameters."""
+        self.bind()
         self.states = self.initial_state()
         self._refresh_tolerances()
         self._h = None
@@ -249,18 +264,24 @@ class FmuBase(Fmi2Slave):
         """Integrate from current_time to current_time + step_size [s] with inputs held; False on failure."""
         t1 = current_time + step_size
         try:
-            y, h, n_acc, n_rej = rk.integrate(self.rhs, current_time, self.states, t1, self._h,
-                                              self._rtol, self._atol)
+            if t1 > current_time:  # the usual case, whose arguments need no checks
+                y, h, n_acc, n_rej = rk.advance(self.step_rhs(), current_time, self.states, t1,
+                                                self._h, self._rtol, self._atol)
+            else:
+                y, h, n_acc, n_rej = rk.integrate(self.step_rhs(), current_time, self.states, t1,
+                                                  self._h, self._rtol, self._atol)
         except Exception as exc:  # an FMU reports failure through its status, never raises
             self.log(f"{self.modelName} '{self.instance_name}': integration from t = "
                      f"{current_time!r} s to {t1!r} s failed: {type(exc).__name__}: {exc}",
                      Fmi2Status.error)
             return False
-        for name, v in zip(self.state_names, y):
-            if not isfinite(v):
-                self.log(f"{self.modelName} '{self.instance_name}': state {name} = {v!r} "
-                         f"at t = {t1!r} s", Fmi2Status.error)
-                return False
+        total = sum(y)  # NaN or inf if any state is; only then look for which
+        if total - total != 0.0:
+            for name, v in zip(self.state_names, y):
+                if not isfinite(v):
+                    self.log(f"{self.modelName} '{self.instance_name}': state {name} = {v!r} "
+                             f"at t = {t1!r} s", Fmi2Status.error)
+                    return False
         self.states = y
         self._h = h
         self._n_accepted += n_acc
@@ -297,6 +318,34 @@ class FmuBase(Fmi2Slave):
         self._n_rejected = state["n_rejected"]
         self._initialized = state["initialized"]
         self._refresh_tolerances()
+        self.bind()
+
+    def _index_reals(self):
+        reals = [(vr, v) for vr, v in self.vars.items() if isinstance(v, _Real)]
+        self._real_getters = {vr: v.getter for vr, v in reals}
+        self._real_setters = {vr: v.setter for vr, v in reals}
+
+    def get_real(self, vrs):
+        """Values of the Real variables with value references `vrs` (pythonfmu's get_real, faster)."""
+        if self._real_getters is None:
+            self._index_reals()
+        getters = self._real_getters
+        try:
+            return [getters[vr]() for vr in vrs]
+        except KeyError:
+            return super().get_real(vrs)  # raises pythonfmu's error naming the reference
+
+    def set_real(self, vrs, values):
+        """Set the Real variables with value references `vrs` (pythonfmu's set_real, faster)."""
+        if self._real_setters is None:
+            self._index_reals()
+        setters = self._real_setters
+        for vr, value in zip(vrs, values):
+            setter = setters.get(vr)
+            if setter is None:
+                super().set_real([vr], [value])  # raises pythonfmu's error naming the reference
+            else:
+                setter(value)
 
     # ------------------------------------------------------------ modelDescription.xml
     def to_xml(self, model_options=dict()):

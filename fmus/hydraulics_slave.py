@@ -39,14 +39,14 @@ class Hydraulics(FmuBase):
                        "bridge-block angle about hinge E (from Mechanics)")
         self.add_input("psi_dot", 0.0, "rad/s", "rate of the bridge-block angle (from Mechanics)")
         self.add_output(
-            "F_n", lambda: chamber.F_n(self.states[0], self.psi, self.psi_dot, self.params), "N",
+            "F_n", self._F_n, "N",
             "cylinder pushing force F_n = p1 A1 - p2 A2 - f_v dS/dt, eq. (11)",
             depends_on=("psi", "psi_dot"),
             initial_depends_on=("psi", "psi_dot", "p1_0", "A1", "A2", "p2", "f_v") + geometry)
         self.add_output("p1", lambda: self.states[0], "Pa", "piston-chamber pressure, eq. (12)",
                         initial_depends_on=("p1_0",), nominal=P1_NOMINAL)
         self.add_output(
-            "x_cy", lambda: cylinder.x_cy(self.psi, self.params), "m",
+            "x_cy", lambda: self._geometry(self.psi)[0] - self._S0 + self.params["x0"], "m",
             "piston position x_cy = S(psi) - S(psi_0) + x0, eq. (13)",
             depends_on=("psi",), initial_depends_on=("psi", "psi_0", "x0") + geometry)
         self.add_output("W_n", lambda: self.states[1], "J",
@@ -60,8 +60,8 @@ class Hydraulics(FmuBase):
                            "(initial angle, 144 deg)")
         self.add_parameter("p1_0")
         self.add_solver_parameters()
-        # The current step's chamber volume [m^3], piston speed [m/s] and inflow law.
-        self._V = self._S_dot = self._inflow = None
+        # Bound by `bind`: the cylinder geometry, S(psi_0) [m] and the model's inflow law.
+        self._geometry = self._S0 = self._inflow = None
         self.reset_state()
 
     def initial_state(self):
@@ -74,16 +74,20 @@ class Hydraulics(FmuBase):
         if check is not None:
             check(self.params)
 
-    def do_step(self, current_time, step_size):
-        """As FmuBase.do_step; the geometry of the held psi, psi_dot is computed once per step."""
-        p = self.params
+    def bind(self):
+        """Bind the geometry (`cylinder.bind`), S(psi_0) and the model's inflow law."""
+        self._geometry = cylinder.bind(self.params)
+        self._S0 = self._geometry(self.params["psi_0"])[0]
         self._inflow = models.MODELS[self.modelName].inflow
-        self._V = chamber.volume(self.psi, p)
-        self._S_dot = cylinder.S_dot(self.psi, self.psi_dot, p)
-        return super().do_step(current_time, step_size)
 
-    def rhs(self, t, s):
-        """[dp1/dt [Pa/s], dW_n/dt = F_n dS/dt [W]] with psi, psi_dot held (eqs. 11, 12)."""
-        p, p1, S_dot = self.params, s[0], self._S_dot
-        return [chamber.pressure_rate(self._V, S_dot, self._inflow(t, p1, p), p),
-                chamber.force(p1, S_dot, p) * S_dot]
+    def _F_n(self):
+        """F_n [N] of eq. (11) from p1 and the current inputs psi, psi_dot."""
+        return chamber.force(self.states[0], self._geometry(self.psi)[1] * self.psi_dot, self.params)
+
+    def step_rhs(self):
+        """[dp1/dt [Pa/s], dW_n/dt = F_n dS/dt [W]] with psi, psi_dot held (eqs. 11, 12): the
+        geometry of the held inputs is computed once per step, not at every stage."""
+        p = self.params
+        S, dS_dpsi = self._geometry(self.psi)
+        V = p["V01"] + p["A1"] * (S - self._S0 + p["x0"])
+        return chamber.held_rates(V, dS_dpsi * self.psi_dot, self._inflow, p)

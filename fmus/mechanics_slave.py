@@ -21,7 +21,8 @@ class Mechanics(FmuBase):
 
     States: q, y, phi, psi and their rates, started from the parameters q_0, y_0, phi_0,
     psi_0 with zero rates at the end of initialization. Dynamics:
-    `multibody.accelerations(x, v, F_n, p)` with F_n held over each communication step.
+    `multibody.accelerations(x, v, F_n, p)` with F_n held over each communication step
+    (through its fast path `multibody.bind`).
     """
 
     description = ("TMM-3M heavy mechanized bridge: chassis and bridge-span block during the frame "
@@ -56,8 +57,10 @@ class Mechanics(FmuBase):
         p = self.params
         return [p["q_0"], p["y_0"], p["phi_0"], p["psi_0"], 0.0, 0.0, 0.0, 0.0, 0.0]
 
-    def rhs(self, t, s):
-        """(x_dot, x_ddot, dW_psi/dt) for s = (x, x_dot, W_psi) with F_n held [SI]."""
-        v = s[4:8]
-        return (v + multibody.accelerations(s[:4], v, self.F_n, self.params)
-                + [multibody.Q_psi(self.F_n, s[3], self.params) * v[3]])
+    def bind(self):
+        """Bind the parameters into `multibody.bind`'s fast state rate."""
+        self._held = multibody.bind(self.params)
+
+    def step_rhs(self):
+        """(x_dot, x_ddot, dW_psi/dt) [SI] of s = (x, x_dot, W_psi) with F_n held over the step."""
+        return self._held(self.F_n)

@@ -9,9 +9,10 @@ Error norm, controller and initial step follow scipy.integrate.RK45 (weighted RM
 scale atol + rtol*max(|y_old|, |y_new|), safety 0.9, factor limits 0.2 .. 10,
 error exponent -1/5), so tolerances mean the same thing here as in the reference solver.
 """
+from functools import lru_cache
 from math import sqrt
 
-__all__ = ["integrate", "initial_step", "StepSizeUnderflow"]
+__all__ = ["integrate", "advance", "dopri_step", "initial_step", "StepSizeUnderflow"]
 
 SAFETY = 0.9
 MIN_FACTOR = 0.2
@@ -92,11 +93,18 @@ def integrate(f, t0, y0, t1, h=None, rtol=1e-8, atol=1e-10, max_steps=1_000_000)
         raise ValueError(f"integrate only goes forward: t1 = {t1!r} < t0 = {t!r}")
     if t1 == t or n == 0:
         return y, h, 0, 0
-    atol = _atol_list(atol, n)
-    rtol = float(rtol)
+    return advance(f, t, y, t1, h, float(rtol), _atol_list(atol, n), max_steps)
+
+
+def advance(f, t, y, t1, h, rtol, atol, max_steps=1_000_000):
+    """`integrate` without its checks and conversions, for a caller that has done them once:
+    t < t1 floats [s], y a non-empty list of floats, rtol a float and atol a list of floats,
+    one per state. The FMUs' hot path; same arguments and result as `integrate`."""
+    t0 = t
     k1 = f(t, y)
     if h is None or not h > 0.0:
         h = initial_step(f, t, y, k1, rtol, atol)
+    step = dopri_step(len(y))
     n_acc = n_rej = 0
     rejected = False  # since the last accepted step: the controller must not grow h then
     while True:
@@ -106,31 +114,7 @@ def integrate(f, t0, y0, t1, h=None, rtol=1e-8, atol=1e-10, max_steps=1_000_000)
         hs = remaining if last else h
         t_end = t1 if last else t + hs
 
-        y2 = [yi + hs * (A21 * a) for yi, a in zip(y, k1)]
-        k2 = f(t + C2 * hs, y2)
-        y3 = [yi + hs * (A31 * a + A32 * b) for yi, a, b in zip(y, k1, k2)]
-        k3 = f(t + C3 * hs, y3)
-        y4 = [yi + hs * (A41 * a + A42 * b + A43 * c) for yi, a, b, c in zip(y, k1, k2, k3)]
-        k4 = f(t + C4 * hs, y4)
-        y5 = [yi + hs * (A51 * a + A52 * b + A53 * c + A54 * d)
-              for yi, a, b, c, d in zip(y, k1, k2, k3, k4)]
-        k5 = f(t + C5 * hs, y5)
-        y6 = [yi + hs * (A61 * a + A62 * b + A63 * c + A64 * d + A65 * e)
-              for yi, a, b, c, d, e in zip(y, k1, k2, k3, k4, k5)]
-        k6 = f(t_end, y6)
-        y_new = [yi + hs * (B1 * a + B3 * c + B4 * d + B5 * e + B6 * g)
-                 for yi, a, c, d, e, g in zip(y, k1, k3, k4, k5, k6)]
-        k7 = f(t_end, y_new)
-
-        s = 0.0
-        for i in range(n):
-            err = hs * (E1 * k1[i] + E3 * k3[i] + E4 * k4[i] + E5 * k5[i] + E6 * k6[i]
-                        + E7 * k7[i])
-            ao = abs(y[i])
-            an = abs(y_new[i])
-            r = err / (atol[i] + rtol * (ao if ao > an else an))
-            s += r * r
-        err_norm = sqrt(s / n)
+        y_new, k7, err_norm = step(f, t, y, k1, hs, t_end, rtol, atol)
 
         if err_norm <= 1.0:  # False for NaN: a non-finite step is rejected
             if err_norm == 0.0:
@@ -170,3 +154,56 @@ def integrate(f, t0, y0, t1, h=None, rtol=1e-8, atol=1e-10, max_steps=1_000_000)
                     f"step size {h:.3g} s underflowed at t = {t!r} s (integrating to {t1!r} s, "
                     f"error norm {err_norm:.3g}): the state may be diverging or not finite")
 
+
+@lru_cache(maxsize=None)
+def dopri_step(n):
+    """One Dormand-Prince 5(4) step for n states, written out for that n.
+
+    Returns step(f, t, y, k1, hs, t_end, rtol, atol) -> (y_new, k7, err_norm): the state at
+    t_end = t + hs [s] from y (a list) and its rate k1 = f(t, y), the rate k7 there (the
+    next step's k1, first same as last) and the weighted RMS norm of the error estimate,
+    scaled by atol[i] + rtol * max(|y[i]|, |y_new[i]|) (NaN if a value is not finite).
+
+    Why generated: in pure Python a comprehension over zip(y, k1, ..., k5) costs about
+    2.5 times the same arithmetic on local variables, and the FMUs spend most of their time
+    here. The source is made once per n from the tableau below; it is the textbook step.
+    """
+    idx = range(n)
+
+    def unpack(name):  # "a0, a1, ..." as assignment targets
+        return ", ".join(f"{name}{i}" for i in idx) + ("," if n == 1 else "")
+
+    def vector(term):  # "[term(0), term(1), ...]"
+        return "[" + ", ".join(term.format(i=i) for i in idx) + "]"
+
+    stages = [  # (rate name, time of the stage, coefficient names, stage rate names)
+        ("b", "t + C2 * hs", ("A21",), "a"),
+        ("c", "t + C3 * hs", ("A31", "A32"), "ab"),
+        ("d", "t + C4 * hs", ("A41", "A42", "A43"), "abc"),
+        ("e", "t + C5 * hs", ("A51", "A52", "A53", "A54"), "abcd"),
+        ("g", "t_end", ("A61", "A62", "A63", "A64", "A65"), "abcde"),
+    ]
+    lines = ["def step(f, t, y, k1, hs, t_end, rtol, atol):",
+             f"    {unpack('y')} = y", f"    {unpack('a')} = k1", f"    {unpack('w')} = atol"]
+    for rate, time, coefficients, previous in stages + [(None, None, ("B1", "B3", "B4", "B5", "B6"), "acdeg")]:
+        # The tableau's coefficients times the step, once per step rather than once per state.
+        lines.append(f"    {', '.join(f'h{j}' for j in range(len(coefficients)))} = "
+                     f"{', '.join(f'hs * {c}' for c in coefficients)}")
+        combination = "y{i} + " + " + ".join(f"h{j} * {k}{{i}}" for j, k in enumerate(previous))
+        if rate is not None:
+            lines.append(f"    {unpack(rate)} = f({time}, {vector(combination)})")
+        else:
+            lines.append(f"    y_new = {vector(combination)}")
+            lines.append(f"    {unpack('z')} = y_new")
+    lines.append("    k7 = f(t_end, y_new)")
+    lines.append(f"    {unpack('m')} = k7")
+    lines.append("    h0, h1, h2, h3, h4, h5 = hs * E1, hs * E3, hs * E4, hs * E5, hs * E6, hs * E7")
+    for i in idx:
+        lines.append(f"    u, v = abs(y{i}), abs(z{i})")
+        lines.append(f"    r{i} = (h0 * a{i} + h1 * c{i} + h2 * d{i} + h3 * e{i} + h4 * g{i} + h5 * m{i})"
+                     f" / (w{i} + rtol * (u if u > v else v))")
+    lines.append(f"    return y_new, k7, sqrt(({' + '.join(f'r{i} * r{i}' for i in idx)}) / {n})")
+    namespace = {name: value for name, value in globals().items() if name.isupper()}
+    namespace["sqrt"] = sqrt
+    exec(compile("\n".join(lines), f"<dopri_step({n})>", "exec"), namespace)
+    return namespace["step"]

@@ -47,3 +47,21 @@ def p1_dot(p1, psi, psi_dot, p, Q1=None):
     it is an argument so that all pressure models share one signature.
     """
     return pressure_rate(volume(psi, p), cylinder.S_dot(psi, psi_dot, p), p["Q1"] if Q1 is None else Q1, p)
+
+
+def held_rates(V, S_dot, inflow, p):
+    """The chamber state's rate as one fast function, for the chamber volume V [m^3] and the
+    piston speed S_dot [m/s] held (the inputs of one communication step).
+
+    Returns rates(t, s): for s = (p1 [Pa], W_n [J]) at t [s], [dp1/dt [Pa/s], F_n S_dot [W]]:
+    `pressure_rate` with the net inflow `inflow(t, p1, p)` [m^3/s], and `force`, with the
+    parameters looked up once, here.
+    """
+    E_V, A1, A1_S_dot = p["E_o"] / V, p["A1"], p["A1"] * S_dot
+    p2A2, fvS = p["p2"] * p["A2"], p["f_v"] * S_dot
+
+    def rates(t, s):
+        p1 = s[0]
+        return [E_V * (inflow(t, p1, p) - A1_S_dot), (p1 * A1 - p2A2 - fvS) * S_dot]
+
+    return rates

@@ -39,3 +39,22 @@ def lever_arm_eq6(psi, p):
     (docs/model.md), so the generalized force is F_n * dS/dpsi instead.
     """
     return p["n3"] * p["n5"] * sin(psi + p["alpha4"]) / S(psi, p)
+
+
+def bind(p):
+    """S and dS/dpsi as one fast function of psi, with the geometry of p bound once.
+
+    Returns geometry(psi) -> (S [m], dS/dpsi [m/rad]) for psi [rad]: eq. (14) and the lever
+    of eq. (15), the same values as `S` and `dS_dpsi` but with the constant part of S^2
+    computed here, not at every call. Later changes to p are not seen; bind again.
+    """
+    n1, n2, n3, a1, a2 = p["n1"], p["n2"], p["n3"], p["alpha1"], p["alpha2"]
+    S2_0 = n1 * n1 + n2 * n2 + n3 * n3 - 2.0 * n1 * n2 * cos(a2 - a1)
+    two_n1n3, two_n2n3, n1n3, n2n3 = 2.0 * n1 * n3, 2.0 * n2 * n3, n1 * n3, n2 * n3
+
+    def geometry(psi):
+        u1, u2 = psi - a1, psi - a2
+        S_ = sqrt(S2_0 + two_n1n3 * cos(u1) - two_n2n3 * cos(u2))
+        return S_, (n2n3 * sin(u2) - n1n3 * sin(u1)) / S_
+
+    return geometry

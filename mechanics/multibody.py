@@ -96,3 +96,66 @@ def past_upright(phi, psi, p):
     """True when the block [rad] is past upright: its gravity moment, -m_s g n4 cos(phi + psi + alpha3),
     pulls psi on down (the way the cylinder lifts it), whichever turn the angles are on."""
     return cos(phi + psi + p["alpha3"]) > 0.0
+
+
+def bind(p):
+    """The Mechanics state's rate as one fast function of parameters p, bound once.
+
+    Returns held(F_n), which gives rates(t, s) for the cylinder force F_n [N] held (over one
+    communication step): for s = (q, y, phi, psi, q_dot, y_dot, phi_dot, psi_dot, W_psi)
+    [m, m, rad, rad, m/s, m/s, rad/s, rad/s, J] (only the first 8 are read) at t [s], the
+    list (x_dot, x_ddot, dW_psi/dt = Q_psi psi_dot) [SI]. The same equations as
+    `accelerations` and `Q_psi`, with the parameters and their constant combinations
+    looked up once, here, and each angle's sine and cosine computed once per call: the
+    hot path of the Mechanics FMU and of the reference. Later changes to p are not seen;
+    bind again.
+    """
+    m1, m2, ms, J2, J_s, g = p["m1"], p["m2"], p["m_s"], p["J2"], p["J_s"], p["g"]
+    e, f, n1, n4, a1, a3 = p["e"], p["f"], p["n1"], p["n4"], p["alpha1"], p["alpha3"]
+    b1, b2, b3, k1, k2, k3 = p["b1"], p["b2"], p["b3"], p["k1"], p["k2"], p["k3"]
+    geometry = cylinder.bind(p)
+    a3_a1 = a3 - a1
+    # h of internal_forces, term by term: coefficients of the springs and dampers, gravity.
+    b12, k12, b2f, k2f, m1g = b1 + b2, k1 + k2, b2 * f, k2 * f, m1 * g
+    b23, k23, b3e_b2f, k3e_k2f, m2sg = b2 + b3, k2 + k3, b3 * e - b2 * f, k3 * e - k2 * f, (m2 + ms) * g
+    b_phi, k_phi = b2 * f * f + b3 * e * e, k2 * f * f + k3 * e * e
+    msn1, msn4, msn1n4 = ms * n1, ms * n4, ms * n1 * n4
+    # The constant entries of the mass matrix.
+    M22, M33_0, M34_0, M44 = m2 + ms, J2 + ms * (n1 * n1 + n4 * n4), ms * (n4 * n4), J_s + ms * n4 * n4
+    two_msn1n4 = 2.0 * msn1n4
+
+    def held(F_n):
+        def rates(t, s):
+            q, y, phi, psi, qd, yd, phid, psid = s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]
+            phi_a1, phi_psi_a3, psi_a3_a1 = phi + a1, phi + psi + a3, psi + a3_a1
+            s1, c1 = sin(phi_a1), cos(phi_a1)
+            s4, c4 = sin(phi_psi_a3), cos(phi_psi_a3)
+            s14, c14 = sin(psi_a3_a1), cos(psi_a3_a1)
+            # The block's entries of M (and its gravity moments, g times them).
+            c = msn4 * c4
+            b = msn1 * c1 + c
+            d = M33_0 + two_msn1n4 * c14
+            e_ = M34_0 + msn1n4 * c14
+            w = (2.0 * phid + psid) * psid
+            phid2 = phid * phid
+            t14 = msn1n4 * s14
+            h_q = -(b12 * qd - b2 * yd + b2f * phid + k12 * q - k2 * y + k2f * phi + m1g)
+            h_y = -(-(msn1 * s1 + msn4 * s4) * phid2 - msn4 * s4 * w
+                    - b2 * qd + b23 * yd + b3e_b2f * phid - k2 * q + k23 * y + k3e_k2f * phi + m2sg)
+            h_phi = -(b3e_b2f * yd + b2f * qd + b_phi * phid - t14 * w
+                      + k2f * q + k3e_k2f * y + k_phi * phi + g * b)
+            Q = F_n * geometry(psi)[1]
+            h_psi = Q - (t14 * phid2 + g * c)
+            # M = diag(m1, B), B symmetric 3x3, solved by cofactors (see accelerations).
+            A11, A12, A13 = d * M44 - e_ * e_, c * e_ - b * M44, b * e_ - c * d
+            A22, A23, A33 = M22 * M44 - c * c, b * c - M22 * e_, M22 * d - b * b
+            det = M22 * A11 + b * A12 + c * A13
+            return [qd, yd, phid, psid, h_q / m1,
+                    (A11 * h_y + A12 * h_phi + A13 * h_psi) / det,
+                    (A12 * h_y + A22 * h_phi + A23 * h_psi) / det,
+                    (A13 * h_y + A23 * h_phi + A33 * h_psi) / det,
+                    Q * psid]
+
+        return rates
+
+    return held
