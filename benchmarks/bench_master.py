@@ -63,7 +63,7 @@ from bridgelift.fmus import build
 from bridgelift.master import scenario as scenario_module
 from bridgelift.master.algorithms import Connection, JacobiLibcosimOrder, dependency_order
 from bridgelift.master.execution import Execution
-from bridgelift.master.results import Observer
+from bridgelift.master.results import CsvRecorder, Observer
 from bridgelift.master.slave import FmuSlave
 
 REPO = Path(__file__).resolve().parents[1]
@@ -114,13 +114,17 @@ class MemoryRecorder(Observer):
         self.rows.append(self._read())
 
 
-def run_ours(sc, algorithm) -> Sample:
-    """Run scenario `sc` with our master and `algorithm` (a name or CouplingAlgorithm subclass)."""
+def run_ours(sc, algorithm, csv: Path | None = None) -> Sample:
+    """Run scenario `sc` with our master and `algorithm` (a name or CouplingAlgorithm subclass).
+
+    With `csv`, the values are written to that file by `run`'s own recorder (CsvRecorder)
+    instead of being kept in memory; the sample's `checked` is then read back from it.
+    """
     slaves = {}
     try:
         for name, inst in sc.instances.items():
             slaves[name] = FmuSlave(inst.fmu, name)
-        recorder = MemoryRecorder(sc.record)
+        recorder = MemoryRecorder(sc.record) if csv is None else CsvRecorder(csv, sc.record)
         execution = Execution(
             slaves, [Connection(*c) for c in sc.connections], algorithm=algorithm,
             step=sc.step, start=sc.start, stop=sc.stop, order=sc.order,
@@ -138,8 +142,12 @@ def run_ours(sc, algorithm) -> Sample:
     if not result.ok:
         raise BenchmarkError(f"our master ({result.algorithm}) failed: {result.reason}")
     k = sc.record.index(CHECKED)
-    return Sample(wall, cpu, result.n_steps, [row[k] for row in recorder.rows[1:]],
-                  {"counters": result.counters})
+    if csv is None:
+        rows = recorder.rows[1:]
+    else:
+        with open(csv) as f:
+            rows = [[float(v) for v in line.split(",")[1:]] for line in f.readlines()[2:]]
+    return Sample(wall, cpu, result.n_steps, [row[k] for row in rows], {"counters": result.counters})
 
 
 # --------------------------------------------------------------------------- the floor
@@ -571,6 +579,7 @@ def _run_libcosim(sc, observer_kind: str) -> Sample:
 CASES = {
     "ours jacobi": "our master, Jacobi",
     "ours gauss-seidel": "our master, Gauss-Seidel",
+    "ours gs csv": "our master, Gauss-Seidel, writing results.csv as `bridgelift run` does",
     "libcosim ts": "libcosim fixed-step, time-series observer on the same variables",
     "libcosim lv": "libcosim fixed-step, last-value observer (reads every variable)",
     "libcosim ts 1cpu": "libcosim ts with the process confined to one CPU while it runs",
@@ -683,6 +692,7 @@ def main(argv=None) -> int:
         runners = {
             "ours jacobi": lambda s: run_ours(s, "jacobi"),
             "ours gauss-seidel": lambda s: run_ours(s, "gauss-seidel"),
+            "ours gs csv": lambda s: run_ours(s, "gauss-seidel", Path(tmp) / "results.csv"),
             "libcosim ts": lambda s: run_libcosim(s, "ts"),
             "libcosim lv": lambda s: run_libcosim(s, "lv"),
             "libcosim ts 1cpu": lambda s: run_libcosim(s, "ts", one_cpu=True),
@@ -738,6 +748,12 @@ def main(argv=None) -> int:
             print(f"  {name:<19} {f['us_per_step'] - floor:+8.1f} µs/step "
                   f"({f['us_per_step'] / floor:.2f}x the floor)")
 
+    if {"ours gs csv", "ours gauss-seidel"} <= set(results):
+        csv_us = results["ours gs csv"]["us_per_step"] - results["ours gauss-seidel"]["us_per_step"]
+        share = csv_us / results["ours gs csv"]["us_per_step"]
+        report["csv_us_per_step"] = round(csv_us, 2)
+        print(f"\nWriting results.csv ({len(sc.record) + 1} columns): {csv_us:+.1f} µs/step, "
+              f"{100 * share:.0f} % of a Gauss-Seidel run that writes it")
     full_set = {"ours jacobi", "ours gauss-seidel", "libcosim ts", "libcosim lv"} <= set(results)
     if libcosim is not None and full_set:
         ratios = {}

@@ -5,7 +5,6 @@ from a co-simulation of the same parameters is coupling error and nothing else.
 Not embedded in the FMUs (it needs numpy and scipy).
 """
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from .hydraulics import chamber, models
 from .mechanics import multibody
@@ -53,6 +52,10 @@ def solve(p, t_eval, rtol=1e-10, atol=1e-10, model="Hydraulics", changes=(), sta
     evaluations (`nfev`). Raises ReferenceFailure, with the states computed so far,
     if the integrator gives up.
     """
+    # Here, not at the top: importing scipy.integrate takes about 0.4 s, which a
+    # co-simulation run (it imports this module through master.monolithic) never needs.
+    from scipy.integrate import solve_ivp
+
     t_eval = np.asarray(t_eval, float)
     p = dict(p)
     p1_dot = PRESSURE_RATES[model]

@@ -74,12 +74,15 @@ def _prepare(args):
     return sc, out
 
 
-def _report(result, out, title):
-    """Draw the figures of out/results.csv, print how the run ended, its warnings and what it wrote; the exit code."""
-    from . import plots
-
+def _report(result, out, title, plot=True):
+    """Draw the figures of out/results.csv (unless not `plot`), print how the run ended, its warnings
+    and what it wrote; the exit code."""
     csv_path = out / "results.csv"
-    figures = plots.plot_results(csv_path, out, title=title) if csv_path.is_file() else []
+    figures = []
+    if plot and csv_path.is_file():
+        from . import plots
+
+        figures = plots.plot_results(csv_path, out, title=title)
     for warning in result.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     if result.status == "completed":
@@ -102,9 +105,9 @@ def cmd_run(args):
     print(f"  {sc.algorithm}, step {sc.step:g} s, extrapolation order {sc.extrapolation}, "
           f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
     progress = Progress()
-    result = runner.run_scenario(sc, out, progress=progress)
+    result = runner.run_scenario(sc, out, progress=progress, record_interval=args.record_interval)
     progress.done()
-    return _report(result, out, sc.path.stem)
+    return _report(result, out, sc.path.stem, plot=not args.no_plots)
 
 
 def cmd_reference(args):
@@ -122,7 +125,7 @@ def cmd_reference(args):
     except scenario_mod.ScenarioError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
-    return _report(result, out, f"{sc.path.stem} (reference)")
+    return _report(result, out, f"{sc.path.stem} (reference)", plot=not args.no_plots)
 
 
 def _list(kind, allowed=None):
@@ -246,6 +249,11 @@ def build_parser():
     run.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
     run.add_argument("--out", help="output folder (default: out/<scenario name>)")
     run.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
+    run.add_argument("--record-interval", type=_positive, metavar="T",
+                     help="write a row of results.csv every T seconds of simulated time (the first "
+                          "communication point at or after each multiple of T, and the last one) "
+                          "instead of at every communication point [s]")
+    run.add_argument("--no-plots", action="store_true", help="write no figures (for sweeps and scripts)")
     run.set_defaults(func=cmd_run)
 
     ref = sub.add_parser("reference", help="solve a scenario's coupled equations as one system (scipy)")
@@ -255,6 +263,7 @@ def build_parser():
     ref.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
     ref.add_argument("--out", help="output folder (default: out/<scenario name>)")
     ref.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
+    ref.add_argument("--no-plots", action="store_true", help="write no figures (for sweeps and scripts)")
     ref.set_defaults(func=cmd_reference)
 
     st = sub.add_parser("study", help="coupling error of every algorithm, extrapolation and step against the reference")

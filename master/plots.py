@@ -35,35 +35,50 @@ def _column(columns, variable):
     return None
 
 
+#: Figure size [in], resolution [dpi] and the fixed margins of the two panels (fractions of
+#: the figure). Fixed rather than computed: matplotlib's constrained layout measures every
+#: text of the figure, which made the five figures cost about 1.5 s.
+SIZE, DPI = (11, 4), 110
+MARGINS = {"left": 0.07, "right": 0.985, "bottom": 0.12, "top": 0.86, "wspace": 0.26}
+
+
 def plot_results(results_csv, out_dir, title=""):
     """Write the figures whose variables were recorded as PNG files into out_dir; returns their paths."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    # matplotlib's object API with the Agg canvas, not pyplot: no figure manager or backend
+    # selection, and one figure redrawn for every file (making the axes and their ticks is
+    # a good part of a figure's cost).
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     columns = read_results(results_csv)
     t = columns.get("time")
     written = []
     if t is None or len(t) == 0:
         return written
+    fig = Figure(figsize=SIZE)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2)
+    fig.subplots_adjust(**MARGINS)
+    lines = [ax.plot(t, t, lw=1.0)[0] for ax in axes]
+    for ax in axes:
+        ax.set_xlabel("t [s]")
+        ax.grid(True, alpha=0.3)
     for stem, (fig_title, panels) in FIGURES.items():
         found = [(_column(columns, v), label, scale) for v, label, scale in panels]
         if not any(name for name, _, _ in found):
             continue
-        fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
-        for ax, (name, label, scale), letter in zip(axes, found, "ab"):
+        for ax, line, (name, label, scale), letter in zip(axes, lines, found, "ab"):
+            ax.set_visible(name is not None)
             if name is None:
-                ax.set_visible(False)
                 continue
-            ax.plot(t, columns[name] * scale, lw=1.0)
-            ax.set_xlabel("t [s]")
+            line.set_data(t, columns[name] * scale)
+            ax.relim()
+            ax.autoscale_view()
             ax.set_ylabel(label)
             ax.set_title(f"{letter}: {name}", fontsize=9)
-            ax.grid(True, alpha=0.3)
         fig.suptitle(f"{fig_title}{' - ' + title if title else ''}", fontsize=10)
         path = Path(out_dir) / f"{stem}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        # zlib level 1 instead of 6: a third of the time, files about 1.4 times as large.
+        fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 1})
         written.append(path)
     return written

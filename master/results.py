@@ -6,6 +6,7 @@ One result type and one summary format, both written only here.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Sequence, TextIO
@@ -95,6 +96,48 @@ class CsvRecorder(Observer):
         if self._file is not None:
             self._file.close()
             self._file = None
+
+
+class EveryInterval(Observer):
+    """Hands `observer` (a recorder) one communication point per `interval` [s] instead of all.
+
+    It sees the start, the first point at or after each later multiple of `interval` after
+    the start (to 1 ns), and the last point the run reached, also when the run failed: a
+    long run's results.csv at a coarser spacing, the same rows otherwise.
+    """
+
+    def __init__(self, observer: Observer, interval: float):
+        if not (interval > 0 and math.isfinite(interval)):
+            raise ValueError(f"record interval {interval!r}: expected a positive number of seconds")
+        self.observer, self.interval = observer, interval
+        self.columns = observer.columns
+        self._start = 0.0
+        self._due = -math.inf  # time [s] from which the next point is handed on
+        self._passed: float | None = None  # the latest point not handed on
+
+    def on_start(self, execution) -> None:
+        self._start = execution.time
+        self._advance(execution.time)
+        self.observer.on_start(execution)
+
+    def _advance(self, t: float) -> None:
+        # Due from the next multiple of the interval after t; 1 ns of slack for rounding in t.
+        k = math.floor((t - self._start + 1e-9) / self.interval) + 1
+        self._due = self._start + k * self.interval - 1e-9
+        self._passed = None
+
+    def on_step(self, t: float) -> None:
+        if t < self._due:
+            self._passed = t
+            return
+        self._advance(t)
+        self.observer.on_step(t)
+
+    def on_end(self, result: RunResult) -> None:
+        # The values the recorder reads are still those of the last point.
+        if self._passed is not None:
+            self.observer.on_step(self._passed)
+        self.observer.on_end(result)
 
 
 _SUMMARY_KEYS = ("status", "reason", "warnings", "algorithm", "start", "stop", "t_end", "step",

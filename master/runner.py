@@ -8,7 +8,7 @@ from .execution import Execution
 from .monitors import DivergenceMonitor, RegionMonitor
 from .monolithic import roles
 from .plots import FIGURES
-from .results import CsvRecorder, Observer, RunResult, write_summary
+from .results import CsvRecorder, EveryInterval, Observer, RunResult, write_summary
 from .slave import FmuSlave
 
 
@@ -25,8 +25,12 @@ class ParameterSnapshot(Observer):
             self.values[name] = {p: slave.get(p) for p in slave.parameters}
 
 
-def run_scenario(sc, out_dir, progress=None) -> RunResult:
-    """Run scenario `sc` (from scenario.load) and write its results into out_dir; returns the RunResult."""
+def run_scenario(sc, out_dir, progress=None, record_interval=None) -> RunResult:
+    """Run scenario `sc` (from scenario.load) and write its results into out_dir; returns the RunResult.
+
+    `record_interval` [s]: results.csv gets a row per interval instead of one per communication
+    point (see `results.EveryInterval`).
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     # Files of an earlier run in the same folder must not pass for this run's results.
@@ -44,6 +48,9 @@ def run_scenario(sc, out_dir, progress=None) -> RunResult:
     try:
         for name, inst in sc.instances.items():
             slaves[name] = FmuSlave(inst.fmu, name)
+        recorder = CsvRecorder(out / "results.csv", sc.record)
+        if record_interval is not None:
+            recorder = EveryInterval(recorder, record_interval)
         monitors = [DivergenceMonitor()]
         if not not_a_bridge:  # the model-region warnings are the bridge's
             monitors.append(RegionMonitor(bridge["mechanics"], bridge["hydraulics"],
@@ -56,7 +63,7 @@ def run_scenario(sc, out_dir, progress=None) -> RunResult:
             parameters={n: i.parameters for n, i in sc.instances.items()},
             start_values={n: i.start for n, i in sc.instances.items()},
             events=[Event(*e) for e in sc.events],
-            observers=[snapshot, CsvRecorder(out / "results.csv", sc.record), *monitors],
+            observers=[snapshot, recorder, *monitors],
             progress=progress,
         )
     except Exception as err:  # an FMU that cannot be loaded or set up: fmpy raises many kinds

@@ -47,7 +47,7 @@ def full(tmp_path_factory):
 
 def test_prints_the_figures_of_every_case(full):
     proc, report = full
-    expected = ["ours jacobi", "ours gauss-seidel", "floor", "floor+fmi"]
+    expected = ["ours jacobi", "ours gauss-seidel", "ours gs csv", "floor", "floor+fmi"]
     if has_libcosim():
         expected += ["libcosim ts", "libcosim lv"]
     for case in expected:
@@ -63,6 +63,15 @@ def test_prints_the_figures_of_every_case(full):
     assert "µs/step" in proc.stdout
     # The floors must do exactly our Jacobi's work, or their figures mean nothing.
     assert report["floor_identical_to_ours_jacobi"] == {"floor": True, "floor+fmi": True}
+    # The floor by FMU: each call timed, and the rhs evaluations of its integrator counted:
+    # a Dormand-Prince step is 6 new ones, and each do_step starts with one for its inputs.
+    split = report["floor_split"]
+    assert set(split) == {"mechanics", "hydraulics"}
+    for name, f in split.items():
+        assert f["do_step_us"] > 0 and f["get_set_us"] > 0, name
+        assert f["rhs_per_step"] >= 1 + 6 * f["accepted_per_step"], name
+    assert "Floor by FMU" in proc.stdout and "rhs evaluations/step" in proc.stdout
+    assert "Writing results.csv" in proc.stdout
 
 
 @pytest.mark.skipif(not has_libcosim(), reason="libcosimpy not installed")
@@ -86,5 +95,18 @@ def test_without_libcosim_still_measures_our_master(tmp_path):
     assert "libcosim cases SKIPPED" in proc.stdout
     report = json.loads(out.read_text())
     assert report["libcosim"] is None and "not importable" in report["libcosim_skipped"]
-    assert set(report["cases"]) == {"ours jacobi", "ours gauss-seidel", "floor", "floor+fmi"}
+    assert set(report["cases"]) == {"ours jacobi", "ours gauss-seidel", "ours gs csv", "floor", "floor+fmi"}
     assert "ratios" not in report
+
+
+def test_startup_benchmark_runs(tmp_path):
+    out = tmp_path / "startup.json"
+    script = SCRIPT.parent / "bench_startup.py"
+    proc = subprocess.run([sys.executable, str(script), "--repeat", "1", "--json", str(out)],
+                          capture_output=True, text=True, timeout=300, cwd=SCRIPT.parents[1])
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    report = json.loads(out.read_text())
+    assert set(report["variants"]) == {"figures", "no plots"}
+    for figures in report["variants"].values():
+        assert figures["wall_s"] > figures["loop_s"] > 0 and figures["cpu_s"] > 0
+    assert len(report["parts_s"]) == 3 and "beyond loop" in proc.stdout

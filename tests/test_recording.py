@@ -1,0 +1,80 @@
+"""Recording fewer rows (`--record-interval`, `results.EveryInterval`) and runs without figures (`--no-plots`)."""
+import csv
+from pathlib import Path
+
+import pytest
+
+from bridgelift.master import CsvRecorder, cli
+from bridgelift.master.results import EveryInterval
+
+from test_master import RECORDED, bridge_like, run
+from toy_slaves import NanAfter
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+
+
+def thinned(interval, step=0.1, stop=1.0, **slave_kw):
+    """Rows of a full Memory and of an EveryInterval(Memory) of the same toy run."""
+    from test_master import Memory
+
+    inner = Memory(RECORDED)
+    result, full = run(bridge_like(**slave_kw), "gauss-seidel", step, stop,
+                       observers=[EveryInterval(inner, interval)])
+    return result, full, inner
+
+
+@pytest.mark.parametrize("interval, times", [
+    (0.3, [0.0, 0.3, 0.6, 0.9, 1.0]),        # the last point although it is not due
+    (0.25, [0.0, 0.3, 0.5, 0.8, 1.0]),       # the first point at or after each multiple
+    (0.1, [k / 10 for k in range(11)]),      # the step itself: every point
+    (5.0, [0.0, 1.0]),
+])
+def test_one_point_per_interval_with_the_values_of_that_point(interval, times):
+    result, full, inner = thinned(interval)
+    assert result.ok
+    assert inner.times == pytest.approx(times, abs=1e-12)
+    for t, row in zip(inner.times, inner.rows):
+        assert row == full.rows[full.times.index(t)]
+    assert inner.result is result
+
+
+def test_a_failed_run_keeps_its_last_point():
+    result, full, inner = thinned(0.3, mech_cls=NanAfter, mech_kw={"t_nan": 0.5})
+    assert not result.ok and "mech.x is nan at t=0.5 s" in result.reason
+    assert inner.times == pytest.approx([0.0, 0.3, 0.4]) and inner.rows[-1] == full.rows[-1]
+
+
+def test_interval_must_be_a_positive_number():
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="record interval"):
+            EveryInterval(CsvRecorder("unused.csv", RECORDED), bad)
+
+
+def rows(path):
+    with open(path, newline="") as f:
+        return list(csv.reader(f))
+
+
+def test_run_with_record_interval_and_no_plots(built_fmus, tmp_path):
+    fmu_dir = str(built_fmus["Mechanics"].parent)
+    lift = str(SCENARIOS / "tmm3m_lift.toml")
+    full, thin = tmp_path / "full", tmp_path / "thin"
+    assert cli.main(["run", lift, "--stop", "0.02", "--out", str(full), "--fmu-dir", fmu_dir]) == 0
+    assert cli.main(["run", lift, "--stop", "0.02", "--record-interval", "0.005", "--no-plots",
+                     "--out", str(thin), "--fmu-dir", fmu_dir]) == 0
+    every, some = rows(full / "results.csv"), rows(thin / "results.csv")
+    assert some[0] == every[0] and len(every) == 22
+    assert [float(r[0]) for r in some[1:]] == pytest.approx([0.0, 0.005, 0.01, 0.015, 0.02])
+    by_time = {float(r[0]): r for r in every[1:]}
+    for r in some[1:]:
+        assert r == by_time[float(r[0])]
+    assert list(full.glob("*.png")) and not list(thin.glob("*.png"))
+    assert (thin / "summary.json").is_file()
+
+
+def test_bad_record_interval_is_bad_input(tmp_path, capsys):
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["run", str(SCENARIOS / "tmm3m_lift.toml"), "--record-interval", "0", "--out", str(out)])
+    assert exit_.value.code == 2
+    assert "--record-interval" in capsys.readouterr().err and not out.exists()
