@@ -271,14 +271,24 @@ def floor_split(sc, order) -> dict:
             for name in order}
 
 
-def print_floor_split(split: dict, floor_us: float) -> None:
-    """The floor by FMU: where the FMUs' Python time goes and how many rhs evaluations it buys."""
+def print_floor_split(split: dict, floor: dict) -> None:
+    """The floor by FMU: where the FMUs' Python time goes and how many rhs evaluations it buys.
+
+    The timed run's shares are applied to the untimed floor's wall and CPU µs/step, since
+    timing every call adds to each its own cost.
+    """
     total = sum(f["do_step_us"] + f["get_set_us"] for f in split.values())
-    print(f"\nFloor by FMU (every call timed, {total:.1f} µs/step in all, against "
-          f"{floor_us:.1f} untimed; rhs evaluations from a second run):")
+    print(f"\nFloor by FMU (shares from a run with every call timed, {total:.1f} µs/step in all, "
+          f"applied to the floor's {floor['us_per_step']:.1f} µs/step wall and "
+          f"{floor['cpu_us_per_step']:.1f} CPU; rhs evaluations from a second run):")
     for name, f in split.items():
-        print(f"  {name:<12} do_step {f['do_step_us']:6.1f} µs/step, get/set {f['get_set_us']:5.1f} "
-              f"µs/step; {f['rhs_per_step']:.2f} rhs evaluations/step "
+        parts = []
+        for key, label in (("do_step_us", "do_step"), ("get_set_us", "get/set")):
+            share = f[key] / total
+            parts.append(f"{label} {share * floor['us_per_step']:5.1f} wall / "
+                         f"{share * floor['cpu_us_per_step']:5.1f} CPU µs/step")
+            f[key.replace("_us", "_share")] = round(share, 4)
+        print(f"  {name:<12} {', '.join(parts)}; {f['rhs_per_step']:.2f} rhs evaluations/step "
               f"({f['accepted_per_step']:.2f} accepted, {f['rejected_per_step']:.2f} rejected "
               f"internal steps/step)")
 
@@ -597,17 +607,21 @@ def figures(samples: list[Sample]) -> dict:
             "median_s": round(statistics.median(walls), 4),
             "cpu_s_best_run": round(samples[walls.index(best)].cpu, 4),
             "steps_per_s": round(n / best, 1), "us_per_step": round(best / n * 1e6, 2),
-            "us_per_step_median": round(statistics.median(walls) / n * 1e6, 2)}
+            "us_per_step_median": round(statistics.median(walls) / n * 1e6, 2),
+            "cpu_us_per_step": round(min(s.cpu for s in samples) / n * 1e6, 2)}
 
 
 def print_table(results: dict) -> None:
     """One line per case: best and median wall time, steps, steps/s, µs/step, CPU time."""
     print(f"\n{'case':<19} {'best [s]':>9} {'median [s]':>10} {'steps':>7} {'steps/s':>9} "
-          f"{'µs/step':>9} {'median µs/step':>14} {'cpu [s]':>8}")
+          f"{'µs/step':>9} {'median µs/step':>14} {'cpu [s]':>8} {'cpu µs/step':>11}")
     for name, f in results.items():
         print(f"{name:<19} {f['best_s']:>9.3f} {f['median_s']:>10.3f} {f['steps']:>7d} "
               f"{f['steps_per_s']:>9.0f} {f['us_per_step']:>9.1f} {f['us_per_step_median']:>14.1f} "
-              f"{f['cpu_s_best_run']:>8.3f}")
+              f"{f['cpu_s_best_run']:>8.3f} {f['cpu_us_per_step']:>11.1f}")
+    print("  (cpu: process CPU time of the best run; cpu µs/step: of the least-CPU run. On a busy "
+          "machine the wall times include waiting for a CPU, and the CPU time is the fairer figure "
+          "of a single-threaded case; libcosim's includes its worker thread.)")
     for name in results:
         print(f"  {name:<17} {CASES[name]}")
 
@@ -738,9 +752,12 @@ def main(argv=None) -> int:
                            "recorded": [f"{i}.{v}" for i, v in sc.record]},
               "cases": results, "descriptions": CASES}
     floor = results["floor"]["us_per_step"]
-    print_floor_split(split, floor)
-    print(f"  floor {floor:.1f} µs/step: {'meets' if floor <= FLOOR_TARGET_US else 'ABOVE'} "
-          f"the target of {FLOOR_TARGET_US:g} µs/step")
+    print_floor_split(split, results["floor"])
+    floor_cpu = results["floor"]["cpu_us_per_step"]
+    print(f"  floor {floor:.1f} µs/step wall, {floor_cpu:.1f} CPU: wall "
+          f"{'meets' if floor <= FLOOR_TARGET_US else 'ABOVE'}, CPU "
+          f"{'meets' if floor_cpu <= FLOOR_TARGET_US else 'ABOVE'} the target of "
+          f"{FLOOR_TARGET_US:g} µs/step")
     report["floor_split"] = split
     print(f"\nOverhead above the floor ({floor:.1f} µs/step of FMU Python work):")
     for name, f in results.items():

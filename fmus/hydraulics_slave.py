@@ -61,7 +61,8 @@ class Hydraulics(FmuBase):
         self.add_parameter("p1_0")
         self.add_solver_parameters()
         # Bound by `bind`: the cylinder geometry, S(psi_0) [m] and the model's inflow law.
-        self._geometry = self._S0 = self._inflow = None
+        self._bound_geometry = self._S0 = self._inflow = None
+        self._last_psi = self._last_geometry = None
         self.reset_state()
 
     def initial_state(self):
@@ -76,9 +77,16 @@ class Hydraulics(FmuBase):
 
     def bind(self):
         """Bind the geometry (`cylinder.bind`), S(psi_0) and the model's inflow law."""
-        self._geometry = cylinder.bind(self.params)
-        self._S0 = self._geometry(self.params["psi_0"])[0]
+        self._bound_geometry = cylinder.bind(self.params)
+        self._last_psi = self._last_geometry = None
+        self._S0 = self._bound_geometry(self.params["psi_0"])[0]
         self._inflow = models.MODELS[self.modelName].inflow
+
+    def _geometry(self, psi):
+        # (S, dS/dpsi) at psi: F_n, x_cy and the step all ask at the same held psi.
+        if psi != self._last_psi:
+            self._last_psi, self._last_geometry = psi, self._bound_geometry(psi)
+        return self._last_geometry
 
     def _F_n(self):
         """F_n [N] of eq. (11) from p1 and the current inputs psi, psi_dot."""
@@ -90,4 +98,6 @@ class Hydraulics(FmuBase):
         p = self.params
         S, dS_dpsi = self._geometry(self.psi)
         V = p["V01"] + p["A1"] * (S - self._S0 + p["x0"])
-        return chamber.held_rates(V, dS_dpsi * self.psi_dot, self._inflow, p)
+        # Eq. (12)'s own inflow is the constant Q1: then dp1/dt is one number over the step.
+        inflow = p["Q1"] if self._inflow is chamber.inflow else self._inflow
+        return chamber.held_rates(V, dS_dpsi * self.psi_dot, inflow, p)

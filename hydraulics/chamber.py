@@ -54,14 +54,21 @@ def held_rates(V, S_dot, inflow, p):
     piston speed S_dot [m/s] held (the inputs of one communication step).
 
     Returns rates(t, s): for s = (p1 [Pa], W_n [J]) at t [s], [dp1/dt [Pa/s], F_n S_dot [W]]:
-    `pressure_rate` with the net inflow `inflow(t, p1, p)` [m^3/s], and `force`, with the
-    parameters looked up once, here.
+    `pressure_rate` with the net inflow [m^3/s], and `force`, with the parameters looked up
+    once, here. `inflow` is the model's law inflow(t, p1, p), or a number for an inflow that
+    is constant over the step (eq. 12's Q1), which makes dp1/dt a constant.
     """
     E_V, A1, A1_S_dot = p["E_o"] / V, p["A1"], p["A1"] * S_dot
     p2A2, fvS = p["p2"] * p["A2"], p["f_v"] * S_dot
 
-    def rates(t, s):
-        p1 = s[0]
-        return [E_V * (inflow(t, p1, p) - A1_S_dot), (p1 * A1 - p2A2 - fvS) * S_dot]
+    if not callable(inflow):
+        p1_dot = E_V * (inflow - A1_S_dot)
+
+        def rates(t, s):
+            return [p1_dot, (s[0] * A1 - p2A2 - fvS) * S_dot]
+    else:
+        def rates(t, s):
+            p1 = s[0]
+            return [E_V * (inflow(t, p1, p) - A1_S_dot), (p1 * A1 - p2A2 - fvS) * S_dot]
 
     return rates

@@ -127,14 +127,20 @@ class _Sampler:
     def sample(self, t: float) -> list:
         """Values of all columns at `t` [s]; NonFiniteError if a checked one is not finite."""
         rows = []
+        # _check_finite's test inline (once per communication point and batch, a hot path).
         for inst, names, values in self.outputs:
-            _check_finite(inst, names, values, t)
+            total = sum(values)
+            if total - total != 0.0:
+                _check_finite(inst, names, values, t)
             rows.append(values)
         for inst, names, slave, handle in self.batches:
             values = slave.get_reals(handle)
-            _check_finite(inst, names, values, t)
+            total = sum(values)
+            if total - total != 0.0:
+                _check_finite(inst, names, values, t)
             rows.append(values)
-        rows.append([int(slave.get(name)) for slave, name in self.singles])
+        if self.singles:
+            rows.append([int(slave.get(name)) for slave, name in self.singles])
         return [rows[k][i] for k, i in self.where]
 
 

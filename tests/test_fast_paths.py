@@ -63,6 +63,10 @@ def test_chamber_rates_are_the_plain_equations_exactly(model):
                 chamber.pressure_rate(V, S_dot, inflow(t, p1, p), p),
                 chamber.force(p1, S_dot, p) * S_dot]
             assert rates(t, [p1, 0.0])[0] == models.MODELS[model].p1_dot(t, p1, psi, psi_dot, p)
+        # A constant inflow given as a number: the same values.
+        constant = chamber.held_rates(V, S_dot, p["Q1"], p)
+        plain = chamber.held_rates(V, S_dot, chamber.inflow, p)
+        assert constant(0.3, [2e7, 5.0]) == plain(0.3, [2e7, 5.0])
 
 
 def textbook_step(f, t, y, hs):
