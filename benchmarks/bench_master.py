@@ -343,8 +343,8 @@ def run_floor(sc, order, driver_class) -> Sample:
 
     Per step, like `Jacobi` plus the recording of `Execution`: every do_step; then in
     `order` one set of the inputs fed by instances already read and one get of the
-    instance's connected outputs; then the remaining inputs; then one get per instance of
-    its other recorded outputs. With `_PythonDriver` this is the FMUs' own Python work, with
+    instance's connected outputs and its recorded variables; then the remaining inputs;
+    then one get per instance without connected outputs of its recorded variables. With `_PythonDriver` this is the FMUs' own Python work, with
     `_FmiDriver` that plus the FMI boundary (ctypes, pythonfmu's binary).
     """
     driver = driver_class(sc)
@@ -353,6 +353,11 @@ def run_floor(sc, order, driver_class) -> Sample:
     for src, var, _, _ in sc.connections:
         if var not in connected[src]:
             connected[src].append(var)
+    for name in order:
+        # As the master does (CouplingAlgorithm.read_along): the recorded variables of an
+        # instance with connected outputs come in the same get as those.
+        if connected[name]:
+            connected[name] += [v for i, v in sc.record if i == name and v not in connected[name]]
     plan, late = [], []
     for name in order:
         incoming = [(dv, si, connected[si].index(sv))

@@ -199,7 +199,9 @@ def dopri_step(n):
     lines.append(f"    {unpack('m')} = k7")
     lines.append("    h0, h1, h2, h3, h4, h5 = hs * E1, hs * E3, hs * E4, hs * E5, hs * E6, hs * E7")
     for i in idx:
-        lines.append(f"    u, v = abs(y{i}), abs(z{i})")
+        # |y| by a comparison rather than a call of abs (the same for NaN: NaN).
+        lines.append(f"    u = y{i} if y{i} >= 0.0 else -y{i}")
+        lines.append(f"    v = z{i} if z{i} >= 0.0 else -z{i}")
         lines.append(f"    r{i} = (h0 * a{i} + h1 * c{i} + h2 * d{i} + h3 * e{i} + h4 * g{i} + h5 * m{i})"
                      f" / (w{i} + rtol * (u if u > v else v))")
     lines.append(f"    return y_new, k7, sqrt(({' + '.join(f'r{i} * r{i}' for i in idx)}) / {n})")

@@ -194,13 +194,14 @@ class _Node:
     extrapolate over a step, `early_0` the rest of `early`.
     """
 
-    __slots__ = ("name", "slave", "out_names", "out_handle", "values", "time", "history",
+    __slots__ = ("name", "slave", "out_names", "read_names", "out_handle", "values", "time", "history",
                  "early", "late", "early_x", "late_x", "early_0", "late_feeds_through", "early_x_feeds_through",
                  "early_feeds_through")
 
     def __init__(self, name: str, slave):
         self.name, self.slave = name, slave
         self.out_names: list[str] = []
+        self.read_names: list[str] | None = None  # out_names and what is read along (read_along)
         self.out_handle = None
         self.values: list[float] = []
         self.time: float | None = None
@@ -417,10 +418,34 @@ class CouplingAlgorithm:
                 node.history.clear()
                 node.history.extend(history)
 
+    def read_along(self, columns: Iterable[tuple[str, str]]) -> None:
+        """Read the Real variables `columns` ((instance, name)) of every slave that has connected
+        outputs together with those, in the same batched get, from now on.
+
+        For recording: one fmi2GetReal per slave and step instead of two. The values read
+        along are appended to the node's values (`connected_outputs`), so the positions of
+        the connected ones do not move. Call before `initialize`.
+        """
+        for node in self.nodes:
+            if node.out_handle is None:
+                continue
+            extra = [name for inst, name in columns if inst == node.name
+                     and name not in node.out_names and node.slave.variable(name).type == "Real"]
+            if extra:
+                node.read_names = node.out_names + extra
+                node.values.extend([math.nan] * len(extra))
+                node.out_handle = node.slave.real_refs(node.read_names)
+
+    def read_outputs(self) -> list[tuple[str, list[str], list[float]]]:
+        """As `connected_outputs`, with the variables `read_along` them: (instance, names, values)."""
+        return [(n.name, n.read_names or n.out_names, n.values) for n in self.nodes
+                if n.out_handle is not None]
+
     def connected_outputs(self) -> list[tuple[str, list[str], list[float]]]:
         """(instance, output names, values) for every slave with connected outputs.
 
-        The value lists are live: every exchange updates them in place.
+        The value lists are live: every exchange updates them in place. They may be longer
+        than the names: values `read_along` follow the connected ones.
         """
         return [(n.name, n.out_names, n.values) for n in self.nodes if n.out_handle is not None]
 

@@ -90,13 +90,14 @@ def _check_finite(instance: str, names: list[str], values: list[float], t: float
 class _Sampler:
     """Reads the observed variables once per communication point and checks them.
 
-    Connected outputs come from the algorithm's cache (already read by the
+    Connected outputs, and the Real variables the algorithm reads along with
+    them (`read_along`), come from the algorithm's cache (already read by the
     exchange); other Real variables are read in one batch per instance.
     """
 
     def __init__(self, slaves: Mapping, algorithm: CouplingAlgorithm,
                  columns: list[tuple[str, str]]):
-        self.outputs = outputs = algorithm.connected_outputs()
+        self.outputs = outputs = algorithm.read_outputs()
         cached = {(inst, name): (k, i) for k, (inst, names, _) in enumerate(outputs)
                   for i, name in enumerate(names)}
         reals: dict[str, list[str]] = {}
@@ -215,6 +216,7 @@ class Execution:
         self.algorithm = self._algorithm(algorithm, connections, order, extrapolation)
         self.events = EventSchedule(events, slaves, self.grid,
                                     {(c.dst_instance, c.dst_variable) for c in connections})
+        self.algorithm.read_along(self.columns)  # one get per slave and step, not two
         self._sampler = _Sampler(slaves, self.algorithm, self.columns)
         self._values: list = []
         self.time = start
