@@ -218,10 +218,12 @@ class _SplitDriver(_PythonDriver):
         super().__init__(sc)
         self.seconds = {name: {"do_step": 0.0, "get/set": 0.0} for name in self.slaves}
         self.rhs_calls = {name: 0 for name in self.slaves}
+        self.exact_steps = {name: 0 for name in self.slaves}
         self.count = count
         if count:
             for name, slave in self.slaves.items():
                 slave.step_rhs = self._counting(name, slave.step_rhs)
+                slave.step_solution = self._counting_exact(name, slave.step_solution)
 
     def _counting(self, name, step_rhs):
         def counted_step_rhs():
@@ -232,6 +234,13 @@ class _SplitDriver(_PythonDriver):
                 return f(t, y)
             return counted
         return counted_step_rhs
+
+    def _counting_exact(self, name, step_solution):
+        def counted_step_solution(current_time, step_size):
+            solution = step_solution(current_time, step_size)
+            self.exact_steps[name] += solution is not None
+            return solution
+        return counted_step_solution
 
     def _timed(self, name, kind, call, *args):
         t0 = time.perf_counter()
@@ -259,13 +268,15 @@ class _SplitDriver(_PythonDriver):
 
 def floor_split(sc, order) -> dict:
     """Per instance: µs/step in do_step and in get/set (every call timed), rhs evaluations and
-    internal steps per communication step (a second, counting run)."""
+    internal steps and closed-form steps (`step_solution`) per communication step (a second,
+    counting run)."""
     timed, counted = (_SplitDriver(sc, count) for count in (False, True))
     n = run_floor(sc, order, lambda _: timed).n_steps
     run_floor(sc, order, lambda _: counted)
     return {name: {"do_step_us": round(1e6 * timed.seconds[name]["do_step"] / n, 2),
                    "get_set_us": round(1e6 * timed.seconds[name]["get/set"] / n, 2),
                    "rhs_per_step": round(counted.rhs_calls[name] / n, 3),
+                   "exact_per_step": round(counted.exact_steps[name] / n, 3),
                    "accepted_per_step": round(counted.steps[name][0] / n, 3),
                    "rejected_per_step": round(counted.steps[name][1] / n, 3)}
             for name in order}
@@ -288,9 +299,10 @@ def print_floor_split(split: dict, floor: dict) -> None:
             parts.append(f"{label} {share * floor['us_per_step']:5.1f} wall / "
                          f"{share * floor['cpu_us_per_step']:5.1f} CPU µs/step")
             f[key.replace("_us", "_share")] = round(share, 4)
+        exact = f", {f['exact_per_step']:.2f} of them closed-form" if f["exact_per_step"] else ""
         print(f"  {name:<12} {', '.join(parts)}; {f['rhs_per_step']:.2f} rhs evaluations/step "
-              f"({f['accepted_per_step']:.2f} accepted, {f['rejected_per_step']:.2f} rejected "
-              f"internal steps/step)")
+              f"({f['accepted_per_step']:.2f} accepted{exact}, {f['rejected_per_step']:.2f} "
+              f"rejected internal steps/step)")
 
 
 class _FmiDriver:

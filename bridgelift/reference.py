@@ -27,10 +27,30 @@ def rhs(t, s, p, p1_dot=chamber.p1_rate, held=None):
     not given; pass it to bind once per solve).
     """
     held = multibody.bind(p) if held is None else held
+    s = [float(v) for v in s]  # Python floats: numpy's scalars are slow in scalar arithmetic
     psi, psi_dot, p1 = s[3], s[7], s[8]
     F_n = chamber.F_n(p1, psi, psi_dot, p)
-    mechanics = held(F_n)(t, s)  # reads s[0:8]; the last entry is dW/dt = Q_psi psi_dot
+    # The Mechanics state is s[0:8] and W_psi, which its rate does not read (s[8] stands in).
+    mechanics = held(F_n)(t, s[:9])
     return [*mechanics[:8], p1_dot(t, p1, psi, psi_dot, p), mechanics[8]]
+
+
+def _solve_ivp():
+    # scipy.integrate.solve_ivp, imported at the first solve rather than with this module:
+    # the import takes about 0.4 s, which a co-simulation run (it imports this module
+    # through master.monolithic) never needs. Kept as the module's `solve_ivp`.
+    if "solve_ivp" not in globals():
+        from scipy.integrate import solve_ivp
+
+        globals()["solve_ivp"] = solve_ivp
+    return globals()["solve_ivp"]
+
+
+def __getattr__(name):
+    """`reference.solve_ivp` is scipy's, imported when first asked for (see `_solve_ivp`)."""
+    if name == "solve_ivp":
+        return _solve_ivp()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class ReferenceFailure(RuntimeError):
@@ -52,10 +72,7 @@ def solve(p, t_eval, rtol=1e-10, atol=1e-10, model="Hydraulics", changes=(), sta
     evaluations (`nfev`). Raises ReferenceFailure, with the states computed so far,
     if the integrator gives up.
     """
-    # Here, not at the top: importing scipy.integrate takes about 0.4 s, which a
-    # co-simulation run (it imports this module through master.monolithic) never needs.
-    from scipy.integrate import solve_ivp
-
+    solve_ivp = _solve_ivp()
     t_eval = np.asarray(t_eval, float)
     p = dict(p)
     p1_dot = PRESSURE_RATES[model]

@@ -202,6 +202,13 @@ class FmuBase(Fmi2Slave):
         values: called once per do_step, f at every stage of the integrator."""
         raise NotImplementedError
 
+    def step_solution(self, current_time, step_size):
+        """None, or, where the step from current_time over step_size [s] has a closed-form
+        solution with the inputs held, that solution: solution(y, H) -> the state H [s] later
+        (do_step then counts one accepted step and leaves the integrator's step proposal as
+        it is). Default: None."""
+        return None
+
     # ------------------------------------------------------------ parameters and state
     def set_parameter(self, name, value):
         """Set parameter `name` [SI, or text for a String]; before the end of initialization the state follows the *_0 values."""
@@ -264,7 +271,10 @@ class FmuBase(Fmi2Slave):
         """Integrate from current_time to current_time + step_size [s] with inputs held; False on failure."""
         t1 = current_time + step_size
         try:
-            if t1 > current_time:  # the usual case, whose arguments need no checks
+            solution = self.step_solution(current_time, step_size)
+            if solution is not None and t1 > current_time:
+                y, h, n_acc, n_rej = solution(self.states, t1 - current_time), self._h, 1, 0
+            elif t1 > current_time:  # the usual case, whose arguments need no checks
                 y, h, n_acc, n_rej = rk.advance(self.step_rhs(), current_time, self.states, t1,
                                                 self._h, self._rtol, self._atol)
             else:

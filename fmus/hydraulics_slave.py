@@ -18,7 +18,9 @@ class Hydraulics(FmuBase):
 
     States: p1, started from the parameter p1_0, and W_n from 0. Dynamics: eq. (12) with psi
     and psi_dot held over each communication step and the net inflow of the model
-    (`hydraulics.models`, by modelName). F_n and x_cy are computed from the current
+    (`hydraulics.models`, by modelName): solved in closed form over a step where that
+    inflow is constant (`chamber.held_solution`: eq. 12's Q1, a flow profile's hold),
+    integrated by the embedded Dormand-Prince method elsewhere. F_n and x_cy are computed from the current
     inputs on every read, so they follow fmi2SetReal(psi, psi_dot) without a step. The oil
     flow Q1 is tunable: a master may change it between steps.
     """
@@ -61,7 +63,7 @@ class Hydraulics(FmuBase):
         self.add_parameter("p1_0")
         self.add_solver_parameters()
         # Bound by `bind`: the cylinder geometry, S(psi_0) [m] and the model's inflow law.
-        self._bound_geometry = self._S0 = self._inflow = None
+        self._bound_geometry = self._S0 = self._inflow = self._constant_inflow = None
         self._last_psi = self._last_geometry = None
         self.reset_state()
 
@@ -81,6 +83,7 @@ class Hydraulics(FmuBase):
         self._last_psi = self._last_geometry = None
         self._S0 = self._bound_geometry(self.params["psi_0"])[0]
         self._inflow = models.MODELS[self.modelName].inflow
+        self._constant_inflow = models.MODELS[self.modelName].constant_inflow
 
     def _geometry(self, psi):
         # (S, dS/dpsi) at psi: F_n, x_cy and the step all ask at the same held psi.
@@ -92,12 +95,24 @@ class Hydraulics(FmuBase):
         """F_n [N] of eq. (11) from p1 and the current inputs psi, psi_dot."""
         return chamber.force(self.states[0], self._geometry(self.psi)[1] * self.psi_dot, self.params)
 
+    def _held(self):
+        # The chamber volume [m^3] and piston speed [m/s] of the held inputs.
+        p = self.params
+        S, dS_dpsi = self._geometry(self.psi)
+        return p["V01"] + p["A1"] * (S - self._S0 + p["x0"]), dS_dpsi * self.psi_dot
+
     def step_rhs(self):
         """[dp1/dt [Pa/s], dW_n/dt = F_n dS/dt [W]] with psi, psi_dot held (eqs. 11, 12): the
         geometry of the held inputs is computed once per step, not at every stage."""
-        p = self.params
-        S, dS_dpsi = self._geometry(self.psi)
-        V = p["V01"] + p["A1"] * (S - self._S0 + p["x0"])
-        # Eq. (12)'s own inflow is the constant Q1: then dp1/dt is one number over the step.
-        inflow = p["Q1"] if self._inflow is chamber.inflow else self._inflow
-        return chamber.held_rates(V, dS_dpsi * self.psi_dot, inflow, p)
+        V, S_dot = self._held()
+        return chamber.held_rates(V, S_dot, self._inflow, self.params)
+
+    def step_solution(self, current_time, step_size):
+        """Where the model's inflow is constant over the step (eq. 12's Q1, a hold of a flow
+        profile), the held step's closed-form solution `chamber.held_solution`; else None."""
+        constant = self._constant_inflow
+        Q = None if constant is None else constant(current_time, current_time + step_size, self.params)
+        if Q is None:
+            return None
+        V, S_dot = self._held()
+        return chamber.held_solution(V, S_dot, Q, self.params)

@@ -35,6 +35,11 @@ def inflow(t, p1, p):
     return p["Q1"]
 
 
+def constant_inflow(t0, t1, p):
+    """The pump's Q1 [m^3/s]: eq. (12)'s inflow is constant over every interval [t0, t1] [s]."""
+    return p["Q1"]
+
+
 def p1_rate(t, p1, psi, psi_dot, p):
     """dp1/dt [Pa/s], eq. (12), in the signature every hydraulic model's law shares (see `models`)."""
     return p1_dot(p1, psi, psi_dot, p)
@@ -54,21 +59,32 @@ def held_rates(V, S_dot, inflow, p):
     piston speed S_dot [m/s] held (the inputs of one communication step).
 
     Returns rates(t, s): for s = (p1 [Pa], W_n [J]) at t [s], [dp1/dt [Pa/s], F_n S_dot [W]]:
-    `pressure_rate` with the net inflow [m^3/s], and `force`, with the parameters looked up
-    once, here. `inflow` is the model's law inflow(t, p1, p), or a number for an inflow that
-    is constant over the step (eq. 12's Q1), which makes dp1/dt a constant.
+    `pressure_rate` with the net inflow `inflow(t, p1, p)` [m^3/s] of the model, and `force`,
+    with the parameters looked up once, here.
     """
     E_V, A1, A1_S_dot = p["E_o"] / V, p["A1"], p["A1"] * S_dot
     p2A2, fvS = p["p2"] * p["A2"], p["f_v"] * S_dot
 
-    if not callable(inflow):
-        p1_dot = E_V * (inflow - A1_S_dot)
-
-        def rates(t, s):
-            return [p1_dot, (s[0] * A1 - p2A2 - fvS) * S_dot]
-    else:
-        def rates(t, s):
-            p1 = s[0]
-            return [E_V * (inflow(t, p1, p) - A1_S_dot), (p1 * A1 - p2A2 - fvS) * S_dot]
+    def rates(t, s):
+        p1 = s[0]
+        return [E_V * (inflow(t, p1, p) - A1_S_dot), (p1 * A1 - p2A2 - fvS) * S_dot]
 
     return rates
+
+
+def held_solution(V, S_dot, Q, p):
+    """The exact solution of `held_rates` for a constant inflow Q [m^3/s] (eq. 12's Q1), V [m^3]
+    and S_dot [m/s] held: solution(s, H) -> [p1, W_n] H [s] after s = (p1 [Pa], W_n [J]).
+
+    With the inputs held, dp1/dt is the constant c = E_o/V (Q - A1 S_dot), so p1 grows
+    linearly and W_n, the integral of (p1 A1 - p2 A2 - f_v S_dot) S_dot, quadratically:
+    what an integrator would compute, without one.
+    """
+    c = p["E_o"] / V * (Q - p["A1"] * S_dot)
+    A1, p2A2, fvS = p["A1"], p["p2"] * p["A2"], p["f_v"] * S_dot
+
+    def solution(s, H):
+        p1 = s[0]
+        return [p1 + c * H, s[1] + ((p1 * A1 - p2A2 - fvS) * H + 0.5 * A1 * c * H * H) * S_dot]
+
+    return solution

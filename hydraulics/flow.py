@@ -108,6 +108,22 @@ def evaluate(points, t):
     return q0 + (q1 - q0) * ((t - t0) / (t1 - t0))
 
 
+def constant_over(points, t0, t1):
+    """Q1 [m^3/s] of table `points` if it is constant over [t0, t1] [s] (no change of value
+    inside), else None."""
+    i = bisect_right(points, t0, key=_time)  # points[:i] are at or before t0
+    if i < len(points) and points[i][0] < t1:
+        return None  # a point inside the interval: the slope may change there
+    if 0 < i < len(points) and points[i - 1][1] != points[i][1]:
+        return None  # on a ramp
+    return evaluate(points, t0)
+
+
+def constant_inflow(t0, t1, p):
+    """Q1 [m^3/s] of the profile if it is constant over [t0, t1] [s] (a hold), else None."""
+    return constant_over(profile(p), t0, t1)
+
+
 def _time(point):
     return point[0]
 

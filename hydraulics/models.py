@@ -12,16 +12,19 @@ from . import chamber, flow, relief_valve
 class Model(NamedTuple):
     """A hydraulic model's laws: `inflow(t, p1, p)` [m^3/s], `p1_dot(t, p1, psi, psi_dot, p)` [Pa/s]
     (eq. 12 with that inflow) and `check(p)`, which raises ValueError naming a parameter the
-    model cannot use (None: nothing to check)."""
+    model cannot use (None: nothing to check). `constant_inflow(t0, t1, p)` is the inflow
+    [m^3/s] when it is one constant over [t0, t1] [s], whatever p1, else None (None: never);
+    such a step has a closed-form solution (`chamber.held_solution`)."""
 
     inflow: Callable
     p1_dot: Callable
     check: Optional[Callable]
+    constant_inflow: Optional[Callable] = None
 
 
 #: FMU model name -> its Model. A new built-in hydraulic FMU registers here.
 MODELS = {
-    "Hydraulics": Model(chamber.inflow, chamber.p1_rate, None),
-    "HydraulicsVariableFlow": Model(flow.inflow, flow.p1_dot, flow.profile),
+    "Hydraulics": Model(chamber.inflow, chamber.p1_rate, None, chamber.constant_inflow),
+    "HydraulicsVariableFlow": Model(flow.inflow, flow.p1_dot, flow.profile, flow.constant_inflow),
     "HydraulicsReliefValve": Model(relief_valve.inflow, relief_valve.p1_dot, relief_valve.check),
 }

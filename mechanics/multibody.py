@@ -103,7 +103,7 @@ def bind(p):
 
     Returns held(F_n), which gives rates(t, s) for the cylinder force F_n [N] held (over one
     communication step): for s = (q, y, phi, psi, q_dot, y_dot, phi_dot, psi_dot, W_psi)
-    [m, m, rad, rad, m/s, m/s, rad/s, rad/s, J] (only the first 8 are read) at t [s], the
+    [m, m, rad, rad, m/s, m/s, rad/s, rad/s, J] (a sequence of 9 floats) at t [s], the
     list (x_dot, x_ddot, dW_psi/dt = Q_psi psi_dot) [SI]. The same equations as
     `accelerations` and `Q_psi`, with the parameters and their constant combinations
     looked up once, here, and each angle's sine and cosine computed once per call: the
@@ -126,7 +126,7 @@ def bind(p):
 
     def held(F_n):
         def rates(t, s):
-            q, y, phi, psi, qd, yd, phid, psid = s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]
+            q, y, phi, psi, qd, yd, phid, psid, _ = s
             phi_a1, phi_psi_a3, psi_a3_a1 = phi + a1, phi + psi + a3, psi + a3_a1
             s1, c1 = sin(phi_a1), cos(phi_a1)
             s4, c4 = sin(phi_psi_a3), cos(phi_psi_a3)

@@ -64,12 +64,15 @@ def test_prints_the_figures_of_every_case(full):
     # The floors must do exactly our Jacobi's work, or their figures mean nothing.
     assert report["floor_identical_to_ours_jacobi"] == {"floor": True, "floor+fmi": True}
     # The floor by FMU: each call timed, and the rhs evaluations of its integrator counted:
-    # a Dormand-Prince step is 6 new ones, and each do_step starts with one for its inputs.
+    # a Dormand-Prince step is 6 new ones, and each do_step starts with one for its inputs;
+    # Hydraulics' held step has a closed-form solution and needs none.
     split = report["floor_split"]
     assert set(split) == {"mechanics", "hydraulics"}
     for name, f in split.items():
         assert f["do_step_us"] > 0 and f["get_set_us"] > 0, name
-        assert f["rhs_per_step"] >= 1 + 6 * f["accepted_per_step"], name
+    mech, hyd = split["mechanics"], split["hydraulics"]
+    assert mech["exact_per_step"] == 0 and mech["rhs_per_step"] >= 1 + 6 * mech["accepted_per_step"]
+    assert hyd["exact_per_step"] == hyd["accepted_per_step"] == 1 and hyd["rhs_per_step"] == 0
     assert "Floor by FMU" in proc.stdout and "rhs evaluations/step" in proc.stdout
     assert "Writing results.csv" in proc.stdout
 

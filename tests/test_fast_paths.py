@@ -63,10 +63,6 @@ def test_chamber_rates_are_the_plain_equations_exactly(model):
                 chamber.pressure_rate(V, S_dot, inflow(t, p1, p), p),
                 chamber.force(p1, S_dot, p) * S_dot]
             assert rates(t, [p1, 0.0])[0] == models.MODELS[model].p1_dot(t, p1, psi, psi_dot, p)
-        # A constant inflow given as a number: the same values.
-        constant = chamber.held_rates(V, S_dot, p["Q1"], p)
-        plain = chamber.held_rates(V, S_dot, chamber.inflow, p)
-        assert constant(0.3, [2e7, 5.0]) == plain(0.3, [2e7, 5.0])
 
 
 def textbook_step(f, t, y, hs):
@@ -101,3 +97,40 @@ def test_generated_step_is_the_textbook_step(n):
     scale = [a + rtol * max(abs(u), abs(v)) for a, u, v in zip(atol, y, ref)]
     expected = math.sqrt(sum((e / s) ** 2 for e, s in zip(err, scale)) / n)
     assert err_norm == pytest.approx(expected, rel=1e-9)
+
+
+def test_held_solution_is_what_the_integrator_computes():
+    # Eq. (12) with Q1 and the inputs held: p1 linear, W_n quadratic in time, which the
+    # Dormand-Prince method integrates exactly: the closed form agrees to rounding.
+    p = P_LIFT
+    for psi, psi_dot, p1 in ((2.5, -0.01, 1e7), (1.6, -0.08, 4.6e7), (0.95, 0.02, -2e6)):
+        V, S_dot = chamber.volume(psi, p), cylinder.S_dot(psi, psi_dot, p)
+        rates = chamber.held_rates(V, S_dot, chamber.inflow, p)
+        exact = chamber.held_solution(V, S_dot, p["Q1"], p)
+        for H in (1e-4, 1e-3, 4e-3):
+            y, _, _, _ = rk.integrate(rates, 0.0, [p1, 5.0e4], H, None, 1e-8, [1e-3, 1e-4])
+            assert exact([p1, 5.0e4], H) == pytest.approx(y, rel=1e-13, abs=1e-9)
+
+
+@pytest.mark.parametrize("t0, t1, expected", [
+    (0.0, 1.0, None), (1.9, 2.1, None),            # on the ramp up, across its end
+    (2.0, 2.5, 5e-4), (3.0, 18.0, 5e-4),           # the hold, up to its end
+    (17.9, 18.1, None), (19.0, 19.5, None),        # across the start of the ramp down, on it
+    (20.0, 25.0, 0.0), (-1.0, 0.0, 0.0),           # after the last point, before the first
+])
+def test_a_profile_is_constant_only_over_its_holds(t0, t1, expected):
+    from bridgelift.hydraulics import flow
+
+    points = flow.parse_table("0 0; 2 5e-4; 18 5e-4; 20 0")
+    assert flow.constant_over(points, t0, t1) == expected
+    if expected is not None:
+        assert flow.evaluate(points, 0.5 * (t0 + t1)) == expected
+
+
+def test_a_step_in_the_table_is_not_constant_across_it():
+    from bridgelift.hydraulics import flow
+
+    points = flow.parse_table("0 1e-4; 5 1e-4; 5 3e-4")  # 1e-4 up to 5 s, 3e-4 from 5 s on
+    assert flow.constant_over(points, 4.0, 5.0) == 1e-4
+    assert flow.constant_over(points, 4.5, 5.5) is None
+    assert flow.constant_over(points, 5.0, 6.0) == 3e-4
