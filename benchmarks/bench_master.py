@@ -204,6 +204,13 @@ class _PythonDriver:
         if not self.slaves[name].do_step(t, h):
             raise BenchmarkError(f"floor: {name}.do_step failed at t={t} s")
 
+    def calls(self, name):
+        """(get, set, do_step) of instance `name` as the loop calls them: here the FMU class's
+        own methods, so that the floor holds no dispatch of this driver (do_step returns
+        False on failure)."""
+        slave = self.slaves[name]
+        return slave.get_real, slave.set_real, slave.do_step
+
     def close(self):
         """Terminate every instance."""
         for slave in self.slaves.values():
@@ -211,19 +218,17 @@ class _PythonDriver:
 
 
 class _SplitDriver(_PythonDriver):
-    """_PythonDriver that times every call by instance (do_step and get/set apart) or, with
-    `count`, counts the rhs evaluations of each FMU's integrator instead (then untimed)."""
+    """_PythonDriver that records every call by instance (to replay one FMU alone) and counts
+    the rhs evaluations and closed-form steps of each FMU's integrator."""
 
-    def __init__(self, sc, count=False):
+    def __init__(self, sc):
         super().__init__(sc)
-        self.seconds = {name: {"do_step": 0.0, "get/set": 0.0} for name in self.slaves}
+        self.log = {name: [] for name in self.slaves}  # ("set"|"get"|"step", args)
         self.rhs_calls = {name: 0 for name in self.slaves}
         self.exact_steps = {name: 0 for name in self.slaves}
-        self.count = count
-        if count:
-            for name, slave in self.slaves.items():
-                slave.step_rhs = self._counting(name, slave.step_rhs)
-                slave.step_solution = self._counting_exact(name, slave.step_solution)
+        for name, slave in self.slaves.items():
+            slave.step_rhs = self._counting(name, slave.step_rhs)
+            slave.step_solution = self._counting_exact(name, slave.step_solution)
 
     def _counting(self, name, step_rhs):
         def counted_step_rhs():
@@ -242,23 +247,25 @@ class _SplitDriver(_PythonDriver):
             return solution
         return counted_step_solution
 
-    def _timed(self, name, kind, call, *args):
-        t0 = time.perf_counter()
-        result = call(*args)
-        self.seconds[name][kind] += time.perf_counter() - t0
-        return result
-
     def get(self, name, handle):
-        """As _PythonDriver.get, timed."""
-        return self._timed(name, "get/set", super().get, name, handle)
+        """As _PythonDriver.get, recorded."""
+        self.log[name].append(("get", (handle,)))
+        return super().get(name, handle)
 
     def set(self, name, handle, values):
-        """As _PythonDriver.set, timed."""
-        self._timed(name, "get/set", super().set, name, handle, values)
+        """As _PythonDriver.set, recorded."""
+        self.log[name].append(("set", (handle, list(values))))
+        super().set(name, handle, values)
 
     def do_step(self, name, t, h):
-        """As _PythonDriver.do_step, timed."""
-        self._timed(name, "do_step", super().do_step, name, t, h)
+        """As _PythonDriver.do_step, recorded."""
+        self.log[name].append(("step", (t, h)))
+        super().do_step(name, t, h)
+
+    def calls(self, name):
+        """(get, set, do_step) of instance `name`, recorded."""
+        return (lambda handle: self.get(name, handle), lambda handle, v: self.set(name, handle, v),
+                lambda t, h: self.do_step(name, t, h))
 
     def close(self):
         """Keep the integrators' step counts, then terminate."""
@@ -266,43 +273,66 @@ class _SplitDriver(_PythonDriver):
         super().close()
 
 
-def floor_split(sc, order) -> dict:
-    """Per instance: µs/step in do_step and in get/set (every call timed), rhs evaluations and
-    internal steps and closed-form steps (`step_solution`) per communication step (a second,
-    counting run)."""
-    timed, counted = (_SplitDriver(sc, count) for count in (False, True))
-    n = run_floor(sc, order, lambda _: timed).n_steps
-    run_floor(sc, order, lambda _: counted)
-    return {name: {"do_step_us": round(1e6 * timed.seconds[name]["do_step"] / n, 2),
-                   "get_set_us": round(1e6 * timed.seconds[name]["get/set"] / n, 2),
-                   "rhs_per_step": round(counted.rhs_calls[name] / n, 3),
-                   "exact_per_step": round(counted.exact_steps[name] / n, 3),
-                   "accepted_per_step": round(counted.steps[name][0] / n, 3),
-                   "rejected_per_step": round(counted.steps[name][1] / n, 3)}
-            for name in order}
+def _replay(sc, name, calls, with_gets) -> float:
+    """Process CPU time [s] of one FMU (a fresh _PythonDriver instance) making `calls` alone:
+    its do_step and set calls, and its get calls if `with_gets`. The inputs are those the
+    coupled run set, so the FMU computes what it computed there."""
+    driver = _PythonDriver(sc)
+    slave = driver.slaves[name]
+    plan = [(kind, args) for kind, args in calls if with_gets or kind != "get"]
+    setup = sc.instances[name]
+    try:
+        slave.setup_experiment(sc.start, sc.stop, None)
+        for var, value in {**setup.parameters, **setup.start}.items():
+            slave.set_real([driver.refs[name][var]], [float(value)])
+        slave.enter_initialization_mode()
+        slave.exit_initialization_mode()
+        do_step, get_real, set_real = slave.do_step, slave.get_real, slave.set_real
+        gc.collect()
+        cpu0 = time.process_time()
+        for kind, args in plan:
+            if kind == "step":
+                do_step(*args)
+            elif kind == "get":
+                get_real(*args)
+            else:
+                set_real(*args)
+        return time.process_time() - cpu0
+    finally:
+        driver.close()
+
+
+def floor_split(sc, order, repeat=3) -> dict:
+    """Per instance: CPU µs/step of its do_step and set calls and of its get calls, each FMU
+    replaying alone what it did in a floor run (best of `repeat`); and from that run, rhs
+    evaluations, internal steps and closed-form steps (`step_solution`) per communication step."""
+    recorder = _SplitDriver(sc)
+    n = run_floor(sc, order, lambda _: recorder).n_steps
+    split = {}
+    for name in order:
+        calls = recorder.log[name]
+        steps_sets = min(_replay(sc, name, calls, False) for _ in range(repeat))
+        everything = min(_replay(sc, name, calls, True) for _ in range(repeat))
+        split[name] = {"do_step_set_us": round(1e6 * steps_sets / n, 2),
+                       "get_us": round(1e6 * max(everything - steps_sets, 0.0) / n, 2),
+                       "rhs_per_step": round(recorder.rhs_calls[name] / n, 3),
+                       "exact_per_step": round(recorder.exact_steps[name] / n, 3),
+                       "accepted_per_step": round(recorder.steps[name][0] / n, 3),
+                       "rejected_per_step": round(recorder.steps[name][1] / n, 3)}
+    return split
 
 
 def print_floor_split(split: dict, floor: dict) -> None:
-    """The floor by FMU: where the FMUs' Python time goes and how many rhs evaluations it buys.
-
-    The timed run's shares are applied to the untimed floor's wall and CPU µs/step, since
-    timing every call adds to each its own cost.
-    """
-    total = sum(f["do_step_us"] + f["get_set_us"] for f in split.values())
-    print(f"\nFloor by FMU (shares from a run with every call timed, {total:.1f} µs/step in all, "
-          f"applied to the floor's {floor['us_per_step']:.1f} µs/step wall and "
-          f"{floor['cpu_us_per_step']:.1f} CPU; rhs evaluations from a second run):")
+    """The floor by FMU: where the FMUs' Python time goes and how many rhs evaluations it buys."""
+    total = sum(f["do_step_set_us"] + f["get_us"] for f in split.values())
+    print(f"\nFloor by FMU (CPU, each FMU replaying its calls of a floor run alone, best of 3: "
+          f"{total:.1f} µs/step together; the floor's {floor['cpu_us_per_step']:.1f} CPU µs/step "
+          f"add the harness's own loop):")
     for name, f in split.items():
-        parts = []
-        for key, label in (("do_step_us", "do_step"), ("get_set_us", "get/set")):
-            share = f[key] / total
-            parts.append(f"{label} {share * floor['us_per_step']:5.1f} wall / "
-                         f"{share * floor['cpu_us_per_step']:5.1f} CPU µs/step")
-            f[key.replace("_us", "_share")] = round(share, 4)
         exact = f", {f['exact_per_step']:.2f} of them closed-form" if f["exact_per_step"] else ""
-        print(f"  {name:<12} {', '.join(parts)}; {f['rhs_per_step']:.2f} rhs evaluations/step "
-              f"({f['accepted_per_step']:.2f} accepted{exact}, {f['rejected_per_step']:.2f} "
-              f"rejected internal steps/step)")
+        print(f"  {name:<12} do_step+set {f['do_step_set_us']:5.1f} µs/step, get {f['get_us']:4.1f} "
+              f"µs/step; {f['rhs_per_step']:.2f} rhs evaluations/step ({f['accepted_per_step']:.2f} "
+              f"accepted{exact}, {f['rejected_per_step']:.2f} rejected internal steps/step)")
 
 
 class _FmiDriver:
@@ -343,6 +373,11 @@ class _FmiDriver:
         """One fmi2DoStep of instance `name`."""
         self.slaves[name].do_step(t, h)
 
+    def calls(self, name):
+        """(get, set, do_step) of instance `name`: FmuSlave's own methods (they raise on failure)."""
+        slave = self.slaves[name]
+        return slave.get_reals, slave.set_reals, slave.do_step
+
     def close(self):
         """Terminate and free every instance."""
         for slave in self.slaves.values():
@@ -379,30 +414,39 @@ def run_floor(sc, order, driver_class) -> Sample:
             chosen = [c for c in incoming if keep(c)]
             group.append((name, driver.handle(name, [c[0] for c in chosen]) if chosen else None,
                           [(c[1], c[2]) for c in chosen],
-                          driver.handle(name, connected[name]) if group is plan else None))
+                          driver.handle(name, connected[name])
+                          if group is plan and connected[name] else None))
     others = []
     for name in order:
         variables = [v for i, v in sc.record if i == name and v not in connected[name]]
         if variables:
             others.append((name, driver.handle(name, variables), variables))
     values = {name: [] for name in order}
+    calls = {name: driver.calls(name) for name in order}
+    plan = [(name, in_handle, sources, out_handle, calls[name][0], calls[name][1])
+            for name, in_handle, sources, out_handle in plan]
+    late = [(name, in_handle, sources, calls[name][1]) for name, in_handle, sources, _ in late
+            if in_handle is not None]
+    others_named = others
+    others = [(calls[name][0], handle) for name, handle, _ in others]
+    steppers = [(name, calls[name][2]) for name in order]
     if CHECKED[1] in connected[CHECKED[0]]:
         i_checked = connected[CHECKED[0]].index(CHECKED[1])
         pick = lambda recorded: values[CHECKED[0]][i_checked]
     else:
-        k_checked = next(k for k, o in enumerate(others) if o[0] == CHECKED[0] and CHECKED[1] in o[2])
-        i_checked = others[k_checked][2].index(CHECKED[1])
+        names = [(name, variables) for name, _, variables in others_named]
+        k_checked = next(k for k, o in enumerate(names) if o[0] == CHECKED[0] and CHECKED[1] in o[1])
+        i_checked = names[k_checked][1].index(CHECKED[1])
         pick = lambda recorded: recorded[k_checked][i_checked]
 
     def exchange():
         """Inputs consistent with outputs, in `order`, as `CouplingAlgorithm._exchange` does."""
-        for name, in_handle, sources, out_handle in plan:
+        for name, in_handle, sources, out_handle, get, set_ in plan:
             if in_handle is not None:
-                driver.set(name, in_handle, [values[s][i] for s, i in sources])
-            values[name] = driver.get(name, out_handle) if connected[name] else []
-        for name, in_handle, sources, _ in late:
-            if in_handle is not None:
-                driver.set(name, in_handle, [values[s][i] for s, i in sources])
+                set_(in_handle, [values[s][i] for s, i in sources])
+            values[name] = get(out_handle) if out_handle is not None else []
+        for name, in_handle, sources, set_ in late:
+            set_(in_handle, [values[s][i] for s, i in sources])
 
     start, stop, step = (round(x * NS_PER_S) for x in (sc.start, sc.stop, sc.step))
     n_steps = -((start - stop) // step)
@@ -415,10 +459,11 @@ def run_floor(sc, order, driver_class) -> Sample:
         for n in range(n_steps):
             next_tick = min(start + (n + 1) * step, stop)
             t, h = tick / NS_PER_S, (next_tick - tick) / NS_PER_S
-            for name in order:
-                driver.do_step(name, t, h)
+            for name, do_step in steppers:
+                if do_step(t, h) is False:
+                    raise BenchmarkError(f"floor: {name}.do_step failed at t={t} s")
             exchange()
-            recorded = [driver.get(name, handle) for name, handle, _ in others]
+            recorded = [get(handle) for get, handle in others]
             rows.append(pick(recorded))
             tick = next_tick
     finally:
@@ -771,10 +816,12 @@ def main(argv=None) -> int:
     floor = results["floor"]["us_per_step"]
     print_floor_split(split, results["floor"])
     floor_cpu = results["floor"]["cpu_us_per_step"]
-    print(f"  floor {floor:.1f} µs/step wall, {floor_cpu:.1f} CPU: wall "
-          f"{'meets' if floor <= FLOOR_TARGET_US else 'ABOVE'}, CPU "
-          f"{'meets' if floor_cpu <= FLOOR_TARGET_US else 'ABOVE'} the target of "
-          f"{FLOOR_TARGET_US:g} µs/step")
+    alone = sum(f["do_step_set_us"] + f["get_us"] for f in split.values())
+    report["fmus_alone_cpu_us_per_step"] = round(alone, 2)
+    verdict = lambda us: "meets" if us <= FLOOR_TARGET_US else "ABOVE"
+    print(f"  target {FLOOR_TARGET_US:g} µs/step: floor {floor:.1f} wall ({verdict(floor)}), "
+          f"{floor_cpu:.1f} CPU ({verdict(floor_cpu)}); the FMUs alone {alone:.1f} CPU "
+          f"({verdict(alone)})")
     report["floor_split"] = split
     print(f"\nOverhead above the floor ({floor:.1f} µs/step of FMU Python work):")
     for name, f in results.items():

@@ -69,7 +69,7 @@ def test_prints_the_figures_of_every_case(full):
     split = report["floor_split"]
     assert set(split) == {"mechanics", "hydraulics"}
     for name, f in split.items():
-        assert f["do_step_us"] > 0 and f["get_set_us"] > 0, name
+        assert f["do_step_set_us"] > 0 and f["get_us"] >= 0, name
     mech, hyd = split["mechanics"], split["hydraulics"]
     assert mech["exact_per_step"] == 0 and mech["rhs_per_step"] >= 1 + 6 * mech["accepted_per_step"]
     assert hyd["exact_per_step"] == hyd["accepted_per_step"] == 1 and hyd["rhs_per_step"] == 0
