@@ -117,19 +117,22 @@ def advance(f, t, y, t1, h, rtol, atol, max_steps=1_000_000):
         y_new, k7, err_norm = step(f, t, y, k1, hs, t_end, rtol, atol)
 
         if err_norm <= 1.0:  # False for NaN: a non-finite step is rejected
+            # min() and max() written out: this runs once per step of every FMU.
             if err_norm == 0.0:
                 factor = MAX_FACTOR
             else:
-                factor = min(MAX_FACTOR, SAFETY * err_norm ** ERROR_EXPONENT)
-            if rejected:
-                factor = min(1.0, factor)
+                factor = SAFETY * err_norm ** ERROR_EXPONENT
+                if factor > MAX_FACTOR:
+                    factor = MAX_FACTOR
+            if rejected and factor > 1.0:
+                factor = 1.0
             h_next = hs * factor
-            if hs < h:
+            if hs < h and h > h_next:
                 # The step was cut short to land on t1. Its error estimate cannot speak
                 # against the longer proposal h: at a small fraction of h it is dominated
                 # by rounding and would shrink h for no reason. An h that is too long costs
                 # one rejected step in the next call; one that is too short costs many.
-                h_next = max(h_next, h)
+                h_next = h
             h = h_next
             n_acc += 1
             rejected = False
