@@ -127,6 +127,17 @@ def validate_connections(slaves: Mapping, connections: Iterable[Connection]) -> 
     return problems
 
 
+def substep_problems(slaves: Mapping, substeps: Mapping) -> list[str]:
+    """All problems with `substeps` (instance name -> number of sub-steps per communication step)."""
+    problems = []
+    for name, k in substeps.items():
+        if name not in slaves:
+            problems.append(f"substeps: unknown instance {name!r}; instances: {', '.join(slaves)}")
+        elif isinstance(k, bool) or not isinstance(k, int) or k < 1:
+            problems.append(f"substeps of {name}: expected a whole number of sub-steps >= 1, got {k!r}")
+    return problems
+
+
 def dependency_order(slaves: Mapping, connections: Sequence[Connection]) -> list[str]:
     """Instance names sorted so that every algebraic connection goes forward.
 
@@ -196,7 +207,7 @@ class _Node:
 
     __slots__ = ("name", "slave", "out_names", "out_handle", "values", "time", "history",
                  "early", "late", "early_x", "late_x", "early_0", "late_feeds_through", "early_x_feeds_through",
-                 "early_feeds_through")
+                 "early_feeds_through", "substeps")
 
     def __init__(self, name: str, slave):
         self.name, self.slave = name, slave
@@ -213,6 +224,7 @@ class _Node:
         self.early_x_feeds_through = self.early_feeds_through = False
         # Only an explicit order can give a node late inputs that reach its outputs.
         self.late_feeds_through = False
+        self.substeps = 1
 
 
 class CouplingAlgorithm:
@@ -221,7 +233,8 @@ class CouplingAlgorithm:
     name = "abstract"
 
     def __init__(self, slaves: Mapping, connections: Iterable[Connection],
-                 order: Sequence[str] | None = None, extrapolation: int = 0):
+                 order: Sequence[str] | None = None, extrapolation: int = 0, *,
+                 substeps: Mapping[str, int] | None = None):
         self.slaves = slaves
         self.connections = list(connections)
         self.extrapolation = extrapolation
@@ -231,6 +244,7 @@ class CouplingAlgorithm:
                             f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}")
         if order is not None and sorted(order) != sorted(slaves):
             problems.append(f"order {list(order)} is not a permutation of {list(slaves)}")
+        problems += substep_problems(slaves, substeps or {})
         if problems:
             raise ConfigurationError(problems)
         # An explicit order is trusted as given, which is how a loop that is
@@ -238,6 +252,8 @@ class CouplingAlgorithm:
         # output "depends" on every input) can be run.
         self.order = list(order) if order is not None else dependency_order(slaves, self.connections)
         self.nodes = self._plan()
+        for node in self.nodes:
+            node.substeps = (substeps or {}).get(node.name, 1)
         self.extrapolating = any(n.early_x or n.late_x for n in self.nodes)
         self._now = 0.0  # time [s] the outputs being read belong to
         self.n_steps = self.n_do_step_calls = self.n_get = self.n_set = 0
@@ -341,8 +357,24 @@ class CouplingAlgorithm:
             self.n_get += 1
 
     def _do_step(self, node: _Node, t: float, h: float) -> None:
-        node.slave.do_step(t, h)
-        self.n_do_step_calls += 1
+        k = node.substeps
+        if k == 1:
+            node.slave.do_step(t, h)
+            self.n_do_step_calls += 1
+            return
+        # Sub-step ends computed from the communication step's own ends, so that
+        # the last one lands on t + h exactly.
+        for j in range(k):
+            a, b = j / k, (j + 1) / k
+            self._set_substep_inputs(node, t, h, a, b)
+            tj = t + a * h
+            node.slave.do_step(tj, (t + h if j == k - 1 else t + b * h) - tj)
+            self.n_do_step_calls += 1
+
+    def _set_substep_inputs(self, node: _Node, t: float, h: float, a: float, b: float) -> None:
+        """Set node's inputs for the sub-step [t + a h, t + b h] of the step from t over h [s]."""
+        self._set_step_inputs(node.early_x, t + a * h, (b - a) * h)
+        self._set_step_inputs(node.late_x, t + a * h, (b - a) * h)
 
     def _set_late_inputs(self) -> None:
         """Set every node's late inputs; re-read the outputs they feed through to.
@@ -490,3 +522,14 @@ class GaussSeidel(CouplingAlgorithm):
 
 
 ALGORITHMS: dict[str, type[CouplingAlgorithm]] = {"jacobi": Jacobi, "gauss-seidel": GaussSeidel}
+
+
+def _register_iterative() -> None:
+    # master/iterative.py builds on this module, so it registers once this one is complete.
+    from .iterative import IterativeGaussSeidel, IterativeJacobi
+
+    for algorithm in (IterativeJacobi, IterativeGaussSeidel):
+        ALGORITHMS[algorithm.name] = algorithm
+
+
+_register_iterative()

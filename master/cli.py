@@ -203,7 +203,8 @@ def _load_scenario(args):
     """The checked scenario of args.scenario (TOML, or SSP by suffix) with the command-line overrides."""
     return scenario_mod.load(args.scenario, step=args.step, algorithm=getattr(args, "algorithm", None),
                              stop=args.stop, extrapolation=getattr(args, "extrapolation", None),
-                             fmu_dir=args.fmu_dir)
+                             fmu_dir=args.fmu_dir,
+                             **{k: getattr(args, k, None) for k in scenario_mod.ITERATION_KEYS})
 
 
 def cmd_export_ssp(args):
@@ -231,6 +232,29 @@ def cmd_export_ssp(args):
     return EXIT_OK
 
 
+def _number(kind, what):
+    """An argparse type for a number of `kind`; ranges are the scenario check's."""
+    def parse(text):
+        try:
+            return kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    return parse
+
+
+def _iteration_arguments(parser):
+    """The iterative algorithms' settings (master/iterative.py); the other algorithms ignore them."""
+    from .acceleration import ACCELERATIONS
+
+    parser.add_argument("--iteration-tolerance", type=_number(float, "a number"), metavar="TOL",
+                        help="iterative algorithms: converged when every interface value changes by at most "
+                             "TOL x (nominal + |value|) (default 1e-8)")
+    parser.add_argument("--max-iterations", type=_number(int, "a whole number"), metavar="N",
+                        help="iterative algorithms: iterations per step before the run fails (default 20)")
+    parser.add_argument("--acceleration", choices=list(ACCELERATIONS),
+                        help="iterative algorithms: acceleration of the iterations (default none)")
+
+
 def build_parser():
     """The argument parser of the `bridgelift` command."""
     parser = argparse.ArgumentParser(prog="bridgelift", description=__doc__)
@@ -244,6 +268,7 @@ def build_parser():
     run.add_argument("--extrapolation", type=int, choices=EXTRAPOLATION_ORDERS,
                      help="global input-extrapolation order (overrides the scenario)")
     run.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
+    _iteration_arguments(run)
     run.add_argument("--out", help="output folder (default: out/<scenario name>)")
     run.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
     run.set_defaults(func=cmd_run)

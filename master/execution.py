@@ -16,6 +16,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 from .algorithms import ALGORITHMS, Connection, CouplingAlgorithm
 from .events import Event, EventSchedule
 from .results import Observer, RunResult
+from .rollback import CouplingNotConverged
 from .slave import ConfigurationError, FmuError, UnknownVariableError, format_time
 
 TICKS_PER_SECOND = 1_000_000_000
@@ -167,7 +168,8 @@ class Execution:
     `start_values` ({instance: {variable: value}}) are set before
     initialization; `events` are applied between steps (see module `events`);
     `observers` (see `results.Observer`) see every communication point;
-    `progress(t, start, stop)` is
+    `algorithm_options` are keyword arguments for the algorithm's constructor
+    (`substeps`, the iterative algorithms' settings); `progress(t, start, stop)` is
     called at most every PROGRESS_INTERVAL of wall-clock time and once at
     the end. Set-up errors raise ConfigurationError here, listing all found;
     `run()` then never raises for a failing FMU, a non-finite value or
@@ -181,7 +183,8 @@ class Execution:
                  parameters: Mapping[str, Mapping[str, Any]] | None = None,
                  start_values: Mapping[str, Mapping[str, Any]] | None = None,
                  events: Iterable[Event] = (), observers: Iterable[Observer] = (),
-                 progress: Callable[[float, float, float], None] | None = None):
+                 progress: Callable[[float, float, float], None] | None = None,
+                 algorithm_options: Mapping[str, Any] | None = None):
         self.slaves = slaves
         connections = list(connections)
         self.grid = TimeGrid.from_seconds(start, step, stop)
@@ -206,7 +209,8 @@ class Execution:
                 problems.append(f"recorded: {e}")
         if problems:
             raise ConfigurationError(problems)
-        self.algorithm = self._algorithm(algorithm, connections, order, extrapolation)
+        self.algorithm = self._algorithm(algorithm, connections, order, extrapolation,
+                                         dict(algorithm_options or {}))
         self.events = EventSchedule(events, slaves, self.grid,
                                     {(c.dst_instance, c.dst_variable) for c in connections})
         self._sampler = _Sampler(slaves, self.algorithm, self.columns)
@@ -228,7 +232,7 @@ class Execution:
             raise ValueError(f"{list(columns)}: not all declared in an observer's `columns`") from None
         return lambda: [self._values[i] for i in view]
 
-    def _algorithm(self, algorithm, connections, order, extrapolation) -> CouplingAlgorithm:
+    def _algorithm(self, algorithm, connections, order, extrapolation, options) -> CouplingAlgorithm:
         if isinstance(algorithm, CouplingAlgorithm):
             if algorithm.slaves is not self.slaves or algorithm.connections != connections:
                 raise ConfigurationError(["the algorithm instance was built on other slaves or connections"])
@@ -237,7 +241,7 @@ class Execution:
             if algorithm not in ALGORITHMS:
                 raise ConfigurationError([f"unknown algorithm {algorithm!r}; known: {', '.join(ALGORITHMS)}"])
             algorithm = ALGORITHMS[algorithm]
-        return algorithm(self.slaves, connections, order, extrapolation)
+        return algorithm(self.slaves, connections, order, extrapolation, **options)
 
     def _initialize(self) -> None:
         for slave in self.slaves.values():
@@ -288,7 +292,7 @@ class Execution:
                 if self.progress is not None and wallclock.perf_counter() >= next_progress:
                     self.progress(t, self.start, self.stop)
                     next_progress = wallclock.perf_counter() + PROGRESS_INTERVAL
-        except (FmuError, NonFiniteError) as e:
+        except (FmuError, NonFiniteError, CouplingNotConverged) as e:
             reason = str(e)
         except KeyboardInterrupt:
             reached = self.start if t_end is None else t_end

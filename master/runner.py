@@ -38,6 +38,7 @@ def run_scenario(sc, out_dir, progress=None) -> RunResult:
         "scenario": str(sc.path),
         "description": sc.description,
         "extrapolation": sc.extrapolation,
+        "algorithm_options": sc.algorithm_options(),
         "instances": {n: {"fmu": str(i.fmu.resolve())} for n, i in sc.instances.items()},
     }
     bridge, not_a_bridge = roles(sc)
@@ -58,6 +59,7 @@ def run_scenario(sc, out_dir, progress=None) -> RunResult:
             events=[Event(*e) for e in sc.events],
             observers=[snapshot, CsvRecorder(out / "results.csv", sc.record), *monitors],
             progress=progress,
+            algorithm_options=sc.algorithm_options(),
         )
     except Exception as err:  # an FMU that cannot be loaded or set up: fmpy raises many kinds
         for s in slaves.values():

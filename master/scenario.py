@@ -16,6 +16,7 @@ from pathlib import Path
 import fmpy
 
 from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS, Connection, dependency_order
+from .acceleration import ACCELERATIONS
 from .execution import TimeGrid
 from .slave import ConfigurationError, feedthrough
 
@@ -64,15 +65,30 @@ class Scenario:
     events: list  # of (time, instance, variable, value)
     extrapolation: int = 0  # global input-extrapolation order
     connection_extrapolation: dict = field(default_factory=dict)  # connection tuple -> own order
+    iteration_tolerance: float | None = None  # the iterative algorithms' settings (None: their default)
+    max_iterations: int | None = None
+    acceleration: str | None = None
+    substeps: dict = field(default_factory=dict)  # instance -> sub-steps per communication step
 
     def master_connections(self) -> list:
         """The connections as the master's `Connection`s, each with its own extrapolation order."""
         return [Connection(*c, self.connection_extrapolation.get(c)) for c in self.connections]
 
+    def algorithm_options(self) -> dict:
+        """Keyword arguments of the algorithm: `substeps`, and an iterative algorithm's settings that are set."""
+        from .iterative import IterativeCoupling
+
+        options = {"substeps": dict(self.substeps)} if self.substeps else {}
+        if issubclass(ALGORITHMS[self.algorithm], IterativeCoupling):
+            options.update({k: getattr(self, k) for k in ITERATION_KEYS if getattr(self, k) is not None})
+        return options
+
 
 _TOP_KEYS = {"description", "simulation", "fmus", "connections", "record", "events"}
-_SIM_KEYS = {"algorithm", "step", "start", "stop", "order", "extrapolation"}
-_FMU_KEYS = {"fmu", "parameters", "start"}
+ITERATION_KEYS = ("iteration_tolerance", "max_iterations", "acceleration")
+"""[simulation] settings of the iterative algorithms (master/iterative.py); others ignore them."""
+_SIM_KEYS = {"algorithm", "step", "start", "stop", "order", "extrapolation", *ITERATION_KEYS}
+_FMU_KEYS = {"fmu", "parameters", "start", "substeps"}
 _CONNECTION_KEYS = {"from", "to", "extrapolation"}
 _RECORD_KEYS = {"variables"}
 _EVENT_KEYS = {"time", "variable", "value"}
@@ -88,6 +104,20 @@ def _is_order(x):
 
 def _type_name(x):
     return type(x).__name__
+
+
+def iteration_problems(settings, where):
+    """Problems with the iteration settings in `settings` (None: unset), each named by `where[key]`."""
+    problems = []
+    tol, n, acc = (settings.get(k) for k in ITERATION_KEYS)
+    if tol is not None and not (_is_number(tol) and 0 < tol < 1):
+        problems.append(f"{where['iteration_tolerance']}: expected a number between 0 and 1 "
+                        f"(relative to nominal), got {tol!r}")
+    if n is not None and not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
+        problems.append(f"{where['max_iterations']}: expected a whole number of iterations >= 1, got {n!r}")
+    if acc is not None and acc not in ACCELERATIONS:
+        problems.append(f"{where['acceleration']}: expected one of {', '.join(ACCELERATIONS)}, got {acc!r}")
+    return problems
 
 
 def did_you_mean(name, candidates):
@@ -131,14 +161,17 @@ def resolve_fmu(ref, base_dir, fmu_dir=None):
 SSP_SUFFIXES = (".ssp", ".ssd")
 
 
-def load(path, *, step=None, algorithm=None, stop=None, extrapolation=None, fmu_dir=None) -> Scenario:
+def load(path, *, step=None, algorithm=None, stop=None, extrapolation=None, fmu_dir=None,
+         iteration_tolerance=None, max_iterations=None, acceleration=None) -> Scenario:
     """Read and validate a scenario: a TOML file, or an SSP archive (.ssp) or bare .ssd by suffix.
 
-    Command-line overrides (step [s], algorithm, stop [s], global extrapolation order) win.
-    Raises ScenarioError listing every problem found.
+    Command-line overrides (step [s], algorithm, stop [s], global extrapolation order, the
+    iteration settings) win. Raises ScenarioError listing every problem found.
     """
     path = Path(path)
-    overrides = {"step": step, "algorithm": algorithm, "stop": stop, "extrapolation": extrapolation}
+    overrides = {"step": step, "algorithm": algorithm, "stop": stop, "extrapolation": extrapolation,
+                 "iteration_tolerance": iteration_tolerance, "max_iterations": max_iterations,
+                 "acceleration": acceleration}
     if path.suffix.lower() in SSP_SUFFIXES:
         return _load_ssp(path, path, overrides, "--extrapolation")
     try:
@@ -176,7 +209,8 @@ def _from_ssp(path, data, overrides):
     if not isinstance(sim, dict):
         problems.append("[simulation]: expected a table of master settings")
         sim = {}
-    _unknown_keys("[simulation] (with 'ssp')", sim, {"algorithm", "step", "stop", "extrapolation"}, problems)
+    _unknown_keys("[simulation] (with 'ssp')", sim, {"algorithm", "step", "stop", "extrapolation",
+                                                     *ITERATION_KEYS}, problems)
     if not isinstance(data["ssp"], str):
         problems.append(f"ssp: expected the path of an .ssp archive, got {data['ssp']!r}")
     # Checked here, where they are written: the SSP reader would report them as its overrides.
@@ -189,7 +223,7 @@ def _from_ssp(path, data, overrides):
     if problems:
         raise ScenarioError(path, problems)
     settings = {k: overrides.get(k) if overrides.get(k) is not None else sim.get(k)
-                for k in ("algorithm", "step", "stop", "extrapolation")}
+                for k in ("algorithm", "step", "stop", "extrapolation", *ITERATION_KEYS)}
     ssp_path = Path(data["ssp"]) if Path(data["ssp"]).is_absolute() else path.parent / data["ssp"]
     sc = _load_ssp(path, ssp_path, settings, "[simulation] extrapolation")
     if "description" in data:
@@ -206,9 +240,17 @@ def _load_ssp(path, ssp_path, settings, key):
     if order is not None and not _is_order(order):
         raise ScenarioError(path, [f"{key}: expected an extrapolation order "
                                    f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}, got {order!r}"])
+    cli = key.startswith("--")  # `key` says where the settings came from: the command line or the file
+    where = {k: "--" + k.replace("_", "-") if cli else f"[simulation] {k}" for k in ITERATION_KEYS}
+    problems = iteration_problems(settings, where)
+    if problems:
+        raise ScenarioError(path, problems)
     sc = load_ssp(ssp_path, step=settings["step"], algorithm=settings["algorithm"], stop=settings["stop"])
     if order is not None:
         sc.extrapolation = order
+    for k in ITERATION_KEYS:
+        if settings.get(k) is not None:
+            setattr(sc, k, settings[k])
     return sc
 
 
@@ -221,6 +263,7 @@ class _Checker:
         self.instances = {}
         self.connected_inputs = {}  # (instance, input) -> "[[connections]] #n" that drives it
         self.connection_extrapolation = {}
+        self.substeps = {}
 
     def scenario(self, overrides) -> Scenario:
         """The validated Scenario, or ScenarioError with every problem."""
@@ -254,7 +297,8 @@ class _Checker:
                         stop=float(settings["stop"]), order=order, record=record,
                         events=sorted(events, key=lambda e: e[0]),
                         extrapolation=settings["extrapolation"],
-                        connection_extrapolation=self.connection_extrapolation)
+                        connection_extrapolation=self.connection_extrapolation,
+                        substeps=self.substeps, **{k: settings[k] for k in ITERATION_KEYS})
 
     def table(self, key, what):
         """The table data[key] ({} when absent)."""
@@ -285,8 +329,10 @@ class _Checker:
         _unknown_keys("[simulation]", sim, _SIM_KEYS, self.problems)
         settings = {k: (overrides[k] if overrides.get(k) is not None else sim.get(k, d))
                     for k, d in (("algorithm", "jacobi"), ("step", None), ("start", 0.0),
-                                 ("stop", None), ("order", None), ("extrapolation", 0))}
-        where = {k: ("--" + k if overrides.get(k) is not None else f"[simulation] {k}") for k in settings}
+                                 ("stop", None), ("order", None), ("extrapolation", 0),
+                                 *((k, None) for k in ITERATION_KEYS))}
+        where = {k: ("--" + k.replace("_", "-") if overrides.get(k) is not None else f"[simulation] {k}")
+                 for k in settings}
         settings["where"] = where
         if settings["algorithm"] not in ALGORITHMS:
             self.problems.append(f"{where['algorithm']}: expected one of {', '.join(ALGORITHMS)}, "
@@ -294,6 +340,7 @@ class _Checker:
         if not _is_order(settings["extrapolation"]):
             self.problems.append(f"{where['extrapolation']}: expected an extrapolation order "
                                  f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}, got {settings['extrapolation']!r}")
+        self.problems += iteration_problems(settings, where)
         for key in ("step", "start", "stop"):
             v = settings[key]
             if v is None:
@@ -348,6 +395,13 @@ class _Checker:
                                      f"expected FMI 2.0 co-simulation")
                 continue
             inst = self.instances[name] = Instance(name, fmu, md)
+            if "substeps" in spec:
+                k = spec["substeps"]
+                if isinstance(k, int) and not isinstance(k, bool) and k >= 1:
+                    self.substeps[name] = k
+                else:
+                    self.problems.append(f"{where} substeps: expected a whole number of sub-steps per "
+                                         f"communication step >= 1, got {k!r}")
             self.values(inst, spec, "parameters", lambda v: v.causality == "parameter",
                         "a parameter")
             self.values(inst, spec, "start", lambda v: v.causality != "parameter" and
