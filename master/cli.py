@@ -101,6 +101,8 @@ def cmd_run(args):
     sc, out = loaded
     print(f"  {sc.algorithm}, step {sc.step:g} s, extrapolation order {sc.extrapolation}, "
           f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
+    if sc.algorithm_options():
+        print(f"  {', '.join(f'{k} {v}' for k, v in sc.algorithm_options().items())}", file=sys.stderr)
     progress = Progress()
     result = runner.run_scenario(sc, out, progress=progress)
     progress.done()
@@ -228,6 +230,9 @@ def cmd_export_ssp(args):
           f"{sc.algorithm} step {sc.step:g} s, {sc.start:g} s to {sc.stop:g} s", file=sys.stderr)
     if sc.events or sc.order is not None:
         print("  events and the explicit order are bridgelift annotations: other SSP tools ignore them",
+              file=sys.stderr)
+    if sc.substeps or any(getattr(sc, k) is not None for k in scenario_mod.ITERATION_KEYS):
+        print("  substeps and the iteration settings are not written (SSP has no place for them)",
               file=sys.stderr)
     return EXIT_OK
 

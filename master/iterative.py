@@ -21,6 +21,7 @@ to t and raises `CouplingNotConverged`.
 """
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Mapping
 
 import numpy as np
@@ -41,6 +42,12 @@ def nominal(slave, name: str) -> float:
         if v.name == name and v.nominal is not None:
             return abs(float(v.nominal)) or 1.0
     return 1.0
+
+
+@lru_cache(maxsize=64)
+def _unit_end_weights(positions: tuple[float, ...]) -> list[float]:
+    """Weights giving, from values at `positions` (in steps from the step's start), the polynomial's value one step on."""
+    return derivative_weights(positions, 1.0)[0]
 
 
 class IterativeCoupling(CouplingAlgorithm):
@@ -155,7 +162,9 @@ class IterativeCoupling(CouplingAlgorithm):
             order = self._order[k]
             if order and node.history:
                 times, u = self._points(node, i, int(order))
-                self._end[k] = sum(w * x for w, x in zip(derivative_weights(times, t + h)[0], u))
+                # As in CouplingAlgorithm._step_values: positions in steps, rounded, for the cache.
+                w = _unit_end_weights(tuple(round((tp - t) / h, 12) for tp in times))
+                self._end[k] = sum(wj * x for wj, x in zip(w, u))
             else:
                 self._end[k] = node.values[i]
 

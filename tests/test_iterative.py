@@ -237,3 +237,16 @@ def test_iterative_coupling_at_8_ms_beats_explicit_gauss_seidel_on_the_lift(buil
     assert summary["algorithm_options"] == {"acceleration": "aitken"}
     assert 1 < counters["iterations_mean"] <= counters["iterations_max"] <= 20
     assert counters["iterations_total"] == pytest.approx(counters["iterations_mean"] * summary["steps"])
+
+
+def test_the_extrapolation_order_is_the_predictor_it_saves_iterations_not_accuracy():
+    # At a loose tolerance a good predictor often converges in the first sweep.
+    iterations, errors = [], []
+    for k in (0, 1, 2):
+        result, memory = run(bridge_like(), "iterative-gauss-seidel", 0.01, 2.0, extrapolation=k,
+                             algorithm_options={"iteration_tolerance": 1e-5})
+        assert result.status == "completed", result.reason
+        iterations.append(result.counters["iterations_total"])
+        errors.append(np.max(np.abs(np.array(memory.rows)[:, 0] - exact(memory.times)[:, 0])))
+    assert iterations[2] < iterations[1] < iterations[0], iterations
+    assert max(errors) < 1.1 * min(errors), errors
