@@ -18,6 +18,7 @@ import fmpy
 from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS, Connection, dependency_order
 from .acceleration import ACCELERATIONS
 from .execution import TimeGrid
+from .iterative import IterativeCoupling
 from .slave import ConfigurationError, feedthrough
 
 
@@ -76,8 +77,6 @@ class Scenario:
 
     def algorithm_options(self) -> dict:
         """Keyword arguments of the algorithm: `substeps`, and an iterative algorithm's settings that are set."""
-        from .iterative import IterativeCoupling
-
         options = {"substeps": dict(self.substeps)} if self.substeps else {}
         if issubclass(ALGORITHMS[self.algorithm], IterativeCoupling):
             options.update({k: getattr(self, k) for k in ITERATION_KEYS if getattr(self, k) is not None})
@@ -273,6 +272,7 @@ class _Checker:
             self.problems.append(f"description: expected a string, got {_type_name(description)}")
         settings = self.simulation(overrides)
         self.fmus()
+        self.state_support(settings)
         connections = self.connections()
         order = settings["order"]
         if order is not None and (not isinstance(order, list) or not all(isinstance(n, str) for n in order)
@@ -407,6 +407,17 @@ class _Checker:
             self.values(inst, spec, "start", lambda v: v.causality != "parameter" and
                         (v.causality == "input" or v.initial in ("exact", "approx")),
                         "an input or a variable with an exact/approx start value")
+
+    def state_support(self, settings):
+        """An iterative algorithm repeats steps from saved FMU states: every FMU must offer them."""
+        algorithm = ALGORITHMS.get(settings["algorithm"])
+        if algorithm is None or not issubclass(algorithm, IterativeCoupling):
+            return
+        for name, inst in self.instances.items():
+            if not inst.model_description.coSimulation.canGetAndSetFMUstate:
+                self.problems.append(f"{settings['where']['algorithm']}: {settings['algorithm']} repeats each "
+                                     f"step from saved FMU states, but [fmus.{name}] {inst.fmu.name} does not "
+                                     f"declare canGetAndSetFMUstate; use jacobi or gauss-seidel")
 
     def values(self, inst, spec, table, settable, what):
         """Check [fmus.<instance>.<table>] name = value pairs into inst.<table>."""

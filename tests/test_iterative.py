@@ -250,3 +250,38 @@ def test_the_extrapolation_order_is_the_predictor_it_saves_iterations_not_accura
         errors.append(np.max(np.abs(np.array(memory.rows)[:, 0] - exact(memory.times)[:, 0])))
     assert iterations[2] < iterations[1] < iterations[0], iterations
     assert max(errors) < 1.1 * min(errors), errors
+
+
+def test_a_scenario_with_an_fmu_without_state_support_is_bad_input(built_fmus, tmp_path, capsys):
+    import zipfile
+
+    source = built_fmus["Hydraulics"]
+    stateless = tmp_path / "Stateless.fmu"
+    with zipfile.ZipFile(source) as zin, zipfile.ZipFile(stateless, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item)
+            if item.filename == "modelDescription.xml":
+                data = data.replace(b'canGetAndSetFMUstate="true"', b'canGetAndSetFMUstate="false"')
+            zout.writestr(item, data)
+    path = _scenario(tmp_path)
+    path.write_text(path.read_text().replace('fmu = "Hydraulics"', f'fmu = "{stateless}"')
+                    .replace('algorithm = "gauss-seidel"', 'algorithm = "iterative-gauss-seidel"'))
+    fmu_dir = built_fmus["Mechanics"].parent
+    with pytest.raises(ScenarioError, match=r"\[simulation\] algorithm: iterative-gauss-seidel repeats each step "
+                                            r"from saved FMU states, but \[fmus.hydraulics\] Stateless.fmu"):
+        load(path, fmu_dir=fmu_dir)
+    assert load(path, algorithm="gauss-seidel", fmu_dir=fmu_dir).algorithm == "gauss-seidel"
+    out = tmp_path / "out"
+    assert cli.main(["run", str(path), "--fmu-dir", str(fmu_dir), "--out", str(out)]) == cli.EXIT_USAGE
+    assert not out.exists() and "canGetAndSetFMUstate" in capsys.readouterr().err
+
+
+def test_bridgelift_run_iterative_writes_the_iterations_into_the_summary(built_fmus, tmp_path):
+    out = tmp_path / "out"
+    code = cli.main(["run", str(SCENARIO), "--algorithm", "iterative-jacobi", "--acceleration", "iqn-ils",
+                     "--max-iterations", "12", "--step", "0.004", "--stop", "0.04",
+                     "--fmu-dir", str(built_fmus["Mechanics"].parent), "--out", str(out)])
+    assert code == cli.EXIT_OK
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["algorithm_options"] == {"max_iterations": 12, "acceleration": "iqn-ils"}
+    assert summary["counters"]["iterations_max"] <= 12 and summary["counters"]["iterations_total"] >= 20
