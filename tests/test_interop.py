@@ -601,7 +601,8 @@ def test_bad_settings_are_named_where_they_are_written(built_fmus, tmp_path):
         scenario.load(tmp_path / "via.toml")
     assert err.value.path == tmp_path / "via.toml"
     assert err.value.problems == ["[simulation] step: expected a positive number of seconds, got 'fast'",
-                                  "[simulation] algorithm: expected one of jacobi, gauss-seidel, got 'newton'"]
+                                  "[simulation] algorithm: expected one of jacobi, gauss-seidel, iterative-jacobi, "
+                                  "iterative-gauss-seidel, got 'newton'"]
     # A bad order in our own annotation is reported at its element, with its line.
     folder = tmp_path / "x"
     with zipfile.ZipFile(tmp_path / "lift.ssp") as z:

@@ -285,3 +285,20 @@ def test_bridgelift_run_iterative_writes_the_iterations_into_the_summary(built_f
     summary = json.loads((out / "summary.json").read_text())
     assert summary["algorithm_options"] == {"max_iterations": 12, "acceleration": "iqn-ils"}
     assert summary["counters"]["iterations_max"] <= 12 and summary["counters"]["iterations_total"] >= 20
+
+
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_an_fmu_that_interpolates_inputs_gets_the_line_and_its_slope(substeps):
+    from toy_slaves import Clock, InterpolatingIntegrator
+
+    slaves = {"c": Clock("c", 1.0, 2.0), "i": InterpolatingIntegrator("i")}
+    result, memory = run(slaves, "iterative-jacobi", 0.1, 1.0, connections=[Connection("c", "y", "i", "u")],
+                         columns=[("i", "y")], start_values={},
+                         algorithm_options={"iteration_tolerance": 1e-12, "substeps": {"i": substeps}})
+    assert result.status == "completed", result.reason
+    t = np.array(memory.times)
+    np.testing.assert_allclose(np.array(memory.rows)[:, 0], t + t ** 2, atol=1e-12)  # the integral of 1 + 2t
+    received = np.array(slaves["i"].received)
+    # The last iteration of each step (and sub-step) had the line's value at its start and slope 2.
+    np.testing.assert_allclose(received[-substeps:, 1], 1 + 2 * received[-substeps:, 0], atol=1e-12)
+    np.testing.assert_allclose(received[-substeps:, 2], 2.0, atol=1e-9)
