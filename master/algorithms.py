@@ -29,6 +29,11 @@ A coupling algorithm is a strategy object. The contract, for a subclass of
    `canInterpolateInputs` gets the polynomial's value and derivatives at t
    instead (fmi2SetRealInputDerivatives) and follows it within the step.
 
+5. Connections of the other FMI types (Integer, Enumeration, Boolean, String)
+   ride along in the same batches' `discrete` part (`FmuSlave.value_refs`):
+   exchanged at communication points in the same early/late order, never
+   extrapolated (`order_of` is 0), outside the Real hot path.
+
 Register a subclass by name in `ALGORITHMS`.
 """
 
@@ -99,10 +104,15 @@ def _feeds(slave, input_name: str) -> list[str]:
     return [o for o, deps in slave.feedthrough.items() if input_name in deps]
 
 
+def _is_real(slaves: Mapping, c: Connection) -> bool:
+    return slaves[c.dst_instance].variable(c.dst_variable).type == "Real"
+
+
 def validate_connections(slaves: Mapping, connections: Iterable[Connection]) -> list[str]:
     """All problems with `connections` (unknown names, wrong causality or type, an input fed twice)."""
     problems, fed = [], {}
     for c in connections:
+        types = []
         for role, inst, var, causality in (("source", c.src_instance, c.src_variable, "output"),
                                            ("target", c.dst_instance, c.dst_variable, "input")):
             if inst not in slaves:
@@ -115,8 +125,13 @@ def validate_connections(slaves: Mapping, connections: Iterable[Connection]) -> 
                 continue
             if v.causality != causality:
                 problems.append(f"{c}: {inst}.{var} is {v.causality}, not {causality}")
-            if v.type != "Real":
-                problems.append(f"{c}: {inst}.{var} is {v.type}; only Real connections are supported")
+            types.append(v.type)
+        if len(types) == 2 and types[0] != types[1]:
+            problems.append(f"{c}: {c.src_instance}.{c.src_variable} is {types[0]} but "
+                            f"{c.dst_instance}.{c.dst_variable} is {types[1]}")
+        elif types and types[-1] != "Real" and c.extrapolation:
+            problems.append(f"{c}: a {types[-1]} connection is exchanged at communication points "
+                            f"only; extrapolation order {c.extrapolation!r} needs Real")
         if c.extrapolation is not None and c.extrapolation not in EXTRAPOLATION_ORDERS:
             problems.append(f"{c}: extrapolation order {c.extrapolation!r}; expected one of "
                             f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}")
@@ -132,56 +147,92 @@ def dependency_order(slaves: Mapping, connections: Sequence[Connection]) -> list
 
     A connection is algebraic when its input feeds through to some output of
     its destination (per `slave.feedthrough`): the destination's outputs are
-    only right once that input is. Ties keep the order of `slaves`. A cycle
-    of algebraic connections (an algebraic loop) raises ConfigurationError
-    naming them.
+    only right once that input is. Ties keep the order of `slaves`. When no
+    order fits them all, the connections whose input reaches only outputs that
+    feed nothing further (their values are re-read for recording, see
+    `_set_late_inputs`) are left out. A cycle through variables (an output
+    that depends, through connections and direct feedthrough, on itself: an
+    algebraic loop) raises ConfigurationError naming its connections.
     """
     names = list(slaves)
-    edges = {n: [] for n in names}
-    for c in connections:
-        if _feeds(slaves[c.dst_instance], c.dst_variable):
-            edges[c.src_instance].append(c)
+    algebraic = [c for c in connections if _feeds(slaves[c.dst_instance], c.dst_variable)]
+    order = _topological(names, algebraic)
+    if order is None:
+        connected = {(c.src_instance, c.src_variable) for c in connections}
+        order = _topological(names, [c for c in algebraic if any(
+            (c.dst_instance, o) in connected for o in _feeds(slaves[c.dst_instance], c.dst_variable))])
+    if order is None:
+        loop = _variable_loop(slaves, connections)
+        if loop is None:
+            raise ConfigurationError([
+                "no stepping order of the instances lets every algebraic connection go forward, "
+                f"although no variable depends on itself ({', '.join(map(str, algebraic))}); "
+                "give an explicit order"])
+        links = ", ".join(
+            f"{c} (feeds {', '.join(_feeds(slaves[c.dst_instance], c.dst_variable))})" for c in loop)
+        raise ConfigurationError([f"algebraic loop: {links}; break it or give an explicit order"])
+    return order
+
+
+def _topological(names: list[str], edges: list[Connection]) -> list[str] | None:
+    """Instance names with every edge going forward, ties in the order of `names`; None if cyclic."""
     indegree = {n: 0 for n in names}
-    for c in (c for out in edges.values() for c in out):
+    for c in edges:
         indegree[c.dst_instance] += 1
     order = []
     while len(order) < len(names):
         ready = [n for n in names if indegree[n] == 0 and n not in order]
         if not ready:
-            raise ConfigurationError([_describe_loop(slaves, edges, set(names) - set(order))])
+            return None
         order.append(ready[0])
-        for c in edges[ready[0]]:
-            indegree[c.dst_instance] -= 1
+        for c in edges:
+            if c.src_instance == ready[0]:
+                indegree[c.dst_instance] -= 1
     return order
 
 
-def _describe_loop(slaves, edges, remaining: set[str]) -> str:
-    # Every instance left over by the topological sort has an algebraic
-    # predecessor among the left-over ones, so walking predecessors must
-    # come back to an instance already visited: that closes the loop.
-    into = {n: [c for out in edges.values() for c in out
-                if c.dst_instance == n and c.src_instance in remaining] for n in remaining}
-    node = next(n for n in slaves if n in remaining)
-    walk, seen = [], {}
-    while node not in seen:
-        seen[node] = len(walk)
-        c = into[node][0]
-        walk.append(c)
-        node = c.src_instance
-    loop = walk[seen[node]:][::-1]
-    links = ", ".join(
-        f"{c} (feeds {', '.join(_feeds(slaves[c.dst_instance], c.dst_variable))})" for c in loop)
-    return f"algebraic loop: {links}; break it or give an explicit order"
+def _variable_loop(slaves: Mapping, connections: Sequence[Connection]) -> list[Connection] | None:
+    """The connections of a cycle output -> input -(feedthrough)-> output -> ..., or None."""
+    # Graph on outputs: (instance, output) -> connections out of it, each reaching the
+    # outputs its destination input feeds through to.
+    out_of: dict[tuple[str, str], list[Connection]] = {}
+    for c in connections:
+        out_of.setdefault((c.src_instance, c.src_variable), []).append(c)
+    state: dict[tuple[str, str], int] = {}  # 1 on the current path, 2 done
+    path: list[Connection] = []
+
+    def visit(node) -> list[Connection] | None:
+        state[node] = 1
+        for c in out_of.get(node, ()):
+            for o in _feeds(slaves[c.dst_instance], c.dst_variable):
+                nxt = (c.dst_instance, o)
+                path.append(c)
+                if state.get(nxt) == 1:
+                    start = next(i for i, p in enumerate(path)
+                                 if (p.src_instance, p.src_variable) == nxt)
+                    return path[start:]
+                if nxt not in state and (found := visit(nxt)) is not None:
+                    return found
+                path.pop()
+        state[node] = 2
+        return None
+
+    for node in list(out_of):
+        if node not in state and (found := visit(node)) is not None:
+            return found
+    return None
 
 
 class _Inputs:
     """A batch of one slave's connected inputs, where their values come from, and their orders."""
 
-    __slots__ = ("slave", "handle", "sources", "orders", "derivatives")
+    __slots__ = ("slave", "handle", "sources", "orders", "derivatives", "discrete")
 
-    def __init__(self, slave, handle, sources, orders):
+    def __init__(self, slave, handle, sources, orders, discrete=None):
         self.slave, self.handle, self.sources, self.orders = slave, handle, sources, orders
         self.derivatives = bool(getattr(slave, "can_interpolate_inputs", False))
+        self.discrete = discrete
+        """(ValueRefs, sources) of the non-Real inputs, set at communication points only; or None."""
 
 
 class _Node:
@@ -196,7 +247,7 @@ class _Node:
 
     __slots__ = ("name", "slave", "out_names", "out_handle", "values", "time", "history",
                  "early", "late", "early_x", "late_x", "early_0", "late_feeds_through", "early_x_feeds_through",
-                 "early_feeds_through")
+                 "early_feeds_through", "d_out_names", "d_handle", "d_values")
 
     def __init__(self, name: str, slave):
         self.name, self.slave = name, slave
@@ -213,6 +264,10 @@ class _Node:
         self.early_x_feeds_through = self.early_feeds_through = False
         # Only an explicit order can give a node late inputs that reach its outputs.
         self.late_feeds_through = False
+        # Connected non-Real outputs (Integer, Enumeration, Boolean, String): one typed batch.
+        self.d_out_names: list[str] = []
+        self.d_handle = None
+        self.d_values: list = []
 
 
 class CouplingAlgorithm:
@@ -226,6 +281,8 @@ class CouplingAlgorithm:
         self.connections = list(connections)
         self.extrapolation = extrapolation
         problems = validate_connections(slaves, self.connections)
+        self.discrete = set() if problems else {c for c in self.connections if not _is_real(slaves, c)}
+        """The non-Real connections: values exchanged at communication points, never extrapolated."""
         if extrapolation not in EXTRAPOLATION_ORDERS:
             problems.append(f"extrapolation order {extrapolation!r}; expected one of "
                             f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}")
@@ -243,7 +300,9 @@ class CouplingAlgorithm:
         self.n_steps = self.n_do_step_calls = self.n_get = self.n_set = 0
 
     def order_of(self, c: Connection) -> int:
-        """Extrapolation order of connection `c`: its own, else the global one."""
+        """Extrapolation order of connection `c`: its own, else the global one (0 for non-Real)."""
+        if c in self.discrete:
+            return 0
         return self.extrapolation if c.extrapolation is None else c.extrapolation
 
     def _plan(self) -> list[_Node]:
@@ -251,12 +310,16 @@ class CouplingAlgorithm:
         position = {n: i for i, n in enumerate(self.order)}
         for c in self.connections:
             src = nodes[c.src_instance]
-            if c.src_variable not in src.out_names:
-                src.out_names.append(c.src_variable)
+            names = src.d_out_names if c in self.discrete else src.out_names
+            if c.src_variable not in names:
+                names.append(c.src_variable)
         for node in nodes.values():
             if node.out_names:
                 node.out_handle = node.slave.real_refs(node.out_names)
                 node.values = [math.nan] * len(node.out_names)
+            if node.d_out_names:
+                node.d_handle = node.slave.value_refs(node.d_out_names)
+                node.d_values = [None] * len(node.d_out_names)
         for node in nodes.values():
             incoming = [c for c in self.connections if c.dst_instance == node.name]
             early = [c for c in incoming if position[c.src_instance] < position[node.name]]
@@ -279,12 +342,19 @@ class CouplingAlgorithm:
     def _inputs(self, node: _Node, connections: list[Connection], nodes) -> _Inputs | None:
         if not connections:
             return None
+        discrete = [c for c in connections if c in self.discrete]
+        connections = [c for c in connections if c not in self.discrete]
         sources = []
         for c in connections:
             src = nodes[c.src_instance]
             sources.append((src, src.out_names.index(c.src_variable)))
-        handle = node.slave.real_refs([c.dst_variable for c in connections])
-        return _Inputs(node.slave, handle, sources, [self.order_of(c) for c in connections])
+        handle = node.slave.real_refs([c.dst_variable for c in connections]) if connections else None
+        if discrete:
+            discrete = (node.slave.value_refs([c.dst_variable for c in discrete]),
+                        [(nodes[c.src_instance], nodes[c.src_instance].d_out_names.index(c.src_variable))
+                         for c in discrete])
+        return _Inputs(node.slave, handle, sources, [self.order_of(c) for c in connections],
+                       discrete or None)
 
     # -- building blocks ----------------------------------------------------
 
@@ -311,7 +381,11 @@ class CouplingAlgorithm:
 
     def _set_inputs(self, inputs: _Inputs | None) -> None:
         if inputs is not None:
-            inputs.slave.set_reals(inputs.handle, self._input_values(inputs))
+            if inputs.handle is not None:
+                inputs.slave.set_reals(inputs.handle, self._input_values(inputs))
+            if inputs.discrete is not None:
+                handle, sources = inputs.discrete
+                inputs.slave.set_values(handle, [src.d_values[i] for src, i in sources])
             self.n_set += 1
 
     def _set_step_inputs(self, inputs: _Inputs | None, t: float, h: float) -> None:
@@ -338,6 +412,9 @@ class CouplingAlgorithm:
                 node.history.append((node.time, tuple(node.values)))
             node.values[:] = node.slave.get_reals(node.out_handle)
             node.time = self._now
+            self.n_get += 1
+        if node.d_handle is not None:
+            node.d_values[:] = node.slave.get_values(node.d_handle)
             self.n_get += 1
 
     def _do_step(self, node: _Node, t: float, h: float) -> None:
@@ -404,14 +481,15 @@ class CouplingAlgorithm:
 
     def checkpoint(self) -> tuple:
         """The algorithm's own state at this communication point (outputs read, their history), for `rollback`."""
-        return self._now, [(n.values[:], n.time, None if n.history is None else tuple(n.history))
-                           for n in self.nodes]
+        return self._now, [(n.values[:], n.time, None if n.history is None else tuple(n.history),
+                            n.d_values[:]) for n in self.nodes]
 
     def rollback(self, checkpoint: tuple) -> None:
         """Return to a `checkpoint()`; the slaves' own states are restored by master.rollback.Snapshot."""
         self._now, nodes = checkpoint
-        for node, (values, time, history) in zip(self.nodes, nodes):
+        for node, (values, time, history, d_values) in zip(self.nodes, nodes):
             node.values[:] = values
+            node.d_values[:] = d_values
             node.time = time
             if history is not None:
                 node.history.clear()

@@ -84,11 +84,13 @@ def _report(result, out, title):
         print(f"warning: {warning}", file=sys.stderr)
     if result.status == "completed":
         print(f"completed: {result.n_steps} steps in {result.wall_time:.2f} s wall", file=sys.stderr)
+    elif result.status == "terminated":
+        print(f"terminated at t = {result.t_end:g} s: {result.reason}", file=sys.stderr)
     else:
         print(f"FAILED at t = {result.t_end:g} s: {result.reason}", file=sys.stderr)
     written = [str(p) for p in (out / "results.csv", out / "summary.json") if p.is_file()]
     print(f"  wrote {', '.join(written)} and {len(figures)} figures", file=sys.stderr)
-    return EXIT_OK if result.status == "completed" else EXIT_FAILED
+    return EXIT_OK if result.status in ("completed", "terminated") else EXIT_FAILED
 
 
 def cmd_run(args):

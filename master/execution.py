@@ -16,7 +16,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 from .algorithms import ALGORITHMS, Connection, CouplingAlgorithm
 from .events import Event, EventSchedule
 from .results import Observer, RunResult
-from .slave import ConfigurationError, FmuError, UnknownVariableError, format_time
+from .slave import ConfigurationError, FmuError, TerminateRequest, UnknownVariableError, format_time
 
 TICKS_PER_SECOND = 1_000_000_000
 PROGRESS_INTERVAL = 0.5
@@ -134,8 +134,23 @@ class _Sampler:
             values = slave.get_reals(handle)
             _check_finite(inst, names, values, t)
             rows.append(values)
-        rows.append([int(slave.get(name)) for slave, name in self.singles])
+        rows.append([_recorded(slave.get(name)) for slave, name in self.singles])
         return [rows[k][i] for k, i in self.where]
+
+
+def _recorded(value):
+    # Integer, Enumeration and Boolean as integers (so results.csv stays numeric), String as text.
+    return value if isinstance(value, str) else int(value)
+
+
+def fixed_step_problems(fixed_step: Iterable[str], grid: TimeGrid, key: str = "step") -> list[str]:
+    """Why the instances `fixed_step` (canHandleVariableCommunicationStepSize false) cannot run on `grid`."""
+    if not fixed_step or (grid.stop - grid.start) % grid.step == 0:
+        return []
+    return [f"{key}: {', '.join(fixed_step)} cannot change the communication step "
+            f"(canHandleVariableCommunicationStepSize=\"false\"), but stop - start = "
+            f"{(grid.stop - grid.start) / TICKS_PER_SECOND!r} s is not a whole number of steps of "
+            f"{grid.step / TICKS_PER_SECOND!r} s; choose a step that divides it"]
 
 
 def _setting_problems(slaves: Mapping, values: Mapping, kind: str) -> list[str]:
@@ -194,14 +209,16 @@ class Execution:
                     for key, s in slaves.items() if key != s.name]
         problems += _setting_problems(slaves, self.parameters, "parameters")
         problems += _setting_problems(slaves, self.start_values, "start values")
+        problems += fixed_step_problems([n for n, s in slaves.items() if getattr(s, "fixed_step", False)],
+                                        self.grid)
         self.columns = list(dict.fromkeys(
             tuple(c) for o in self.observers for c in getattr(o, "columns", ())))
         for inst, name in self.columns:
             try:
                 if inst not in slaves:
                     problems.append(f"recorded {inst}.{name}: unknown instance {inst!r}")
-                elif slaves[inst].variable(name).type == "String":
-                    problems.append(f"recorded {inst}.{name}: String variables cannot be recorded")
+                else:
+                    slaves[inst].variable(name)
             except UnknownVariableError as e:
                 problems.append(f"recorded: {e}")
         if problems:
@@ -264,7 +281,7 @@ class Execution:
         wall_start = wallclock.perf_counter()
         grid, algorithm, events, sampler = self.grid, self.algorithm, self.events, self._sampler
         observers = self.observers
-        t_end, reason, unexpected = None, None, None
+        t_end, reason, unexpected, terminated = None, None, None, None
         try:
             self._initialize()
             t = self.time = grid.time(0)
@@ -288,6 +305,8 @@ class Execution:
                 if self.progress is not None and wallclock.perf_counter() >= next_progress:
                     self.progress(t, self.start, self.stop)
                     next_progress = wallclock.perf_counter() + PROGRESS_INTERVAL
+        except TerminateRequest as e:
+            terminated = reason = str(e)
         except (FmuError, NonFiniteError) as e:
             reason = str(e)
         except KeyboardInterrupt:
@@ -297,18 +316,19 @@ class Execution:
             # Not a simulation failure but a bug or an environment problem:
             # clean up, then let it through with its traceback.
             unexpected, reason = e, f"{type(e).__name__}: {e}"
-        return self._finish(wall_start, t_end, reason, unexpected)
+        return self._finish(wall_start, t_end, reason, unexpected, terminated)
 
     def _finish(self, wall_start: float, t_end: float | None, reason: str | None,
-                unexpected: BaseException | None) -> RunResult:
+                unexpected: BaseException | None, terminated: str | None = None) -> RunResult:
         try:
             for slave in self.slaves.values():
                 try:
                     slave.terminate()
                 except FmuError as e:
-                    reason = reason or str(e)
+                    reason = str(e) if reason is None or reason == terminated else reason
+            status = "completed" if reason is None else "terminated" if reason == terminated else "failed"
             result = RunResult(
-                status="completed" if reason is None else "failed", reason=reason,
+                status=status, reason=reason,
                 start=self.start, stop=self.stop, t_end=self.start if t_end is None else t_end,
                 step=self.step, algorithm=self.algorithm.name, n_steps=self.algorithm.n_steps,
                 wall_time=wallclock.perf_counter() - wall_start, counters=self.algorithm.counters)

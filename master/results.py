@@ -5,6 +5,7 @@ One result type and one summary format, both written only here.
 
 from __future__ import annotations
 
+import csv
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -15,9 +16,10 @@ from typing import Any, Sequence, TextIO
 class RunResult:
     """Outcome of `Execution.run()`. Times in s, `wall_time` in s of wall clock.
 
-    `status` is 'completed' or 'failed'; `reason` says why a run failed,
-    naming instance, FMI call or variable and simulation time (None when
-    completed). `t_end` is the last communication point whose values were
+    `status` is 'completed', 'terminated' (a slave asked to end the run:
+    `reason` names it and the time) or 'failed'; `reason` says why a run
+    failed, naming instance, FMI call or variable and simulation time (None
+    when completed). `t_end` is the last communication point whose values were
     checked and handed to the observers; `counters` are the coupling
     algorithm's cost counters.
     """
@@ -69,9 +71,9 @@ class Observer:
 class CsvRecorder(Observer):
     """Writes `time` and one column `<instance>.<variable>` per recorded variable.
 
-    One row per communication point, floats at full precision (repr), each
-    row flushed as it is written so that a failed or killed run keeps every
-    row computed before the failure.
+    One row per communication point, floats at full precision (repr), String
+    values quoted as the csv module does, each row flushed as it is written so
+    that a failed or killed run keeps every row computed before the failure.
     """
 
     def __init__(self, path: str | Path, columns: Sequence[tuple[str, str]]):
@@ -85,11 +87,13 @@ class CsvRecorder(Observer):
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # Line buffering: one write per row, so nothing computed is lost.
         self._file = open(self.path, "w", buffering=1, newline="")
-        self._file.write(",".join(["time"] + [f"{i}.{v}" for i, v in self.columns]) + "\n")
+        # str(float) is repr(float): full precision.
+        self._writer = csv.writer(self._file, lineterminator="\n")
+        self._writer.writerow(["time"] + [f"{i}.{v}" for i, v in self.columns])
         self.on_step(execution.time)
 
     def on_step(self, t: float) -> None:
-        self._file.write(repr(t) + "," + ",".join(map(repr, self._read())) + "\n")
+        self._writer.writerow([t, *self._read()])
 
     def on_end(self, result: RunResult) -> None:
         if self._file is not None:

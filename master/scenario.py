@@ -16,7 +16,7 @@ from pathlib import Path
 import fmpy
 
 from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS, Connection, dependency_order
-from .execution import TimeGrid
+from .execution import TimeGrid, fixed_step_problems
 from .slave import ConfigurationError, feedthrough
 
 
@@ -245,6 +245,11 @@ class _Checker:
             grid = TimeGrid.from_seconds(settings["start"], settings["step"], settings["stop"])
         except (ConfigurationError, TypeError):
             grid = None  # the settings are wrong, and simulation() said so
+        if grid is not None:
+            self.problems += fixed_step_problems(
+                [n for n, i in self.instances.items()
+                 if not i.model_description.coSimulation.canHandleVariableCommunicationStepSize],
+                grid, f"{settings['where']['step']} (and {settings['where']['stop']})")
         events = self.events(grid)
         if self.problems:
             raise ScenarioError(self.path, self.problems)
@@ -418,7 +423,10 @@ class _Checker:
                 self.connected_inputs[dst] = where
                 connections.append((*src, *dst))
                 if "extrapolation" in c:
-                    if _is_order(c["extrapolation"]):
+                    if ts != "Real" and c["extrapolation"] != 0:
+                        self.problems.append(f"{where} extrapolation: a {ts} connection is exchanged "
+                                             f"at communication points only; expected 0 or no key")
+                    elif _is_order(c["extrapolation"]):
                         self.connection_extrapolation[(*src, *dst)] = c["extrapolation"]
                     else:
                         self.problems.append(f"{where} extrapolation: expected an order "

@@ -30,11 +30,14 @@ from fmpy.fmi2 import (
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2Boolean,
     fmi2FMUstate,
+    fmi2LastSuccessfulTime,
+    fmi2Terminated,
 )
 
 STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
-_ERROR, _FATAL = 3, 4
+_DISCARD, _ERROR, _FATAL = 2, 3, 4
 _LOG_KEPT = 10
 """Number of recent FMU log messages kept for error messages."""
 
@@ -139,6 +142,39 @@ class RealRefs:
         self.buffer = (ctypes.c_double * n)()
 
 
+#: FMI 2.0 type -> (the fmi2Get/fmi2Set suffix, the C type of its values).
+_FMI_TYPES = {"Real": ("Real", ctypes.c_double), "Integer": ("Integer", ctypes.c_int),
+              "Enumeration": ("Integer", ctypes.c_int), "Boolean": ("Boolean", ctypes.c_int),
+              "String": ("String", ctypes.c_char_p)}
+
+
+class ValueRefs:
+    """A precomputed batch of variables of any FMI type: one get or set call per type.
+
+    `groups` holds, per FMI type present, (type, positions in `names`, value references).
+    """
+
+    __slots__ = ("names", "groups")
+
+    def __init__(self, names: list[str], variables: list[Variable]):
+        self.names = names
+        by_type: dict[str, list[int]] = {}
+        for i, v in enumerate(variables):
+            by_type.setdefault(v.type, []).append(i)
+        self.groups = [(t, positions, (ctypes.c_uint * len(positions))(
+            *[variables[i].value_reference for i in positions])) for t, positions in by_type.items()]
+
+
+class TerminateRequest(Exception):
+    """A slave asked to end the simulation: fmi2DoStep returned fmi2Discard and
+    fmi2GetBooleanStatus(fmi2Terminated) is true. `time` [s] is its fmi2LastSuccessfulTime."""
+
+    def __init__(self, instance: str, time: float):
+        self.instance, self.time = instance, time
+        super().__init__(f"{instance} requested termination at t={format_time(time)} s "
+                         f"(fmi2DoStep returned fmi2Discard with fmi2Terminated)")
+
+
 def typed_start(type_: str, text: str | None) -> Any:
     """A start value from the model description's text, as the Python type of FMI `type_`."""
     if text is None:
@@ -218,6 +254,8 @@ class FmuSlave:
         self.feedthrough = feedthrough(md)
         self.can_get_set_state = md.coSimulation.canGetAndSetFMUstate
         self.can_interpolate_inputs = md.coSimulation.canInterpolateInputs
+        self.fixed_step = not md.coSimulation.canHandleVariableCommunicationStepSize
+        """True if the FMU needs one constant communication step (canHandleVariableCommunicationStepSize false)."""
         self.rolls_back = False
         """True while a master may restore an earlier state (fmi2DoStep's noSetFMUStatePriorToCurrentPoint false)."""
 
@@ -392,6 +430,32 @@ class FmuSlave:
         if status:
             raise self._fail("fmi2SetReal", status)
 
+    def value_refs(self, names: Iterable[str]) -> ValueRefs:
+        """A reusable handle for `get_values` / `set_values` on variables `names` of any type."""
+        names = list(names)
+        return ValueRefs(names, [self.variable(n) for n in names])
+
+    def get_values(self, handle: ValueRefs) -> list:
+        """Values of the batch `handle`, in its order, as the Python types of their FMI types."""
+        values: list = [None] * len(handle.names)
+        for type_, positions, refs in handle.groups:
+            suffix, c_type = _FMI_TYPES[type_]
+            buffer = (c_type * len(positions))()
+            self._call("fmi2Get" + suffix, refs, len(positions), buffer)
+            for i, x in zip(positions, buffer):
+                values[i] = (bool(x) if type_ == "Boolean" else
+                             (x or b"").decode("utf-8") if type_ == "String" else x)
+        return values
+
+    def set_values(self, handle: ValueRefs, values: list) -> None:
+        """Set the batch `handle` to `values` (in its order), converted to their FMI types."""
+        for type_, positions, refs in handle.groups:
+            suffix, c_type = _FMI_TYPES[type_]
+            convert = {"Real": float, "Boolean": lambda x: 1 if x else 0,
+                       "String": lambda x: str(x).encode("utf-8")}.get(type_, int)
+            buffer = (c_type * len(positions))(*[convert(values[i]) for i in positions])
+            self._call("fmi2Set" + suffix, refs, len(positions), buffer)
+
     def set_real_input_derivatives(self, handle: RealRefs, order: int, values: Iterable[float]) -> None:
         """fmi2SetRealInputDerivatives: the `order`-th time derivatives [unit/s^order] of the batch
         `handle` at the current time, for FMUs that can interpolate inputs over the next step."""
@@ -405,8 +469,30 @@ class FmuSlave:
         # rollback (master/rollback.py) would need.
         status = self._c_do_step(self._c_component, t, h, 0 if self.rolls_back else 1)
         if status:
+            if status == _DISCARD and self._terminated():
+                raise TerminateRequest(self.name, self._last_successful_time(t))
             raise self._fail("fmi2DoStep", status, t)
         self.time = t + h
+
+    def _terminated(self) -> bool:
+        # FMI 2.0 section 4.2.3: after fmi2Discard, fmi2Terminated says whether the slave
+        # wants the simulation to end; a slave that cannot tell does not.
+        value = fmi2Boolean()
+        try:
+            return self._fmu.fmi2GetBooleanStatus(self._component, fmi2Terminated,
+                                                  ctypes.byref(value)) == 0 and bool(value.value)
+        except FMICallException:
+            return False
+
+    def _last_successful_time(self, t: float) -> float:
+        value = ctypes.c_double()
+        try:
+            if self._fmu.fmi2GetRealStatus(self._component, fmi2LastSuccessfulTime,
+                                           ctypes.byref(value)) == 0:
+                return value.value
+        except FMICallException:
+            pass
+        return t
 
     # -- state --------------------------------------------------------------
 

@@ -256,6 +256,23 @@ def test_algebraic_loop_is_an_error_naming_the_variables():
     assert GaussSeidel(slaves, connections, order=["a", "b"]).order == ["a", "b"]
 
 
+def test_loops_are_found_per_variable_not_per_instance():
+    # a.u1 -> a.y1 and a.u2 -> a.y2 feed through; b.u -> b.y too.
+    a = LinearSlave("a", A=[[-1.0]], B=[[0.0, 0.0]], C=[[1.0], [1.0]], D=[[1.0, 0.0], [0.0, 1.0]],
+                    inputs=["u1", "u2"], outputs=["y1", "y2"])
+    b = LinearSlave("b", A=[[-1.0]], B=[[0.0]], C=[[1.0]], D=[[1.0]], inputs=["u"], outputs=["y"])
+    slaves = {"b": b, "a": a}
+    # a.y1 -> b.u -> b.y -> a.u2, which reaches only a.y2, connected nowhere: no loop.
+    connections = [Connection("a", "y1", "b", "u"), Connection("b", "y", "a", "u2")]
+    assert dependency_order(slaves, connections) == ["a", "b"]
+    assert Jacobi(slaves, connections).order == ["a", "b"]
+    # Fed back into a.u1, which reaches a.y1: a loop, named by its two connections.
+    with pytest.raises(ConfigurationError) as info:
+        dependency_order(slaves, [Connection("a", "y1", "b", "u"), Connection("b", "y", "a", "u1")])
+    assert str(info.value) == ("algebraic loop: a.y1 -> b.u (feeds y), b.y -> a.u1 (feeds y1); "
+                               "break it or give an explicit order")
+
+
 def test_bad_connections_are_all_reported():
     slaves = bridge_like()
     bad = [Connection("mech", "psi", "hyd", "x"), Connection("mech", "x", "hyd", "v"),
