@@ -1,7 +1,9 @@
-"""Table 1 of the paper and its initial conditions, with SI units.
+"""Table 1 of the paper and its initial conditions, with SI units, and the FMUs' working defaults.
 
-Values are the paper's, printed typos included: `scenarios/tmm3m_lift.toml` says
-which ones it reads differently and why (see also docs/model.md).
+`TABLE1` and `ALL` are the paper's values, printed typos included. `DEFAULTS`, the values
+the FMUs declare as their start values, read three of them with their lost exponents
+(`READINGS`), as `scenarios/tmm3m_lift.toml` does, so that a tool running the FMUs as
+they are gets the lift the paper describes (docs/model.md says why each reading).
 """
 from typing import Dict, NamedTuple
 
@@ -65,8 +67,24 @@ INITIAL: Dict[str, Parameter] = _table(
 
 ALL: Dict[str, Parameter] = {**TABLE1, **INITIAL}
 
+#: The values of Table 1 read with a lost exponent (those of scenarios/tmm3m_lift.toml).
+READINGS: Dict[str, Parameter] = _table(
+    ("b3", 2.0e4, "N.s/m", "rear outrigger damping (Table 1 prints 200, see docs/model.md)"),
+    ("k3", 1.0e6, "N/m", "rear outrigger stiffness (Table 1 prints 107, see docs/model.md)"),
+    ("Q1", 4.6e-4, "m3/s", "oil flow into the piston chamber (Table 1 prints 1.33e-5, see docs/model.md)"),
+)
+
+#: The FMUs' defaults: Table 1 and the initial conditions with READINGS, the working lift.
+DEFAULTS: Dict[str, Parameter] = {**ALL, **READINGS}
+
 
 def values(names=None) -> Dict[str, float]:
     """Default values [SI] of the named parameters (all of Table 1 and the initial conditions when None)."""
     names = ALL if names is None else names
     return {n: ALL[n].value for n in names}
+
+
+def defaults(names=None) -> Dict[str, float]:
+    """The FMUs' default values [SI] of the named parameters (all of DEFAULTS when None)."""
+    names = DEFAULTS if names is None else names
+    return {n: DEFAULTS[n].value for n in names}

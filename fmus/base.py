@@ -9,7 +9,7 @@ A subclass declares its variables in `__init__` with `add_parameter` (or
 parameters) and `rhs(t, y)` (the state derivative with the inputs held at their current
 values); `check_parameters()` may refuse parameter values when initialization ends.
 """
-from math import isfinite
+from math import isfinite, pi
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability
@@ -44,6 +44,45 @@ UNITS = {
     "J": {"kg": 1, "m": 2, "s": -2},
 }
 
+#: Display units of a unit, name -> factor (display value = factor * SI value; FMI 2.0 DisplayUnit).
+DISPLAY_UNITS = {
+    "rad": {"deg": 180.0 / pi},
+    "rad/s": {"deg/s": 180.0 / pi},
+    "Pa": {"MPa": 1e-6, "bar": 1e-5},
+    "N": {"kN": 1e-3},
+    "J": {"kJ": 1e-3},
+}
+
+#: Unit -> (Modelica.Units.SI type, its quantity, the displayUnit shown by default): the
+#: TypeDefinitions that every Real variable of that unit declares as its declaredType.
+TYPES = {
+    "s": ("Modelica.Units.SI.Time", "Time", None),
+    "m": ("Modelica.Units.SI.Length", "Length", None),
+    "m/s": ("Modelica.Units.SI.Velocity", "Velocity", None),
+    "m/s2": ("Modelica.Units.SI.Acceleration", "Acceleration", None),
+    "m2": ("Modelica.Units.SI.Area", "Area", None),
+    "m3": ("Modelica.Units.SI.Volume", "Volume", None),
+    "m3/s": ("Modelica.Units.SI.VolumeFlowRate", "VolumeFlowRate", None),
+    "rad": ("Modelica.Units.SI.Angle", "Angle", "deg"),
+    "rad/s": ("Modelica.Units.SI.AngularVelocity", "AngularVelocity", "deg/s"),
+    "kg": ("Modelica.Units.SI.Mass", "Mass", None),
+    "kg.m2": ("Modelica.Units.SI.MomentOfInertia", "MomentOfInertia", None),
+    "N": ("Modelica.Units.SI.Force", "Force", "kN"),
+    "N/m": ("Modelica.Units.SI.TranslationalSpringConstant", "TranslationalSpringConstant", None),
+    "N.s/m": ("Modelica.Units.SI.TranslationalDampingConstant", "TranslationalDampingConstant", None),
+    "Pa": ("Modelica.Units.SI.Pressure", "Pressure", "MPa"),
+    "J": ("Modelica.Units.SI.Energy", "Energy", "kJ"),
+}
+
+#: Units of parameters that cannot be negative (masses, stiffnesses, areas, pressures, times,
+#: tolerances ...): their min is 0.
+NON_NEGATIVE_UNITS = {"1", "s", "m/s2", "m2", "m3", "m3/s", "m3/(s.Pa)", "kg", "kg.m2", "N/m",
+                      "N.s/m", "Pa"}
+
+#: (min, max) [SI] of the parameters whose unit alone does not bound them: lengths of the
+#: geometry and the initial angle of the block (displacements and pitch may have either sign).
+BOUNDS = {**{n: (0.0, None) for n in ("e", "f", "n1", "n2", "n3", "n4", "x0")}, "psi_0": (0.0, pi)}
+
 #: Nominal interface work [J]: the atol of the work states is relative to it (1e-10 -> 1e-4 J).
 W_NOMINAL = 1e6
 
@@ -52,21 +91,31 @@ _BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 
 
 class Real(_Real):
-    """A Real FMI variable that carries an SI `unit` (a key of `UNITS`) and optionally a `nominal`."""
+    """A Real FMI variable with an SI `unit` (a key of `UNITS`), its declared type and display
+    unit (`TYPES`), and optionally `min`, `max` and `nominal` [SI]."""
 
-    def __init__(self, name, unit, description, nominal=None, **kwargs):
+    def __init__(self, name, unit, description, nominal=None, min=None, max=None, **kwargs):
         if unit not in UNITS:
             raise ValueError(f"variable {name!r}: unit {unit!r} has no entry in UNITS")
         super().__init__(name, description=description, **kwargs)
         self.unit = unit
-        self.nominal = nominal
+        self.nominal, self.min, self.max = nominal, min, max
 
     def to_xml(self):
         node = super().to_xml()
         real = node.find("Real")
+        attributes = dict(real.attrib)
+        real.attrib.clear()
+        # In the order of the FMI 2.0 schema, for a reader's eye.
+        if self.unit in TYPES:
+            real.set("declaredType", TYPES[self.unit][0])
         real.set("unit", self.unit)
-        if self.nominal is not None:
-            real.set("nominal", f"{self.nominal:.16g}")
+        if self.unit in TYPES and TYPES[self.unit][2]:
+            real.set("displayUnit", TYPES[self.unit][2])
+        for key, value in (("min", self.min), ("max", self.max), ("nominal", self.nominal)):
+            if value is not None:
+                real.set(key, f"{value:.16g}")
+        real.attrib.update(attributes)
         return node
 
 
@@ -107,9 +156,12 @@ class FmuBase(Fmi2Slave):
 
     # ------------------------------------------------------------ declarations
     def add_parameter(self, name, value=None, unit=None, description=None, tunable=False):
-        """Register parameter `name` [SI] (value, unit, description default to bridgelift.parameters.ALL)."""
-        if name in _parameters.ALL:
-            row = _parameters.ALL[name]
+        """Register parameter `name` [SI] (value, unit, description default to bridgelift.parameters.DEFAULTS).
+
+        Its min and max come from BOUNDS, else min is 0 for the units of NON_NEGATIVE_UNITS.
+        """
+        if name in _parameters.DEFAULTS:
+            row = _parameters.DEFAULTS[name]
             value = row.value if value is None else value
             unit = row.unit if unit is None else unit
             description = row.description if description is None else description
@@ -117,8 +169,9 @@ class FmuBase(Fmi2Slave):
         if tunable:
             self._tunable.add(name)
         variability = Fmi2Variability.tunable if tunable else Fmi2Variability.fixed
+        low, high = BOUNDS.get(name, (0.0 if unit in NON_NEGATIVE_UNITS else None, None))
         self.register_variable(Real(
-            name, unit, description, causality=Fmi2Causality.parameter,
+            name, unit, description, min=low, max=high, causality=Fmi2Causality.parameter,
             variability=variability, initial=Fmi2Initial.exact,
             getter=lambda: self.params[name], setter=lambda v: self.set_parameter(name, v)))
 
@@ -246,21 +299,23 @@ class FmuBase(Fmi2Slave):
         self._initialized = True
 
     def do_step(self, current_time, step_size):
-        """Integrate from current_time to current_time + step_size [s] with inputs held; False on failure."""
+        """Integrate from current_time to current_time + step_size [s] with inputs held.
+
+        A failure raises RuntimeError, which pythonfmu returns as fmi2Error: returning False
+        would be fmi2Discard with fmi2Terminated, which asks the master to end the run as if
+        all were well (FMI 2.0 section 4.2.3).
+        """
         t1 = current_time + step_size
         try:
             y, h, n_acc, n_rej = rk.integrate(self.rhs, current_time, self.states, t1, self._h,
                                               self._rtol, self._atol)
-        except Exception as exc:  # an FMU reports failure through its status, never raises
-            self.log(f"{self.modelName} '{self.instance_name}': integration from t = "
-                     f"{current_time!r} s to {t1!r} s failed: {type(exc).__name__}: {exc}",
-                     Fmi2Status.error)
-            return False
+        except Exception as exc:
+            raise RuntimeError(f"{self.modelName} '{self.instance_name}': integration from t = "
+                               f"{current_time!r} s to {t1!r} s failed: {type(exc).__name__}: {exc}") from None
         for name, v in zip(self.state_names, y):
             if not isfinite(v):
-                self.log(f"{self.modelName} '{self.instance_name}': state {name} = {v!r} "
-                         f"at t = {t1!r} s", Fmi2Status.error)
-                return False
+                raise RuntimeError(f"{self.modelName} '{self.instance_name}': state {name} = {v!r} "
+                                   f"at t = {t1!r} s")
         self.states = y
         self._h = h
         self._n_accepted += n_acc
@@ -305,14 +360,25 @@ class FmuBase(Fmi2Slave):
         index = {v.name: i + 1 for i, v in enumerate(self.vars.values())}
 
         units = Element("UnitDefinitions")
-        for unit in sorted({v.unit for v in self.vars.values() if isinstance(v, Real)}):
+        used = sorted({v.unit for v in self.vars.values() if isinstance(v, Real)})
+        for unit in used:
             node = SubElement(units, "Unit", name=unit)
             exponents = UNITS[unit]
             SubElement(node, "BaseUnit",
                        {b: str(exponents[b]) for b in _BASE_UNITS if b in exponents})
+            for display, factor in DISPLAY_UNITS.get(unit, {}).items():
+                SubElement(node, "DisplayUnit", name=display, factor=f"{factor:.16g}")
+        types = Element("TypeDefinitions")
+        for unit in used:
+            if unit in TYPES:
+                name, quantity, display = TYPES[unit]
+                node = SubElement(types, "SimpleType", name=name)
+                SubElement(node, "Real", {"quantity": quantity, "unit": unit,
+                                          **({"displayUnit": display} if display else {})})
         # FMI 2.0 schema order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, ...
         position = list(root).index(root.find("CoSimulation")) + 1
         root.insert(position, units)
+        root.insert(position + 1, types)
 
         structure = root.find("ModelStructure")
         for child in list(structure):

@@ -4,6 +4,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 import zipfile
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from fmpy.validation import validate_fmu
 import bridgelift
 from bridgelift import parameters
 from bridgelift.fmus import base, build
+from bridgelift.master import scenario
 from bridgelift.hydraulics import chamber, cylinder
 from bridgelift.mechanics import multibody
 
@@ -147,6 +149,58 @@ def test_every_variable_has_an_si_unit_and_a_description(built_fmus, name):
     assert {"kg": 1, "m": -1, "s": -2} == base.UNITS["Pa"]
 
 
+@pytest.mark.parametrize("name", NAMES)
+def test_types_display_units_and_bounds_for_other_tools(built_fmus, name):
+    md = read_model_description(str(built_fmus[name]))
+    assert md.coSimulation.needsExecutionTool is False  # PyFMI refuses FMUs that need one
+    assert not hasattr(md, "generationDateAndTime") or md.generationDateAndTime is None
+    displays = {u.name: {d.name: d.factor for d in u.displayUnits} for u in md.unitDefinitions}
+    assert displays["rad"] == {"deg": pytest.approx(180 / math.pi, rel=1e-15)}
+    assert displays.get("Pa", {"MPa": 1e-6, "bar": 1e-5}) == {"MPa": 1e-6, "bar": 1e-5}
+    types = {t.name: t for t in md.typeDefinitions}
+    assert (types["Modelica.Units.SI.Angle"].unit, types["Modelica.Units.SI.Angle"].displayUnit) == ("rad", "deg")
+    v = {x.name: x for x in md.modelVariables}
+    assert (v["psi_0"].declaredType.name, v["psi_0"].displayUnit) == ("Modelica.Units.SI.Angle", "deg")
+    assert (float(v["psi_0"].min), float(v["psi_0"].max)) == (0.0, math.pi)
+    assert float(v["n1"].min) == 0.0 and v["rtol"].min == "0"
+    if name == "Mechanics":
+        assert v["psi"].displayUnit == "deg" and float(v["m_s"].min) == 0.0 and v["phi_0"].min is None
+    else:
+        assert v["p1"].displayUnit == "MPa" and float(v["p1"].nominal) == 1e7 and v["p1"].min is None
+        assert "Pa" in displays
+        assert float(v["Q1"].min) == 0.0 and float(v["Q1"].start) == 4.6e-4
+    for x in md.modelVariables:  # every start within its bounds
+        if x.type == "Real" and x.start is not None:
+            assert x.min is None or float(x.min) <= float(x.start), x.name
+            assert x.max is None or float(x.start) <= float(x.max), x.name
+
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+
+
+def test_defaults_are_the_working_lift_and_table_1_stays_verbatim():
+    lift = scenario.load(SCENARIOS / "tmm3m_lift.toml")
+    read = {**lift.instances["mechanics"].parameters, **lift.instances["hydraulics"].parameters}
+    assert read == parameters.defaults(["k3", "b3", "Q1"])
+    assert parameters.values(["k3", "b3", "Q1"]) == {"k3": 107.0, "b3": 200.0, "Q1": 1.33e-5}
+    table1 = scenario.load(SCENARIOS / "paper_table1.toml")
+    printed = {**table1.instances["mechanics"].parameters, **table1.instances["hydraulics"].parameters}
+    assert {n: printed[n] for n in ("k3", "b3", "Q1")} == {"k3": 107.0, "b3": 200.0, "Q1": 1.33e-5}
+
+
+def test_two_builds_are_byte_identical_with_a_guid_from_the_content(tmp_path):
+    import uuid
+
+    first = build.build_fmu("Mechanics", tmp_path / "a").read_bytes()
+    time.sleep(1.1)  # a time stamp or a uuid1 would differ now
+    second = build.build_fmu("Mechanics", tmp_path / "b").read_bytes()
+    assert first == second
+    guid = read_model_description(str(tmp_path / "a" / "Mechanics.fmu")).guid
+    assert uuid.UUID(guid).version == 5
+    other = read_model_description(str(build.build_fmu("Hydraulics", tmp_path / "a"))).guid
+    assert other != guid
+
+
 def _by_causality(md):
     out = {}
     for v in md.modelVariables:
@@ -167,9 +221,9 @@ def test_mechanics_variables(built_fmus):
     for v in md.modelVariables:
         if v.causality == "parameter":
             assert v.variability == "fixed", v.name
-            if v.name in parameters.ALL:
-                assert float(v.start) == parameters.ALL[v.name].value
-                assert v.unit == parameters.ALL[v.name].unit
+            if v.name in parameters.DEFAULTS:
+                assert float(v.start) == parameters.DEFAULTS[v.name].value
+                assert v.unit == parameters.DEFAULTS[v.name].unit
 
 
 def test_hydraulics_variables(built_fmus):
@@ -223,7 +277,7 @@ def block_height(q, y, phi, psi, p):
 def test_mechanics_block_falls_without_cylinder_force(open_fmu):
     from scipy.integrate import solve_ivp
 
-    p = parameters.values(multibody.PARAMETERS)
+    p = parameters.defaults(multibody.PARAMETERS)
     m = open_fmu("Mechanics").initialize(F_n=0.0)
     start = m.get("q", "y", "phi", "psi")
     assert start == [0.0, 0.0, 0.0, p_psi0()]
@@ -265,7 +319,7 @@ def test_mechanics_takes_one_internal_step_per_millisecond(open_fmu):
 
 def test_hydraulics_pressure_rises_at_E_o_Q1_over_V_when_the_block_is_still(open_fmu):
     h = open_fmu("Hydraulics").initialize(psi=p_psi0(), psi_dot=0.0)
-    p = parameters.values()
+    p = parameters.defaults()
     rate = p["E_o"] * p["Q1"] / (p["V01"] + p["A1"] * p["x0"])  # x_cy = x0 at psi_0
     for _ in range(10):
         h.step()
@@ -399,14 +453,18 @@ def test_serialized_state_round_trips(open_fmu):
     assert m.get("psi", "psi_dot", "solver.h") == first
 
 
-def test_a_non_finite_input_fails_the_step_instead_of_raising(open_fmu):
+def test_a_non_finite_input_fails_the_step_and_does_not_ask_to_terminate(open_fmu):
     m = open_fmu("Mechanics", logging=True).initialize()
     m.step()
     m.set(F_n=float("nan"))
-    with pytest.raises(FMICallException):  # pythonfmu maps do_step() == False to fmi2Discard
+    with pytest.raises(FMICallException) as info:
         m.step()
+    # pythonfmu reports the exception as fmi2Fatal; do_step() == False would have been
+    # fmi2Discard with fmi2Terminated, a request to end the run as if all were well.
+    m.fatal = info.value.status == 4
+    assert m.fatal
     status, text = m.messages[-1]
-    assert status == 3 and "integration from t = 0.001 s" in text  # logged as fmi2Error
+    assert status == 4 and "integration from t = 0.001 s" in text
     assert "StepSizeUnderflow" in text
 
 
@@ -561,7 +619,7 @@ def test_several_instances_of_one_fmu_in_one_process(built_fmus, open_fmu):
     with zipfile.ZipFile(built_fmus["Hydraulics"]) as zf:
         module = zf.read("resources/slavemodule.txt").decode().strip()
     assert sys.getrefcount(sys.modules[module].__dict__) >= 2
-    fmus[1].set(Q1=4.6e-4)
+    fmus[1].set(Q1=9.2e-4)
     for f in fmus:
         f.step()
     p1 = [f.get("p1")[0] for f in fmus]
