@@ -114,7 +114,9 @@ class Real(_Real):
             real.set("displayUnit", TYPES[self.unit][2])
         for key, value in (("min", self.min), ("max", self.max), ("nominal", self.nominal)):
             if value is not None:
-                real.set(key, f"{value:.16g}")
+                real.set(key, repr(float(value)))
+        if "start" in attributes:  # the shortest text that reads back as the same double
+            attributes["start"] = repr(float(attributes["start"]))
         real.attrib.update(attributes)
         return node
 

@@ -162,7 +162,8 @@ def test_types_display_units_and_bounds_for_other_tools(built_fmus, name):
     v = {x.name: x for x in md.modelVariables}
     assert (v["psi_0"].declaredType.name, v["psi_0"].displayUnit) == ("Modelica.Units.SI.Angle", "deg")
     assert (float(v["psi_0"].min), float(v["psi_0"].max)) == (0.0, math.pi)
-    assert float(v["n1"].min) == 0.0 and v["rtol"].min == "0"
+    assert float(v["n1"].min) == float(v["rtol"].min) == 0.0
+    assert v["V01"].start == "0.00064" if "V01" in v else v["m_s"].start == "7800.0"
     if name == "Mechanics":
         assert v["psi"].displayUnit == "deg" and float(v["m_s"].min) == 0.0 and v["phi_0"].min is None
     else:
@@ -186,6 +187,32 @@ def test_defaults_are_the_working_lift_and_table_1_stays_verbatim():
     table1 = scenario.load(SCENARIOS / "paper_table1.toml")
     printed = {**table1.instances["mechanics"].parameters, **table1.instances["hydraulics"].parameters}
     assert {n: printed[n] for n in ("k3", "b3", "Q1")} == {"k3": 107.0, "b3": 200.0, "Q1": 1.33e-5}
+
+
+def test_readme_table_gives_every_parameter_its_default_and_unit(built_fmus):
+    """The README's parameter table names every parameter of every built-in FMU with its default and unit."""
+    import re
+
+    short = {"M": ["Mechanics"], "H": ["Hydraulics"], "VF": ["HydraulicsVariableFlow"],
+             "RV": ["HydraulicsReliefValve"], "all": list(build.BUILTIN),
+             "hydraulic": ["Hydraulics", "HydraulicsVariableFlow", "HydraulicsReliefValve"]}
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    rows = re.findall(r"^\| `(\w+)` \| ([^|]+) \| ([^|]+) \| ([^|]+) \|", readme, re.M)
+    table = {}
+    for name, default, unit, fmus in rows:
+        for f in fmus.strip().split(", "):
+            for fmu in short[f]:
+                table[(fmu, name)] = (default.strip(), unit.strip())
+    declared = {}
+    for fmu in build.BUILTIN:
+        for v in read_model_description(str(built_fmus[fmu])).modelVariables:
+            if v.causality == "parameter":
+                declared[(fmu, v.name)] = (v.start, v.unit or "text", v.type)
+    assert set(table) == set(declared)
+    for key, (start, unit, type_) in declared.items():
+        default, readme_unit = table[key]
+        assert readme_unit == unit, key
+        assert (float(default) == float(start)) if type_ == "Real" else default == f'`"{start}"`', key
 
 
 def test_two_builds_are_byte_identical_with_a_guid_from_the_content(tmp_path):
