@@ -1,4 +1,4 @@
-"""Our FMUs in other FMI tools, and SSP: libcosim, FMPy's simulate_fmu, SSP export and import,
+"""Our FMUs in other FMI tools, and SSP: libcosim, Ecos, FMPy's simulate_fmu, SSP export and import,
 and a host process that is not Python. docs/interop.md has the table and the figures.
 
 The figures the tests measure are printed: `python -m pytest tests/test_interop.py -s -q`.
@@ -333,13 +333,25 @@ def test_bridgelift_run_ssp_gives_the_toml_results(built_fmus, exported, tmp_pat
     assert len(read_results(from_ssp / "results.csv")["time"]) == round(STOP / 1e-3) + 1
 
 
+def test_libcosim_applies_a_non_default_value(built_fmus, tmp_path):
+    CosimExecution, *_ = libcosim()
+    toml = slow_lift(tmp_path, 0.1)
+    assert cli.main(["export-ssp", str(toml), "-o", str(tmp_path / "slow.ssp"), "--stop", "0.1",
+                     "--fmu-dir", str(fmu_dir(built_fmus))]) == 0
+    execution = CosimExecution.from_ssp_file(str(tmp_path / "slow.ssp"))
+    # libcosim only warns when it cannot apply an SSP parameter: check it did.
+    _, _, (q1,) = simulate_libcosim(execution, 0.01, 1e-3, read_back=[("hydraulics", "Q1")])
+    assert q1 == 3.0e-4
+
+
 def test_libcosim_runs_the_exported_ssp(exported, libcosim_by_api, ours_libcosim_order):
     CosimExecution, *_ = libcosim()
     # No step given: libcosim takes it from the osp:FixedStepAlgorithm annotation.
     execution = CosimExecution.from_ssp_file(str(exported))
     times, psi, (k3, b3, q1) = simulate_libcosim(
         execution, STOP, 1e-3, read_back=[("mechanics", "k3"), ("mechanics", "b3"), ("hydraulics", "Q1")])
-    # libcosim only warns when it cannot apply an SSP parameter: check it did.
+    # These equal the FMUs' defaults: test_libcosim_applies_a_non_default_value checks that
+    # libcosim applies what the SSP binds.
     assert (k3, b3, q1) == (1e6, 2e4, 4.6e-4)
     t_api, psi_api = libcosim_by_api
     assert times == t_api and np.array_equal(psi, psi_api)
@@ -613,3 +625,108 @@ def test_bad_settings_are_named_where_they_are_written(built_fmus, tmp_path):
     assert len(err.value.problems) == 1
     assert "extrapolation '5': expected an extrapolation order 0, 1, 2" in err.value.problems[0]
     assert " line " in err.value.problems[0] and "bl:Master" in err.value.problems[0], err.value.problems
+
+
+# --------------------------------------------------------------------------- Ecos
+
+def ecospy():
+    """The ecospy module, or skip saying what is missing."""
+    try:
+        import ecospy
+    except ImportError:
+        pytest.skip("ecospy (PyPI) is not installed")
+    except OSError as e:  # its libecosc.so links libtbb.so.12
+        pytest.skip(f"ecospy's library does not load ({e}); on Debian it needs the package libtbb12")
+    return ecospy
+
+
+def run_ecos(sim, stop, parameter_set=None, read_back=()):
+    """psi after every step of an Ecos simulation to `stop` [s], and the `read_back` values at the end."""
+    psi = []
+
+    class Record(ecospy().SimulationListener):
+        def post(self, info):
+            psi.append(sim.get_real("mechanics::psi"))
+
+    sim.add_listener("psi", Record())
+    sim.init(parameter_set=parameter_set)
+    sim.step_until(stop)
+    values = [sim.get_real(name) for name in read_back]
+    sim.terminate()
+    return np.array(psi), values
+
+
+def slow_lift(tmp_path, stop):
+    """The default scenario with Q1 = 3e-4 m3/s, which is not the FMUs' default, as tmp_path/slow.toml."""
+    text = LIFT.read_text().replace("Q1 = 4.6e-4", "Q1 = 3.0e-4")
+    assert "Q1 = 3.0e-4" in text
+    (tmp_path / "slow.toml").write_text(text)
+    return tmp_path / "slow.toml"
+
+
+def test_ecos_reproduces_our_jacobi_in_libcosims_order(built_fmus):
+    eco = ecospy()
+    sc = scenario.load(LIFT, stop=STOP, fmu_dir=fmu_dir(built_fmus))
+    with eco.EcosSimulationStructure() as structure:
+        for name, inst in sc.instances.items():
+            structure.add_model(name, str(inst.fmu))
+        for src, out, dst, inp in sc.connections:
+            structure.make_real_connection(f"{src}::{out}", f"{dst}::{inp}")
+        structure.add_parameter_set("lift", {f"{n}::{k}": float(v) for n, i in sc.instances.items()
+                                             for k, v in i.parameters.items()})
+        with eco.EcosSimulation(structure=structure, step_size=sc.step) as sim:
+            theirs, _ = run_ecos(sim, sc.stop, "lift")
+    _, ours = run_ours(sc, JacobiLibcosimOrder)
+    difference = float(np.max(np.abs(theirs - ours[("mechanics", "psi")][1:])))
+    print(f"Ecos {eco.EcosLib.version()} in process vs our Jacobi in libcosim's order, 0-{STOP:g} s: "
+          f"max |psi difference| = {difference!r} rad")
+    assert len(theirs) == round(STOP / sc.step) and difference == 0.0
+
+
+def test_ecos_runs_the_exported_ssp_with_its_parameter_set(built_fmus, tmp_path):
+    eco = ecospy()
+    stop = 1.0
+    toml = slow_lift(tmp_path, stop)
+    assert cli.main(["export-ssp", str(toml), "-o", str(tmp_path / "slow.ssp"), "--stop", str(stop),
+                     "--fmu-dir", str(fmu_dir(built_fmus))]) == 0
+    results = {}
+    for parameter_set in (None, "slow"):  # our export names the set after the scenario
+        with eco.EcosSimulation(ssp_path=str(tmp_path / "slow.ssp"), step_size=1e-3) as sim:
+            results[parameter_set] = run_ecos(sim, stop, parameter_set, ["hydraulics::Q1", "mechanics::k3"])
+    # Ecos applies a parameter set only when it is named: without it the FMUs keep their defaults.
+    assert results[None][1] == [4.6e-4, 1e6] and results["slow"][1] == [3.0e-4, 1e6]
+    _, ours = run_ours(scenario.load(toml, stop=stop, fmu_dir=fmu_dir(built_fmus)), JacobiLibcosimOrder)
+    theirs = results["slow"][0]  # Ecos sums its steps: it may stop one step short of `stop`
+    assert len(theirs) >= round(stop / 1e-3) - 1
+    difference = float(np.max(np.abs(theirs - ours[("mechanics", "psi")][1:len(theirs) + 1])))
+    print(f"Ecos on the exported SSP with its parameter set, 0-{stop:g} s: max |psi difference| = "
+          f"{difference!r} rad")
+    assert difference == 0.0
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux") or not sysconfig.get_config_var("Py_ENABLE_SHARED"),
+                    reason="needs Linux and a Python built with a shared libpython")
+def test_ecos_command_line_needs_libpython_preloaded(built_fmus, tmp_path):
+    eco = ecospy()
+    toml = slow_lift(tmp_path, 0.1)
+    assert cli.main(["export-ssp", str(toml), "-o", str(tmp_path / "slow.ssp"), "--stop", "0.1",
+                     "--fmu-dir", str(fmu_dir(built_fmus))]) == 0
+    binaries = tmp_path / "ecos-bin"  # pip installs the executables without their x bit
+    shutil.copytree(Path(eco.__file__).parent / "binaries", binaries)
+    for name in ("ecos", "proxyfmu"):
+        (binaries / name).chmod(0o755)
+    args = [str(binaries / "ecos"), "simulate", "--path", str(tmp_path / "slow.ssp"), "--stepSize",
+            "0.001", "--stopTime", "0.1", "--parameterSet", "slow"]
+    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
+    bare = subprocess.run(args, env=env, capture_output=True, text=True, cwd=tmp_path)
+    # It dies without a word (SIGSEGV), not with the loader's "undefined symbol" of a plain dlopen.
+    assert bare.returncode != 0 and "undefined symbol" not in bare.stdout + bare.stderr
+    command = readme_preload_line().replace("python3", shlex.quote(sys.executable), 1).replace(
+        "my-fmi-host", " ".join(shlex.quote(a) for a in args))
+    preloaded = subprocess.run(["bash", "-c", command], env=env, capture_output=True, text=True, cwd=tmp_path)
+    assert preloaded.returncode == 0, preloaded.stderr
+    with open(tmp_path / "slow.csv") as fh:
+        header = [h.strip() for h in fh.readline().split(",")]
+        last = [x.strip() for x in fh.readlines()[-1].split(",")]
+    assert float(last[header.index("hydraulics::Q1[REAL]")]) == 3.0e-4
+    print(f"Ecos command line: without LD_PRELOAD exit {bare.returncode}, with it 0")

@@ -271,6 +271,16 @@ def test_loops_are_found_per_variable_not_per_instance():
         dependency_order(slaves, [Connection("a", "y1", "b", "u"), Connection("b", "y", "a", "u1")])
     assert str(info.value) == ("algebraic loop: a.y1 -> b.u (feeds y), b.y -> a.u1 (feeds y1); "
                                "break it or give an explicit order")
+    # No variable depends on itself, but a -> b and b -> a both reach connected outputs: no
+    # order of the instances serves both, and none is guessed.
+    b2 = LinearSlave("b", A=[[-1.0]], B=[[0.0, 0.0]], C=[[1.0], [1.0]], D=[[1.0, 0.0], [0.0, 1.0]],
+                     inputs=["u1", "u2"], outputs=["y1", "y2"])
+    crossed = [Connection("a", "y1", "b", "u1"), Connection("b", "y1", "a", "u2"),
+               Connection("a", "y2", "b", "u2")]
+    with pytest.raises(ConfigurationError, match="no stepping order of the instances .* although no "
+                       "variable depends on itself .*; give an explicit order"):
+        dependency_order({"a": a, "b": b2}, crossed)
+    assert Jacobi({"a": a, "b": b2}, crossed, order=["a", "b"]).order == ["a", "b"]
 
 
 def test_bad_connections_are_all_reported():
