@@ -96,10 +96,16 @@ def integrate(f, t0, y0, t1, h=None, rtol=1e-8, atol=1e-10, max_steps=1_000_000)
     return advance(f, t, y, t1, h, float(rtol), _atol_list(atol, n), max_steps)
 
 
-def advance(f, t, y, t1, h, rtol, atol, max_steps=1_000_000):
+def advance(f, t, y, t1, h, rtol, atol, max_steps=1_000_000, span=None):
     """`integrate` without its checks and conversions, for a caller that has done them once:
     t < t1 floats [s], y a non-empty list of floats, rtol a float and atol a list of floats,
-    one per state. The FMUs' hot path; same arguments and result as `integrate`."""
+    one per state. The FMUs' hot path; same arguments and result as `integrate`.
+
+    `span` [s], if given, is t1 - t as the caller meant it (the communication step): a first
+    internal step that lands on t1 is exactly that long, whatever the rounding of t1 - t,
+    so that masters that pass the same step from differently rounded times get the same
+    result.
+    """
     t0 = t
     k1 = f(t, y)
     if h is None or not h > 0.0:
@@ -107,8 +113,8 @@ def advance(f, t, y, t1, h, rtol, atol, max_steps=1_000_000):
     step = dopri_step(len(y))
     n_acc = n_rej = 0
     rejected = False  # since the last accepted step: the controller must not grow h then
+    remaining = t1 - t if span is None else span
     while True:
-        remaining = t1 - t
         # Land exactly on t1 rather than leave a sliver of a step behind.
         last = h >= remaining * (1.0 - 1e-12)
         hs = remaining if last else h
@@ -139,6 +145,7 @@ def advance(f, t, y, t1, h, rtol, atol, max_steps=1_000_000):
             if last:
                 return y_new, h, n_acc, n_rej
             t = t_end
+            remaining = t1 - t
             y = y_new
             k1 = k7  # first same as last
             if n_acc >= max_steps:

@@ -42,6 +42,7 @@ def run_scenario(sc, out_dir, progress=None, record_interval=None) -> RunResult:
         "scenario": str(sc.path),
         "description": sc.description,
         "extrapolation": sc.extrapolation,
+        "algorithm_options": sc.algorithm_options(),
         "instances": {n: {"fmu": str(i.fmu.resolve())} for n, i in sc.instances.items()},
     }
     bridge, not_a_bridge = roles(sc)
@@ -65,6 +66,7 @@ def run_scenario(sc, out_dir, progress=None, record_interval=None) -> RunResult:
             events=[Event(*e) for e in sc.events],
             observers=[snapshot, recorder, *monitors],
             progress=progress,
+            algorithm_options=sc.algorithm_options(),
         )
     except Exception as err:  # an FMU that cannot be loaded or set up: fmpy raises many kinds
         for s in slaves.values():
