@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from bridgelift.fmus.rk import StepSizeUnderflow, integrate
+from bridgelift.fmus.rk import StepSizeUnderflow, advance, integrate
 
 
 def oscillator(t, y):
@@ -139,3 +139,15 @@ def test_finite_time_blow_up_raises_step_size_underflow():
 def test_nan_rate_is_rejected_not_accepted():
     with pytest.raises(StepSizeUnderflow):
         integrate(lambda t, y: [math.nan], 0.0, [1.0], 1.0, 0.1, 1e-6, 1e-9)
+
+
+def test_span_gives_the_same_step_from_differently_rounded_times():
+    # 0.009 and 0.009000000000000001 (a master that adds up 1 ms steps) with the same 1 ms:
+    # (t + h) - t rounds differently, the step asked for is the same.
+    results = []
+    for t0 in (0.009, 0.009000000000000001):
+        y, _, n_acc, _ = advance(oscillator, t0, [1.0, 0.0], t0 + 1e-3, 1.0, 1e-8, [1e-10, 1e-10],
+                                 span=1e-3)
+        assert n_acc == 1
+        results.append(y)
+    assert results[0] == results[1]
