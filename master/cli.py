@@ -51,8 +51,8 @@ def cmd_fmus(args):
     """Build the built-in FMUs into args.out."""
     from ..fmus import build
 
-    for name, path in build.build_all(args.out).items():
-        print(f"built {name}: {path}")
+    for name, path in build.build_all(args.out, args.fmi_version).items():
+        print(f"built {name} (FMI {args.fmi_version}.0): {path}")
     return EXIT_OK
 
 
@@ -280,6 +280,8 @@ def build_parser():
 
     fmus = sub.add_parser("fmus", help="build the built-in FMUs (Mechanics, Hydraulics and the swappable hydraulic models)")
     fmus.add_argument("--out", required=True, help="folder to write the .fmu files into")
+    fmus.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+                      help="FMI 2.0 (pythonfmu, the default) or FMI 3.0 (pythonfmu3) co-simulation FMUs")
     fmus.set_defaults(func=cmd_fmus)
 
     export = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 archive (FMUs, connections, "
