@@ -9,7 +9,7 @@ from .monitors import DivergenceMonitor, RegionMonitor
 from .monolithic import roles
 from .plots import FIGURES
 from .results import CsvRecorder, Observer, RunResult, write_summary
-from .slave import FmuSlave
+from .slave3 import open_slave
 
 
 class ParameterSnapshot(Observer):
@@ -43,7 +43,7 @@ def run_scenario(sc, out_dir, progress=None) -> RunResult:
     bridge, not_a_bridge = roles(sc)
     try:
         for name, inst in sc.instances.items():
-            slaves[name] = FmuSlave(inst.fmu, name)
+            slaves[name] = open_slave(inst.fmu, name)
         monitors = [DivergenceMonitor()]
         if not not_a_bridge:  # the model-region warnings are the bridge's
             monitors.append(RegionMonitor(bridge["mechanics"], bridge["hydraulics"],

@@ -18,6 +18,7 @@ import fmpy
 from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS, Connection, dependency_order
 from .execution import TimeGrid
 from .slave import ConfigurationError, feedthrough
+from .slave3 import INACCESSIBLE_TYPES, as_master_types, fmi_version, unsupported_features
 
 
 class ScenarioError(Exception):
@@ -72,7 +73,7 @@ class Scenario:
 
 _TOP_KEYS = {"description", "simulation", "fmus", "connections", "record", "events"}
 _SIM_KEYS = {"algorithm", "step", "start", "stop", "order", "extrapolation"}
-_FMU_KEYS = {"fmu", "parameters", "start"}
+_FMU_KEYS = {"fmu", "parameters", "start", "fmi_version"}
 _CONNECTION_KEYS = {"from", "to", "extrapolation"}
 _RECORD_KEYS = {"variables"}
 _EVENT_KEYS = {"time", "variable", "value"}
@@ -105,26 +106,50 @@ def _unknown_keys(where, table, allowed, problems):
 
 def _value_problem(var, value):
     """Why `value` cannot be set on model variable `var`, or None."""
+    from .slave3 import INTEGER_TYPES, NUMBER_TYPES
+
+    # FMI 3.0's other number types take the values of the FMI 2.0 type they resemble.
+    kind = "Real" if var.type in NUMBER_TYPES else "Integer" if var.type in INTEGER_TYPES else var.type
     expected = {"Real": "a number", "Integer": "an integer", "Enumeration": "an integer",
-                "Boolean": "true or false", "String": "a string"}[var.type]
+                "Boolean": "true or false", "String": "a string"}[kind]
     ok = {"Real": _is_number(value) and math.isfinite(value),
           "Integer": isinstance(value, int) and not isinstance(value, bool),
           "Enumeration": isinstance(value, int) and not isinstance(value, bool),
           "Boolean": isinstance(value, bool),
-          "String": isinstance(value, str)}[var.type]
+          "String": isinstance(value, str)}[kind]
     if ok:
         return None
     return f"expected {expected} ({var.type}{', ' + var.unit if var.unit else ''}), got {_type_name(value)} {value!r}"
 
 
-def resolve_fmu(ref, base_dir, fmu_dir=None):
-    """Path of the .fmu a scenario names: a built-in model name (built when stale) or a path relative to the file."""
+def resolve_fmu(ref, base_dir, fmu_dir=None, fmi_version=None):
+    """Path of the .fmu a scenario names: a built-in model name (built when stale, as FMI
+    `fmi_version`, default 2) or a path relative to the file."""
     from ..fmus import build
 
     if ref in build.BUILTIN:
-        return build.ensure_built(ref, fmu_dir or build.default_cache_dir())
+        return build.ensure_built(ref, fmu_dir or build.default_cache_dir(), fmi_version or 2)
     path = Path(ref)
     return path if path.is_absolute() else (Path(base_dir) / path)
+
+
+def fmi_problem(md, version=None):
+    """Why the master cannot run the FMU of model description `md` (or, with `version`, why it
+    is not that FMI version), or None. FMI 3.0 descriptions are renamed to the master's types
+    (`slave3.as_master_types`)."""
+    found = fmi_version(md) if str(md.fmiVersion) in ("2.0", "3.0") else None
+    if version is not None and found != version:
+        return f"is FMI {md.fmiVersion}; fmi_version = {version} expects FMI {version}.0"
+    if found == 2 and md.coSimulation is not None:
+        return None
+    if found == 3:
+        problems = unsupported_features(md)
+        if problems:
+            return f"is FMI 3.0 and " + "; ".join(problems)
+        as_master_types(md)
+        return None
+    return (f"is FMI {md.fmiVersion}{'' if md.coSimulation else ' without co-simulation'}; "
+            f"expected FMI 2.0 or 3.0 co-simulation")
 
 
 #: Files that are SSP 1.0 systems rather than TOML scenarios (master/ssp.py reads them).
@@ -332,7 +357,11 @@ class _Checker:
                 self.problems.append(f"{where} fmu: expected a path to an .fmu or a built-in model name "
                                      f"({', '.join(build.BUILTIN)}), got {ref!r}")
                 continue
-            fmu = resolve_fmu(ref, self.path.parent, self.fmu_dir)
+            version = spec.get("fmi_version")
+            if version is not None and version not in build.FMI_VERSIONS:
+                self.problems.append(f"{where} fmi_version: expected 2 or 3, got {version!r}")
+                continue
+            fmu = resolve_fmu(ref, self.path.parent, self.fmu_dir, version)
             if not fmu.is_file():
                 self.problems.append(f"{where} fmu: file not found: {fmu} (expected an .fmu file or a "
                                      f"built-in model name: {', '.join(build.BUILTIN)})")
@@ -342,10 +371,8 @@ class _Checker:
             except Exception as err:  # fmpy raises many kinds for broken archives
                 self.problems.append(f"{where} fmu: {fmu} is not a readable FMU: {err}")
                 continue
-            if md.fmiVersion != "2.0" or md.coSimulation is None:
-                self.problems.append(f"{where} fmu: {fmu} is FMI {md.fmiVersion}"
-                                     f"{'' if md.coSimulation else ' without co-simulation'}; "
-                                     f"expected FMI 2.0 co-simulation")
+            if (p := fmi_problem(md, version)) is not None:
+                self.problems.append(f"{where} fmu: {fmu} {p}")
                 continue
             inst = self.instances[name] = Instance(name, fmu, md)
             self.values(inst, spec, "parameters", lambda v: v.causality == "parameter",
@@ -433,7 +460,8 @@ class _Checker:
         patterns = rec.get("variables")
         if patterns is None:
             return [(n, v.name) for n, inst in self.instances.items()
-                    for v in inst.model_description.modelVariables if v.causality == "output"]
+                    for v in inst.model_description.modelVariables
+                    if v.causality == "output" and v.type not in INACCESSIBLE_TYPES]
         if not isinstance(patterns, list) or not all(isinstance(p, str) for p in patterns):
             self.problems.append(f"[record] variables: expected a list of '<instance>.<variable>' "
                                  f"(wildcards allowed), got {patterns!r}")

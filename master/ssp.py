@@ -465,9 +465,11 @@ class _Reader:
         except Exception as err:  # fmpy raises many kinds for broken archives
             self.problem(el, f"source {el.get('source')!r} is not a readable FMU: {err}")
             return
-        if md.fmiVersion != "2.0" or md.coSimulation is None:
-            self.problem(el, f"source {el.get('source')!r} is FMI {md.fmiVersion}"
-                             f"{'' if md.coSimulation else ' without co-simulation'}; expected FMI 2.0 co-simulation")
+        from .scenario import fmi_problem
+
+        # FMI 3.0 variables come back as the FMI 2.0 types of SSP 1.0 connectors (Real <-> Float64).
+        if (problem := fmi_problem(md)) is not None:
+            self.problem(el, f"source {el.get('source')!r} {problem}")
             return
         variables = {v.name: v for v in md.modelVariables}
         connectors = self.connectors(el, name, variables)

@@ -1,0 +1,416 @@
+"""One FMI 3.0 co-simulation FMU instance, with the interface of `slave.FmuSlave`.
+
+`Fmu3Slave` wraps `fmpy.fmi3.FMU3Slave` the way `FmuSlave` wraps FMI 2.0: variables by name,
+every status other than fmi3OK an `FmuError` naming the instance, the call and the time, a
+batch path for Float64 values (`real_refs`, `get_reals`, `set_reals`) on ctypes function
+pointers, and FMU state save/restore. `open_slave(path, name)` picks the class from the
+model description's fmiVersion, so FMI 2.0 and 3.0 FMUs mix in one co-simulation.
+
+Types follow the SSP rule for FMI 2.0 and 3.0 ends of a connection: the master sees a Float64
+as a Real and an Int32 as an Integer (`master_type`); Float32, Int8..UInt64, Boolean, String
+and Enumeration keep their names and are read and written with their own fmi3Get/fmi3Set.
+The master uses no event mode, no early return and no intermediate update: it exchanges values
+at communication points only, and an FMU with events handles them inside fmi3DoStep (FMI 3.0
+allows this when eventModeUsed is false). `unsupported_features` lists what an FMU needs
+beyond that (clocks, Scheduled Execution, arrays, Binary), for the scenario check to refuse.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+import fmpy
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi3 import FMU3Slave, fmi3FMUState
+
+from .slave import (
+    _LOG_KEPT,
+    FmuError,
+    FmuSlave,
+    RealRefs,
+    Variable,
+    _c_function,
+    feedthrough,
+    format_time,
+)
+
+STATUS_NAMES = ("fmi3OK", "fmi3Warning", "fmi3Discard", "fmi3Error", "fmi3Fatal")
+_ERROR, _FATAL = 3, 4
+
+#: FMI 3.0 types that the master reads and writes as an FMI 2.0 type (SSP: Real <-> Float64,
+#: Integer <-> Int32); every other FMI 3.0 type keeps its own name.
+FMI2_EQUIVALENT = {"Float64": "Real", "Int32": "Integer"}
+
+#: FMI 3.0 type -> (fmi3Get/fmi3Set suffix, C type, Python type of its values).
+_TYPES = {
+    "Float64": ("Float64", ctypes.c_double, float), "Float32": ("Float32", ctypes.c_float, float),
+    "Int8": ("Int8", ctypes.c_int8, int), "UInt8": ("UInt8", ctypes.c_uint8, int),
+    "Int16": ("Int16", ctypes.c_int16, int), "UInt16": ("UInt16", ctypes.c_uint16, int),
+    "Int32": ("Int32", ctypes.c_int32, int), "UInt32": ("UInt32", ctypes.c_uint32, int),
+    "Int64": ("Int64", ctypes.c_int64, int), "UInt64": ("UInt64", ctypes.c_uint64, int),
+    "Enumeration": ("Int64", ctypes.c_int64, int), "Boolean": ("Boolean", ctypes.c_bool, bool),
+    "String": ("String", ctypes.c_char_p, str),
+}
+
+#: Master-side type (see `master_type`) -> how a scenario value is checked and converted.
+NUMBER_TYPES = {"Real", "Float32"}
+INTEGER_TYPES = {"Integer", "Enumeration", "Int8", "UInt8", "Int16", "UInt16", "UInt32", "Int64", "UInt64"}
+
+
+def master_type(fmi3_type: str) -> str:
+    """The type name the master uses for an FMI 3.0 variable type (Real for Float64, Integer for Int32)."""
+    return FMI2_EQUIVALENT.get(fmi3_type, fmi3_type)
+
+
+def fmi_version(model_description) -> int:
+    """Major FMI version of a parsed model description (2 or 3)."""
+    return int(str(model_description.fmiVersion).split(".")[0])
+
+
+def unsupported_features(md) -> list[str]:
+    """What the FMI 3.0 model description `md` needs that this master does not do, one line each."""
+    problems = []
+    if md.coSimulation is None:
+        kinds = [k for k, i in (("Scheduled Execution", md.scheduledExecution),
+                                ("Model Exchange", md.modelExchange)) if i is not None]
+        problems.append(f"it offers {' and '.join(kinds) or 'no interface'} but not Co-Simulation; "
+                        f"Scheduled Execution and Model Exchange are not supported")
+    clocks = [v.name for v in md.modelVariables if v.type == "Clock" or v.clocks]
+    if clocks:
+        problems.append(f"clocks (and the event mode they need) are not supported: "
+                        f"{', '.join(clocks)}")
+    arrays = [v.name for v in md.modelVariables if v.dimensions]
+    if arrays:
+        problems.append(f"array variables are not supported: {', '.join(arrays)}")
+    return problems
+
+
+#: FMI 3.0 types the master cannot read or write.
+INACCESSIBLE_TYPES = ("Binary", "Clock")
+
+
+def inaccessible(md) -> set[str]:
+    """Names of the variables of `md` that the master cannot read or write (Binary, Clock)."""
+    return {v.name for v in md.modelVariables if v.type in INACCESSIBLE_TYPES}
+
+
+def as_master_types(md) -> None:
+    """Rename, in place, the Float64 and Int32 variables of FMI 3.0 model description `md` to
+    Real and Integer, so that the scenario check and the SSP writer treat them as the FMI 2.0
+    types they connect to (the SSP rule)."""
+    for v in md.modelVariables:
+        v.type = master_type(v.type)
+
+
+@dataclass(frozen=True)
+class Variable3(Variable):
+    """An FMI 3.0 model variable: `type` is the master's name (`master_type`), `fmi_type` the declared one."""
+
+    fmi_type: str = "Float64"
+
+
+def typed_start3(fmi3_type: str, text: str | None) -> Any:
+    """A start value from the model description's text, as the Python type of FMI 3.0 `fmi3_type`."""
+    if text is None or fmi3_type not in _TYPES:
+        return text
+    python_type = _TYPES[fmi3_type][2]
+    if python_type is bool:
+        return text in ("true", "1")
+    return python_type(text)
+
+
+def _variable(v) -> Variable3:
+    unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
+    return Variable3(v.name, v.valueReference, master_type(v.type), v.causality, v.variability,
+                     v.initial, unit, typed_start3(v.type, v.start), v.description, v.type)
+
+
+class Fmu3Error(FmuError):
+    """An FMI 3.0 call returned a status other than fmi3OK (attributes as FmuError)."""
+
+    def __init__(self, instance: str, call: str, time: float, status: int, log: Iterable[str] = ()):
+        super().__init__(instance, call, time, status, log)
+        label = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else f"status {status}"
+        message = f"{instance}: {call} returned {label} at t={format_time(time)} s"
+        if self.log:
+            message += "; FMU log: " + " | ".join(self.log)
+        self.args = (message,)
+
+
+class TerminateRequest(Fmu3Error):
+    """An FMI 3.0 slave set terminateSimulation in fmi3DoStep; `time` [s] is its lastSuccessfulTime."""
+
+    def __init__(self, instance: str, time: float, log: Iterable[str] = ()):
+        super().__init__(instance, "fmi3DoStep", time, 0, log)
+        self.args = (f"{instance} requested termination at t={format_time(time)} s "
+                     f"(fmi3DoStep returned terminateSimulation = true)",)
+
+
+class ValueRefs3:
+    """A precomputed batch of FMI 3.0 variables of any type: one get or set call per type.
+
+    `groups` holds, per FMI 3.0 type present, (type, positions in `names`, value references).
+    """
+
+    __slots__ = ("names", "groups")
+
+    def __init__(self, names: list[str], variables: list[Variable3]):
+        self.names = names
+        by_type: dict[str, list[int]] = {}
+        for i, v in enumerate(variables):
+            by_type.setdefault(v.fmi_type, []).append(i)
+        self.groups = [(t, positions, (ctypes.c_uint * len(positions))(
+            *[variables[i].value_reference for i in positions])) for t, positions in by_type.items()]
+
+
+class Fmu3Slave(FmuSlave):
+    """One instance of an FMI 3.0 co-simulation FMU, used exactly like `FmuSlave`.
+
+    `Fmu3Slave(path, instance_name)` extracts the FMU, reads its model description, checks that
+    it is FMI 3.0 with Co-Simulation and nothing `unsupported_features` names, and
+    instantiates it (event mode and early return off). Call `free()` when done.
+    """
+
+    def __init__(self, path: str | Path, instance_name: str):
+        # Not FmuSlave.__init__: that instantiates an FMI 2.0 FMU.
+        self.name = instance_name
+        self.path = Path(path)
+        self.time = 0.0
+        """Simulation time [s] the instance has reached, used in error messages."""
+        self._phase = "new"
+        self._log: deque[str] = deque(maxlen=_LOG_KEPT)
+        self._unzipdir = None
+        self._experiment = (0.0, None, None)
+        try:
+            md = fmpy.read_model_description(str(self.path))
+        except Exception as e:
+            raise ValueError(f"{self.path}: cannot read modelDescription.xml: {e}") from e
+        if fmi_version(md) != 3:
+            raise ValueError(f"{self.path}: FMI version {md.fmiVersion}, expected FMI 3.0")
+        problems = unsupported_features(md)
+        if problems:
+            raise ValueError(f"{self.path}: " + "; ".join(problems))
+        self.model_description = md
+        self.variables = {v.name: _variable(v) for v in md.modelVariables
+                          if v.name not in inaccessible(md)}
+        by_causality = lambda c: [n for n, v in self.variables.items() if v.causality == c]
+        self.inputs, self.outputs = by_causality("input"), by_causality("output")
+        self.parameters = by_causality("parameter")
+        self.feedthrough = feedthrough(md)
+        self.can_get_set_state = md.coSimulation.canGetAndSetFMUstate
+        self.can_interpolate_inputs = False  # FMI 3.0 has no fmi3SetInputDerivatives
+        self.fixed_step = not md.coSimulation.canHandleVariableCommunicationStepSize
+        """True if the FMU needs one constant communication step (canHandleVariableCommunicationStepSize false)."""
+        self.rolls_back = False
+        """True while a master may restore an earlier state (fmi3DoStep's noSetFMUStatePriorToCurrentPoint false)."""
+
+        self._unzipdir = fmpy.extract(str(self.path))
+        try:
+            self._fmu = FMU3Slave(guid=md.guid, unzipDirectory=self._unzipdir,
+                                  modelIdentifier=md.coSimulation.modelIdentifier,
+                                  instanceName=instance_name)
+            self._instantiate()
+        except BaseException:
+            shutil.rmtree(self._unzipdir, ignore_errors=True)
+            raise
+        dll = self._fmu.dll
+        self._c_component = ctypes.c_void_p(self._component)
+        self._c_do_step = _c_function(
+            dll, "fmi3DoStep", ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_bool,
+            ctypes.POINTER(ctypes.c_bool), ctypes.POINTER(ctypes.c_bool),
+            ctypes.POINTER(ctypes.c_bool), ctypes.POINTER(ctypes.c_double))
+        self._c_get_real = _c_function(dll, "fmi3GetFloat64")
+        self._c_set_real = _c_function(dll, "fmi3SetFloat64")
+        self._event = ctypes.c_bool()
+        self._terminate = ctypes.c_bool()
+        self._early = ctypes.c_bool()
+        self._reached = ctypes.c_double()
+        self._step_out = (ctypes.byref(self._event), ctypes.byref(self._terminate),
+                          ctypes.byref(self._early), ctypes.byref(self._reached))
+
+    # -- life cycle -------------------------------------------------------
+
+    def _instantiate(self) -> None:
+        def log_message(_env, status, _category, message):
+            label = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
+            self._log.append(f"[{label}] {message.decode('utf-8', 'replace') if message else ''}")
+
+        try:
+            # loggingOn lets FMUs such as pythonfmu3's report their errors.
+            self._fmu.instantiate(loggingOn=True, eventModeUsed=False, earlyReturnAllowed=False,
+                                  logMessage=log_message)
+        except Exception:
+            self._fmu.freeLibrary()
+            raise Fmu3Error(self.name, "fmi3InstantiateCoSimulation", self.time, _ERROR,
+                            self._log) from None
+        self._component = self._fmu.component
+        self._phase = "instantiated"
+
+    def _fail(self, call: str, status: int, time: float | None = None) -> Fmu3Error:
+        if status >= _ERROR:
+            # FMI 3.0: after fmi3Error only fmi3FreeInstance (or a reset) is allowed, after
+            # fmi3Fatal nothing at all.
+            self._phase = "fatal" if status >= _FATAL else "error"
+        error = Fmu3Error(self.name, call, self.time if time is None else time, status, self._log)
+        self._log.clear()
+        return error
+
+    def setup(self, start_time: float, stop_time: float | None = None,
+              tolerance: float | None = None) -> None:
+        """Start and optional stop time [s] and relative tolerance, handed to the FMU by
+        `enter_initialization_mode` (FMI 3.0 has no fmi3SetupExperiment)."""
+        self.time = start_time
+        self._experiment = (start_time, stop_time, tolerance)
+
+    def enter_initialization_mode(self) -> None:
+        """fmi3EnterInitializationMode with the experiment of `setup`."""
+        start, stop, tolerance = self._experiment
+        self._call("fmi3EnterInitializationMode", tolerance is not None, tolerance or 0.0,
+                   start, stop is not None, stop or 0.0)
+
+    def exit_initialization_mode(self) -> None:
+        """fmi3ExitInitializationMode: after it the instance is ready to step."""
+        self._call("fmi3ExitInitializationMode")
+        self._phase = "initialized"
+
+    def terminate(self) -> None:
+        """fmi3Terminate, only if the instance is initialized and has not failed."""
+        if self._phase == "initialized":
+            self._phase = "terminated"
+            self._call("fmi3Terminate")
+
+    def free(self) -> None:
+        """fmi3FreeInstance, unload the library and delete the extracted files (idempotent)."""
+        if self._phase in ("new", "freed"):
+            return
+        if self._phase != "fatal":
+            self._fmu.fmi3FreeInstance(self._component)
+        self._fmu.freeLibrary()
+        self._phase = "freed"
+        shutil.rmtree(self._unzipdir, ignore_errors=True)
+
+    def __repr__(self) -> str:
+        return f"Fmu3Slave({str(self.path)!r}, {self.name!r})"
+
+    # -- variables by name ------------------------------------------------
+
+    def _get_values(self, fmi_type: str, refs, n: int) -> list:
+        suffix, c_type, _ = _TYPES[fmi_type]
+        buffer = (c_type * n)()
+        self._call("fmi3Get" + suffix, refs, n, buffer, n)
+        if fmi_type == "String":
+            return [(x or b"").decode("utf-8") for x in buffer]
+        return list(buffer)
+
+    def _set_values(self, fmi_type: str, refs, values: list) -> None:
+        suffix, c_type, python_type = _TYPES[fmi_type]
+        if fmi_type == "String":
+            values = [str(x).encode("utf-8") for x in values]
+        else:
+            values = [python_type(x) for x in values]
+        self._call("fmi3Set" + suffix, refs, len(values), (c_type * len(values))(*values),
+                   len(values))
+
+    def get(self, name: str) -> float | int | bool | str:
+        """Current value of variable `name`, as the Python type of its FMI 3.0 type."""
+        v = self.variable(name)
+        return self._get_values(v.fmi_type, (ctypes.c_uint * 1)(v.value_reference), 1)[0]
+
+    def set(self, name: str, value: float | int | bool | str) -> None:
+        """Set variable `name` to `value`, converted to its FMI 3.0 type."""
+        v = self.variable(name)
+        self._set_values(v.fmi_type, (ctypes.c_uint * 1)(v.value_reference), [value])
+
+    def value_refs(self, names: Iterable[str]) -> ValueRefs3:
+        """A reusable handle for `get_values` / `set_values` on variables `names` of any type."""
+        names = list(names)
+        return ValueRefs3(names, [self.variable(n) for n in names])
+
+    def get_values(self, handle: ValueRefs3) -> list:
+        """Values of the batch `handle`, in its order, as the Python types of their FMI types."""
+        values: list = [None] * len(handle.names)
+        for fmi_type, positions, refs in handle.groups:
+            for i, x in zip(positions, self._get_values(fmi_type, refs, len(positions))):
+                values[i] = x
+        return values
+
+    def set_values(self, handle: ValueRefs3, values: list) -> None:
+        """Set the batch `handle` to `values` (in its order), converted to their FMI types."""
+        for fmi_type, positions, refs in handle.groups:
+            self._set_values(fmi_type, refs, [values[i] for i in positions])
+
+    # -- hot path -----------------------------------------------------------
+
+    def real_refs(self, names: Iterable[str]) -> RealRefs:
+        """A reusable handle for `get_reals` / `set_reals` on the Float64 variables `names`."""
+        names = list(names)
+        refs = []
+        for name in names:
+            v = self.variable(name)
+            if v.fmi_type != "Float64":
+                raise TypeError(f"{self.name}.{name} is {v.fmi_type}, not Float64 (Real)")
+            refs.append(v.value_reference)
+        return RealRefs(names, refs)
+
+    def get_reals(self, handle: RealRefs) -> list[float]:
+        """Values of the batch `handle`, in its order (one fmi3GetFloat64 call)."""
+        status = self._c_get_real(self._c_component, handle.refs, handle.size, handle.buffer,
+                                  handle.size)
+        if status:
+            raise self._fail("fmi3GetFloat64", status)
+        return handle.buffer[:]
+
+    def set_reals(self, handle: RealRefs, values: Iterable[float]) -> None:
+        """Set the batch `handle` to `values`, in its order (one fmi3SetFloat64 call)."""
+        handle.buffer[:] = values
+        status = self._c_set_real(self._c_component, handle.refs, handle.size, handle.buffer,
+                                  handle.size)
+        if status:
+            raise self._fail("fmi3SetFloat64", status)
+
+    def set_real_input_derivatives(self, handle: RealRefs, order: int, values: Iterable[float]) -> None:
+        """Not in FMI 3.0 co-simulation (can_interpolate_inputs is False): always raises."""
+        raise Fmu3Error(self.name, "set_real_input_derivatives (no such FMI 3.0 call)", self.time,
+                        _ERROR)
+
+    def do_step(self, t: float, h: float) -> None:
+        """fmi3DoStep from communication point `t` [s] over `h` [s]; TerminateRequest if the FMU asks to stop."""
+        # noSetFMUStatePriorToCurrentPoint tells the FMU whether it may drop what a rollback
+        # (master/rollback.py) would need.
+        status = self._c_do_step(self._c_component, t, h, not self.rolls_back, *self._step_out)
+        if status:
+            raise self._fail("fmi3DoStep", status, t)
+        if self._terminate.value:
+            raise TerminateRequest(self.name, self._reached.value, self._log)
+        self.time = t + h
+
+    # -- state --------------------------------------------------------------
+
+    def get_state(self) -> fmi3FMUState:
+        """fmi3GetFMUState: a new opaque state; release it with `free_state`."""
+        state = fmi3FMUState()
+        self._call("fmi3GetFMUState", ctypes.byref(state))
+        return state
+
+    def set_state(self, state: fmi3FMUState) -> None:
+        """fmi3SetFMUState: roll the instance back (or forward) to `state`."""
+        self._call("fmi3SetFMUState", state)
+
+    def free_state(self, state: fmi3FMUState) -> None:
+        """fmi3FreeFMUState."""
+        self._call("fmi3FreeFMUState", ctypes.byref(state))
+
+
+def open_slave(path: str | Path, instance_name: str) -> FmuSlave:
+    """An `FmuSlave` (FMI 2.0) or `Fmu3Slave` (FMI 3.0) for the FMU at `path`, by its fmiVersion."""
+    try:
+        md = fmpy.read_model_description(str(path), validate=False)
+    except Exception as e:
+        raise ValueError(f"{path}: cannot read modelDescription.xml: {e}") from e
+    cls = Fmu3Slave if fmi_version(md) == 3 else FmuSlave
+    return cls(path, instance_name)
