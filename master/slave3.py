@@ -290,7 +290,10 @@ class Fmu3Slave(FmuSlave):
             return
         if self._phase != "fatal":
             self._fmu.fmi3FreeInstance(self._component)
-        self._fmu.freeLibrary()
+            self._fmu.freeLibrary()
+        # After fmi3Fatal the instance still lives inside the library (FMI 3.0 allows no
+        # fmi3FreeInstance then), so the library stays loaded: unloading pythonfmu3's under
+        # its live instance crashed the process.
         self._phase = "freed"
         shutil.rmtree(self._unzipdir, ignore_errors=True)
 

@@ -1,0 +1,349 @@
+"""FMI 3.0: our models as FMI 3.0 FMUs (fmus/fmi3.py), the master running FMI 3.0 FMUs
+(master/slave3.py) beside FMI 2.0 ones, and the FMI 3.0 Reference FMUs against FMPy."""
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy.validation import validate_fmu
+
+from bridgelift.fmus import build
+from bridgelift.master import runner, scenario
+from bridgelift.master.algorithms import ALGORITHMS
+from bridgelift.master.rollback import Snapshot, enable_rollback, missing_state_support
+from bridgelift.master.slave3 import Fmu3Slave, open_slave
+
+ROOT = Path(__file__).resolve().parents[1]
+# ../shared beside the checkout (CI, the main checkout) or beside a worktree's parent folder.
+REFERENCE = next((p / "shared" / "reference-fmus" for p in (ROOT.parent, ROOT.parent.parent)
+                  if (p / "shared" / "reference-fmus").is_dir()), ROOT.parent / "shared" / "reference-fmus")
+DYADIC_STEP = 2.0 ** -7  # on the integer-nanosecond grid and in binary: both masters step identically
+LIFT = {"mechanics": {"k3": 1.0e6, "b3": 2.0e4}, "hydraulics": {"Q1": 4.6e-4}}
+
+
+@pytest.fixture(scope="session")
+def fmi3_fmus(request, tmp_path_factory):
+    """name -> Path of every built-in FMU as FMI 3.0, built once (cached like `built_fmus`)."""
+    cache = getattr(request.config, "cache", None)
+    if cache is not None:
+        directory = Path(cache.mkdir(f"bridgelift-fmus-{build.source_hash()[:16]}"))
+    else:
+        directory = tmp_path_factory.mktemp("fmus")
+    return {name: build.ensure_built(name, directory, 3) for name in build.BUILTIN}
+
+
+def reference_fmu(version, name):
+    path = REFERENCE / f"fmi{version}" / f"{name}.fmu"
+    if not path.is_file():
+        pytest.fail(f"{path} is missing: the Reference FMUs are a fixture of ../shared (README there)")
+    return path
+
+
+def read_csv(path):
+    rows = list(csv.reader(open(path)))
+    return rows[0], rows[1:]
+
+
+# --------------------------------------------------------------------------- our FMI 3.0 FMUs
+
+def test_our_fmi3_fmus_pass_fmpy_validate(fmi3_fmus):
+    for name, path in fmi3_fmus.items():
+        md = fmpy.read_model_description(str(path))
+        assert md.fmiVersion == "3.0" and md.coSimulation is not None, name
+        assert validate_fmu(str(path)) == [], name
+
+
+def _description(path):
+    """Everything a user of the FMU sees, by variable name (FMI 3.0 types as FMI 2.0 ones)."""
+    md = fmpy.read_model_description(str(path))
+    fmi2 = {"Float64": "Real", "Int32": "Integer"}
+    variables = {v.name: (v.valueReference, fmi2.get(v.type, v.type), v.causality, v.variability,
+                          v.initial, v.start, v.unit, v.nominal, v.description)
+                 for v in md.modelVariables if v.causality != "independent"}
+    outputs = {u.variable.name: sorted(d.name for d in u.dependencies) for u in md.outputs}
+    initial = {u.variable.name: sorted(d.name for d in u.dependencies) for u in md.initialUnknowns}
+    units = {u.name: (u.baseUnit.kg, u.baseUnit.m, u.baseUnit.s, u.baseUnit.rad) for u in md.unitDefinitions}
+    cs = md.coSimulation
+    capabilities = (cs.canGetAndSetFMUstate, cs.canSerializeFMUstate,
+                    cs.canHandleVariableCommunicationStepSize, cs.needsExecutionTool)
+    de = md.defaultExperiment
+    experiment = (de.startTime, de.stopTime, de.tolerance, de.stepSize)
+    return md.modelName, variables, outputs, initial, units, capabilities, experiment
+
+
+def test_fmi3_fmus_have_the_variables_units_parameters_and_defaults_of_the_fmi2_ones(
+        built_fmus, fmi3_fmus):
+    for name in build.BUILTIN:
+        assert _description(fmi3_fmus[name]) == _description(built_fmus[name]), name
+    md = fmpy.read_model_description(str(fmi3_fmus["Mechanics"]))
+    (time,) = [v for v in md.modelVariables if v.causality == "independent"]
+    assert (time.name, time.type, time.unit) == ("time", "Float64", "s")
+
+
+def test_bridgelift_fmus_builds_fmi3_fmus(tmp_path):
+    out = tmp_path / "fmus"
+    done = subprocess.run([sys.executable, "-m", "bridgelift.master.cli", "fmus", "--fmi-version", "3",
+                           "--out", str(out)], capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.stem for p in out.glob("*.fmu")) == sorted(build.BUILTIN)
+    assert {build.fmi_version_of(p) for p in out.glob("*.fmu")} == {3}
+    assert "(FMI 3.0)" in done.stdout
+
+
+# --------------------------------------------------------------------------- the lift
+
+def _lift(tmp_path, versions, stop=1.0, algorithm="gauss-seidel", fmu_dir=None):
+    """results.csv rows of the default lift with Mechanics and Hydraulics of FMI `versions`."""
+    text = (ROOT / "scenarios" / "tmm3m_lift.toml").read_text()
+    text = text.replace('fmu = "Mechanics"\n', f'fmu = "Mechanics"\nfmi_version = {versions[0]}\n')
+    text = text.replace('fmu = "Hydraulics"\n', f'fmu = "Hydraulics"\nfmi_version = {versions[1]}\n')
+    path = tmp_path / f"lift{versions[0]}{versions[1]}.toml"
+    path.write_text(text)
+    sc = scenario.load(path, stop=stop, algorithm=algorithm, fmu_dir=fmu_dir)
+    out = tmp_path / f"out{versions[0]}{versions[1]}{algorithm}"
+    result = runner.run_scenario(sc, out)
+    assert result.ok, result.reason
+    return read_csv(out / "results.csv")
+
+
+@pytest.mark.parametrize("algorithm", sorted(ALGORITHMS))
+def test_fmi3_and_mixed_lift_equal_the_fmi2_lift_bit_for_bit(built_fmus, fmi3_fmus, tmp_path, algorithm):
+    fmu_dir = built_fmus["Mechanics"].parent  # FMI 3.0 builds live in its fmi3/ subfolder
+    fmi2 = _lift(tmp_path, (2, 2), algorithm=algorithm, fmu_dir=fmu_dir)
+    assert len(fmi2[1]) == 1001
+    assert _lift(tmp_path, (3, 3), algorithm=algorithm, fmu_dir=fmu_dir) == fmi2
+    assert _lift(tmp_path, (3, 2), algorithm=algorithm, fmu_dir=fmu_dir) == fmi2
+
+
+def test_shipped_fmi3_scenarios_load_with_their_versions(built_fmus, fmi3_fmus):
+    fmu_dir = built_fmus["Mechanics"].parent
+    for file, versions in (("tmm3m_lift_fmi3.toml", ("3.0", "3.0")),
+                           ("tmm3m_lift_mixed_fmi.toml", ("3.0", "2.0"))):
+        sc = scenario.load(ROOT / "scenarios" / file, fmu_dir=fmu_dir)
+        assert tuple(sc.instances[n].model_description.fmiVersion
+                     for n in ("mechanics", "hydraulics")) == versions, file
+        assert sc.connections == scenario.load(ROOT / "scenarios" / "tmm3m_lift.toml",
+                                               fmu_dir=fmu_dir).connections
+
+
+def test_fmi3_state_save_and_restore_is_bit_exact(fmi3_fmus):
+    slaves = {n: open_slave(fmi3_fmus[m], n) for n, m in (("mechanics", "Mechanics"),
+                                                          ("hydraulics", "Hydraulics"))}
+    assert all(isinstance(s, Fmu3Slave) for s in slaves.values())
+    assert missing_state_support(slaves) == []
+    algorithm = ALGORITHMS["gauss-seidel"](slaves, scenario.load(
+        ROOT / "scenarios" / "tmm3m_lift_fmi3.toml", fmu_dir=fmi3_fmus["Mechanics"].parent.parent
+    ).master_connections(), None, 1)
+    enable_rollback(slaves)
+    try:
+        for name, values in LIFT.items():
+            for k, v in values.items():
+                slaves[name].set(k, v)
+        for s in slaves.values():
+            s.setup(0.0)
+            s.enter_initialization_mode()
+        algorithm.initialize(0.0)
+        for s in slaves.values():
+            s.exit_initialization_mode()
+        algorithm.initialize(0.0)
+        h = 1e-3
+        for n in range(200):
+            algorithm.step(n * h, h)
+        snapshot = Snapshot(slaves, algorithm)
+        outputs = [("mechanics", "psi"), ("mechanics", "W_psi"), ("hydraulics", "p1"),
+                   ("hydraulics", "F_n")]
+
+        def run_on():
+            for n in range(200, 400):
+                algorithm.step(n * h, h)
+            return [slaves[i].get(v) for i, v in outputs]
+
+        first = run_on()
+        snapshot.restore()
+        second = run_on()
+        snapshot.restore()
+        third = run_on()
+        snapshot.free()
+        assert first == second == third
+        assert first[0] < 2.512  # the block has moved since the snapshot
+    finally:
+        for s in slaves.values():
+            s.free()
+
+
+def test_fmi3_state_serializes_and_deserializes_bit_exactly(fmi3_fmus):
+    # canSerializeFMUState: the state travels as JSON, whose floats round-trip exactly.
+    md = fmpy.read_model_description(str(fmi3_fmus["Hydraulics"]))
+    assert md.coSimulation.canSerializeFMUstate
+    unzipped = fmpy.extract(str(fmi3_fmus["Hydraulics"]))
+    fmu = fmpy.fmi3.FMU3Slave(guid=md.guid, unzipDirectory=unzipped,
+                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName="h")
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu.instantiate()
+    try:
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        fmu.setFloat64([vr["psi"], vr["psi_dot"]], [2.5, -0.05])
+        for n in range(50):
+            fmu.doStep(n * 1e-3, 1e-3)
+        blob = fmu.serializeFMUState(fmu.getFMUState())
+        for n in range(50, 100):
+            fmu.doStep(n * 1e-3, 1e-3)
+        expected = fmu.getFloat64([vr["p1"], vr["W_n"], vr["F_n"]])
+        fmu.setFMUState(fmu.deserializeFMUState(blob))
+        for n in range(50, 100):
+            fmu.doStep(n * 1e-3, 1e-3)
+        assert fmu.getFloat64([vr["p1"], vr["W_n"], vr["F_n"]]) == expected
+    finally:
+        fmu.terminate()
+        fmu.freeInstance()
+
+
+def test_fixed_parameter_set_after_initialization_fails_with_the_models_message(fmi3_fmus):
+    with open_slave(fmi3_fmus["Mechanics"], "m") as m:
+        m.setup(0.0)
+        m.enter_initialization_mode()
+        m.exit_initialization_mode()
+        with pytest.raises(Exception, match=r"m: fmi3SetFloat64 returned fmi3(Error|Fatal).*k3 is a fixed parameter"):
+            m.set("k3", 1e6)
+
+
+# --------------------------------------------------------------------------- scenario check
+
+def _scenario(tmp_path, fmus, extra=""):
+    lines = ["[simulation]", f"step = {DYADIC_STEP!r}", "stop = 1.0"]
+    for name, spec in fmus.items():
+        lines += [f"[fmus.{name}]"] + [f"{k} = {v!r}".replace("'", '"') for k, v in spec.items()]
+    path = tmp_path / "s.toml"
+    path.write_text("\n".join(lines) + "\n" + extra)
+    return path
+
+
+def _problems(path):
+    with pytest.raises(scenario.ScenarioError) as info:
+        scenario.load(path)
+    return info.value.problems
+
+
+def test_fmi_version_key_is_checked(built_fmus, tmp_path):
+    assert _problems(_scenario(tmp_path, {"m": {"fmu": "Mechanics", "fmi_version": 4}})) == [
+        "[fmus.m] fmi_version: expected 2 or 3, got 4"]
+    (problem,) = _problems(_scenario(tmp_path, {"m": {"fmu": str(built_fmus["Mechanics"]),
+                                                      "fmi_version": 3}}))
+    assert problem.startswith("[fmus.m] fmu: ") and problem.endswith(
+        "is FMI 2.0; fmi_version = 3 expects FMI 3.0")
+
+
+@pytest.mark.parametrize("name, message", [
+    ("StateSpace", "is FMI 3.0 and array variables are not supported: A, B, C, D, x0, u, y, x, der(x)"),
+    ("Clocks", "is FMI 3.0 and it offers Scheduled Execution but not Co-Simulation; Scheduled "
+               "Execution and Model Exchange are not supported; clocks (and the event mode they "
+               "need) are not supported: inClock1, inClock2, inClock3, outClock"),
+])
+def test_unsupported_fmi3_features_are_refused_by_name(tmp_path, name, message):
+    path = reference_fmu(3, name)
+    (problem,) = _problems(_scenario(tmp_path, {"x": {"fmu": str(path)}}))
+    assert problem.startswith(f"[fmus.x] fmu: {path} {message}")
+    with pytest.raises(ValueError, match="not supported"):
+        Fmu3Slave(path, "x")
+
+
+def test_fmi2_and_fmi3_ends_connect_by_the_ssp_rule(tmp_path):
+    fmus = {"a": {"fmu": str(reference_fmu(3, "Feedthrough"))},
+            "b": {"fmu": str(reference_fmu(2, "Feedthrough"))},
+            "c": {"fmu": str(reference_fmu(3, "Feedthrough"))}}
+    ok = ('[[connections]]\nfrom = "a.Float64_continuous_output"\nto = "b.Float64_continuous_input"\n'
+          '[[connections]]\nfrom = "b.Int32_output"\nto = "c.Int32_input"\n')
+    sc = scenario.load(_scenario(tmp_path, fmus, ok))
+    assert len(sc.connections) == 2
+    bad = ('[[connections]]\nfrom = "a.Float32_continuous_output"\nto = "b.Float64_continuous_input"\n'
+           '[[connections]]\nfrom = "a.Int64_output"\nto = "b.Int32_input"\n')
+    assert _problems(_scenario(tmp_path, fmus, bad)) == [
+        "[[connections]] #1: 'a.Float32_continuous_output' is Float32 but 'b.Float64_continuous_input' is Real",
+        "[[connections]] #2: 'a.Int64_output' is Int64 but 'b.Int32_input' is Integer"]
+
+
+def test_every_fmi3_type_round_trips_through_fmu3slave():
+    values = {"Float32_continuous": 1.5, "Float64_continuous": -2.25, "Int8": -7, "UInt8": 200,
+              "Int16": -30000, "UInt16": 60000, "Int32": -2_000_000_000, "UInt32": 4_000_000_000,
+              "Int64": -2 ** 62, "UInt64": 2 ** 63 + 5, "Boolean": True, "String": "grüß dich",
+              "Enumeration": 2}
+    with Fmu3Slave(reference_fmu(3, "Feedthrough"), "f") as f:
+        assert f.variable("Float64_continuous_input").type == "Real"
+        assert f.variable("Int32_input").type == "Integer"
+        assert f.variable("UInt64_input").type == "UInt64"
+        assert "Binary_input" not in f.variables  # the master cannot read or write Binary
+        f.setup(0.0)
+        f.enter_initialization_mode()
+        f.exit_initialization_mode()
+        for kind, value in values.items():
+            f.set(f"{kind}_input", value)
+        f.do_step(0.0, 0.5)
+        got = {kind: f.get(f"{kind}_output") for kind in values}
+        assert got == values
+        handle = f.value_refs([f"{kind}_input" for kind in values])
+        f.set_values(handle, [v if isinstance(v, (bool, str)) else v // 2 if isinstance(v, int) else v * 2
+                              for v in values.values()])
+        f.do_step(0.5, 0.5)
+        assert f.get_values(f.value_refs([f"{kind}_output" for kind in values])) == f.get_values(handle)
+
+
+# --------------------------------------------------------------------------- Reference FMUs
+
+def _reference_run(tmp_path, name, stop, start=0.0):
+    """(our results.csv rows, FMPy's simulate_fmu result) at DYADIC_STEP, every recordable output."""
+    path = reference_fmu(3, name)
+    md = fmpy.read_model_description(str(path))
+    # String cannot be recorded by the master, and it records the non-Real types as integers.
+    recorded = [v.name for v in md.modelVariables if v.causality == "output"
+                and v.type not in ("String", "Binary", "Float32")]
+    toml = _scenario(tmp_path, {"x": {"fmu": str(path)}},
+                     "[record]\nvariables = [" + ", ".join(f'"x.{v}"' for v in recorded) + "]\n")
+    text = toml.read_text().replace("stop = 1.0", f"stop = {stop!r}\nstart = {start!r}")
+    toml.write_text(text)
+    out = tmp_path / "out"
+    result = runner.run_scenario(scenario.load(toml), out)
+    header, rows = read_csv(out / "results.csv")
+    theirs = fmpy.simulate_fmu(str(path), start_time=start, stop_time=stop,
+                               output_interval=DYADIC_STEP, output=recorded)
+    assert header == ["time"] + [f"x.{v}" for v in recorded]
+    ours = np.array([[float(x == "True") if x in ("True", "False") else float(x) for x in row]
+                     for row in rows])
+    # FMPy orders its columns as the model description does.
+    return result, ours, np.column_stack([theirs[v].astype(float) for v in ["time"] + recorded])
+
+
+@pytest.mark.parametrize("name, stop", [("BouncingBall", 3.0), ("Dahlquist", 10.0),
+                                        ("VanDerPol", 20.0), ("Feedthrough", 2.0),
+                                        ("Resource", 1.0), ("Roberts", 1.0)])
+def test_reference_fmus_agree_with_fmpy_simulate_fmu_exactly(tmp_path, name, stop):
+    result, ours, theirs = _reference_run(tmp_path, name, stop)
+    assert result.ok, result.reason
+    assert ours.shape == theirs.shape and ours.shape[0] == round(stop / DYADIC_STEP) + 1
+    assert np.max(np.abs(ours - theirs)) == 0.0
+
+
+def test_roberts_agrees_with_fmpy_from_its_default_start_time(tmp_path):
+    # Roberts' DefaultExperiment starts at 1e-5 s, which is not binary: FMPy's points
+    # start + n h and ours (integer nanoseconds) differ by an ulp, and the stiff system's
+    # adaptive internal solver turns that into 4.0e-8 (measured) on values of order 1.
+    result, ours, theirs = _reference_run(tmp_path, "Roberts", 1.0, start=1e-5)
+    assert result.ok, result.reason
+    assert ours.shape == theirs.shape
+    assert np.max(np.abs(ours[:, 0] - theirs[:, 0])) < 1e-15
+    assert np.max(np.abs(ours[:, 1:] - theirs[:, 1:])) < 1e-6
+
+
+def test_stair_requests_termination_and_agrees_with_fmpy_until_then(tmp_path):
+    result, ours, theirs = _reference_run(tmp_path, "Stair", 10.0)
+    assert not result.ok and result.t_end == pytest.approx(9.0, abs=DYADIC_STEP)
+    assert "x requested termination at t=9 s (fmi3DoStep returned terminateSimulation = true)" \
+        in result.reason
+    # FMPy records the point where the FMU stopped as well; the rows before it are the same.
+    assert theirs.shape[0] == ours.shape[0] + 1
+    assert np.max(np.abs(ours - theirs[:-1])) == 0.0
