@@ -1,6 +1,7 @@
-"""A general FMI 2.0 co-simulation master, one concept per module.
+"""A general FMI 2.0 and 3.0 co-simulation master, one concept per module.
 
-- `slave`: one FMU instance (`FmuSlave`), its variables and errors.
+- `slave`: one FMU instance (`FmuSlave`), its variables and errors; `slave3`: the same for
+  FMI 3.0 (`Fmu3Slave`), and `open_slave` choosing by the FMU's version.
 - `algorithms`: connections and coupling algorithms (`Jacobi`, `GaussSeidel`), with input
   extrapolation of order 0, 1 or 2.
 - `events`: timed events applied between steps.
