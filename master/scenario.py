@@ -469,7 +469,9 @@ class _Checker:
         record = []
         all_names = [f"{n}.{v}" for n, inst in self.instances.items() for v in inst.variables]
         for pat in patterns:
-            matches = fnmatch.filter(all_names, pat) if any(ch in pat for ch in "*?[") else [pat]
+            # A name as it stands wins over a pattern: array elements (FMI 3.0) are named y[1].
+            matches = fnmatch.filter(all_names, pat) if any(ch in pat for ch in "*?[") \
+                and pat not in all_names else [pat]
             if not matches:
                 self.problems.append(f"[record] variables: '{pat}' matches no variable")
             for m in matches:

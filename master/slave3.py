@@ -9,15 +9,25 @@ model description's fmiVersion, so FMI 2.0 and 3.0 FMUs mix in one co-simulation
 Types follow the SSP rule for FMI 2.0 and 3.0 ends of a connection: the master sees a Float64
 as a Real and an Int32 as an Integer (`master_type`); Float32, Int8..UInt64, Boolean, String
 and Enumeration keep their names and are read and written with their own fmi3Get/fmi3Set.
+Variables that share a value reference (BouncingBall's h and h_ft) are read each on its own.
 The master uses no event mode, no early return and no intermediate update: it exchanges values
 at communication points only, and an FMU with events handles them inside fmi3DoStep (FMI 3.0
 allows this when eventModeUsed is false). `unsupported_features` lists what an FMU needs
-beyond that (clocks, Scheduled Execution, arrays, Binary), for the scenario check to refuse.
+beyond that (clocks, Scheduled Execution, Binary), for the scenario check to refuse.
+
+Arrays (StateSpace) are seen element by element: `expand_arrays` replaces an array variable
+`y` of shape (2, 3) by the scalars `y[1,1]` .. `y[2,3]` (FMI 3.0's structured names, 1-based,
+row-major as FMI 3.0 stores arrays), with their dimensions fixed at the start values of their
+structural parameters. Reading an element reads its array; writing one writes its array
+whole, from the values the master set last (or the start values).
 """
 
 from __future__ import annotations
 
+import copy
 import ctypes
+import itertools
+import math
 import shutil
 from collections import deque
 from dataclasses import dataclass
@@ -32,7 +42,6 @@ from .slave import (
     _LOG_KEPT,
     FmuError,
     FmuSlave,
-    RealRefs,
     Variable,
     _c_function,
     feedthrough,
@@ -84,9 +93,6 @@ def unsupported_features(md) -> list[str]:
     if clocks:
         problems.append(f"clocks (and the event mode they need) are not supported: "
                         f"{', '.join(clocks)}")
-    arrays = [v.name for v in md.modelVariables if v.dimensions]
-    if arrays:
-        problems.append(f"array variables are not supported: {', '.join(arrays)}")
     return problems
 
 
@@ -100,18 +106,86 @@ def inaccessible(md) -> set[str]:
 
 
 def as_master_types(md) -> None:
-    """Rename, in place, the Float64 and Int32 variables of FMI 3.0 model description `md` to
-    Real and Integer, so that the scenario check and the SSP writer treat them as the FMI 2.0
-    types they connect to (the SSP rule)."""
+    """Turn, in place, FMI 3.0 model description `md` into what the master sees: arrays as
+    their elements (`expand_arrays`), Float64 and Int32 variables renamed Real and Integer, so
+    that the scenario check and the SSP writer treat them as the FMI 2.0 types they connect to
+    (the SSP rule)."""
+    expand_arrays(md)
     for v in md.modelVariables:
         v.type = master_type(v.type)
 
 
 @dataclass(frozen=True)
+class ArrayElement:
+    """Where an array element lives: its array's value reference, its row-major offset, the array's size."""
+
+    value_reference: int
+    offset: int
+    size: int
+
+
+def _shape(v, by_value_reference) -> tuple[int, ...]:
+    # A Dimension gives its size itself or names the structural parameter that holds it.
+    return tuple(int(d.start) if d.start is not None else int(by_value_reference[d.valueReference].start)
+                 for d in v.dimensions)
+
+
+def expand_arrays(md) -> dict[str, ArrayElement]:
+    """Replace, in place, every array variable of FMI 3.0 model description `md` (and its
+    entries in ModelStructure) by one scalar variable per element, named `name[i,j]`;
+    returns element name -> ArrayElement. Idempotent."""
+    by_value_reference = {v.valueReference: v for v in md.modelVariables}
+    elements, replaced, variables = {}, {}, []
+    for v in md.modelVariables:
+        if not v.dimensions:
+            variables.append(v)
+            continue
+        shape = _shape(v, by_value_reference)
+        size = math.prod(shape)
+        starts = v.start.split() if v.start is not None else None
+        items = []
+        for k, index in enumerate(itertools.product(*(range(1, n + 1) for n in shape))):
+            element = copy.copy(v)
+            element.name = f"{v.name}[{','.join(map(str, index))}]"
+            element.dimensions = []
+            # FMI 3.0: one start value is the start of every element.
+            element.start = None if starts is None else starts[k if len(starts) > 1 else 0]
+            items.append(element)
+            elements[element.name] = ArrayElement(v.valueReference, k, size)
+        replaced[id(v)] = items
+        variables.extend(items)
+    md.modelVariables[:] = variables
+
+    def expand(dependencies):
+        return [e for d in dependencies for e in replaced.get(id(d), [d])]
+
+    def expand_kinds(dependencies, kinds):
+        return [k for d, k in zip(dependencies, kinds) for _ in replaced.get(id(d), [d])]
+
+    for unknowns in (md.outputs, md.derivatives, md.initialUnknowns):
+        expanded = []
+        for u in unknowns:
+            for variable in replaced.get(id(u.variable), [u.variable]):
+                element = copy.copy(u)
+                element.variable = variable
+                if u.dependencies is not None:
+                    element.dependencies = expand(u.dependencies)
+                    if u.dependenciesKind is not None:
+                        element.dependenciesKind = expand_kinds(u.dependencies, u.dependenciesKind)
+                expanded.append(element)
+        unknowns[:] = expanded
+    return elements
+
+
+@dataclass(frozen=True)
 class Variable3(Variable):
-    """An FMI 3.0 model variable: `type` is the master's name (`master_type`), `fmi_type` the declared one."""
+    """An FMI 3.0 model variable: `type` is the master's name (`master_type`), `fmi_type` the
+    declared one; an array element has its array's value reference, its `offset` in the array
+    and the array's `size` (a scalar: 0 and 1)."""
 
     fmi_type: str = "Float64"
+    offset: int = 0
+    size: int = 1
 
 
 def typed_start3(fmi3_type: str, text: str | None) -> Any:
@@ -124,10 +198,12 @@ def typed_start3(fmi3_type: str, text: str | None) -> Any:
     return python_type(text)
 
 
-def _variable(v) -> Variable3:
+def _variable(v, element: ArrayElement | None) -> Variable3:
     unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
+    offset, size = (element.offset, element.size) if element is not None else (0, 1)
     return Variable3(v.name, v.valueReference, master_type(v.type), v.causality, v.variability,
-                     v.initial, unit, typed_start3(v.type, v.start), v.description, v.type)
+                     v.initial, unit, typed_start3(v.type, v.start), v.description, v.type,
+                     offset, size)
 
 
 class Fmu3Error(FmuError):
@@ -149,6 +225,35 @@ class TerminateRequest(Fmu3Error):
         super().__init__(instance, "fmi3DoStep", time, 0, log)
         self.args = (f"{instance} requested termination at t={format_time(time)} s "
                      f"(fmi3DoStep returned terminateSimulation = true)",)
+
+
+class Float64Refs:
+    """A precomputed batch of Float64 variables and array elements plus its value buffer:
+    one fmi3GetFloat64 / fmi3SetFloat64 call for all of them."""
+
+    __slots__ = ("names", "refs", "size", "n_values", "buffer", "picks", "arrays")
+
+    def __init__(self, names: list[str], variables: list[Variable3]):
+        self.names = names
+        refs, self.picks, first, total = [], [], {}, 0
+        #: (value reference, first position in buffer, size) of each array in the batch.
+        self.arrays = []
+        for v in variables:
+            if v.size == 1:  # every scalar its own value, aliases (one value reference) too
+                refs.append(v.value_reference)
+                self.picks.append(total)
+                total += 1
+                continue
+            if v.value_reference not in first:  # an array once, however many of its elements
+                refs.append(v.value_reference)
+                first[v.value_reference] = total
+                self.arrays.append((v.value_reference, total, v.size))
+                total += v.size
+            self.picks.append(first[v.value_reference] + v.offset)
+        self.refs = (ctypes.c_uint * len(refs))(*refs)
+        self.size = ctypes.c_size_t(len(refs))
+        self.n_values = ctypes.c_size_t(total)
+        self.buffer = (ctypes.c_double * total)()
 
 
 class ValueRefs3:
@@ -196,8 +301,14 @@ class Fmu3Slave(FmuSlave):
         if problems:
             raise ValueError(f"{self.path}: " + "; ".join(problems))
         self.model_description = md
-        self.variables = {v.name: _variable(v) for v in md.modelVariables
+        elements = expand_arrays(md)
+        self.variables = {v.name: _variable(v, elements.get(v.name)) for v in md.modelVariables
                           if v.name not in inaccessible(md)}
+        # Array value reference -> the values the master set last, initially the start values.
+        self._arrays: dict[int, list] = {}
+        for v in self.variables.values():
+            if v.size > 1:
+                self._arrays.setdefault(v.value_reference, [None] * v.size)[v.offset] = v.start
         by_causality = lambda c: [n for n, v in self.variables.items() if v.causality == c]
         self.inputs, self.outputs = by_causality("input"), by_causality("output")
         self.parameters = by_causality("parameter")
@@ -302,40 +413,55 @@ class Fmu3Slave(FmuSlave):
 
     # -- variables by name ------------------------------------------------
 
-    def _get_values(self, fmi_type: str, refs, n: int) -> list:
+    def _get_values(self, fmi_type: str, refs, n: int, n_values: int | None = None) -> list:
         suffix, c_type, _ = _TYPES[fmi_type]
-        buffer = (c_type * n)()
-        self._call("fmi3Get" + suffix, refs, n, buffer, n)
+        n_values = n if n_values is None else n_values
+        buffer = (c_type * n_values)()
+        self._call("fmi3Get" + suffix, refs, n, buffer, n_values)
         if fmi_type == "String":
             return [(x or b"").decode("utf-8") for x in buffer]
         return list(buffer)
 
-    def _set_values(self, fmi_type: str, refs, values: list) -> None:
+    def _set_values(self, fmi_type: str, refs, values: list, n: int | None = None) -> None:
         suffix, c_type, python_type = _TYPES[fmi_type]
         if fmi_type == "String":
             values = [str(x).encode("utf-8") for x in values]
         else:
             values = [python_type(x) for x in values]
-        self._call("fmi3Set" + suffix, refs, len(values), (c_type * len(values))(*values),
-                   len(values))
+        self._call("fmi3Set" + suffix, refs, len(values) if n is None else n,
+                   (c_type * len(values))(*values), len(values))
 
     def get(self, name: str) -> float | int | bool | str:
-        """Current value of variable `name`, as the Python type of its FMI 3.0 type."""
+        """Current value of variable (or array element) `name`, as the Python type of its FMI 3.0 type."""
         v = self.variable(name)
-        return self._get_values(v.fmi_type, (ctypes.c_uint * 1)(v.value_reference), 1)[0]
+        return self._get_values(v.fmi_type, (ctypes.c_uint * 1)(v.value_reference), 1,
+                                v.size)[v.offset]
 
     def set(self, name: str, value: float | int | bool | str) -> None:
-        """Set variable `name` to `value`, converted to its FMI 3.0 type."""
+        """Set variable `name` to `value`, converted to its FMI 3.0 type; an array element
+        sets its array whole, the other elements as the master set them last."""
         v = self.variable(name)
-        self._set_values(v.fmi_type, (ctypes.c_uint * 1)(v.value_reference), [value])
+        refs = (ctypes.c_uint * 1)(v.value_reference)
+        if v.size == 1:
+            self._set_values(v.fmi_type, refs, [value])
+            return
+        values = list(self._arrays[v.value_reference])
+        values[v.offset] = value
+        self._set_values(v.fmi_type, refs, values, 1)
+        self._arrays[v.value_reference] = values
 
     def value_refs(self, names: Iterable[str]) -> ValueRefs3:
         """A reusable handle for `get_values` / `set_values` on variables `names` of any type."""
         names = list(names)
-        return ValueRefs3(names, [self.variable(n) for n in names])
+        variables = [self.variable(n) for n in names]
+        if any(v.size > 1 for v in variables):
+            return ValueRefs3(names, [])  # array elements: one by one through get and set
+        return ValueRefs3(names, variables)
 
     def get_values(self, handle: ValueRefs3) -> list:
         """Values of the batch `handle`, in its order, as the Python types of their FMI types."""
+        if not handle.groups:
+            return [self.get(n) for n in handle.names]
         values: list = [None] * len(handle.names)
         for fmi_type, positions, refs in handle.groups:
             for i, x in zip(positions, self._get_values(fmi_type, refs, len(positions))):
@@ -344,39 +470,55 @@ class Fmu3Slave(FmuSlave):
 
     def set_values(self, handle: ValueRefs3, values: list) -> None:
         """Set the batch `handle` to `values` (in its order), converted to their FMI types."""
+        if not handle.groups:
+            for name, value in zip(handle.names, values):
+                self.set(name, value)
         for fmi_type, positions, refs in handle.groups:
             self._set_values(fmi_type, refs, [values[i] for i in positions])
 
     # -- hot path -----------------------------------------------------------
 
-    def real_refs(self, names: Iterable[str]) -> RealRefs:
-        """A reusable handle for `get_reals` / `set_reals` on the Float64 variables `names`."""
+    def real_refs(self, names: Iterable[str]) -> Float64Refs:
+        """A reusable handle for `get_reals` / `set_reals` on the Float64 variables (and array
+        elements) `names`."""
         names = list(names)
-        refs = []
+        variables = []
         for name in names:
             v = self.variable(name)
             if v.fmi_type != "Float64":
                 raise TypeError(f"{self.name}.{name} is {v.fmi_type}, not Float64 (Real)")
-            refs.append(v.value_reference)
-        return RealRefs(names, refs)
+            variables.append(v)
+        return Float64Refs(names, variables)
 
-    def get_reals(self, handle: RealRefs) -> list[float]:
+    def get_reals(self, handle: Float64Refs) -> list[float]:
         """Values of the batch `handle`, in its order (one fmi3GetFloat64 call)."""
         status = self._c_get_real(self._c_component, handle.refs, handle.size, handle.buffer,
-                                  handle.size)
+                                  handle.n_values)
         if status:
             raise self._fail("fmi3GetFloat64", status)
+        if handle.arrays:
+            buffer = handle.buffer
+            return [buffer[i] for i in handle.picks]
         return handle.buffer[:]
 
-    def set_reals(self, handle: RealRefs, values: Iterable[float]) -> None:
-        """Set the batch `handle` to `values`, in its order (one fmi3SetFloat64 call)."""
-        handle.buffer[:] = values
+    def set_reals(self, handle: Float64Refs, values: Iterable[float]) -> None:
+        """Set the batch `handle` to `values`, in its order (one fmi3SetFloat64 call; arrays whole)."""
+        if handle.arrays:
+            buffer = handle.buffer
+            for vr, first, n in handle.arrays:
+                buffer[first:first + n] = self._arrays[vr]
+            for i, value in zip(handle.picks, values):
+                buffer[i] = value
+            for vr, first, n in handle.arrays:
+                self._arrays[vr] = buffer[first:first + n]
+        else:
+            handle.buffer[:] = values
         status = self._c_set_real(self._c_component, handle.refs, handle.size, handle.buffer,
-                                  handle.size)
+                                  handle.n_values)
         if status:
             raise self._fail("fmi3SetFloat64", status)
 
-    def set_real_input_derivatives(self, handle: RealRefs, order: int, values: Iterable[float]) -> None:
+    def set_real_input_derivatives(self, handle: Float64Refs, order: int, values: Iterable[float]) -> None:
         """Not in FMI 3.0 co-simulation (can_interpolate_inputs is False): always raises."""
         raise Fmu3Error(self.name, "set_real_input_derivatives (no such FMI 3.0 call)", self.time,
                         _ERROR)

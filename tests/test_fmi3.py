@@ -16,7 +16,7 @@ from bridgelift.fmus import build
 from bridgelift.master import runner, scenario
 from bridgelift.master.algorithms import ALGORITHMS
 from bridgelift.master.rollback import Snapshot, enable_rollback, missing_state_support
-from bridgelift.master.slave3 import Fmu3Slave, open_slave
+from bridgelift.master.slave3 import Fmu3Slave, expand_arrays, open_slave
 
 ROOT = Path(__file__).resolve().parents[1]
 # ../shared beside the checkout (CI, the main checkout) or beside a worktree's parent folder.
@@ -240,7 +240,6 @@ def test_fmi_version_key_is_checked(built_fmus, tmp_path):
 
 
 @pytest.mark.parametrize("name, message", [
-    ("StateSpace", "is FMI 3.0 and array variables are not supported: A, B, C, D, x0, u, y, x, der(x)"),
     ("Clocks", "is FMI 3.0 and it offers Scheduled Execution but not Co-Simulation; Scheduled "
                "Execution and Model Exchange are not supported; clocks (and the event mode they "
                "need) are not supported: inClock1, inClock2, inClock3, outClock"),
@@ -266,6 +265,24 @@ def test_fmi2_and_fmi3_ends_connect_by_the_ssp_rule(tmp_path):
     assert _problems(_scenario(tmp_path, fmus, bad)) == [
         "[[connections]] #1: 'a.Float32_continuous_output' is Float32 but 'b.Float64_continuous_input' is Real",
         "[[connections]] #2: 'a.Int64_output' is Int64 but 'b.Int32_input' is Integer"]
+
+
+def test_array_elements_are_variables_and_arrays_are_written_whole():
+    with Fmu3Slave(reference_fmu(3, "StateSpace"), "s") as s:
+        assert [n for n in s.variables if n.startswith("A[")] == [
+            f"A[{i},{j}]" for i in (1, 2, 3) for j in (1, 2, 3)]
+        assert s.feedthrough["y[2]"] == {"u[1]", "u[2]", "u[3]"}
+        s.setup(0.0)
+        s.set("A[1,1]", -2.0)
+        s.set("D[2,2]", 0.5)  # D [1 0 0; 0 0.5 0; 0 0 1]
+        s.enter_initialization_mode()
+        s.exit_initialization_mode()
+        inputs = s.real_refs(["u[3]", "u[1]"])
+        s.set_reals(inputs, [30.0, 10.0])  # u[2] keeps its start value 2
+        y = s.real_refs(["y[1]", "y[2]", "y[3]"])
+        assert s.get_reals(y) == [10.0, 1.0, 30.0]  # x0 = 0: y = D u
+        assert [s.get(f"u[{i}]") for i in (1, 2, 3)] == [10.0, 2.0, 30.0]
+        assert s.get("A[1,1]") == -2.0 and s.get("A[2,2]") == 1.0
 
 
 def test_every_fmi3_type_round_trips_through_fmu3slave():
@@ -299,6 +316,7 @@ def _reference_run(tmp_path, name, stop, start=0.0):
     """(our results.csv rows, FMPy's simulate_fmu result) at DYADIC_STEP, every recordable output."""
     path = reference_fmu(3, name)
     md = fmpy.read_model_description(str(path))
+    elements = expand_arrays(md)  # our columns: y[1], y[2], ...; FMPy's: y with 3 values
     # String cannot be recorded by the master, and it records the non-Real types as integers.
     recorded = [v.name for v in md.modelVariables if v.causality == "output"
                 and v.type not in ("String", "Binary", "Float32")]
@@ -310,17 +328,24 @@ def _reference_run(tmp_path, name, stop, start=0.0):
     result = runner.run_scenario(scenario.load(toml), out)
     header, rows = read_csv(out / "results.csv")
     theirs = fmpy.simulate_fmu(str(path), start_time=start, stop_time=stop,
-                               output_interval=DYADIC_STEP, output=recorded)
+                               output_interval=DYADIC_STEP,
+                               output=list(dict.fromkeys(v.split("[")[0] for v in recorded)))
     assert header == ["time"] + [f"x.{v}" for v in recorded]
     ours = np.array([[float(x == "True") if x in ("True", "False") else float(x) for x in row]
                      for row in rows])
-    # FMPy orders its columns as the model description does.
-    return result, ours, np.column_stack([theirs[v].astype(float) for v in ["time"] + recorded])
+
+    def column(v):  # FMPy orders its columns as the model description does
+        if v in elements:
+            return theirs[v.split("[")[0]].reshape(len(theirs), -1)[:, elements[v].offset].astype(float)
+        return theirs[v].astype(float)
+
+    return result, ours, np.column_stack([column(v) for v in ["time"] + recorded])
 
 
 @pytest.mark.parametrize("name, stop", [("BouncingBall", 3.0), ("Dahlquist", 10.0),
                                         ("VanDerPol", 20.0), ("Feedthrough", 2.0),
-                                        ("Resource", 1.0), ("Roberts", 1.0)])
+                                        ("Resource", 1.0), ("Roberts", 1.0),
+                                        ("StateSpace", 5.0)])
 def test_reference_fmus_agree_with_fmpy_simulate_fmu_exactly(tmp_path, name, stop):
     result, ours, theirs = _reference_run(tmp_path, name, stop)
     assert result.ok, result.reason
