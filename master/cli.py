@@ -222,7 +222,11 @@ def cmd_export_ssp(args):
     except scenario_mod.ScenarioError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
-    ssp.export_ssp(sc, output)
+    try:
+        ssp.export_ssp(sc, output)
+    except ValueError as err:  # a value SSP 1.0 has no type for
+        print(f"error: {sc.path}: {err}", file=sys.stderr)
+        return EXIT_USAGE
     print(f"wrote {output}: {len(sc.instances)} FMU instances, {len(sc.connections)} connections, "
           f"{sc.algorithm} step {sc.step:g} s, {sc.start:g} s to {sc.stop:g} s", file=sys.stderr)
     if sc.events or sc.order is not None:

@@ -71,6 +71,16 @@ NUMBER_TYPES = {"Real", "Float32"}
 INTEGER_TYPES = {"Integer", "Enumeration", "Int8", "UInt8", "Int16", "UInt16", "UInt32", "Int64", "UInt64"}
 
 
+def ssp_value_type(master_type_: str) -> str:
+    """The SSP 1.0 type (ssv:Real, ssv:Integer, ...) that carries a value of the master's type:
+    FMI 3.0's other number types go as Real or Integer, an Enumeration as its Integer."""
+    if master_type_ in NUMBER_TYPES:
+        return "Real"
+    if master_type_ in INTEGER_TYPES:
+        return "Integer"
+    return master_type_
+
+
 def master_type(fmi3_type: str) -> str:
     """The type name the master uses for an FMI 3.0 variable type (Real for Float64, Integer for Int32)."""
     return FMI2_EQUIVALENT.get(fmi3_type, fmi3_type)

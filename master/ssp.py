@@ -152,9 +152,14 @@ def _typed_element(parent, ns, var, *, value=None):
     no enumeration definitions; an Enumeration connector is written without a type, which
     SSP allows.
     """
-    kind = "Integer" if var.type == "Enumeration" and value is not None else var.type
+    from .slave3 import ssp_value_type
+
+    kind = ssp_value_type(var.type) if value is not None else var.type
     if kind not in ("Real", "Integer", "Boolean", "String"):
         return None
+    if kind == "Integer" and value is not None and not -2 ** 31 <= value < 2 ** 31:
+        raise ValueError(f"{var.name} = {value}: an SSP 1.0 Integer has 32 bits; this "
+                         f"{var.type} value cannot travel in an .ssp")
     attrs = {} if value is None else {"value": _format(kind, value)}
     el = etree.SubElement(parent, _q(ns, kind), attrs)
     unit = var.unit or (var.declaredType.unit if var.declaredType is not None else None)
@@ -613,7 +618,9 @@ class _Reader:
                                  f"{'' if var.initial is None else ' with initial ' + repr(var.initial)}; "
                                  f"expected a parameter, an input or a variable with an exact/approx start value")
             return
-        if ssp_type != ("Integer" if var.type == "Enumeration" else var.type):
+        from .slave3 import ssp_value_type
+
+        if ssp_type != ssp_value_type(var.type):
             self.problems.append(f"{where}: <ssv:{ssp_type}> for {var_name!r} of {on}, which is {var.type}")
             return
         if ssp_type == "Real" and not self.same_unit(unit, var):

@@ -95,6 +95,34 @@ def test_bridgelift_fmus_builds_fmi3_fmus(tmp_path):
     assert "(FMI 3.0)" in done.stdout
 
 
+def test_fmi3_fmu_runs_in_a_python_without_bridgelift_pythonfmu_or_pythonfmu3(fmi3_fmus, tmp_path):
+    # Another host's Python has none of our packages: the FMU brings the model code, pythonfmu
+    # and pythonfmu3 in its resources. Only FMPy and what it imports are linked in here.
+    import importlib.util
+
+    isolated = tmp_path / "site"
+    isolated.mkdir()
+    for name in ("fmpy", "attr", "attrs", "numpy", "numpy.libs", "lxml"):
+        spec = importlib.util.find_spec(name) if name != "numpy.libs" else None
+        folder = (Path(spec.submodule_search_locations[0]) if spec is not None else
+                  Path(importlib.util.find_spec("numpy").origin).parents[1] / name)
+        if folder.exists():
+            (isolated / name).symlink_to(folder)
+    script = (f"import sys; sys.path.append({str(isolated)!r}); import fmpy\n"
+              f"r = fmpy.simulate_fmu({str(fmi3_fmus['Mechanics'])!r}, stop_time=0.1, "
+              f"output_interval=0.05, start_values={{'k3': 1e6}}, output=['psi'])\n"
+              f"print(repr(float(r['psi'][-1])), sys.modules['pythonfmu3'].__file__, "
+              f"sys.modules['pythonfmu'].__file__)")
+    done = subprocess.run([sys.executable, "-S", "-c", script], capture_output=True, text=True,
+                          cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    psi, pythonfmu3_file, pythonfmu_file = done.stdout.split()[-3:]
+    assert "resources" in pythonfmu3_file and "resources" in pythonfmu_file
+    here = fmpy.simulate_fmu(str(fmi3_fmus["Mechanics"]), stop_time=0.1, output_interval=0.05,
+                             start_values={"k3": 1e6}, output=["psi"])
+    assert float(psi) == here["psi"][-1] != 2.512  # the block has moved, as in this process
+
+
 # --------------------------------------------------------------------------- the lift
 
 def _lift(tmp_path, versions, stop=1.0, algorithm="gauss-seidel", fmu_dir=None):
@@ -129,6 +157,41 @@ def test_shipped_fmi3_scenarios_load_with_their_versions(built_fmus, fmi3_fmus):
                      for n in ("mechanics", "hydraulics")) == versions, file
         assert sc.connections == scenario.load(ROOT / "scenarios" / "tmm3m_lift.toml",
                                                fmu_dir=fmu_dir).connections
+
+
+def test_mixed_lift_travels_as_ssp_and_runs_the_same(built_fmus, fmi3_fmus, tmp_path):
+    from bridgelift.master import cli
+
+    mixed = ROOT / "scenarios" / "tmm3m_lift_mixed_fmi.toml"
+    fmu_dir = built_fmus["Mechanics"].parent
+    archive = tmp_path / "mixed.ssp"
+    assert cli.main(["export-ssp", str(mixed), "-o", str(archive), "--stop", "0.5",
+                     "--fmu-dir", str(fmu_dir)]) == 0
+    sc = scenario.load(archive)
+    assert [sc.instances[n].model_description.fmiVersion for n in ("mechanics", "hydraulics")] \
+        == ["3.0", "2.0"]
+    assert runner.run_scenario(sc, tmp_path / "ssp").ok
+    assert runner.run_scenario(scenario.load(mixed, stop=0.5, fmu_dir=fmu_dir), tmp_path / "toml").ok
+    assert (tmp_path / "ssp" / "results.csv").read_bytes() == \
+        (tmp_path / "toml" / "results.csv").read_bytes()
+
+
+def test_fmi3_only_types_travel_in_ssp_as_real_and_integer_values(tmp_path, capsys):
+    from bridgelift.master import cli
+
+    feedthrough = reference_fmu(3, "Feedthrough")
+    start = {"Float32_continuous_input": 1.5, "Int8_input": -3, "UInt64_input": 7,
+             "Float64_continuous_input": 2.5}
+    path = _scenario(tmp_path, {"a": {"fmu": str(feedthrough)}},
+                     "[fmus.a.start]\n" + "".join(f"{k} = {v!r}\n" for k, v in start.items()))
+    archive = tmp_path / "ft.ssp"
+    assert cli.main(["export-ssp", str(path), "-o", str(archive)]) == 0
+    assert scenario.load(archive).instances["a"].start == start
+    path.write_text(path.read_text().replace("UInt64_input = 7", "UInt64_input = 5000000000"))
+    assert cli.main(["export-ssp", str(path), "-o", str(tmp_path / "big.ssp")]) == 2
+    assert ("UInt64_input = 5000000000: an SSP 1.0 Integer has 32 bits; this UInt64 value cannot "
+            "travel in an .ssp") in capsys.readouterr().err
+    assert not (tmp_path / "big.ssp").exists()
 
 
 def test_fmi3_state_save_and_restore_is_bit_exact(fmi3_fmus):
