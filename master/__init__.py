@@ -22,10 +22,12 @@ from .events import Event
 from .execution import Execution, NonFiniteError, TimeGrid
 from .results import CsvRecorder, Observer, RunResult, write_summary
 from .slave import ConfigurationError, FmuError, FmuSlave, UnknownVariableError, Variable
+from .slave3 import Fmu3Slave, open_slave
 
 __all__ = [
     "ALGORITHMS", "Connection", "CouplingAlgorithm", "GaussSeidel", "Jacobi",
     "Event", "Execution", "NonFiniteError", "TimeGrid",
     "CsvRecorder", "Observer", "RunResult", "write_summary",
     "ConfigurationError", "FmuError", "FmuSlave", "UnknownVariableError", "Variable",
+    "Fmu3Slave", "open_slave",
 ]
