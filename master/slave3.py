@@ -211,9 +211,11 @@ def typed_start3(fmi3_type: str, text: str | None) -> Any:
 def _variable(v, element: ArrayElement | None) -> Variable3:
     unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
     offset, size = (element.offset, element.size) if element is not None else (0, 1)
-    return Variable3(v.name, v.valueReference, master_type(v.type), v.causality, v.variability,
-                     v.initial, unit, typed_start3(v.type, v.start), v.description, v.type,
-                     offset, size)
+    # By keyword: Variable may gain fields.
+    return Variable3(name=v.name, value_reference=v.valueReference, type=master_type(v.type),
+                     causality=v.causality, variability=v.variability, initial=v.initial,
+                     unit=unit, start=typed_start3(v.type, v.start), description=v.description,
+                     fmi_type=v.type, offset=offset, size=size)
 
 
 class Fmu3Error(FmuError):
