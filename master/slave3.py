@@ -42,6 +42,7 @@ from .slave import (
     _LOG_KEPT,
     FmuError,
     FmuSlave,
+    TerminateRequest,
     Variable,
     _c_function,
     feedthrough,
@@ -230,11 +231,11 @@ class Fmu3Error(FmuError):
         self.args = (message,)
 
 
-class TerminateRequest(Fmu3Error):
+class Terminate3Request(TerminateRequest):
     """An FMI 3.0 slave set terminateSimulation in fmi3DoStep; `time` [s] is its lastSuccessfulTime."""
 
-    def __init__(self, instance: str, time: float, log: Iterable[str] = ()):
-        super().__init__(instance, "fmi3DoStep", time, 0, log)
+    def __init__(self, instance: str, time: float):
+        super().__init__(instance, time)
         self.args = (f"{instance} requested termination at t={format_time(time)} s "
                      f"(fmi3DoStep returned terminateSimulation = true)",)
 
@@ -536,14 +537,15 @@ class Fmu3Slave(FmuSlave):
                         _ERROR)
 
     def do_step(self, t: float, h: float) -> None:
-        """fmi3DoStep from communication point `t` [s] over `h` [s]; TerminateRequest if the FMU asks to stop."""
+        """fmi3DoStep from communication point `t` [s] over `h` [s]; Terminate3Request (a
+        slave.TerminateRequest) if the FMU asks to stop."""
         # noSetFMUStatePriorToCurrentPoint tells the FMU whether it may drop what a rollback
         # (master/rollback.py) would need.
         status = self._c_do_step(self._c_component, t, h, not self.rolls_back, *self._step_out)
         if status:
             raise self._fail("fmi3DoStep", status, t)
         if self._terminate.value:
-            raise TerminateRequest(self.name, self._reached.value, self._log)
+            raise Terminate3Request(self.name, self._reached.value)
         self.time = t + h
 
     # -- state --------------------------------------------------------------

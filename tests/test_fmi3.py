@@ -320,9 +320,19 @@ def test_fmi2_and_fmi3_ends_connect_by_the_ssp_rule(tmp_path):
             "b": {"fmu": str(reference_fmu(2, "Feedthrough"))},
             "c": {"fmu": str(reference_fmu(3, "Feedthrough"))}}
     ok = ('[[connections]]\nfrom = "a.Float64_continuous_output"\nto = "b.Float64_continuous_input"\n'
-          '[[connections]]\nfrom = "b.Int32_output"\nto = "c.Int32_input"\n')
-    sc = scenario.load(_scenario(tmp_path, fmus, ok))
-    assert len(sc.connections) == 2
+          '[[connections]]\nfrom = "b.Int32_output"\nto = "c.Int32_input"\n'
+          '[[connections]]\nfrom = "a.Float32_continuous_output"\nto = "c.Float32_continuous_input"\n'
+          '[fmus.a.start]\nFloat64_continuous_input = 2.5\nFloat32_continuous_input = 1.5\n'
+          '[fmus.b.start]\nInt32_input = -7\n'
+          '[record]\nvariables = ["b.Float64_continuous_output", "c.Int32_output", '
+          '"c.Float32_continuous_output"]\n')
+    path = _scenario(tmp_path, fmus, ok)
+    assert len(scenario.load(path).connections) == 3
+    result = runner.run_scenario(scenario.load(path), tmp_path / "out")
+    assert result.ok, result.reason
+    header, rows = read_csv(tmp_path / "out" / "results.csv")
+    assert header[1:] == ["b.Float64_continuous_output", "c.Int32_output", "c.Float32_continuous_output"]
+    assert rows[-1][1:] == ["2.5", "-7", "1.5"]  # across the FMI 2.0 / 3.0 ends, as set
     bad = ('[[connections]]\nfrom = "a.Float32_continuous_output"\nto = "b.Float64_continuous_input"\n'
            '[[connections]]\nfrom = "a.Int64_output"\nto = "b.Int32_input"\n')
     assert _problems(_scenario(tmp_path, fmus, bad)) == [
@@ -380,9 +390,9 @@ def _reference_run(tmp_path, name, stop, start=0.0):
     path = reference_fmu(3, name)
     md = fmpy.read_model_description(str(path))
     elements = expand_arrays(md)  # our columns: y[1], y[2], ...; FMPy's: y with 3 values
-    # String cannot be recorded by the master, and it records the non-Real types as integers.
+    # Strings are compared as numbers below, and the master cannot read Binary.
     recorded = [v.name for v in md.modelVariables if v.causality == "output"
-                and v.type not in ("String", "Binary", "Float32")]
+                and v.type not in ("String", "Binary")]
     toml = _scenario(tmp_path, {"x": {"fmu": str(path)}},
                      "[record]\nvariables = [" + ", ".join(f'"x.{v}"' for v in recorded) + "]\n")
     text = toml.read_text().replace("stop = 1.0", f"stop = {stop!r}\nstart = {start!r}")
@@ -429,7 +439,7 @@ def test_roberts_agrees_with_fmpy_from_its_default_start_time(tmp_path):
 
 def test_stair_requests_termination_and_agrees_with_fmpy_until_then(tmp_path):
     result, ours, theirs = _reference_run(tmp_path, "Stair", 10.0)
-    assert not result.ok and result.t_end == pytest.approx(9.0, abs=DYADIC_STEP)
+    assert result.status == "terminated" and result.t_end == pytest.approx(9.0, abs=DYADIC_STEP)
     assert "x requested termination at t=9 s (fmi3DoStep returned terminateSimulation = true)" \
         in result.reason
     # FMPy records the point where the FMU stopped as well; the rows before it are the same.
