@@ -85,6 +85,18 @@ def test_fmi3_fmus_have_the_variables_units_parameters_and_defaults_of_the_fmi2_
     assert (time.name, time.type, time.unit) == ("time", "Float64", "s")
 
 
+def test_two_fmi3_builds_are_byte_identical_with_a_token_from_the_content(built_fmus, tmp_path):
+    import time
+    import uuid
+
+    first = build.build_fmu("Hydraulics", tmp_path / "a", 3).read_bytes()
+    time.sleep(1.1)  # a time stamp or a uuid1 would differ now
+    assert build.build_fmu("Hydraulics", tmp_path / "b", 3).read_bytes() == first
+    token = fmpy.read_model_description(str(tmp_path / "a" / "Hydraulics.fmu")).guid
+    assert uuid.UUID(token).version == 5
+    assert token != fmpy.read_model_description(str(built_fmus["Hydraulics"])).guid
+
+
 def test_bridgelift_fmus_builds_fmi3_fmus(tmp_path):
     out = tmp_path / "fmus"
     done = subprocess.run([sys.executable, "-m", "bridgelift.master.cli", "fmus", "--fmi-version", "3",
