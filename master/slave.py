@@ -230,6 +230,14 @@ class FmuSlave:
     the step loop. Call `free()` (or use it as a context manager) when done.
     """
 
+    #: The FMI functions that the life-cycle and state methods call: FMI 2.0's here,
+    #: FMI 3.0's in slave3.Fmu3Slave, which shares those methods.
+    FMI_CALLS = {"exit": "fmi2ExitInitializationMode", "terminate": "fmi2Terminate",
+                 "get_state": "fmi2GetFMUstate", "set_state": "fmi2SetFMUstate",
+                 "free_state": "fmi2FreeFMUstate"}
+    #: The error a failed call raises (slave3.Fmu3Error names FMI 3.0's statuses).
+    ERROR = FmuError
+
     def __init__(self, path: str | Path, instance_name: str):
         self.name = instance_name
         self.path = Path(path)
@@ -246,18 +254,7 @@ class FmuSlave:
             raise ValueError(f"{self.path}: FMI version {md.fmiVersion}, only FMI 2.0 is supported")
         if md.coSimulation is None:
             raise ValueError(f"{self.path}: does not support CoSimulation (Model Exchange only)")
-        self.model_description = md
-        self.variables = {v.name: _variable(v) for v in md.modelVariables}
-        by_causality = lambda c: [n for n, v in self.variables.items() if v.causality == c]
-        self.inputs, self.outputs = by_causality("input"), by_causality("output")
-        self.parameters = by_causality("parameter")
-        self.feedthrough = feedthrough(md)
-        self.can_get_set_state = md.coSimulation.canGetAndSetFMUstate
-        self.can_interpolate_inputs = md.coSimulation.canInterpolateInputs
-        self.fixed_step = not md.coSimulation.canHandleVariableCommunicationStepSize
-        """True if the FMU needs one constant communication step (canHandleVariableCommunicationStepSize false)."""
-        self.rolls_back = False
-        """True while a master may restore an earlier state (fmi2DoStep's noSetFMUStatePriorToCurrentPoint false)."""
+        self._describe(md, {v.name: _variable(v) for v in md.modelVariables})
 
         # Extracted once per instance; removed again by free().
         self._unzipdir = fmpy.extract(str(self.path))
@@ -275,6 +272,21 @@ class FmuSlave:
                                       ctypes.c_double, ctypes.c_int)
         self._c_get_real = _c_function(dll, "fmi2GetReal")
         self._c_set_real = _c_function(dll, "fmi2SetReal")
+
+    def _describe(self, md, variables: dict) -> None:
+        """What the master reads of model description `md`, its `variables` by name (FMI 2.0 and 3.0)."""
+        self.model_description = md
+        self.variables = variables
+        by_causality = lambda c: [n for n, v in self.variables.items() if v.causality == c]
+        self.inputs, self.outputs = by_causality("input"), by_causality("output")
+        self.parameters = by_causality("parameter")
+        self.feedthrough = feedthrough(md)
+        self.can_get_set_state = md.coSimulation.canGetAndSetFMUstate
+        self.can_interpolate_inputs = md.coSimulation.canInterpolateInputs
+        self.fixed_step = not md.coSimulation.canHandleVariableCommunicationStepSize
+        """True if the FMU needs one constant communication step (canHandleVariableCommunicationStepSize false)."""
+        self.rolls_back = False
+        """True while a master may restore an earlier state (DoStep's noSetFMUStatePriorToCurrentPoint false)."""
 
     # -- life cycle -------------------------------------------------------
 
@@ -305,10 +317,10 @@ class FmuSlave:
 
     def _fail(self, call: str, status: int, time: float | None = None) -> FmuError:
         if status >= _ERROR:
-            # FMI 2.0: after fmi2Error only fmi2FreeInstance (or a reset) is
-            # allowed, after fmi2Fatal nothing at all.
+            # FMI 2.0 and 3.0: after an Error status only FreeInstance (or a reset) is
+            # allowed, after Fatal nothing at all.
             self._phase = "fatal" if status >= _FATAL else "error"
-        error = FmuError(self.name, call, self.time if time is None else time, status, self._log)
+        error = self.ERROR(self.name, call, self.time if time is None else time, status, self._log)
         self._log.clear()
         return error
 
@@ -333,14 +345,14 @@ class FmuSlave:
 
     def exit_initialization_mode(self) -> None:
         """fmi2ExitInitializationMode: after it the instance is ready to step."""
-        self._call("fmi2ExitInitializationMode")
+        self._call(self.FMI_CALLS["exit"])
         self._phase = "initialized"
 
     def terminate(self) -> None:
         """fmi2Terminate, only if the instance is initialized and has not failed."""
         if self._phase == "initialized":
             self._phase = "terminated"
-            self._call("fmi2Terminate")
+            self._call(self.FMI_CALLS["terminate"])
 
     def free(self) -> None:
         """fmi2FreeInstance, unload the library and delete the extracted files (idempotent)."""
@@ -498,14 +510,14 @@ class FmuSlave:
 
     def get_state(self) -> fmi2FMUstate:
         """fmi2GetFMUstate: a new opaque state; release it with `free_state`."""
-        state = fmi2FMUstate()
-        self._call("fmi2GetFMUstate", ctypes.byref(state))
+        state = fmi2FMUstate()  # a void pointer, as fmi3FMUState
+        self._call(self.FMI_CALLS["get_state"], ctypes.byref(state))
         return state
 
     def set_state(self, state: fmi2FMUstate) -> None:
         """fmi2SetFMUstate: roll the instance back (or forward) to `state`."""
-        self._call("fmi2SetFMUstate", state)
+        self._call(self.FMI_CALLS["set_state"], state)
 
     def free_state(self, state: fmi2FMUstate) -> None:
         """fmi2FreeFMUstate."""
-        self._call("fmi2FreeFMUstate", ctypes.byref(state))
+        self._call(self.FMI_CALLS["free_state"], ctypes.byref(state))

@@ -36,7 +36,7 @@ from typing import Any, Iterable
 
 import fmpy
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi3 import FMU3Slave, fmi3FMUState
+from fmpy.fmi3 import FMU3Slave
 
 from .slave import (
     _LOG_KEPT,
@@ -45,12 +45,11 @@ from .slave import (
     TerminateRequest,
     Variable,
     _c_function,
-    feedthrough,
     format_time,
 )
 
 STATUS_NAMES = ("fmi3OK", "fmi3Warning", "fmi3Discard", "fmi3Error", "fmi3Fatal")
-_ERROR, _FATAL = 3, 4
+_ERROR = 3
 
 #: FMI 3.0 types that the master reads and writes as an FMI 2.0 type (SSP: Real <-> Float64,
 #: Integer <-> Int32); every other FMI 3.0 type keeps its own name.
@@ -291,8 +290,14 @@ class Fmu3Slave(FmuSlave):
 
     `Fmu3Slave(path, instance_name)` extracts the FMU, reads its model description, checks that
     it is FMI 3.0 with Co-Simulation and nothing `unsupported_features` names, and
-    instantiates it (event mode and early return off). Call `free()` when done.
+    instantiates it (event mode and early return off). Call `free()` when done. Exiting
+    initialization, terminating and the FMU state are FmuSlave's methods on FMI 3.0's calls.
     """
+
+    FMI_CALLS = {"exit": "fmi3ExitInitializationMode", "terminate": "fmi3Terminate",
+                 "get_state": "fmi3GetFMUState", "set_state": "fmi3SetFMUState",
+                 "free_state": "fmi3FreeFMUState"}
+    ERROR = Fmu3Error
 
     def __init__(self, path: str | Path, instance_name: str):
         # Not FmuSlave.__init__: that instantiates an FMI 2.0 FMU.
@@ -313,25 +318,15 @@ class Fmu3Slave(FmuSlave):
         problems = unsupported_features(md)
         if problems:
             raise ValueError(f"{self.path}: " + "; ".join(problems))
-        self.model_description = md
         elements = expand_arrays(md)
-        self.variables = {v.name: _variable(v, elements.get(v.name)) for v in md.modelVariables
-                          if v.name not in inaccessible(md)}
+        self._describe(md, {v.name: _variable(v, elements.get(v.name)) for v in md.modelVariables
+                            if v.name not in inaccessible(md)})
+        self.can_interpolate_inputs = False  # FMI 3.0 has no fmi3SetInputDerivatives
         # Array value reference -> the values the master set last, initially the start values.
         self._arrays: dict[int, list] = {}
         for v in self.variables.values():
             if v.size > 1:
                 self._arrays.setdefault(v.value_reference, [None] * v.size)[v.offset] = v.start
-        by_causality = lambda c: [n for n, v in self.variables.items() if v.causality == c]
-        self.inputs, self.outputs = by_causality("input"), by_causality("output")
-        self.parameters = by_causality("parameter")
-        self.feedthrough = feedthrough(md)
-        self.can_get_set_state = md.coSimulation.canGetAndSetFMUstate
-        self.can_interpolate_inputs = False  # FMI 3.0 has no fmi3SetInputDerivatives
-        self.fixed_step = not md.coSimulation.canHandleVariableCommunicationStepSize
-        """True if the FMU needs one constant communication step (canHandleVariableCommunicationStepSize false)."""
-        self.rolls_back = False
-        """True while a master may restore an earlier state (fmi3DoStep's noSetFMUStatePriorToCurrentPoint false)."""
 
         self._unzipdir = fmpy.extract(str(self.path))
         try:
@@ -375,15 +370,6 @@ class Fmu3Slave(FmuSlave):
         self._component = self._fmu.component
         self._phase = "instantiated"
 
-    def _fail(self, call: str, status: int, time: float | None = None) -> Fmu3Error:
-        if status >= _ERROR:
-            # FMI 3.0: after fmi3Error only fmi3FreeInstance (or a reset) is allowed, after
-            # fmi3Fatal nothing at all.
-            self._phase = "fatal" if status >= _FATAL else "error"
-        error = Fmu3Error(self.name, call, self.time if time is None else time, status, self._log)
-        self._log.clear()
-        return error
-
     def setup(self, start_time: float, stop_time: float | None = None,
               tolerance: float | None = None) -> None:
         """Start and optional stop time [s] and relative tolerance, handed to the FMU by
@@ -396,17 +382,6 @@ class Fmu3Slave(FmuSlave):
         start, stop, tolerance = self._experiment
         self._call("fmi3EnterInitializationMode", tolerance is not None, tolerance or 0.0,
                    start, stop is not None, stop or 0.0)
-
-    def exit_initialization_mode(self) -> None:
-        """fmi3ExitInitializationMode: after it the instance is ready to step."""
-        self._call("fmi3ExitInitializationMode")
-        self._phase = "initialized"
-
-    def terminate(self) -> None:
-        """fmi3Terminate, only if the instance is initialized and has not failed."""
-        if self._phase == "initialized":
-            self._phase = "terminated"
-            self._call("fmi3Terminate")
 
     def free(self) -> None:
         """fmi3FreeInstance, unload the library and delete the extracted files (idempotent)."""
@@ -547,22 +522,6 @@ class Fmu3Slave(FmuSlave):
         if self._terminate.value:
             raise Terminate3Request(self.name, self._reached.value)
         self.time = t + h
-
-    # -- state --------------------------------------------------------------
-
-    def get_state(self) -> fmi3FMUState:
-        """fmi3GetFMUState: a new opaque state; release it with `free_state`."""
-        state = fmi3FMUState()
-        self._call("fmi3GetFMUState", ctypes.byref(state))
-        return state
-
-    def set_state(self, state: fmi3FMUState) -> None:
-        """fmi3SetFMUState: roll the instance back (or forward) to `state`."""
-        self._call("fmi3SetFMUState", state)
-
-    def free_state(self, state: fmi3FMUState) -> None:
-        """fmi3FreeFMUState."""
-        self._call("fmi3FreeFMUState", ctypes.byref(state))
 
 
 def open_slave(path: str | Path, instance_name: str) -> FmuSlave:
