@@ -457,3 +457,30 @@ def test_stair_requests_termination_and_agrees_with_fmpy_until_then(tmp_path):
     # FMPy records the point where the FMU stopped as well; the rows before it are the same.
     assert theirs.shape[0] == ours.shape[0] + 1
     assert np.max(np.abs(ours - theirs[:-1])) == 0.0
+
+
+# --------------------------------------------------------------------------- Ecos
+
+@pytest.mark.parametrize("file", ["tmm3m_lift_fmi3.toml", "tmm3m_lift_mixed_fmi.toml"])
+def test_ecos_runs_our_fmi3_lift_like_our_master(built_fmus, fmi3_fmus, file):
+    from test_interop import ecospy, run_ecos, run_ours
+
+    from bridgelift.master.algorithms import JacobiLibcosimOrder
+
+    eco = ecospy()
+    fmu_dir = built_fmus["Mechanics"].parent
+    sc = scenario.load(ROOT / "scenarios" / file, stop=1.0, fmu_dir=fmu_dir)
+    with eco.EcosSimulationStructure() as structure:
+        for name, inst in sc.instances.items():
+            structure.add_model(name, str(inst.fmu))
+        for src, out, dst, inp in sc.connections:
+            structure.make_real_connection(f"{src}::{out}", f"{dst}::{inp}")
+        structure.add_parameter_set("lift", {f"{n}::{k}": float(v) for n, i in sc.instances.items()
+                                             for k, v in i.parameters.items()})
+        with eco.EcosSimulation(structure=structure, step_size=sc.step) as sim:
+            theirs, _ = run_ecos(sim, sc.stop, "lift")
+    # Ours with the FMI 2.0 FMUs, which give the same numbers as the FMI 3.0 ones.
+    _, ours = run_ours(scenario.load(ROOT / "scenarios" / "tmm3m_lift.toml", stop=1.0, fmu_dir=fmu_dir),
+                       JacobiLibcosimOrder)
+    assert len(theirs) >= 999  # Ecos sums its steps: it may stop one step short
+    assert float(np.max(np.abs(theirs - ours[("mechanics", "psi")][1:len(theirs) + 1]))) == 0.0
