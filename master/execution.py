@@ -140,8 +140,9 @@ class _Sampler:
 
 
 def _recorded(value):
-    # Integer, Enumeration and Boolean as integers (so results.csv stays numeric), String as text.
-    return value if isinstance(value, str) else int(value)
+    # Integer, Enumeration and Boolean as integers (so results.csv stays numeric), String as
+    # text, FMI 3.0's Float32 as the number it is.
+    return value if isinstance(value, (str, float)) else int(value)
 
 
 def fixed_step_problems(fixed_step: Iterable[str], grid: TimeGrid, key: str = "step") -> list[str]:
