@@ -51,8 +51,8 @@ def cmd_fmus(args):
     """Build the built-in FMUs into args.out."""
     from ..fmus import build
 
-    for name, path in build.build_all(args.out).items():
-        print(f"built {name}: {path}")
+    for name, path in build.build_all(args.out, args.fmi_version).items():
+        print(f"built {name} (FMI {args.fmi_version}.0): {path}")
     return EXIT_OK
 
 
@@ -230,7 +230,11 @@ def cmd_export_ssp(args):
     except scenario_mod.ScenarioError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
-    ssp.export_ssp(sc, output)
+    try:
+        ssp.export_ssp(sc, output)
+    except ValueError as err:  # a value SSP 1.0 has no type for
+        print(f"error: {sc.path}: {err}", file=sys.stderr)
+        return EXIT_USAGE
     print(f"wrote {output}: {len(sc.instances)} FMU instances, {len(sc.connections)} connections, "
           f"{sc.algorithm} step {sc.step:g} s, {sc.start:g} s to {sc.stop:g} s", file=sys.stderr)
     if sc.events or sc.order is not None:
@@ -321,6 +325,8 @@ def build_parser():
 
     fmus = sub.add_parser("fmus", help="build the built-in FMUs (Mechanics, Hydraulics and the swappable hydraulic models)")
     fmus.add_argument("--out", required=True, help="folder to write the .fmu files into")
+    fmus.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+                      help="FMI 2.0 (pythonfmu, the default) or FMI 3.0 (pythonfmu3) co-simulation FMUs")
     fmus.set_defaults(func=cmd_fmus)
 
     export = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 archive (FMUs, connections, "

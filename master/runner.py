@@ -9,7 +9,7 @@ from .monitors import DivergenceMonitor, RegionMonitor
 from .monolithic import roles
 from .plots import FIGURES
 from .results import CsvRecorder, EveryInterval, Observer, RunResult, write_summary
-from .slave import FmuSlave
+from .slave3 import open_slave
 
 
 class ParameterSnapshot(Observer):
@@ -48,7 +48,7 @@ def run_scenario(sc, out_dir, progress=None, record_interval=None) -> RunResult:
     bridge, not_a_bridge = roles(sc)
     try:
         for name, inst in sc.instances.items():
-            slaves[name] = FmuSlave(inst.fmu, name)
+            slaves[name] = open_slave(inst.fmu, name)
         recorder = CsvRecorder(out / "results.csv", sc.record)
         if record_interval is not None:
             recorder = EveryInterval(recorder, record_interval)
