@@ -463,8 +463,7 @@ def run_floor(sc, order, driver_class) -> Sample:
                 if do_step(t, h) is False:
                     raise BenchmarkError(f"floor: {name}.do_step failed at t={t} s")
             exchange()
-            recorded = [get(handle) for get, handle in others]
-            rows.append(pick(recorded))
+            rows.append(pick([get(handle) for get, handle in others] if others else None))
             tick = next_tick
     finally:
         driver.close()
