@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import sys
 import time
 from pathlib import Path
@@ -206,6 +207,14 @@ def _positive(text):
     return value
 
 
+def _interval(text):
+    """A record interval: a finite number of seconds > 0."""
+    value = _positive(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds, got {text!r}")
+    return value
+
+
 def _load_scenario(args):
     """The checked scenario of args.scenario (TOML, or SSP by suffix) with the command-line overrides."""
     return scenario_mod.load(args.scenario, step=args.step, algorithm=getattr(args, "algorithm", None),
@@ -285,7 +294,7 @@ def build_parser():
     _iteration_arguments(run)
     run.add_argument("--out", help="output folder (default: out/<scenario name>)")
     run.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
-    run.add_argument("--record-interval", type=_positive, metavar="T",
+    run.add_argument("--record-interval", type=_interval, metavar="T",
                      help="write a row of results.csv every T seconds of simulated time (the first "
                           "communication point at or after each multiple of T, and the last one) "
                           "instead of at every communication point [s]")

@@ -72,9 +72,10 @@ def test_run_with_record_interval_and_no_plots(built_fmus, tmp_path):
     assert (thin / "summary.json").is_file()
 
 
-def test_bad_record_interval_is_bad_input(tmp_path, capsys):
+@pytest.mark.parametrize("bad", ["0", "-1e-3", "inf", "nan", "often"])
+def test_bad_record_interval_is_bad_input(tmp_path, capsys, bad):
     out = tmp_path / "out"
     with pytest.raises(SystemExit) as exit_:
-        cli.main(["run", str(SCENARIOS / "tmm3m_lift.toml"), "--record-interval", "0", "--out", str(out)])
+        cli.main(["run", str(SCENARIOS / "tmm3m_lift.toml"), "--record-interval", bad, "--out", str(out)])
     assert exit_.value.code == 2
     assert "--record-interval" in capsys.readouterr().err and not out.exists()
