@@ -70,3 +70,19 @@ def values(names=None) -> Dict[str, float]:
     """Default values [SI] of the named parameters (all of Table 1 and the initial conditions when None)."""
     names = ALL if names is None else names
     return {n: ALL[n].value for n in names}
+
+
+def check_limits(p, positive=(), non_negative=(), finite=()) -> None:
+    """Raise ValueError naming the first parameter of `p` [SI] outside what the model can use:
+    the `positive` ones must be finite and > 0, the `non_negative` ones finite and >= 0, the
+    `finite` ones finite (a mass of zero divides by zero, a negative stiffness pushes)."""
+    from math import isfinite
+
+    for names, test, expected in ((positive, lambda x: x > 0.0, "a finite value > 0"),
+                                  (non_negative, lambda x: x >= 0.0, "a finite value >= 0"),
+                                  (finite, lambda x: True, "a finite value")):
+        for name in names:
+            value = p[name]
+            if not (isfinite(value) and test(value)):
+                unit = ALL[name].unit if name in ALL else "1"
+                raise ValueError(f"{name}: expected {expected} [{unit}], got {value!r}")

@@ -20,7 +20,7 @@ from pythonfmu.variables import String as _String
 
 from .. import __version__
 from .. import parameters as _parameters
-from . import rk
+from . import checks, rk
 
 #: Exponents of the SI base units (FMI 2.0 BaseUnit attributes) of every unit the FMUs use.
 UNITS = {
@@ -230,8 +230,10 @@ class FmuBase(Fmi2Slave):
     def check_parameters(self):
         """Raise ValueError naming the parameter and what was expected, for values the model cannot use.
 
-        Called when initialization ends, once every parameter has been set (default: no checks).
+        Called when initialization ends, once every parameter has been set (default: the
+        built-in model's checks, `checks.check_parameters`).
         """
+        checks.check_parameters(self.modelName, self.params)
 
     def exit_initialization_mode(self):
         """End of initialization: parameters checked, states start from the *_0 parameters set so far."""

@@ -68,12 +68,6 @@ class Hydraulics(FmuBase):
         """[p1_0 [Pa], W_n = 0 [J]]."""
         return [self.params["p1_0"], 0.0]
 
-    def check_parameters(self):
-        """The model's own check of its parameters (`hydraulics.models`; ValueError naming one)."""
-        check = models.MODELS[self.modelName].check
-        if check is not None:
-            check(self.params)
-
     def do_step(self, current_time, step_size):
         """As FmuBase.do_step; the geometry of the held psi, psi_dot is computed once per step."""
         p = self.params

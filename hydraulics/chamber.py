@@ -3,6 +3,7 @@
 `p` maps Table 1 names to SI values: E_o, V01, A1, A2, p2, f_v, x0, Q1, psi_0 and the
 cylinder geometry of `cylinder.GEOMETRY`.
 """
+from .. import parameters as _parameters
 from . import cylinder
 
 #: Parameters of the hydraulic side (geometry included).
@@ -47,3 +48,11 @@ def p1_dot(p1, psi, psi_dot, p, Q1=None):
     it is an argument so that all pressure models share one signature.
     """
     return pressure_rate(volume(psi, p), cylinder.S_dot(psi, psi_dot, p), p["Q1"] if Q1 is None else Q1, p)
+
+
+def check(p):
+    """Raise ValueError naming the first parameter the chamber model cannot use: E_o, V01 and A1
+    must be > 0, A2 and f_v >= 0, every other parameter finite [SI]."""
+    positive, non_negative = ("E_o", "V01", "A1"), ("A2", "f_v")
+    _parameters.check_limits(p, positive, non_negative,
+                             [n for n in PARAMETERS if n not in positive + non_negative])

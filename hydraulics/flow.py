@@ -141,3 +141,10 @@ def inflow(t, p1, p):
 def p1_dot(t, p1, psi, psi_dot, p):
     """dp1/dt [Pa/s], eq. (12) with Q1 = Q1(t) of the profile; t [s], p1 [Pa], psi [rad], psi_dot [rad/s]."""
     return chamber.p1_dot(p1, psi, psi_dot, p, Q1=inflow(t, p1, p))
+
+
+def check(p):
+    """Raise ValueError naming the parameter unless the chamber's are usable (chamber.check) and
+    the profile is well-formed (ProfileError, see `profile`)."""
+    chamber.check(p)
+    profile(p)

@@ -21,7 +21,7 @@ class Model(NamedTuple):
 
 #: FMU model name -> its Model. A new built-in hydraulic FMU registers here.
 MODELS = {
-    "Hydraulics": Model(chamber.inflow, chamber.p1_rate, None),
-    "HydraulicsVariableFlow": Model(flow.inflow, flow.p1_dot, flow.profile),
+    "Hydraulics": Model(chamber.inflow, chamber.p1_rate, chamber.check),
+    "HydraulicsVariableFlow": Model(flow.inflow, flow.p1_dot, flow.check),
     "HydraulicsReliefValve": Model(relief_valve.inflow, relief_valve.p1_dot, relief_valve.check),
 }

@@ -67,7 +67,9 @@ def p1_dot(t, p1, psi, psi_dot, p):
 
 
 def check(p):
-    """Raise ValueError naming the parameter unless p_set [Pa] is finite and K_v, dp_open are >= 0."""
+    """Raise ValueError naming the parameter unless the chamber's are usable (chamber.check), p_set [Pa]
+    is finite and K_v, dp_open are >= 0."""
+    chamber.check(p)
     if not isfinite(p["p_set"]):
         raise ValueError(f"p_set: expected a finite pressure [Pa], got {p['p_set']!r}")
     for name, unit in (("K_v", "m^3/(s Pa)"), ("dp_open", "Pa")):

@@ -10,6 +10,9 @@ from pathlib import Path
 
 from . import scenario as scenario_mod
 from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS
+from .interrupts import Interrupts
+from .results import describe_os_error
+from .outputs import OutputFolder, OutputPathError, check_output_file
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -51,17 +54,27 @@ def cmd_fmus(args):
     """Build the built-in FMUs into args.out."""
     from ..fmus import build
 
+    OutputFolder(args.out, "--out")
     for name, path in build.build_all(args.out).items():
         print(f"built {name}: {path}")
     return EXIT_OK
 
 
-def _prepare(args):
-    """(scenario, output folder), or None after printing why not (bad options or scenario)."""
-    out = Path(args.out) if args.out else Path("out") / Path(args.scenario).stem
+#: Files a run or a reference writes into its folder, whose presence means an earlier one was there.
+_RESULT_FILES = ("results.csv", "summary.json")
+
+
+def _prepare(args, default_out):
+    """(scenario, output folder), or None after printing why not (bad options, scenario or
+    output folder); the folder is made only once the scenario is good. `default_out(stem)`
+    is the folder when --out is not given."""
+    out = Path(args.out) if args.out else default_out(Path(args.scenario).stem)
     folders = [("--out", out)] + ([("--fmu-dir", Path(args.fmu_dir))] if args.fmu_dir else [])
-    not_folders = [f"{option}: {path} exists and is not a folder" for option, path in folders
-                   if path.exists() and not path.is_dir()]
+    try:
+        not_folders = [f"{option}: {path} exists and is not a folder" for option, path in folders
+                       if path.exists() and not path.is_dir()]
+    except OSError as err:
+        not_folders = [f"{err.filename}: {err.strerror}"]
     if not_folders:
         print("error: " + "; ".join(not_folders), file=sys.stderr)
         return None
@@ -70,8 +83,21 @@ def _prepare(args):
     except scenario_mod.ScenarioError as err:
         print(f"error: {err}", file=sys.stderr)
         return None
+    try:
+        folder = OutputFolder(out, "--out")
+    except OutputPathError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return None
     print(f"bridgelift: {sc.path} ({sc.description or 'no description'})", file=sys.stderr)
-    return sc, out
+    earlier = [name for name in _RESULT_FILES if (out / name).is_file()]
+    if earlier:
+        print(f"  replacing the results of an earlier run in {out} ({', '.join(earlier)} and its figures)",
+              file=sys.stderr)
+    return sc, out, folder
+
+
+def _plural(n, word):
+    return f"{n} {word}{'' if n == 1 else 's'}"
 
 
 def _report(result, out, title):
@@ -79,50 +105,97 @@ def _report(result, out, title):
     from . import plots
 
     csv_path = out / "results.csv"
-    figures = plots.plot_results(csv_path, out, title=title) if csv_path.is_file() else []
+    figures, unfinished = [], None
+    try:
+        if csv_path.is_file() and not result.output_errors:
+            figures = plots.plot_results(csv_path, out, title=title)
+    except KeyboardInterrupt:
+        unfinished = "interrupted while drawing them"
+    except OSError as err:
+        unfinished = f"{err.filename or out}: {describe_os_error(err)}"
     for warning in result.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     if result.status == "completed":
         print(f"completed: {result.n_steps} steps in {result.wall_time:.2f} s wall", file=sys.stderr)
+    elif result.status == "interrupted":
+        print(f"INTERRUPTED at t = {result.t_end:g} s: {result.reason}", file=sys.stderr)
     else:
         print(f"FAILED at t = {result.t_end:g} s: {result.reason}", file=sys.stderr)
+    for error in result.output_errors:
+        print(f"error: {error}", file=sys.stderr)
     written = [str(p) for p in (out / "results.csv", out / "summary.json") if p.is_file()]
-    print(f"  wrote {', '.join(written)} and {len(figures)} figures", file=sys.stderr)
-    return EXIT_OK if result.status == "completed" else EXIT_FAILED
+    print(f"  wrote {', '.join(written) or 'no result file'} and {_plural(len(figures), 'figure')}"
+          + (f" (the figures are incomplete: {unfinished})" if unfinished else ""), file=sys.stderr)
+    ok = result.status == "completed" and not result.output_errors and unfinished is None
+    return EXIT_OK if ok else EXIT_FAILED
 
 
 def cmd_run(args):
     """Run a scenario and write results.csv, summary.json and the figures into args.out."""
     from . import runner
 
-    loaded = _prepare(args)
-    if loaded is None:
-        return EXIT_USAGE
-    sc, out = loaded
-    print(f"  {sc.algorithm}, step {sc.step:g} s, extrapolation order {sc.extrapolation}, "
-          f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
-    progress = Progress()
-    result = runner.run_scenario(sc, out, progress=progress)
-    progress.done()
-    return _report(result, out, sc.path.stem)
+    with Interrupts() as interrupts:
+        try:
+            loaded = _prepare(args, lambda stem: Path("out") / stem)
+            if loaded is None:
+                return EXIT_USAGE
+            sc, out, _ = loaded
+            for warning in sc.warnings:
+                print(f"warning: {warning}", file=sys.stderr)
+            print(f"  {sc.algorithm}, step {sc.step:g} s, extrapolation order {sc.extrapolation}, "
+                  f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
+            progress = Progress()
+            result = runner.run_scenario(sc, out, progress=progress, interrupts=interrupts)
+            progress.done()
+        except KeyboardInterrupt:
+            print(f"\ninterrupted ({interrupts.name or 'SIGINT (Ctrl-C)'}) before the run started: nothing ran",
+                  file=sys.stderr)
+            return interrupts.exit_code
+        return _report(result, out, sc.path.stem)
 
 
 def cmd_reference(args):
     """Solve a scenario monolithically and write results.csv, summary.json and the figures."""
     from . import monolithic
 
-    loaded = _prepare(args)
-    if loaded is None:
-        return EXIT_USAGE
-    sc, out = loaded
-    print(f"  monolithic reference (scipy DOP853, rtol {args.rtol:g}), output every {sc.step:g} s, "
-          f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
+    with Interrupts() as interrupts:
+        try:
+            loaded = _prepare(args, lambda stem: Path("out") / stem / "reference")
+            if loaded is None:
+                return EXIT_USAGE
+            sc, out, folder = loaded
+            print(f"  monolithic reference (scipy DOP853, rtol {args.rtol:g}), output every {sc.step:g} s, "
+                  f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
+            try:
+                result = monolithic.run_reference(sc, out, rtol=args.rtol)
+            except scenario_mod.ScenarioError as err:
+                folder.discard()
+                print(f"error: {err}", file=sys.stderr)
+                return EXIT_USAGE
+        except KeyboardInterrupt:
+            print(f"\ninterrupted ({interrupts.name or 'SIGINT (Ctrl-C)'}): the reference was not "
+                  f"completed", file=sys.stderr)
+            return interrupts.exit_code
+        return _report(result, out, f"{sc.path.stem} (reference)")
+
+
+def cmd_compare(args):
+    """Compare a run's results.csv with a reference's: max, RMS and end error per variable, and a figure."""
+    from . import compare
+
+    out = Path(args.out) if args.out else Path(args.run_dir) / "compare"
     try:
-        result = monolithic.run_reference(sc, out, rtol=args.rtol)
-    except scenario_mod.ScenarioError as err:
+        compare.check_folders(args.run_dir, args.reference_dir)
+        OutputFolder(out, "--out")
+        stats = compare.compare(args.run_dir, args.reference_dir, out)
+    except compare.CompareError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
-    return _report(result, out, f"{sc.path.stem} (reference)")
+    print("| variable | max abs error | at t [s] | RMS error | end error |\n|---|---|---|---|---|")
+    for name, s in stats.items():
+        print(f"| {name} | {s['max']:.3e} | {s['t_max']:g} | {s['rms']:.3e} | {s['end']:.3e} |")
+    print(f"wrote {out / 'compare.csv'}, {out / 'compare.json'} and {out / 'differences.png'}", file=sys.stderr)
+    return EXIT_OK
 
 
 def _list(kind, allowed=None):
@@ -154,11 +227,13 @@ def cmd_study(args):
     if args.jobs is not None and args.jobs < 1:
         print(f"error: --jobs: expected at least 1 process, got {args.jobs}", file=sys.stderr)
         return EXIT_USAGE
+    folder = OutputFolder(out, "--out")
     try:
         rows, pairs = study.run_study(args.scenario, steps=args.steps, algorithms=args.algorithms,
                                       orders=args.extrapolation, out=out, stop=args.stop, jobs=args.jobs,
                                       fmu_dir=args.fmu_dir, progress=lambda line: print(line, file=sys.stderr))
     except scenario_mod.ScenarioError as err:
+        folder.discard()
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
     print("| algorithm | extrapolation | observed order (psi) | observed order (p1) | largest stable step [s] |"
@@ -222,6 +297,7 @@ def cmd_export_ssp(args):
     except scenario_mod.ScenarioError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
+    check_output_file(output, "-o", ".ssp")
     ssp.export_ssp(sc, output)
     print(f"wrote {output}: {len(sc.instances)} FMU instances, {len(sc.connections)} connections, "
           f"{sc.algorithm} step {sc.step:g} s, {sc.start:g} s to {sc.stop:g} s", file=sys.stderr)
@@ -233,7 +309,10 @@ def cmd_export_ssp(args):
 
 def build_parser():
     """The argument parser of the `bridgelift` command."""
+    from .. import __version__
+
     parser = argparse.ArgumentParser(prog="bridgelift", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"bridgelift {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="run a scenario file through the co-simulation master")
@@ -253,9 +332,17 @@ def build_parser():
     ref.add_argument("--rtol", type=_positive, default=1e-10, help="relative tolerance (default 1e-10)")
     ref.add_argument("--step", type=_seconds, help="output interval [s] (default: the scenario's step)")
     ref.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
-    ref.add_argument("--out", help="output folder (default: out/<scenario name>)")
+    ref.add_argument("--out", help="output folder (default: out/<scenario name>/reference, "
+                                   "beside the run's out/<scenario name>)")
     ref.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
     ref.set_defaults(func=cmd_reference)
+
+    cmp = sub.add_parser("compare", help="difference between a run and its reference (or any two runs), "
+                                         "per variable, and a figure of it")
+    cmp.add_argument("run_dir", help="output folder of `bridgelift run` (with results.csv)")
+    cmp.add_argument("reference_dir", help="output folder of `bridgelift reference` (default out/<name>/reference)")
+    cmp.add_argument("--out", help="where compare.csv, compare.json and differences.png go (default: RUN_DIR/compare)")
+    cmp.set_defaults(func=cmd_compare)
 
     st = sub.add_parser("study", help="coupling error of every algorithm, extrapolation and step against the reference")
     st.add_argument("scenario", help="TOML scenario file of the built-in bridge models")
@@ -296,10 +383,25 @@ def build_parser():
 
 def main(argv=None):
     """Entry point of the `bridgelift` command; returns the exit code."""
+    from .results import OutputError
+
     args = build_parser().parse_args(argv)
-    # Library modules report slow steps (such as building an FMU) through logging.
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    return args.func(args)
+    # Our modules report slow steps (such as building an FMU) through logging; other
+    # libraries' INFO messages (matplotlib's font cache) are not for the user.
+    logging.basicConfig(level=logging.WARNING, format="%(message)s")
+    logging.getLogger("bridgelift").setLevel(logging.INFO)
+    try:
+        return args.func(args)
+    except OutputPathError as err:  # found before anything ran
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except OutputError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_FAILED
+    except OSError as err:  # an output the OS refused half-way: one line, not a traceback
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"error: {where}{describe_os_error(err)}", file=sys.stderr)
+        return EXIT_FAILED
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from .algorithms import ALGORITHMS, Connection, CouplingAlgorithm
 from .events import Event, EventSchedule
-from .results import Observer, RunResult
+from .results import Observer, OutputError, RunResult
 from .slave import ConfigurationError, FmuError, UnknownVariableError, format_time
 
 TICKS_PER_SECOND = 1_000_000_000
@@ -288,7 +288,7 @@ class Execution:
                 if self.progress is not None and wallclock.perf_counter() >= next_progress:
                     self.progress(t, self.start, self.stop)
                     next_progress = wallclock.perf_counter() + PROGRESS_INTERVAL
-        except (FmuError, NonFiniteError) as e:
+        except (FmuError, NonFiniteError, OutputError) as e:
             reason = str(e)
         except KeyboardInterrupt:
             reached = self.start if t_end is None else t_end

@@ -5,17 +5,20 @@ One result type and one summary format, both written only here.
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Sequence, TextIO
+from typing import Any, Sequence
 
 
 @dataclass
 class RunResult:
     """Outcome of `Execution.run()`. Times in s, `wall_time` in s of wall clock.
 
-    `status` is 'completed' or 'failed'; `reason` says why a run failed,
+    `status` is 'completed', 'failed' or 'interrupted' (by Ctrl-C or SIGTERM, see
+    master/interrupts.py); `reason` says why a run failed,
     naming instance, FMI call or variable and simulation time (None when
     completed). `t_end` is the last communication point whose values were
     checked and handed to the observers; `counters` are the coupling
@@ -34,6 +37,8 @@ class RunResult:
     counters: dict[str, int] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     """What observers noticed (an instability, a model outside its physics), each with its time."""
+    output_errors: list[str] = field(default_factory=list)
+    """Result files that could not be written (a full disk), each naming the file and why; not in the summary."""
 
     @property
     def ok(self) -> bool:
@@ -66,35 +71,87 @@ class Observer:
         """The run is over; `result` says how it ended."""
 
 
+class OutputError(Exception):
+    """A result file could not be written (a full disk, a file system gone read-only).
+
+    The run stops there as a failure; what was written before stays, ending on a whole row.
+    """
+
+
+def describe_os_error(err: OSError) -> str:
+    """What an OSError means for a file being written, in words (a full disk said as such)."""
+    if err.errno in (errno.ENOSPC, errno.EDQUOT):
+        return f"{err.strerror} (the disk is full)"
+    return err.strerror or str(err)
+
+
 class CsvRecorder(Observer):
     """Writes `time` and one column `<instance>.<variable>` per recorded variable.
 
     One row per communication point, floats at full precision (repr), each
-    row flushed as it is written so that a failed or killed run keeps every
-    row computed before the failure.
+    row written as a whole as soon as it is computed, so that a failed or
+    killed run keeps every row computed before the failure. When a row cannot
+    be written (the disk is full) the file is cut back to the last whole row
+    and OutputError stops the run. At the end the last row is the run's
+    `t_end`: a row of a step the run did not complete (an interrupt between
+    this recorder and the rest of the step) is taken back.
     """
 
     def __init__(self, path: str | Path, columns: Sequence[tuple[str, str]]):
         self.path = Path(path)
         self.columns = list(columns)
-        self._file: TextIO | None = None
+        self._file = None
         self._read = None
+        self._size = 0      # bytes of whole rows written
+        self._rows = []     # (time [s], offset where its row starts) of the last two rows
 
     def on_start(self, execution) -> None:
         self._read = execution.reader(self.columns)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        # Line buffering: one write per row, so nothing computed is lost.
-        self._file = open(self.path, "w", buffering=1, newline="")
-        self._file.write(",".join(["time"] + [f"{i}.{v}" for i, v in self.columns]) + "\n")
+        # Unbuffered: one write per row, so nothing computed waits in a buffer and a
+        # write that fails is known at once, with the offset of the last whole row.
+        self._file = open(self.path, "wb", buffering=0)
+        self._size = 0
+        self._write(",".join(["time"] + [f"{i}.{v}" for i, v in self.columns]) + "\n", None)
         self.on_step(execution.time)
 
     def on_step(self, t: float) -> None:
-        self._file.write(repr(t) + "," + ",".join(map(repr, self._read())) + "\n")
+        self._write(repr(t) + "," + ",".join(map(repr, self._read())) + "\n", t)
+
+    def _write(self, line: str, t: float | None) -> None:
+        data = memoryview(line.encode())
+        start, size = self._size, data.nbytes
+        try:
+            while data:
+                data = data[self._file.write(data):]
+        except OSError as err:
+            self._cut(start)
+            what = "the header" if t is None else f"the row of t={t!r} s"
+            raise OutputError(f"{self.path}: cannot write {what}: {describe_os_error(err)}; the file "
+                              f"ends with the last whole row") from None
+        self._size = start + size
+        if t is not None:
+            self._rows = [*self._rows[-1:], (t, start)]
+
+    def _cut(self, size: int) -> None:
+        # Truncating frees space, so it works on a full disk too.
+        try:
+            self._file.truncate(size)
+            self._file.seek(size)
+        except OSError:
+            pass
+        self._size = size
 
     def on_end(self, result: RunResult) -> None:
-        if self._file is not None:
+        if self._file is None:
+            return
+        while self._rows and self._rows[-1][0] > result.t_end:
+            self._cut(self._rows.pop()[1])
+        try:
             self._file.close()
-            self._file = None
+        except OSError:
+            pass
+        self._file = None
 
 
 _SUMMARY_KEYS = ("status", "reason", "warnings", "algorithm", "start", "stop", "t_end", "step",
@@ -114,7 +171,21 @@ def summary(result: RunResult, extra: dict[str, Any] | None = None) -> dict[str,
 
 
 def write_summary(path: str | Path, result: RunResult, extra: dict[str, Any] | None = None) -> None:
-    """Write `summary(result, extra)` as JSON to `path` (Paths and such are written as strings)."""
+    """Write `summary(result, extra)` as JSON to `path` (Paths and such are written as strings).
+
+    Written whole or not at all (through a temporary file); OutputError if it cannot be
+    written, such as on a full disk.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(summary(result, extra), indent=2, default=str) + "\n")
+    text = json.dumps(summary(result, extra), indent=2, default=str) + "\n"
+    partial = path.with_name(f".{path.name}.partial")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        partial.write_text(text)
+        os.replace(partial, path)
+    except OSError as err:
+        try:
+            partial.unlink(missing_ok=True)
+        except OSError:
+            pass
+        raise OutputError(f"{path}: not written: {describe_os_error(err)}") from None

@@ -4,12 +4,13 @@ from __future__ import annotations
 from pathlib import Path
 
 from .events import Event
-from .execution import Execution
+from .execution import Execution, TimeGrid
+from .interrupts import StopOnSignal
 from .monitors import DivergenceMonitor, RegionMonitor
 from .monolithic import roles
 from .plots import FIGURES
-from .results import CsvRecorder, Observer, RunResult, write_summary
-from .slave import FmuSlave
+from .results import CsvRecorder, Observer, OutputError, RunResult, write_summary
+from .slave import FmuSlave, format_time
 
 
 class ParameterSnapshot(Observer):
@@ -25,8 +26,43 @@ class ParameterSnapshot(Observer):
             self.values[name] = {p: slave.get(p) for p in slave.parameters}
 
 
-def run_scenario(sc, out_dir, progress=None) -> RunResult:
-    """Run scenario `sc` (from scenario.load) and write its results into out_dir; returns the RunResult."""
+def _events(sc, result):
+    """The scenario's events for summary.json: when each is due and acts [s], whether it was applied."""
+    grid = TimeGrid.from_seconds(sc.start, sc.step, sc.stop)
+    listed = []
+    for t, inst, var, value in sc.events:
+        acts = grid.time(grid.index_at_or_after(t))
+        # An event acts before the step from its point: a run that failed in that step applied it.
+        applied = acts < result.t_end or (acts == result.t_end and result.status == "failed")
+        listed.append({"time": t, "acts_at": acts, "variable": f"{inst}.{var}", "value": value,
+                       "applied": applied})
+    return listed
+
+
+def _write_summary(out, result, extra):
+    try:
+        write_summary(out / "summary.json", result, extra)
+    except OutputError as err:
+        result.output_errors.append(str(err))
+
+
+def _interrupted(result, interrupts):
+    """Report a run that a signal ended as interrupted, whichever call the signal landed in."""
+    if interrupts is None or interrupts.received is None:
+        return
+    at = f"after t={format_time(result.t_end)} s"
+    landed = "" if result.reason is None or result.reason.startswith("interrupted") else f" ({result.reason})"
+    result.status = "interrupted"
+    result.reason = f"interrupted by the user ({interrupts.name}) {at}{landed}"
+
+
+def run_scenario(sc, out_dir, progress=None, interrupts=None) -> RunResult:
+    """Run scenario `sc` (from scenario.load) and write its results into out_dir; returns the RunResult.
+
+    With `interrupts` (master/interrupts.py) a first SIGINT or SIGTERM during the run ends it
+    at the next communication point, with status 'interrupted'; one before the run starts
+    raises KeyboardInterrupt, after freeing whatever was instantiated.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     # Files of an earlier run in the same folder must not pass for this run's results.
@@ -45,6 +81,8 @@ def run_scenario(sc, out_dir, progress=None) -> RunResult:
         for name, inst in sc.instances.items():
             slaves[name] = FmuSlave(inst.fmu, name)
         monitors = [DivergenceMonitor()]
+        # First: no other observer sees a point the run then does not complete.
+        stop = [StopOnSignal(interrupts)] if interrupts is not None else []
         if not not_a_bridge:  # the model-region warnings are the bridge's
             monitors.append(RegionMonitor(bridge["mechanics"], bridge["hydraulics"],
                                           slaves[bridge["mechanics"]]))
@@ -56,19 +94,30 @@ def run_scenario(sc, out_dir, progress=None) -> RunResult:
             parameters={n: i.parameters for n, i in sc.instances.items()},
             start_values={n: i.start for n, i in sc.instances.items()},
             events=[Event(*e) for e in sc.events],
-            observers=[snapshot, CsvRecorder(out / "results.csv", sc.record), *monitors],
+            observers=[*stop, snapshot, CsvRecorder(out / "results.csv", sc.record), *monitors],
             progress=progress,
         )
-    except Exception as err:  # an FMU that cannot be loaded or set up: fmpy raises many kinds
+    except BaseException as err:  # an FMU that cannot be loaded or set up: fmpy raises many kinds
         for s in slaves.values():
             s.free()
+        if not isinstance(err, Exception):
+            raise  # Ctrl-C before the run: nothing ran
+        if interrupts is not None and interrupts.received is not None:
+            raise KeyboardInterrupt from err  # the signal landed in an FMU's instantiation
         where = f"instantiating {name}" if name not in slaves else "setting up the execution"
         result = RunResult(status="failed", reason=f"{where}: {err}", start=sc.start, stop=sc.stop,
                            t_end=sc.start, step=sc.step, algorithm=sc.algorithm, n_steps=0, wall_time=0.0)
-        write_summary(out / "summary.json", result, extra)
+        _write_summary(out, result, extra)
         return result
-    result = execution.run()
+    if interrupts is not None:
+        with interrupts.deferred():
+            result = execution.run()
+    else:
+        result = execution.run()
+    _interrupted(result, interrupts)
+    result.warnings[:0] = sc.warnings
     for name, values in snapshot.values.items():
         extra["instances"][name]["parameters"] = values
-    write_summary(out / "summary.json", result, extra)
+    extra["events"] = _events(sc, result)
+    _write_summary(out, result, extra)
     return result

@@ -7,17 +7,38 @@ from __future__ import annotations
 import difflib
 import fnmatch
 import math
+import reprlib
 import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property
 from types import SimpleNamespace
 from pathlib import Path
-
-import fmpy
+from typing import Callable, NamedTuple
 
 from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS, Connection, dependency_order
-from .execution import TimeGrid
+from .execution import TICKS_PER_SECOND, TimeGrid
+from .fmucheck import FmuFileError, read_checked
 from .slave import ConfigurationError, feedthrough
+
+
+#: Longest value echoed in a message [characters]; longer ones are cut with an ellipsis.
+SHOWN_LENGTH = 80
+#: Longest problem line [characters]: a safety net for whatever a message echoes.
+PROBLEM_LENGTH = 500
+
+_reprs = reprlib.Repr()
+_reprs.maxlevel, _reprs.maxstring, _reprs.maxother = 3, SHOWN_LENGTH, SHOWN_LENGTH
+_reprs.maxlist = _reprs.maxtuple = _reprs.maxdict = 6
+
+
+def shown(value, limit=SHOWN_LENGTH) -> str:
+    """repr(value) for a message: at most `limit` characters (cut with '...'), nesting cut at 3 levels."""
+    text = _reprs.repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _cut(text, limit):
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 class ScenarioError(Exception):
@@ -25,7 +46,7 @@ class ScenarioError(Exception):
 
     def __init__(self, path, problems):
         self.path = Path(path)
-        self.problems = list(problems)
+        self.problems = [_cut(str(p), PROBLEM_LENGTH) for p in problems]
         lines = "\n".join(f"  - {p}" for p in self.problems)
         n = len(self.problems)
         super().__init__(f"{self.path}: {n} problem{'s' if n != 1 else ''}:\n{lines}")
@@ -64,6 +85,7 @@ class Scenario:
     events: list  # of (time, instance, variable, value)
     extrapolation: int = 0  # global input-extrapolation order
     connection_extrapolation: dict = field(default_factory=dict)  # connection tuple -> own order
+    warnings: list = field(default_factory=list)  # what the check noticed but allows (an unconnected input)
 
     def master_connections(self) -> list:
         """The connections as the master's `Connection`s, each with its own extrapolation order."""
@@ -82,6 +104,61 @@ def _is_number(x):
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
+#: The largest time [s] the master's grid of integer 1 ns ticks holds (a signed 64-bit count,
+#: as libcosim's): about 292 years. Every time value is checked against it.
+MAX_SECONDS = (2**63 - 1) / TICKS_PER_SECOND
+
+
+class Kind(NamedTuple):
+    """What a settings key must hold: `expected` (words for a message), `ok(value)` for its type
+    and, optionally, `bound(value)`: why a value of the right type is out of range, or None."""
+
+    expected: str
+    ok: Callable
+    bound: Callable | None = None
+
+
+def _time_bound(x):
+    if not math.isfinite(x):
+        return "expected a finite number of seconds"
+    if abs(x) > MAX_SECONDS:
+        return f"expected at most {MAX_SECONDS:.4g} s in magnitude (what the master's 1 ns time grid holds)"
+    return None
+
+
+SECONDS = Kind("a number of seconds", _is_number, _time_bound)
+STRING = Kind("a string", lambda x: isinstance(x, str))
+INTEGER = Kind("an integer", lambda x: isinstance(x, int) and not isinstance(x, bool))
+NUMBER = Kind("a number", _is_number, lambda x: None if math.isfinite(x) else "expected a finite number")
+ORDER = Kind("a list naming every instance once", lambda x: isinstance(x, list) and all(isinstance(n, str) for n in x))
+
+#: [simulation] key -> its Kind, checked before any other use of the value; a new key declares
+#: its kind here (and its name in _SIM_KEYS).
+SIMULATION_KINDS = {"algorithm": STRING, "step": SECONDS, "start": SECONDS, "stop": SECONDS,
+                    "order": ORDER, "extrapolation": INTEGER}
+
+
+def kind_problem(kind, value):
+    """Why `value` is not of `kind` (see Kind), or None."""
+    if not kind.ok(value):
+        return f"expected {kind.expected}, got {_type_name(value)} {shown(value)}"
+    why = kind.bound(value) if kind.bound is not None else None
+    return None if why is None else f"{why}, got {shown(value)}"
+
+
+def checked_kinds(settings, where, kinds, problems):
+    """Replace each value of `settings` that is not of its kind in `kinds` by None, adding a
+    problem named by where[key]; returns the keys replaced."""
+    bad = set()
+    for key, kind in kinds.items():
+        value = settings.get(key)
+        if value is not None and (p := kind_problem(kind, value)) is not None:
+            problems.append(f"{where[key]}: {p}")
+            settings[key] = None
+            bad.add(key)
+    return bad
+
+
 def _is_order(x):
     return isinstance(x, int) and not isinstance(x, bool) and x in EXTRAPOLATION_ORDERS
 
@@ -92,6 +169,8 @@ def _type_name(x):
 
 def did_you_mean(name, candidates):
     """' (did you mean ...?)' for the closest of candidates to name, or ''."""
+    if len(name) > SHOWN_LENGTH:  # no name that long is close to one of ours; difflib would be slow
+        return ""
     close = difflib.get_close_matches(name, list(candidates), n=1)
     return f" (did you mean '{close[0]}'?)" if close else ""
 
@@ -99,7 +178,7 @@ def did_you_mean(name, candidates):
 def _unknown_keys(where, table, allowed, problems):
     for key in table:
         if key not in allowed:
-            problems.append(f"{where}: unknown key '{key}'{did_you_mean(key, sorted(allowed))}; "
+            problems.append(f"{where}: unknown key {shown(key)}{did_you_mean(key, sorted(allowed))}; "
                             f"expected one of {', '.join(sorted(allowed))}")
 
 
@@ -114,7 +193,7 @@ def _value_problem(var, value):
           "String": isinstance(value, str)}[var.type]
     if ok:
         return None
-    return f"expected {expected} ({var.type}{', ' + var.unit if var.unit else ''}), got {_type_name(value)} {value!r}"
+    return f"expected {expected} ({var.type}{', ' + var.unit if var.unit else ''}), got {_type_name(value)} {shown(value)}"
 
 
 def resolve_fmu(ref, base_dir, fmu_dir=None):
@@ -149,6 +228,9 @@ def load(path, *, step=None, algorithm=None, stop=None, extrapolation=None, fmu_
         raise ScenarioError(path, [f"cannot be read: {err.strerror or err}"]) from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ScenarioError(path, [f"not valid TOML: {err}"]) from None
+    except RecursionError:
+        raise ScenarioError(path, ["arrays or tables nested too deeply to read; a scenario needs "
+                                   "at most a few levels"]) from None
     if "ssp" in data:
         return _from_ssp(path, data, overrides)
     return check(path, data, overrides=overrides, fmu_dir=fmu_dir)
@@ -177,20 +259,31 @@ def _from_ssp(path, data, overrides):
         problems.append("[simulation]: expected a table of master settings")
         sim = {}
     _unknown_keys("[simulation] (with 'ssp')", sim, {"algorithm", "step", "stop", "extrapolation"}, problems)
+    ssp_path = None
     if not isinstance(data["ssp"], str):
-        problems.append(f"ssp: expected the path of an .ssp archive, got {data['ssp']!r}")
+        problems.append(f"ssp: expected the path of an .ssp archive, got {shown(data['ssp'])}")
+    else:
+        ssp_path = Path(data["ssp"]) if Path(data["ssp"]).is_absolute() else path.parent / data["ssp"]
+        try:
+            if not ssp_path.is_file():
+                problems.append(f"ssp: file not found: {shown(str(ssp_path))} (expected an .ssp archive, "
+                                f"relative to this file)")
+        except OSError as err:
+            problems.append(f"ssp: {shown(str(ssp_path))}: {err.strerror or err}")
     # Checked here, where they are written: the SSP reader would report them as its overrides.
+    sim = dict(sim)
+    bad = checked_kinds(sim, {k: f"[simulation] {k}" for k in SIMULATION_KINDS}, SIMULATION_KINDS, problems)
     for key in ("step", "stop"):
         v = sim.get(key)
-        if v is not None and not (_is_number(v) and math.isfinite(v) and v >= 1e-9):
-            problems.append(f"[simulation] {key}: expected a positive number of seconds, got {v!r}")
+        if key not in bad and v is not None and not v >= 1e-9:
+            problems.append(f"[simulation] {key}: expected a positive number of seconds, got {shown(v)}")
     if sim.get("algorithm") is not None and sim["algorithm"] not in ALGORITHMS:
-        problems.append(f"[simulation] algorithm: expected one of {', '.join(ALGORITHMS)}, got {sim['algorithm']!r}")
+        problems.append(f"[simulation] algorithm: expected one of {', '.join(ALGORITHMS)}, "
+                        f"got {shown(sim['algorithm'])}")
     if problems:
         raise ScenarioError(path, problems)
     settings = {k: overrides.get(k) if overrides.get(k) is not None else sim.get(k)
                 for k in ("algorithm", "step", "stop", "extrapolation")}
-    ssp_path = Path(data["ssp"]) if Path(data["ssp"]).is_absolute() else path.parent / data["ssp"]
     sc = _load_ssp(path, ssp_path, settings, "[simulation] extrapolation")
     if "description" in data:
         sc.description = data["description"]
@@ -205,7 +298,7 @@ def _load_ssp(path, ssp_path, settings, key):
     order = settings["extrapolation"]
     if order is not None and not _is_order(order):
         raise ScenarioError(path, [f"{key}: expected an extrapolation order "
-                                   f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}, got {order!r}"])
+                                   f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}, got {shown(order)}"])
     sc = load_ssp(ssp_path, step=settings["step"], algorithm=settings["algorithm"], stop=settings["stop"])
     if order is not None:
         sc.extrapolation = order
@@ -230,12 +323,13 @@ class _Checker:
             self.problems.append(f"description: expected a string, got {_type_name(description)}")
         settings = self.simulation(overrides)
         self.fmus()
+        reported = len(self.problems)
         connections = self.connections()
+        connections_ok = len(self.problems) == reported  # else an input may look unconnected by mistake
         order = settings["order"]
-        if order is not None and (not isinstance(order, list) or not all(isinstance(n, str) for n in order)
-                                  or sorted(order) != sorted(self.declared)):
+        if order is not None and sorted(order) != sorted(self.declared):
             self.problems.append(f"{settings['where']['order']}: expected a list naming every instance once "
-                                 f"({', '.join(self.declared)}), got {order!r}")
+                                 f"({', '.join(self.declared)}), got {shown(order)}")
         elif order is None:
             self.algebraic_loops(connections)
         self.shared_parameters(connections)
@@ -243,9 +337,10 @@ class _Checker:
         record = self.record()
         try:
             grid = TimeGrid.from_seconds(settings["start"], settings["step"], settings["stop"])
-        except (ConfigurationError, TypeError):
+        except (ConfigurationError, TypeError, OverflowError):
             grid = None  # the settings are wrong, and simulation() said so
         events = self.events(grid)
+        warnings = self.unconnected_inputs(events) if connections_ok else []
         if self.problems:
             raise ScenarioError(self.path, self.problems)
         return Scenario(path=self.path, description=description, instances=self.instances,
@@ -254,7 +349,7 @@ class _Checker:
                         stop=float(settings["stop"]), order=order, record=record,
                         events=sorted(events, key=lambda e: e[0]),
                         extrapolation=settings["extrapolation"],
-                        connection_extrapolation=self.connection_extrapolation)
+                        connection_extrapolation=self.connection_extrapolation, warnings=warnings)
 
     def table(self, key, what):
         """The table data[key] ({} when absent)."""
@@ -288,19 +383,16 @@ class _Checker:
                                  ("stop", None), ("order", None), ("extrapolation", 0))}
         where = {k: ("--" + k if overrides.get(k) is not None else f"[simulation] {k}") for k in settings}
         settings["where"] = where
-        if settings["algorithm"] not in ALGORITHMS:
+        bad = checked_kinds(settings, where, SIMULATION_KINDS, self.problems)
+        if "algorithm" not in bad and settings["algorithm"] not in ALGORITHMS:
             self.problems.append(f"{where['algorithm']}: expected one of {', '.join(ALGORITHMS)}, "
-                                 f"got {settings['algorithm']!r}")
-        if not _is_order(settings["extrapolation"]):
+                                 f"got {shown(settings['algorithm'])}")
+        if "extrapolation" not in bad and not _is_order(settings["extrapolation"]):
             self.problems.append(f"{where['extrapolation']}: expected an extrapolation order "
-                                 f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}, got {settings['extrapolation']!r}")
+                                 f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}, got {shown(settings['extrapolation'])}")
         for key in ("step", "start", "stop"):
-            v = settings[key]
-            if v is None:
+            if settings[key] is None and key not in bad:
                 self.problems.append(f"{where[key]}: missing; expected a number of seconds")
-            elif not _is_number(v) or not math.isfinite(v):
-                self.problems.append(f"{where[key]}: expected a number of seconds, got {_type_name(v)} {v!r}")
-                settings[key] = None
         step, start, stop = settings["step"], settings["start"], settings["stop"]
         if step is not None and step < 1e-9:
             self.problems.append(f"{where['step']}: expected a positive number of seconds "
@@ -330,22 +422,20 @@ class _Checker:
             ref = spec.get("fmu")
             if not isinstance(ref, str):
                 self.problems.append(f"{where} fmu: expected a path to an .fmu or a built-in model name "
-                                     f"({', '.join(build.BUILTIN)}), got {ref!r}")
-                continue
-            fmu = resolve_fmu(ref, self.path.parent, self.fmu_dir)
-            if not fmu.is_file():
-                self.problems.append(f"{where} fmu: file not found: {fmu} (expected an .fmu file or a "
-                                     f"built-in model name: {', '.join(build.BUILTIN)})")
+                                     f"({', '.join(build.BUILTIN)}), got {shown(ref)}")
                 continue
             try:
-                md = fmpy.read_model_description(str(fmu), validate=False)
-            except Exception as err:  # fmpy raises many kinds for broken archives
-                self.problems.append(f"{where} fmu: {fmu} is not a readable FMU: {err}")
+                fmu = resolve_fmu(ref, self.path.parent, self.fmu_dir)
+                if not fmu.is_file():
+                    self.problems.append(f"{where} fmu: file not found: {shown(str(fmu))} (expected an .fmu "
+                                         f"file or a built-in model name: {', '.join(build.BUILTIN)})")
+                    continue
+                md = read_checked(fmu)
+            except OSError as err:  # a name the OS refuses, an unreadable file or cache folder
+                self.problems.append(f"{where} fmu: {shown(err.filename or ref)}: {err.strerror or err}")
                 continue
-            if md.fmiVersion != "2.0" or md.coSimulation is None:
-                self.problems.append(f"{where} fmu: {fmu} is FMI {md.fmiVersion}"
-                                     f"{'' if md.coSimulation else ' without co-simulation'}; "
-                                     f"expected FMI 2.0 co-simulation")
+            except FmuFileError as err:
+                self.problems.append(f"{where} fmu: {fmu} cannot run here: {err}")
                 continue
             inst = self.instances[name] = Instance(name, fmu, md)
             self.values(inst, spec, "parameters", lambda v: v.causality == "parameter",
@@ -379,7 +469,7 @@ class _Checker:
     def variable(self, ref, key, causalities=()):
         """(instance, variable) for 'instance.variable', or None after recording a problem."""
         if not isinstance(ref, str) or "." not in ref:
-            self.problems.append(f"{key}: expected '<instance>.<variable>', got {ref!r}")
+            self.problems.append(f"{key}: expected '<instance>.<variable>', got {shown(ref)}")
             return None
         inst_name, var_name = ref.split(".", 1)
         if inst_name not in self.instances:
@@ -423,7 +513,7 @@ class _Checker:
                     else:
                         self.problems.append(f"{where} extrapolation: expected an order "
                                              f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}, "
-                                             f"got {c['extrapolation']!r}")
+                                             f"got {shown(c['extrapolation'])}")
         return connections
 
     def record(self):
@@ -431,12 +521,13 @@ class _Checker:
         rec = self.table("record", "with key 'variables'")
         _unknown_keys("[record]", rec, _RECORD_KEYS, self.problems)
         patterns = rec.get("variables")
-        if patterns is None:
+        if patterns is None:  # String outputs cannot be recorded: leave them out
             return [(n, v.name) for n, inst in self.instances.items()
-                    for v in inst.model_description.modelVariables if v.causality == "output"]
+                    for v in inst.model_description.modelVariables
+                    if v.causality == "output" and v.type != "String"]
         if not isinstance(patterns, list) or not all(isinstance(p, str) for p in patterns):
             self.problems.append(f"[record] variables: expected a list of '<instance>.<variable>' "
-                                 f"(wildcards allowed), got {patterns!r}")
+                                 f"(wildcards allowed), got {shown(patterns)}")
             return []
         record = []
         all_names = [f"{n}.{v}" for n, inst in self.instances.items() for v in inst.variables]
@@ -446,7 +537,10 @@ class _Checker:
                 self.problems.append(f"[record] variables: '{pat}' matches no variable")
             for m in matches:
                 ref = self.variable(m, f"[record] variables '{pat}'")
-                if ref and ref not in record:
+                if ref and self.instances[ref[0]].variables[ref[1]].type == "String":
+                    self.problems.append(f"[record] variables '{shown(pat)}': '{m}' is a String variable; "
+                                         f"results.csv records numbers only (Real, Integer, Boolean, Enumeration)")
+                elif ref and ref not in record:
                     record.append(ref)
         return record
 
@@ -455,8 +549,8 @@ class _Checker:
         events = []
         for where, ev in self.array_of_tables("events", _EVENT_KEYS):
             t = ev.get("time")
-            if not _is_number(t) or not math.isfinite(t):
-                self.problems.append(f"{where} time: expected a number of seconds, got {t!r}")
+            if (p := kind_problem(SECONDS, t)) is not None:
+                self.problems.append(f"{where} time: {p}")
                 t = None
             elif grid is not None:
                 n = grid.index_at_or_after(t)
@@ -486,6 +580,31 @@ class _Checker:
                 events.append((t, ref[0], ref[1], ev["value"]))
         return events
 
+    def unconnected_inputs(self, events):
+        """Inputs no connection drives: a problem for a built-in model (it needs them all driven,
+        as the reference does) unless [fmus.<instance>.start] or an event sets them; a warning,
+        naming the value held, for any other FMU."""
+        from ..fmus import build
+
+        evented = {(e[1], e[2]) for e in events}
+        warnings = []
+        for name, inst in self.instances.items():
+            for var in inst.model_description.modelVariables:
+                ref = (name, var.name)
+                if var.causality != "input" or ref in self.connected_inputs:
+                    continue
+                if var.name in inst.start or ref in evented:
+                    continue
+                if inst.model_description.modelName in build.BUILTIN:
+                    self.problems.append(
+                        f"[fmus.{name}] input '{var.name}': not connected; the {inst.model_description.modelName} "
+                        f"model needs it driven: add a [[connections]] entry to '{name}.{var.name}', or set "
+                        f"a constant in [fmus.{name}.start]")
+                else:
+                    warnings.append(f"input {name}.{var.name} is not connected: it holds its start value "
+                                    f"{shown(var.start)}{' ' + var.unit if var.unit else ''} for the whole run")
+        return warnings
+
     def algebraic_loops(self, connections):
         """Report a cycle of direct-feedthrough connections, which no stepping order can resolve."""
         if any(c[0] not in self.instances or c[2] not in self.instances for c in connections):
@@ -498,20 +617,23 @@ class _Checker:
             self.problems.extend(f"[[connections]]: {p}" for p in err.problems)
 
     def builtin_parameters(self):
-        """Parameter values a built-in model would refuse when initialization ends (a bad Q1_table ...)."""
-        from ..hydraulics.models import MODELS
+        """Parameter values a built-in model would refuse when initialization ends (a bad Q1_table,
+        a mass of zero, a negative tolerance ...): the FMUs' own check, `fmus.checks`."""
+        from ..fmus import build
+        from ..fmus.checks import check_parameters
         from .slave import typed_start
 
         for name, inst in self.instances.items():
-            model = MODELS.get(inst.model_description.modelName)
-            check = model.check if model is not None else None
-            if check is None:
+            model = inst.model_description.modelName
+            if model not in build.BUILTIN:
                 continue
             p = {v.name: typed_start(v.type, v.start) for v in inst.model_description.modelVariables
                  if v.causality == "parameter"}
             p.update(inst.parameters)
             try:
-                check(p)
+                check_parameters(model, p)
+            except KeyError:
+                continue  # another FMU of the same model name, without our parameters
             except ValueError as err:
                 self.problems.append(f"[fmus.{name}.parameters] {err}")
 

@@ -16,7 +16,6 @@ from __future__ import annotations
 import ctypes
 import difflib
 import itertools
-import shutil
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +31,8 @@ from fmpy.fmi2 import (
     fmi2CallbackLoggerTYPE,
     fmi2FMUstate,
 )
+
+from . import extraction
 
 STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
 _ERROR, _FATAL = 3, 4
@@ -222,14 +223,14 @@ class FmuSlave:
         """True while a master may restore an earlier state (fmi2DoStep's noSetFMUStatePriorToCurrentPoint false)."""
 
         # Extracted once per instance; removed again by free().
-        self._unzipdir = fmpy.extract(str(self.path))
+        self._unzipdir = extraction.extract(self.path)
         try:
             self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir,
                                   modelIdentifier=md.coSimulation.modelIdentifier,
                                   instanceName=instance_name)
             self._instantiate()
         except BaseException:
-            shutil.rmtree(self._unzipdir, ignore_errors=True)
+            extraction.remove(self._unzipdir)
             raise
         dll = self._fmu.dll
         self._c_component = ctypes.c_void_p(self._component)
@@ -313,7 +314,7 @@ class FmuSlave:
         self._fmu.freeLibrary()
         self._phase = "freed"
         _LOG_SINKS.pop(self._log_key, None)
-        shutil.rmtree(self._unzipdir, ignore_errors=True)
+        extraction.remove(self._unzipdir)
 
     def __enter__(self) -> FmuSlave:
         return self

@@ -8,6 +8,7 @@ different cylinders, see docs/model.md.
 """
 from math import cos, pi, sin
 
+from .. import parameters as _parameters
 from ..hydraulics import cylinder
 
 #: Parameters of the multibody side (cylinder geometry included).
@@ -96,3 +97,12 @@ def past_upright(phi, psi, p):
     """True when the block [rad] is past upright: its gravity moment, -m_s g n4 cos(phi + psi + alpha3),
     pulls psi on down (the way the cylinder lifts it), whichever turn the angles are on."""
     return cos(phi + psi + p["alpha3"]) > 0.0
+
+
+def check(p):
+    """Raise ValueError naming the first parameter the multibody model cannot use: masses,
+    inertias and stiffnesses must be > 0, dampings >= 0, every other parameter finite [SI]."""
+    positive = ("m1", "m2", "m_s", "J2", "J_s", "k1", "k2", "k3")
+    non_negative = ("b1", "b2", "b3")
+    _parameters.check_limits(p, positive, non_negative,
+                             [n for n in PARAMETERS if n not in positive + non_negative])

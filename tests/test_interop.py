@@ -600,7 +600,7 @@ def test_bad_settings_are_named_where_they_are_written(built_fmus, tmp_path):
     with pytest.raises(scenario.ScenarioError) as err:
         scenario.load(tmp_path / "via.toml")
     assert err.value.path == tmp_path / "via.toml"
-    assert err.value.problems == ["[simulation] step: expected a positive number of seconds, got 'fast'",
+    assert err.value.problems == ["[simulation] step: expected a number of seconds, got str 'fast'",
                                   "[simulation] algorithm: expected one of jacobi, gauss-seidel, got 'newton'"]
     # A bad order in our own annotation is reported at its element, with its line.
     folder = tmp_path / "x"

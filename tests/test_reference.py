@@ -92,6 +92,11 @@ def test_scenarios_that_are_not_the_bridge_are_refused(tmp_path, built_fmus):
     text = text.replace('[[connections]]\nfrom = "mechanics.psi_dot"\nto = "hydraulics.psi_dot"\n', "")
     path = tmp_path / "broken.toml"
     path.write_text(text)
+    # An input of a built-in model left unconnected is refused by the scenario check already ...
+    with pytest.raises(scenario.ScenarioError, match="input 'psi_dot': not connected"):
+        scenario.load(path, fmu_dir=built_fmus["Mechanics"].parent)
+    # ... and held at a constant on purpose, by the reference, which solves the bridge only.
+    path.write_text(text + "\n[fmus.hydraulics.start]\npsi_dot = 0.0\n")
     sc = scenario.load(path, fmu_dir=built_fmus["Mechanics"].parent)
     with pytest.raises(scenario.ScenarioError, match="missing mechanics.psi_dot -> hydraulics.psi_dot"):
         monolithic.problem(sc)

@@ -1,0 +1,85 @@
+"""Ctrl-C (SIGINT) and SIGTERM during a command: a run stops cleanly at its next communication
+point instead of wherever the signal lands.
+
+Without this, Python raises KeyboardInterrupt in whatever Python code runs when the signal
+arrives; during a run that is usually a PythonFMU's own code, which turns it into fmi2Fatal,
+so the run would end as an FMU failure. While a run is `deferred`, the first signal only
+sets `received`; `StopOnSignal`, the first observer, ends the run at the next communication
+point, between FMU calls, and the runner reports it as interrupted. A second signal raises at
+once (a step that hangs can still be stopped). Outside a run a signal raises
+KeyboardInterrupt at once, SIGTERM included.
+"""
+from __future__ import annotations
+
+import signal
+import threading
+from contextlib import contextmanager
+
+from .results import Observer
+
+#: What each handled signal is called in messages.
+SIGNALS = {signal.SIGINT: "SIGINT (Ctrl-C)", signal.SIGTERM: "SIGTERM"}
+
+
+class Interrupts:
+    """Handles SIGINT and SIGTERM inside `with Interrupts() as interrupts:` (main thread only).
+
+    `received` is the signal number of the first signal (None: none yet).
+    """
+
+    def __init__(self):
+        self.received: int | None = None
+        self._deferring = False
+        self._previous = {}
+
+    def __enter__(self) -> Interrupts:
+        if threading.current_thread() is threading.main_thread():
+            for signum in SIGNALS:
+                self._previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+        self._previous = {}
+
+    def _handle(self, signum, frame) -> None:
+        first = self.received is None
+        if first:
+            self.received = signum
+        if not (self._deferring and first):
+            raise KeyboardInterrupt
+
+    @contextmanager
+    def deferred(self):
+        """Within this block the first signal only sets `received`."""
+        self._deferring = True
+        try:
+            yield self
+        finally:
+            self._deferring = False
+
+    @property
+    def name(self) -> str:
+        """The received signal in words ('' when none)."""
+        return SIGNALS.get(self.received, "") if self.received is not None else ""
+
+    @property
+    def exit_code(self) -> int:
+        """The shell's exit code of a command ended by the received signal: 128 + its number."""
+        return 128 + int(self.received or signal.SIGINT)
+
+
+class StopOnSignal(Observer):
+    """Ends a run at the first communication point after a signal was received (put it first
+    among the observers, so that no other sees a point the run then does not complete)."""
+
+    def __init__(self, interrupts: Interrupts):
+        self.interrupts = interrupts
+
+    def on_start(self, execution) -> None:
+        self.on_step(execution.time)
+
+    def on_step(self, t: float) -> None:
+        if self.interrupts.received is not None:
+            raise KeyboardInterrupt
