@@ -6,17 +6,32 @@ chamber pressure p1 above vacuum; and p2 is constant, so once the block is past 
 towards and below vacuum. Results in either region are the equations' answer, not the
 machine's.
 """
-from math import degrees
+from math import degrees, pi
 
 from .mechanics import multibody
 
 
 class _Region:
-    __slots__ = ("first", "duration", "last", "extreme")
+    """Where a run was inside one region: spells, time inside and the extreme reached."""
+
+    __slots__ = ("first", "last", "spells", "duration", "extreme", "inside")
 
     def __init__(self):
-        self.first = self.last = self.extreme = None  # [s], [s], lowest value inside
-        self.duration = 0.0  # [s], summed over the output intervals spent inside
+        self.first = self.last = self.extreme = None  # [s], [s], (measure, t, details...)
+        self.spells = 0
+        self.duration = 0.0  # [s]: each output point inside counts the output interval ending at it
+        self.inside = False
+
+
+def _beyond_upright(phi, psi, p):
+    """How far [rad] the block is past upright, psi_upright(phi) - psi, on the turn nearest zero."""
+    return (multibody.psi_upright(phi, p) - psi + pi) % (2 * pi) - pi
+
+
+def _when(r):
+    if r.spells == 1:
+        return f"from t={r.first:g} s to t={r.last:g} s ({r.duration:.3g} s)"
+    return f"in {r.spells} spells between t={r.first:g} s and t={r.last:g} s ({r.duration:.3g} s in all)"
 
 
 class RegionCheck:
@@ -26,39 +41,59 @@ class RegionCheck:
     def __init__(self, p):
         self.p = p
         self.regions = {"p1_negative": _Region(), "past_upright": _Region()}
+        self.t_previous = None
 
     def update(self, t, p1, psi, phi):
         """Account for the output point at time t [s]."""
-        for key, value, inside in (("p1_negative", p1, p1 < 0.0),
-                                   ("past_upright", psi, multibody.past_upright(phi, psi, self.p))):
+        interval = 0.0 if self.t_previous is None else t - self.t_previous
+        self.t_previous = t
+        beyond = _beyond_upright(phi, psi, self.p)
+        for key, measure, inside in (("p1_negative", -p1, p1 < 0.0),
+                                     ("past_upright", beyond, multibody.past_upright(phi, psi, self.p))):
             r = self.regions[key]
             if not inside:
-                r.last = None
+                r.inside = False
                 continue
+            if not r.inside:
+                r.spells += 1
+                r.inside = True
             if r.first is None:
-                r.first, r.extreme = t, value
-            if r.last is not None:
-                r.duration += t - r.last
-            r.last, r.extreme = t, min(r.extreme, value)
+                r.first = t
+            r.last = t
+            r.duration += interval
+            if r.extreme is None or measure > r.extreme[0]:
+                r.extreme = (measure, t, p1, psi, phi)
 
     def findings(self):
-        """{key: {"first": s, "duration": s, "extreme": value}} for each region the run entered."""
-        return {key: {"first": r.first, "duration": r.duration, "extreme": r.extreme}
-                for key, r in self.regions.items() if r.first is not None}
+        """{key: {"first": s, "last": s, "spells": n, "duration": s, "extreme": value, "t_extreme": s}}
+        for each region the run entered; the extreme is the lowest p1 [Pa] or the largest angle
+        past upright [rad]."""
+        out = {}
+        for key, r in self.regions.items():
+            if r.first is None:
+                continue
+            measure, t, p1, psi, phi = r.extreme
+            out[key] = {"first": r.first, "last": r.last, "spells": r.spells, "duration": r.duration,
+                        "extreme": p1 if key == "p1_negative" else measure, "t_extreme": t,
+                        "psi": psi, "phi": phi}
+        return out
 
     def messages(self, hydraulics="hydraulics", mechanics="mechanics"):
-        """One warning per region entered, naming the variables (by instance) and the times."""
+        """One warning per region entered, naming the variables (by instance), the times, the time
+        spent inside and the extreme reached there."""
         out = []
         for key, f in self.findings().items():
+            r = self.regions[key]
             if key == "p1_negative":
-                out.append(f"{hydraulics}.p1 < 0 (below vacuum) from t={f['first']:g} s, "
-                           f"{f['duration']:.3g} s in all, down to {f['extreme'] / 1e6:.3g} MPa: "
-                           f"outside the model's physics (no hydraulic model here has cavitation)")
+                out.append(f"{hydraulics}.p1 < 0 (below vacuum) {_when(r)}, lowest {f['extreme'] / 1e6:.3g} MPa "
+                           f"at t={f['t_extreme']:g} s: outside the model's physics (no hydraulic model here "
+                           f"has cavitation)")
             else:
-                upright = degrees(multibody.psi_upright(0.0, self.p))
-                out.append(f"{mechanics}.psi past upright (the block's centre of mass beyond hinge E: psi "
-                           f"below {upright:.1f} deg at zero pitch) from t={f['first']:g} s, "
-                           f"{f['duration']:.3g} s in all, lowest psi {degrees(f['extreme']):.1f} deg: "
-                           f"gravity pulls the block over, the cylinder must "
-                           f"hold it back (F_n < 0) and, with constant p2, that drives p1 towards vacuum")
+                limit = degrees(f["psi"] + f["extreme"])  # the upright angle on psi's own turn
+                out.append(f"{mechanics}.psi past upright (the block's centre of mass beyond hinge E: psi below "
+                           f"{degrees(multibody.psi_upright(0.0, self.p)):.1f} deg - phi) {_when(r)}, at most "
+                           f"{degrees(f['extreme']):.1f} deg past it (psi {degrees(f['psi']):.1f} deg against "
+                           f"{limit:.1f} deg at phi {degrees(f['phi']):.1f} deg, t={f['t_extreme']:g} s): "
+                           f"gravity pulls the block over, the cylinder must hold it back (F_n < 0) and, "
+                           f"with constant p2, that drives p1 towards vacuum")
         return out

@@ -37,6 +37,11 @@ def shown(value, limit=SHOWN_LENGTH) -> str:
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
+def shown_path(path, limit=200) -> str:
+    """A path for a message: as it is, cut with '...' past `limit` characters (a name the OS refused)."""
+    return _cut(str(path), limit)
+
+
 def _cut(text, limit):
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
@@ -266,10 +271,10 @@ def _from_ssp(path, data, overrides):
         ssp_path = Path(data["ssp"]) if Path(data["ssp"]).is_absolute() else path.parent / data["ssp"]
         try:
             if not ssp_path.is_file():
-                problems.append(f"ssp: file not found: {shown(str(ssp_path))} (expected an .ssp archive, "
+                problems.append(f"ssp: file not found: {shown_path(ssp_path)} (expected an .ssp archive, "
                                 f"relative to this file)")
         except OSError as err:
-            problems.append(f"ssp: {shown(str(ssp_path))}: {err.strerror or err}")
+            problems.append(f"ssp: {shown_path(ssp_path)}: {err.strerror or err}")
     # Checked here, where they are written: the SSP reader would report them as its overrides.
     sim = dict(sim)
     bad = checked_kinds(sim, {k: f"[simulation] {k}" for k in SIMULATION_KINDS}, SIMULATION_KINDS, problems)
@@ -325,7 +330,8 @@ class _Checker:
         self.fmus()
         reported = len(self.problems)
         connections = self.connections()
-        connections_ok = len(self.problems) == reported  # else an input may look unconnected by mistake
+        # Else an input may look unconnected only because its connection or FMU was reported.
+        connections_ok = len(self.problems) == reported and len(self.instances) == len(self.declared)
         order = settings["order"]
         if order is not None and sorted(order) != sorted(self.declared):
             self.problems.append(f"{settings['where']['order']}: expected a list naming every instance once "
@@ -427,12 +433,12 @@ class _Checker:
             try:
                 fmu = resolve_fmu(ref, self.path.parent, self.fmu_dir)
                 if not fmu.is_file():
-                    self.problems.append(f"{where} fmu: file not found: {shown(str(fmu))} (expected an .fmu "
+                    self.problems.append(f"{where} fmu: file not found: {shown_path(fmu)} (expected an .fmu "
                                          f"file or a built-in model name: {', '.join(build.BUILTIN)})")
                     continue
                 md = read_checked(fmu)
             except OSError as err:  # a name the OS refuses, an unreadable file or cache folder
-                self.problems.append(f"{where} fmu: {shown(err.filename or ref)}: {err.strerror or err}")
+                self.problems.append(f"{where} fmu: {shown_path(err.filename or ref)}: {err.strerror or err}")
                 continue
             except FmuFileError as err:
                 self.problems.append(f"{where} fmu: {fmu} cannot run here: {err}")
@@ -533,6 +539,8 @@ class _Checker:
         all_names = [f"{n}.{v}" for n, inst in self.instances.items() for v in inst.variables]
         for pat in patterns:
             matches = fnmatch.filter(all_names, pat) if any(ch in pat for ch in "*?[") else [pat]
+            if not matches and pat.split(".", 1)[0] in set(self.declared) - set(self.instances):
+                continue  # its FMU was reported already
             if not matches:
                 self.problems.append(f"[record] variables: '{pat}' matches no variable")
             for m in matches:

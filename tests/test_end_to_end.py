@@ -63,7 +63,7 @@ def test_default_scenario_outputs(lift):
     assert len(warnings) == 2 and not any("unstable" in w for w in warnings), warnings
     assert warnings[0].startswith("hydraulics.p1 < 0 (below vacuum) from t=16.7"), warnings
     assert warnings[1].startswith("mechanics.psi past upright (the block's centre of mass beyond hinge E: "
-                                  "psi below 72.5 deg at zero pitch) from t=16.0"), warnings
+                                  "psi below 72.5 deg - phi) from t=16.0"), warnings
     assert summary["algorithm"] == "gauss-seidel" and summary["step"] == 1e-3
     assert summary["steps"] == 20000
     mech = summary["instances"]["mechanics"]

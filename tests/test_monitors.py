@@ -72,11 +72,18 @@ def test_region_check_reports_first_time_duration_and_extreme():
                        (0.4, -1e6, upright - 0.1), (0.5, -1e6, upright - 0.2)]:
         check.update(t, p1, psi, 0.0)
     f = check.findings()
-    assert f["p1_negative"] == {"first": 0.1, "duration": pytest.approx(0.2), "extreme": -5e6}
-    assert f["past_upright"]["first"] == 0.4 and f["past_upright"]["duration"] == pytest.approx(0.1)
+    # Each point inside stands for the output interval that ends at it.
+    assert f["p1_negative"]["first"] == 0.1 and f["p1_negative"]["last"] == 0.5
+    assert f["p1_negative"]["spells"] == 2 and f["p1_negative"]["duration"] == pytest.approx(0.4)
+    assert f["p1_negative"]["extreme"] == -5e6 and f["p1_negative"]["t_extreme"] == 0.2
+    assert f["past_upright"]["first"] == 0.4 and f["past_upright"]["duration"] == pytest.approx(0.2)
+    assert f["past_upright"]["extreme"] == pytest.approx(0.2)
     messages = check.messages(hydraulics="hyd", mechanics="mech")
-    assert messages[0].startswith("hyd.p1 < 0 (below vacuum) from t=0.1 s, 0.2 s in all, down to -5 MPa")
-    assert messages[1].startswith("mech.psi past upright (the block's centre of mass beyond hinge E: psi below 72.5 deg")
+    assert messages[0].startswith("hyd.p1 < 0 (below vacuum) in 2 spells between t=0.1 s and t=0.5 s "
+                                  "(0.4 s in all), lowest -5 MPa at t=0.2 s")
+    assert messages[1].startswith("mech.psi past upright (the block's centre of mass beyond hinge E: psi below "
+                                  "72.5 deg - phi) from t=0.4 s to t=0.5 s (0.2 s), at most 11.5 deg past it "
+                                  "(psi 61.0 deg against 72.5 deg at phi 0.0 deg, t=0.5 s)"), messages[1]
     assert RegionCheck(parameters.values()).messages() == []
 
 
