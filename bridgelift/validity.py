@@ -14,13 +14,14 @@ from .mechanics import multibody
 class _Region:
     """Where a run was inside one region: spells, time inside and the extreme reached."""
 
-    __slots__ = ("first", "last", "spells", "duration", "extreme", "inside")
+    __slots__ = ("first", "last", "spells", "duration", "extreme", "inside", "spans")
 
     def __init__(self):
         self.first = self.last = self.extreme = None  # [s], [s], (measure, t, details...)
         self.spells = 0
         self.duration = 0.0  # [s]: each output point inside counts the output interval ending at it
         self.inside = False
+        self.spans = []  # [first, last] output point [s] of each spell
 
 
 def _beyond_upright(phi, psi, p):
@@ -57,6 +58,8 @@ class RegionCheck:
             if not r.inside:
                 r.spells += 1
                 r.inside = True
+                r.spans.append([t, t])
+            r.spans[-1][1] = t
             if r.first is None:
                 r.first = t
             r.last = t
@@ -77,6 +80,11 @@ class RegionCheck:
                         "extreme": p1 if key == "p1_negative" else measure, "t_extreme": t,
                         "psi": psi, "phi": phi}
         return out
+
+    def spans(self):
+        """[{"what": region, "from": s, "to": s}] for every spell inside a region (for figures)."""
+        words = {"p1_negative": "p1 < 0", "past_upright": "past upright"}
+        return [{"what": words[key], "from": a, "to": b} for key, r in self.regions.items() for a, b in r.spans]
 
     def messages(self, hydraulics="hydraulics", mechanics="mechanics"):
         """One warning per region entered, naming the variables (by instance), the times, the time

@@ -100,6 +100,15 @@ def _plural(n, word):
     return f"{n} {word}{'' if n == 1 else 's'}"
 
 
+def _summary_marks(path):
+    """The events and warned regions summary.json lists, for the figures ({} if it has none)."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return {"events": data.get("events") or [], "regions": data.get("regions") or []}
+
+
 def _report(result, out, title):
     """Draw the figures of out/results.csv, print how the run ended, its warnings and what it wrote; the exit code."""
     from . import plots
@@ -108,7 +117,8 @@ def _report(result, out, title):
     figures, unfinished = [], None
     try:
         if csv_path.is_file() and not result.output_errors:
-            figures = plots.plot_results(csv_path, out, title=title)
+            marks = _summary_marks(out / "summary.json")
+            figures = plots.plot_results(csv_path, out, title=title, **marks)
     except KeyboardInterrupt:
         unfinished = "interrupted while drawing them"
     except OSError as err:
@@ -258,6 +268,10 @@ def cmd_fidelity(args):
     if missing:
         print(f"error: --root: {root} is not a bridgelift checkout (no {' or '.join(missing)})", file=sys.stderr)
         return EXIT_USAGE
+    if args.no_study and fidelity.existing_study(root) is None:
+        print(f"error: --no-study: {root / 'docs' / 'fidelity.md'} has no study section to keep; run without "
+              f"--no-study once", file=sys.stderr)
+        return EXIT_USAGE
     path = fidelity.generate(root, fmu_dir=args.fmu_dir, with_study=not args.no_study,
                              progress=lambda line: print(line, file=sys.stderr))
     print(f"wrote {path}", file=sys.stderr)
@@ -361,7 +375,8 @@ def build_parser():
     fid = sub.add_parser("fidelity", help="regenerate docs/fidelity.md (the paper's claims against our runs)")
     fid.add_argument("--root", default=".", help="the bridgelift checkout: scenarios/ are read, "
                      "docs/fidelity.md and docs/img/ written (default: the current folder)")
-    fid.add_argument("--no-study", action="store_true", help="leave out the coupling-error study (about 1 min)")
+    fid.add_argument("--no-study", action="store_true", help="do not rerun the coupling-error study (about 1 min): "
+                     "keep the study section docs/fidelity.md has")
     fid.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
     fid.set_defaults(func=cmd_fidelity)
 

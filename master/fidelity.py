@@ -21,6 +21,8 @@ SCENARIOS = ("paper_table1", "tmm3m_lift")
 #: Settling tolerance: a rate has settled once it stays below this fraction of its first-second peak.
 SETTLED = 0.05
 LIFT_END_DEG = 53.0
+#: The heading the study section starts with; `--no-study` keeps the section found under it.
+STUDY_HEADING = "## Coupling error of the default scenario"
 
 
 def _mean(r, var, a, b):
@@ -210,7 +212,7 @@ def study_section(out, root, fmu_dir=None, progress=None):
                                   steps=[0.5e-3, 1e-3, 2e-3, 4e-3, 8e-3, 16e-3],
                                   algorithms=["jacobi", "gauss-seidel"], orders=[0, 1, 2], out=out,
                                   fmu_dir=fmu_dir, progress=progress or (lambda line: None))
-    lines = ["## Coupling error of the default scenario", "",
+    lines = [STUDY_HEADING, "",
              "`bridgelift study scenarios/tmm3m_lift.toml --steps 0.5e-3,1e-3,2e-3,4e-3,8e-3,16e-3`: max |psi "
              "error| [rad] against the reference over the 20 s, per algorithm, input extrapolation order "
              "and step; 'unstable' where the master's divergence monitor fired.", "",
@@ -235,11 +237,26 @@ def study_section(out, root, fmu_dir=None, progress=None):
     return "\n".join(lines)
 
 
+def existing_study(root):
+    """The study section of root/docs/fidelity.md as it stands (to its end), or None if there is none."""
+    try:
+        text = (Path(root) / "docs" / "fidelity.md").read_text()
+    except OSError:
+        return None
+    start = text.find("\n" + STUDY_HEADING + "\n")
+    return text[start + 1:] if start >= 0 else None
+
+
 def generate(root, fmu_dir=None, with_study=True, progress=None):
     """Write root/docs/fidelity.md and its figures (docs/img/fidelity_*.png, study_*.png) from the
-    scenarios of the checkout `root`; returns the path."""
+    scenarios of the checkout `root`; returns the path. Without the study the existing study
+    section is kept (ValueError if there is none)."""
     import shutil
 
+    kept = None if with_study else existing_study(root)
+    if not with_study and kept is None:
+        raise ValueError(f"{Path(root) / 'docs' / 'fidelity.md'} has no study section ('{STUDY_HEADING}') "
+                         f"to keep; run without --no-study once")
     docs = Path(root) / "docs"
     (docs / "img").mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as work:
@@ -250,6 +267,8 @@ def generate(root, fmu_dir=None, with_study=True, progress=None):
         if with_study:
             text += "\n" + study_section(Path(work) / "study", root, fmu_dir, progress)
             shutil.copy(Path(work) / "study" / "error_vs_step.png", docs / "img" / "study_error_vs_step.png")
+        else:
+            text += "\n" + kept
     path = docs / "fidelity.md"
     path.write_text(text)
     return path

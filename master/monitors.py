@@ -86,12 +86,15 @@ class DivergenceMonitor(Observer):
                         in execution.algorithm.connected_outputs() for i, name in enumerate(names)]
         self.trackers = [SwingTracker(execution.time, values[i]) for _, values, i in self.outputs]
         self.warned: set[str] = set()
+        self.regions: list[dict] = []
+        """{"what", "from", "to"} [s]: where each warned output's swings grew (for the figures)."""
 
     def on_step(self, t: float) -> None:
         for tracker, (name, values, i) in zip(self.trackers, self.outputs):
             found = tracker.update(t, values[i])
             if found is not None and name not in self.warned:
                 self.warned.add(name)
+                self.regions.append({"what": f"{name} unstable", "from": tracker.run_start[0], "to": t})
                 self.execution.warn(f"coupling looks unstable: {name} oscillates with a growing "
                                     f"amplitude ({found}); use a smaller step, gauss-seidel or input "
                                     f"extrapolation")
@@ -108,6 +111,8 @@ class RegionMonitor(Observer):
         from ..validity import RegionCheck
 
         self.names = (mechanics, hydraulics)
+        self.regions: list[dict] = []
+        """{"what", "from", "to"} [s] of every spell outside the model's physics (for the figures)."""
         self.columns = [(hydraulics, "p1"), (mechanics, "psi"), (mechanics, "phi")]
         self._slave, self._check_class = slave, RegionCheck
 
@@ -126,3 +131,4 @@ class RegionMonitor(Observer):
         mechanics, hydraulics = self.names
         for message in self.check.messages(hydraulics=hydraulics, mechanics=mechanics):
             self.execution.warn(message)
+        self.regions = self.check.spans()

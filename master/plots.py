@@ -19,6 +19,33 @@ FIGURES = {
 }
 
 
+#: Panel titles in the figures' own words, by variable.
+PANEL_TITLES = {
+    "q": "front-axle displacement", "q_dot": "front-axle velocity",
+    "y": "chassis displacement", "y_dot": "chassis velocity",
+    "phi": "chassis pitch angle", "phi_dot": "chassis pitch rate",
+    "psi": "bridge-block angle", "psi_dot": "bridge-block angular velocity",
+    "p1": "piston-chamber pressure", "F_n": "cylinder force",
+}
+#: Shading of the regions a run warned about, by the start of their "what".
+REGION_COLOURS = (("p1 < 0", "tab:red"), ("past upright", "tab:orange"), ("", "tab:purple"))
+
+
+def _mark(ax, events, regions, legend):
+    """Dashed lines at the events, shaded spans over the warned regions (labelled once, when `legend`)."""
+    labelled = set()
+    for r in regions:
+        colour = next(c for prefix, c in REGION_COLOURS if r["what"].startswith(prefix))
+        label = r["what"] if legend and r["what"] not in labelled else None
+        labelled.add(r["what"])
+        ax.axvspan(r["from"], r["to"], color=colour, alpha=0.15, lw=0, label=label)
+    for e in events:
+        label = f"event: {e['variable']} = {e['value']:g}" if legend else None
+        ax.axvline(e["acts_at"], color="0.3", ls="--", lw=0.8, label=label)
+    if legend and (events or regions):
+        ax.legend(fontsize=7, loc="best")
+
+
 def read_results(path):
     """Columns of a results.csv as a dict name -> numpy array (SI units)."""
     with open(path, newline="") as fh:
@@ -35,8 +62,13 @@ def _column(columns, variable):
     return None
 
 
-def plot_results(results_csv, out_dir, title=""):
-    """Write the figures whose variables were recorded as PNG files into out_dir; returns their paths."""
+def plot_results(results_csv, out_dir, title="", events=(), regions=()):
+    """Write the figures whose variables were recorded as PNG files into out_dir; returns their paths.
+
+    `events` ({"acts_at" [s], "variable", "value"}, as summary.json lists the applied ones) are
+    marked by dashed lines, `regions` ({"what", "from" [s], "to" [s]}, the spans a run warned
+    about) shaded. A figure shows only the panels whose variable was recorded.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -48,19 +80,19 @@ def plot_results(results_csv, out_dir, title=""):
     if t is None or len(t) == 0:
         return written
     for stem, (fig_title, panels) in FIGURES.items():
-        found = [(_column(columns, v), label, scale) for v, label, scale in panels]
-        if not any(name for name, _, _ in found):
+        found = [(_column(columns, v), v, label, scale) for v, label, scale in panels]
+        found = [f for f in found if f[0] is not None]
+        if not found:
             continue
-        fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
-        for ax, (name, label, scale), letter in zip(axes, found, "ab"):
-            if name is None:
-                ax.set_visible(False)
-                continue
+        fig, axes = plt.subplots(1, len(found), figsize=(5.5 * len(found), 4), constrained_layout=True,
+                                 squeeze=False)
+        for k, (ax, (name, variable, label, scale), letter) in enumerate(zip(axes[0], found, "ab")):
             ax.plot(t, columns[name] * scale, lw=1.0)
             ax.set_xlabel("t [s]")
             ax.set_ylabel(label)
-            ax.set_title(f"{letter}: {name}", fontsize=9)
+            ax.set_title(f"{letter}: {PANEL_TITLES.get(variable, variable)}, {label}", fontsize=9)
             ax.grid(True, alpha=0.3)
+            _mark(ax, [e for e in events if e.get("applied", True)], regions, legend=k == 0)
         fig.suptitle(f"{fig_title}{' - ' + title if title else ''}", fontsize=10)
         path = Path(out_dir) / f"{stem}.png"
         fig.savefig(path, dpi=110)

@@ -119,5 +119,6 @@ def run_scenario(sc, out_dir, progress=None, interrupts=None) -> RunResult:
     for name, values in snapshot.values.items():
         extra["instances"][name]["parameters"] = values
     extra["events"] = _events(sc, result)
+    extra["regions"] = [r for m in monitors for r in getattr(m, "regions", [])]
     _write_summary(out, result, extra)
     return result
