@@ -593,6 +593,7 @@ class _Checker:
         as the reference does) unless [fmus.<instance>.start] or an event sets them; a warning,
         naming the value held, for any other FMU."""
         from ..fmus import build
+        from .slave import typed_start
 
         evented = {(e[1], e[2]) for e in events}
         warnings = []
@@ -608,9 +609,14 @@ class _Checker:
                         f"[fmus.{name}] input '{var.name}': not connected; the {inst.model_description.modelName} "
                         f"model needs it driven: add a [[connections]] entry to '{name}.{var.name}', or set "
                         f"a constant in [fmus.{name}.start]")
+                elif var.start is None:
+                    warnings.append(f"input {name}.{var.name} is not connected and declares no start value: "
+                                    f"it holds whatever the FMU starts it with for the whole run")
                 else:
+                    unit = var.unit or (var.declaredType.unit if var.declaredType is not None else None)
                     warnings.append(f"input {name}.{var.name} is not connected: it holds its start value "
-                                    f"{shown(var.start)}{' ' + var.unit if var.unit else ''} for the whole run")
+                                    f"{shown(typed_start(var.type, var.start))}{' ' + unit if unit else ''} "
+                                    f"for the whole run")
         return warnings
 
     def algebraic_loops(self, connections):
