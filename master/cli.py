@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import signal
 import sys
 import time
 from pathlib import Path
@@ -303,8 +304,12 @@ def cmd_export_ssp(args):
     if output.suffix.lower() != ".ssp":
         print(f"error: -o: {output}: an SSP archive's name must end in .ssp", file=sys.stderr)
         return EXIT_USAGE
-    if output.is_dir():
-        print(f"error: -o: {output} is a folder; expected a file name ending in .ssp", file=sys.stderr)
+    try:
+        if output.is_dir():
+            print(f"error: -o: {output} is a folder; expected a file name ending in .ssp", file=sys.stderr)
+            return EXIT_USAGE
+    except OSError as err:
+        print(f"error: -o: {scenario_mod.shown_path(output)}: {describe_os_error(err)}", file=sys.stderr)
         return EXIT_USAGE
     try:
         sc = _load_scenario(args)
@@ -321,13 +326,20 @@ def cmd_export_ssp(args):
     return EXIT_OK
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with the values its error messages echo cut short (an argument can be huge)."""
+
+    def error(self, message):
+        super().error(scenario_mod.shown_path(message, 300))
+
+
 def build_parser():
     """The argument parser of the `bridgelift` command."""
     from .. import __version__
 
-    parser = argparse.ArgumentParser(prog="bridgelift", description=__doc__)
+    parser = _Parser(prog="bridgelift", description=__doc__)
     parser.add_argument("--version", action="version", version=f"bridgelift {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     run = sub.add_parser("run", help="run a scenario file through the co-simulation master")
     run.add_argument("scenario", help="TOML scenario file (see docs/scenarios.md), or an SSP archive .ssp "
@@ -417,6 +429,9 @@ def main(argv=None):
         where = f"{err.filename}: " if err.filename else ""
         print(f"error: {where}{describe_os_error(err)}", file=sys.stderr)
         return EXIT_FAILED
+    except KeyboardInterrupt:  # a command without its own handling (fmus, study's set-up ...)
+        print("\ninterrupted (SIGINT (Ctrl-C))", file=sys.stderr)
+        return 128 + signal.SIGINT
 
 
 if __name__ == "__main__":

@@ -164,7 +164,7 @@ def test_file_names_the_os_refuses_are_problems_of_their_key(write, tmp_path):
 
 
 @pytest.mark.parametrize("case", ["proc", "existing file", "fmus existing file", "export-ssp into /proc",
-                                  "too long"])
+                                  "too long", "export-ssp too long"])
 def test_output_paths_that_cannot_be_written_get_one_line_and_exit_2(case, write, tmp_path, capsys):
     afile = tmp_path / "afile"
     afile.write_text("")
@@ -172,7 +172,8 @@ def test_output_paths_that_cannot_be_written_get_one_line_and_exit_2(case, write
             "existing file": ["run", str(write(GOOD)), "--out", str(afile)],
             "fmus existing file": ["fmus", "--out", str(afile)],
             "export-ssp into /proc": ["export-ssp", str(write(GOOD)), "-o", "/proc/bridgelift/lift.ssp"],
-            "too long": ["reference", str(write(GOOD)), "--out", str(tmp_path / ("y" * 300))]}[case]
+            "too long": ["reference", str(write(GOOD)), "--out", str(tmp_path / ("y" * 300))],
+            "export-ssp too long": ["export-ssp", str(write(GOOD)), "-o", str(tmp_path / ("y" * 300 + ".ssp"))]}[case]
     assert cli.main(args) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1, err
@@ -341,6 +342,10 @@ def test_a_huge_value_is_echoed_short(write, tmp_path, capsys):
         assert cli.main(["run", str(write(text)), "--out", str(tmp_path / "o")]) == 2
         err = capsys.readouterr().err
         assert len(err) < 2000 and "..." in err, err[:3000]
+    with pytest.raises(SystemExit):  # argparse's own messages echo the argument
+        cli.main(["run", str(write(GOOD)), "--algorithm", huge[:100_000]])
+    err = capsys.readouterr().err
+    assert len(err) < 2000 and "..." in err, err[:3000]
 
 
 def test_a_toml_that_points_to_a_missing_ssp_names_itself_and_its_key(tmp_path):
