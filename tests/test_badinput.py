@@ -20,57 +20,18 @@ import pytest
 from bridgelift.master import cli, scenario
 from bridgelift.master.execution import Execution
 from bridgelift.master.results import CsvRecorder, Observer
+from test_scenario import GOOD as SCENARIO_GOOD
+from test_scenario import write  # noqa: F401 (a fixture)
 
 ROOT = Path(__file__).resolve().parents[1]
 LIFT = ROOT / "scenarios" / "tmm3m_lift.toml"
 
-GOOD = """
-description = "toy"
-[simulation]
-algorithm = "jacobi"
-step = 1e-3
-start = 0.0
-stop = 0.01
-extrapolation = 0
-[fmus.mechanics]
-fmu = "{mech}"
-[fmus.mechanics.parameters]
-k3 = 1e6
-[fmus.hydraulics]
-fmu = "{hyd}"
-[fmus.hydraulics.parameters]
-Q1 = 4.6e-4
-[[connections]]
-from = "mechanics.psi"
-to = "hydraulics.psi"
-[[connections]]
-from = "mechanics.psi_dot"
-to = "hydraulics.psi_dot"
-extrapolation = 1
-[[connections]]
-from = "hydraulics.F_n"
-to = "mechanics.F_n"
-[record]
-variables = ["mechanics.psi", "hydraulics.*"]
-[[events]]
-time = 0.005
-variable = "hydraulics.Q1"
-value = 0.0
-"""
+#: test_scenario's good scenario, with both kinds of extrapolation key written out.
+GOOD = (SCENARIO_GOOD.replace("stop = 0.01\n", "stop = 0.01\nextrapolation = 0\n")
+        .replace('to = "hydraulics.psi_dot"\n', 'to = "hydraulics.psi_dot"\nextrapolation = 1\n'))
 
 #: Values of every kind a key might wrongly hold.
 WRONG = [[], {}, "", "x", 1e308, -1e308, True, 0, -1, 2**70, [[[]]], {"a": {"b": []}}, 1.5]
-
-
-@pytest.fixture
-def write(tmp_path, built_fmus):
-    """Write a scenario text ({mech}/{hyd} stand for the built FMUs) and return its path."""
-    def _write(text, name="s.toml"):
-        path = tmp_path / name
-        path.write_text(text.replace("{mech}", str(built_fmus["Mechanics"]))
-                        .replace("{hyd}", str(built_fmus["Hydraulics"])))
-        return path
-    return _write
 
 
 def _leaves(data, path=()):
