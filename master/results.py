@@ -80,8 +80,10 @@ class OutputError(Exception):
 
 def describe_os_error(err: OSError) -> str:
     """What an OSError means for a file being written, in words (a full disk said as such)."""
-    if err.errno in (errno.ENOSPC, errno.EDQUOT):
+    if err.errno == errno.ENOSPC:
         return f"{err.strerror} (the disk is full)"
+    if err.errno == errno.EDQUOT:
+        return f"{err.strerror} (the disk quota is used up)"
     return err.strerror or str(err)
 
 

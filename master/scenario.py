@@ -438,7 +438,12 @@ class _Checker:
                     continue
                 md = read_checked(fmu)
             except OSError as err:  # a name the OS refuses, an unreadable file or cache folder
-                self.problems.append(f"{where} fmu: {shown_path(err.filename or ref)}: {err.strerror or err}")
+                if ref in build.BUILTIN:
+                    folder = self.fmu_dir or build.default_cache_dir()
+                    self.problems.append(f"{where} fmu: the built-in {ref} cannot be built into {shown_path(folder)} "
+                                         f"(--fmu-dir, default the user cache folder): {err.strerror or err}")
+                else:
+                    self.problems.append(f"{where} fmu: {shown_path(err.filename or ref)}: {err.strerror or err}")
                 continue
             except FmuFileError as err:
                 self.problems.append(f"{where} fmu: {fmu} cannot run here: {err}")

@@ -118,6 +118,10 @@ def test_file_names_the_os_refuses_are_problems_of_their_key(write, tmp_path):
     with pytest.raises(scenario.ScenarioError) as err:
         scenario.load(write(text))
     assert any(p.startswith("[fmus.hydraulics] fmu: ") and "too long" in p for p in err.value.problems)
+    with pytest.raises(scenario.ScenarioError) as err:  # a cache folder the built-in FMUs cannot go into
+        scenario.load(write(GOOD.replace('fmu = "{mech}"', 'fmu = "Mechanics"')), fmu_dir="/proc/bridgelift")
+    assert any(p.startswith("[fmus.mechanics] fmu: the built-in Mechanics cannot be built into /proc/bridgelift")
+               for p in err.value.problems), err.value.problems
     (tmp_path / "via.toml").write_text(f'ssp = "{long}.ssp"\n')
     with pytest.raises(scenario.ScenarioError, match="ssp: ") as err:
         scenario.load(tmp_path / "via.toml")
