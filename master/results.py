@@ -5,7 +5,9 @@ One result type and one summary format, both written only here.
 
 from __future__ import annotations
 
+import csv
 import errno
+import io
 import json
 import os
 from dataclasses import asdict, dataclass, field
@@ -17,8 +19,9 @@ from typing import Any, Sequence
 class RunResult:
     """Outcome of `Execution.run()`. Times in s, `wall_time` in s of wall clock.
 
-    `status` is 'completed', 'failed' or 'interrupted' (by Ctrl-C or SIGTERM, see
-    master/interrupts.py); `reason` says why a run failed,
+    `status` is 'completed', 'terminated' (a slave asked to end the run:
+    `reason` names it and the time), 'failed' or 'interrupted' (by Ctrl-C or
+    SIGTERM, see master/interrupts.py); `reason` says why a run failed,
     naming instance, FMI call or variable and simulation time (None when
     completed). `t_end` is the last communication point whose values were
     checked and handed to the observers; `counters` are the coupling
@@ -90,13 +93,14 @@ def describe_os_error(err: OSError) -> str:
 class CsvRecorder(Observer):
     """Writes `time` and one column `<instance>.<variable>` per recorded variable.
 
-    One row per communication point, floats at full precision (repr), each
-    row written as a whole as soon as it is computed, so that a failed or
-    killed run keeps every row computed before the failure. When a row cannot
-    be written (the disk is full) the file is cut back to the last whole row
-    and OutputError stops the run. At the end the last row is the run's
-    `t_end`: a row of a step the run did not complete (an interrupt between
-    this recorder and the rest of the step) is taken back.
+    One row per communication point, floats at full precision (repr), String
+    values quoted as the csv module does, each row written as a whole as soon
+    as it is computed, so that a failed or killed run keeps every row computed
+    before the failure. When a row cannot be written (the disk is full) the
+    file is cut back to the last whole row and OutputError stops the run. At
+    the end the last row is the run's `t_end`: a row of a step the run did not
+    complete (an interrupt between this recorder and the rest of the step) is
+    taken back.
     """
 
     def __init__(self, path: str | Path, columns: Sequence[tuple[str, str]]):
@@ -114,14 +118,20 @@ class CsvRecorder(Observer):
         # write that fails is known at once, with the offset of the last whole row.
         self._file = open(self.path, "wb", buffering=0)
         self._size = 0
-        self._write(",".join(["time"] + [f"{i}.{v}" for i, v in self.columns]) + "\n", None)
+        # Rows are formatted in memory (str(float) is repr(float): full precision), then written.
+        self._line = io.StringIO()
+        self._writer = csv.writer(self._line, lineterminator="\n")
+        self._write(["time"] + [f"{i}.{v}" for i, v in self.columns], None)
         self.on_step(execution.time)
 
     def on_step(self, t: float) -> None:
-        self._write(repr(t) + "," + ",".join(map(repr, self._read())) + "\n", t)
+        self._write([t, *self._read()], t)
 
-    def _write(self, line: str, t: float | None) -> None:
-        data = memoryview(line.encode())
+    def _write(self, row: list, t: float | None) -> None:
+        self._line.seek(0)
+        self._line.truncate()
+        self._writer.writerow(row)
+        data = memoryview(self._line.getvalue().encode())
         start, size = self._size, data.nbytes
         try:
             while data:

@@ -16,8 +16,10 @@ from pathlib import Path
 from typing import Callable, NamedTuple
 
 from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS, Connection, dependency_order
-from .execution import TICKS_PER_SECOND, TimeGrid
+from .acceleration import ACCELERATIONS
+from .execution import TICKS_PER_SECOND, TimeGrid, fixed_step_problems
 from .fmucheck import FmuFileError, read_checked
+from .iterative import IterativeCoupling
 from .slave import ConfigurationError, feedthrough
 
 
@@ -90,16 +92,29 @@ class Scenario:
     events: list  # of (time, instance, variable, value)
     extrapolation: int = 0  # global input-extrapolation order
     connection_extrapolation: dict = field(default_factory=dict)  # connection tuple -> own order
+    iteration_tolerance: float | None = None  # the iterative algorithms' settings (None: their default)
+    max_iterations: int | None = None
+    acceleration: str | None = None
+    substeps: dict = field(default_factory=dict)  # instance -> sub-steps per communication step
     warnings: list = field(default_factory=list)  # what the check noticed but allows (an unconnected input)
 
     def master_connections(self) -> list:
         """The connections as the master's `Connection`s, each with its own extrapolation order."""
         return [Connection(*c, self.connection_extrapolation.get(c)) for c in self.connections]
 
+    def algorithm_options(self) -> dict:
+        """Keyword arguments of the algorithm: `substeps`, and an iterative algorithm's settings that are set."""
+        options = {"substeps": dict(self.substeps)} if self.substeps else {}
+        if issubclass(ALGORITHMS[self.algorithm], IterativeCoupling):
+            options.update({k: getattr(self, k) for k in ITERATION_KEYS if getattr(self, k) is not None})
+        return options
+
 
 _TOP_KEYS = {"description", "simulation", "fmus", "connections", "record", "events"}
-_SIM_KEYS = {"algorithm", "step", "start", "stop", "order", "extrapolation"}
-_FMU_KEYS = {"fmu", "parameters", "start"}
+ITERATION_KEYS = ("iteration_tolerance", "max_iterations", "acceleration")
+"""[simulation] settings of the iterative algorithms (master/iterative.py); others ignore them."""
+_SIM_KEYS = {"algorithm", "step", "start", "stop", "order", "extrapolation", *ITERATION_KEYS}
+_FMU_KEYS = {"fmu", "parameters", "start", "substeps"}
 _CONNECTION_KEYS = {"from", "to", "extrapolation"}
 _RECORD_KEYS = {"variables"}
 _EVENT_KEYS = {"time", "variable", "value"}
@@ -140,7 +155,8 @@ ORDER = Kind("a list naming every instance once", lambda x: isinstance(x, list) 
 #: [simulation] key -> its Kind, checked before any other use of the value; a new key declares
 #: its kind here (and its name in _SIM_KEYS).
 SIMULATION_KINDS = {"algorithm": STRING, "step": SECONDS, "start": SECONDS, "stop": SECONDS,
-                    "order": ORDER, "extrapolation": INTEGER}
+                    "order": ORDER, "extrapolation": INTEGER,
+                    "iteration_tolerance": NUMBER, "max_iterations": INTEGER, "acceleration": STRING}
 
 
 def kind_problem(kind, value):
@@ -170,6 +186,20 @@ def _is_order(x):
 
 def _type_name(x):
     return type(x).__name__
+
+
+def iteration_problems(settings, where):
+    """Problems with the iteration settings in `settings` (None: unset), each named by `where[key]`."""
+    problems = []
+    tol, n, acc = (settings.get(k) for k in ITERATION_KEYS)
+    if tol is not None and not (_is_number(tol) and 0 < tol < 1):
+        problems.append(f"{where['iteration_tolerance']}: expected a number between 0 and 1 "
+                        f"(relative to nominal), got {shown(tol)}")
+    if n is not None and not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
+        problems.append(f"{where['max_iterations']}: expected a whole number of iterations >= 1, got {shown(n)}")
+    if acc is not None and acc not in ACCELERATIONS:
+        problems.append(f"{where['acceleration']}: expected one of {', '.join(ACCELERATIONS)}, got {shown(acc)}")
+    return problems
 
 
 def did_you_mean(name, candidates):
@@ -215,14 +245,17 @@ def resolve_fmu(ref, base_dir, fmu_dir=None):
 SSP_SUFFIXES = (".ssp", ".ssd")
 
 
-def load(path, *, step=None, algorithm=None, stop=None, extrapolation=None, fmu_dir=None) -> Scenario:
+def load(path, *, step=None, algorithm=None, stop=None, extrapolation=None, fmu_dir=None,
+         iteration_tolerance=None, max_iterations=None, acceleration=None) -> Scenario:
     """Read and validate a scenario: a TOML file, or an SSP archive (.ssp) or bare .ssd by suffix.
 
-    Command-line overrides (step [s], algorithm, stop [s], global extrapolation order) win.
-    Raises ScenarioError listing every problem found.
+    Command-line overrides (step [s], algorithm, stop [s], global extrapolation order, the
+    iteration settings) win. Raises ScenarioError listing every problem found.
     """
     path = Path(path)
-    overrides = {"step": step, "algorithm": algorithm, "stop": stop, "extrapolation": extrapolation}
+    overrides = {"step": step, "algorithm": algorithm, "stop": stop, "extrapolation": extrapolation,
+                 "iteration_tolerance": iteration_tolerance, "max_iterations": max_iterations,
+                 "acceleration": acceleration}
     if path.suffix.lower() in SSP_SUFFIXES:
         return _load_ssp(path, path, overrides, "--extrapolation")
     try:
@@ -263,7 +296,8 @@ def _from_ssp(path, data, overrides):
     if not isinstance(sim, dict):
         problems.append("[simulation]: expected a table of master settings")
         sim = {}
-    _unknown_keys("[simulation] (with 'ssp')", sim, {"algorithm", "step", "stop", "extrapolation"}, problems)
+    _unknown_keys("[simulation] (with 'ssp')", sim, {"algorithm", "step", "stop", "extrapolation",
+                                                     *ITERATION_KEYS}, problems)
     ssp_path = None
     if not isinstance(data["ssp"], str):
         problems.append(f"ssp: expected the path of an .ssp archive, got {shown(data['ssp'])}")
@@ -288,7 +322,7 @@ def _from_ssp(path, data, overrides):
     if problems:
         raise ScenarioError(path, problems)
     settings = {k: overrides.get(k) if overrides.get(k) is not None else sim.get(k)
-                for k in ("algorithm", "step", "stop", "extrapolation")}
+                for k in ("algorithm", "step", "stop", "extrapolation", *ITERATION_KEYS)}
     sc = _load_ssp(path, ssp_path, settings, "[simulation] extrapolation")
     if "description" in data:
         sc.description = data["description"]
@@ -304,9 +338,17 @@ def _load_ssp(path, ssp_path, settings, key):
     if order is not None and not _is_order(order):
         raise ScenarioError(path, [f"{key}: expected an extrapolation order "
                                    f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}, got {shown(order)}"])
+    cli = key.startswith("--")  # `key` says where the settings came from: the command line or the file
+    where = {k: "--" + k.replace("_", "-") if cli else f"[simulation] {k}" for k in ITERATION_KEYS}
+    problems = iteration_problems(settings, where)
+    if problems:
+        raise ScenarioError(path, problems)
     sc = load_ssp(ssp_path, step=settings["step"], algorithm=settings["algorithm"], stop=settings["stop"])
     if order is not None:
         sc.extrapolation = order
+    for k in ITERATION_KEYS:
+        if settings.get(k) is not None:
+            setattr(sc, k, settings[k])
     return sc
 
 
@@ -319,6 +361,7 @@ class _Checker:
         self.instances = {}
         self.connected_inputs = {}  # (instance, input) -> "[[connections]] #n" that drives it
         self.connection_extrapolation = {}
+        self.substeps = {}
 
     def scenario(self, overrides) -> Scenario:
         """The validated Scenario, or ScenarioError with every problem."""
@@ -328,6 +371,7 @@ class _Checker:
             self.problems.append(f"description: expected a string, got {_type_name(description)}")
         settings = self.simulation(overrides)
         self.fmus()
+        self.state_support(settings)
         reported = len(self.problems)
         connections = self.connections()
         # Else an input may look unconnected only because its connection or FMU was reported.
@@ -345,6 +389,11 @@ class _Checker:
             grid = TimeGrid.from_seconds(settings["start"], settings["step"], settings["stop"])
         except (ConfigurationError, TypeError, OverflowError):
             grid = None  # the settings are wrong, and simulation() said so
+        if grid is not None:
+            self.problems += fixed_step_problems(
+                [n for n, i in self.instances.items()
+                 if not i.model_description.coSimulation.canHandleVariableCommunicationStepSize],
+                grid, f"{settings['where']['step']} (and {settings['where']['stop']})")
         events = self.events(grid)
         warnings = self.unconnected_inputs(events) if connections_ok else []
         if self.problems:
@@ -355,7 +404,8 @@ class _Checker:
                         stop=float(settings["stop"]), order=order, record=record,
                         events=sorted(events, key=lambda e: e[0]),
                         extrapolation=settings["extrapolation"],
-                        connection_extrapolation=self.connection_extrapolation, warnings=warnings)
+                        connection_extrapolation=self.connection_extrapolation,
+                        substeps=self.substeps, **{k: settings[k] for k in ITERATION_KEYS}, warnings=warnings)
 
     def table(self, key, what):
         """The table data[key] ({} when absent)."""
@@ -386,8 +436,10 @@ class _Checker:
         _unknown_keys("[simulation]", sim, _SIM_KEYS, self.problems)
         settings = {k: (overrides[k] if overrides.get(k) is not None else sim.get(k, d))
                     for k, d in (("algorithm", "jacobi"), ("step", None), ("start", 0.0),
-                                 ("stop", None), ("order", None), ("extrapolation", 0))}
-        where = {k: ("--" + k if overrides.get(k) is not None else f"[simulation] {k}") for k in settings}
+                                 ("stop", None), ("order", None), ("extrapolation", 0),
+                                 *((k, None) for k in ITERATION_KEYS))}
+        where = {k: ("--" + k.replace("_", "-") if overrides.get(k) is not None else f"[simulation] {k}")
+                 for k in settings}
         settings["where"] = where
         bad = checked_kinds(settings, where, SIMULATION_KINDS, self.problems)
         if "algorithm" not in bad and settings["algorithm"] not in ALGORITHMS:
@@ -396,6 +448,7 @@ class _Checker:
         if "extrapolation" not in bad and not _is_order(settings["extrapolation"]):
             self.problems.append(f"{where['extrapolation']}: expected an extrapolation order "
                                  f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}, got {shown(settings['extrapolation'])}")
+        self.problems += iteration_problems(settings, where)
         for key in ("step", "start", "stop"):
             if settings[key] is None and key not in bad:
                 self.problems.append(f"{where[key]}: missing; expected a number of seconds")
@@ -449,11 +502,29 @@ class _Checker:
                 self.problems.append(f"{where} fmu: {fmu} cannot run here: {err}")
                 continue
             inst = self.instances[name] = Instance(name, fmu, md)
+            if "substeps" in spec:
+                k = spec["substeps"]
+                if isinstance(k, int) and not isinstance(k, bool) and k >= 1:
+                    self.substeps[name] = k
+                else:
+                    self.problems.append(f"{where} substeps: expected a whole number of sub-steps per "
+                                         f"communication step >= 1, got {shown(k)}")
             self.values(inst, spec, "parameters", lambda v: v.causality == "parameter",
                         "a parameter")
             self.values(inst, spec, "start", lambda v: v.causality != "parameter" and
                         (v.causality == "input" or v.initial in ("exact", "approx")),
                         "an input or a variable with an exact/approx start value")
+
+    def state_support(self, settings):
+        """An iterative algorithm repeats steps from saved FMU states: every FMU must offer them."""
+        algorithm = ALGORITHMS.get(settings["algorithm"])
+        if algorithm is None or not issubclass(algorithm, IterativeCoupling):
+            return
+        for name, inst in self.instances.items():
+            if not inst.model_description.coSimulation.canGetAndSetFMUstate:
+                self.problems.append(f"{settings['where']['algorithm']}: {settings['algorithm']} repeats each "
+                                     f"step from saved FMU states, but [fmus.{name}] {inst.fmu.name} does not "
+                                     f"declare canGetAndSetFMUstate; use jacobi or gauss-seidel")
 
     def values(self, inst, spec, table, settable, what):
         """Check [fmus.<instance>.<table>] name = value pairs into inst.<table>."""
@@ -519,7 +590,10 @@ class _Checker:
                 self.connected_inputs[dst] = where
                 connections.append((*src, *dst))
                 if "extrapolation" in c:
-                    if _is_order(c["extrapolation"]):
+                    if ts != "Real" and c["extrapolation"] != 0:
+                        self.problems.append(f"{where} extrapolation: a {ts} connection is exchanged "
+                                             f"at communication points only; expected 0 or no key")
+                    elif _is_order(c["extrapolation"]):
                         self.connection_extrapolation[(*src, *dst)] = c["extrapolation"]
                     else:
                         self.problems.append(f"{where} extrapolation: expected an order "
@@ -532,10 +606,9 @@ class _Checker:
         rec = self.table("record", "with key 'variables'")
         _unknown_keys("[record]", rec, _RECORD_KEYS, self.problems)
         patterns = rec.get("variables")
-        if patterns is None:  # String outputs cannot be recorded: leave them out
+        if patterns is None:
             return [(n, v.name) for n, inst in self.instances.items()
-                    for v in inst.model_description.modelVariables
-                    if v.causality == "output" and v.type != "String"]
+                    for v in inst.model_description.modelVariables if v.causality == "output"]
         if not isinstance(patterns, list) or not all(isinstance(p, str) for p in patterns):
             self.problems.append(f"[record] variables: expected a list of '<instance>.<variable>' "
                                  f"(wildcards allowed), got {shown(patterns)}")
@@ -550,10 +623,7 @@ class _Checker:
                 self.problems.append(f"[record] variables: '{pat}' matches no variable")
             for m in matches:
                 ref = self.variable(m, f"[record] variables '{pat}'")
-                if ref and self.instances[ref[0]].variables[ref[1]].type == "String":
-                    self.problems.append(f"[record] variables '{shown(pat)}': '{m}' is a String variable; "
-                                         f"results.csv records numbers only (Real, Integer, Boolean, Enumeration)")
-                elif ref and ref not in record:
+                if ref and ref not in record:
                     record.append(ref)
         return record
 

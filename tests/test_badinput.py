@@ -257,13 +257,6 @@ def test_an_fmu_that_cannot_run_here_is_bad_input(case, expected, write, tmp_pat
     assert not out.exists()
 
 
-def test_recording_a_string_variable_is_a_scenario_error(write, built_fmus):
-    text = (GOOD.replace('fmu = "{hyd}"', f'fmu = "{built_fmus["HydraulicsVariableFlow"]}"')
-            .replace('variables = ["mechanics.psi", "hydraulics.*"]', 'variables = ["hydraulics.Q1_table"]'))
-    with pytest.raises(scenario.ScenarioError, match="'hydraulics.Q1_table' is a String variable"):
-        scenario.load(write(text))
-
-
 @pytest.mark.parametrize("instance, name, value, expected", [
     ("mechanics", "m1", 0.0, "m1: expected a finite value > 0 [kg], got 0.0"),
     ("mechanics", "m2", -1000.0, "m2: expected a finite value > 0 [kg], got -1000.0"),
