@@ -149,6 +149,7 @@ def _time_bound(x):
 SECONDS = Kind("a number of seconds", _is_number, _time_bound)
 STRING = Kind("a string", lambda x: isinstance(x, str))
 INTEGER = Kind("an integer", lambda x: isinstance(x, int) and not isinstance(x, bool))
+WHOLE = Kind("a whole number", INTEGER.ok)
 NUMBER = Kind("a number", _is_number, lambda x: None if math.isfinite(x) else "expected a finite number")
 ORDER = Kind("a list naming every instance once", lambda x: isinstance(x, list) and all(isinstance(n, str) for n in x))
 
@@ -156,7 +157,7 @@ ORDER = Kind("a list naming every instance once", lambda x: isinstance(x, list) 
 #: its kind here (and its name in _SIM_KEYS).
 SIMULATION_KINDS = {"algorithm": STRING, "step": SECONDS, "start": SECONDS, "stop": SECONDS,
                     "order": ORDER, "extrapolation": INTEGER,
-                    "iteration_tolerance": NUMBER, "max_iterations": INTEGER, "acceleration": STRING}
+                    "iteration_tolerance": NUMBER, "max_iterations": WHOLE, "acceleration": STRING}
 
 
 def kind_problem(kind, value):
