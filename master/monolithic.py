@@ -166,5 +166,5 @@ def run_reference(sc, out_dir, rtol=1e-10, atol=1e-10) -> RunResult:
         "scenario": str(sc.path), "description": sc.description,
         "solver": {"method": "scipy DOP853", "rtol": rtol, "atol": atol, "atol_p1": atol * 1e7},
         "model": rp.model, "instances": rp.instances, "parameters": rp.parameters,
-        "changes": rp.changes})
+        "changes": rp.changes, "regions": check.spans()})
     return result

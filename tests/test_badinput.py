@@ -26,9 +26,12 @@ from test_scenario import write  # noqa: F401 (a fixture)
 ROOT = Path(__file__).resolve().parents[1]
 LIFT = ROOT / "scenarios" / "tmm3m_lift.toml"
 
-#: test_scenario's good scenario, with both kinds of extrapolation key written out.
-GOOD = (SCENARIO_GOOD.replace("stop = 0.01\n", "stop = 0.01\nextrapolation = 0\n")
-        .replace('to = "hydraulics.psi_dot"\n', 'to = "hydraulics.psi_dot"\nextrapolation = 1\n'))
+#: test_scenario's good scenario, with every optional key written out (both kinds of
+#: extrapolation, the iteration settings, sub-steps).
+GOOD = (SCENARIO_GOOD.replace("stop = 0.01\n", "stop = 0.01\nextrapolation = 0\niteration_tolerance = 1e-8\n"
+                                                "max_iterations = 5\nacceleration = \"aitken\"\n")
+        .replace('to = "hydraulics.psi_dot"\n', 'to = "hydraulics.psi_dot"\nextrapolation = 1\n')
+        .replace('fmu = "{hyd}"\n', 'fmu = "{hyd}"\nsubsteps = 2\n'))
 
 #: Values of every kind a key might wrongly hold.
 WRONG = [[], {}, "", "x", 1e308, -1e308, True, 0, -1, 2**70, [[[]]], {"a": {"b": []}}, 1.5]

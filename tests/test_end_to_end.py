@@ -64,6 +64,9 @@ def test_default_scenario_outputs(lift):
     assert warnings[0].startswith("hydraulics.p1 < 0 (below vacuum) from t=16.7"), warnings
     assert warnings[1].startswith("mechanics.psi past upright (the block's centre of mass beyond hinge E: "
                                   "psi below 72.5 deg - phi) from t=16.0"), warnings
+    # The figures shade what the warnings are about: summary.json has the spans.
+    assert [(r["what"], round(r["from"], 1), r["to"]) for r in summary["regions"]] == [
+        ("p1 < 0", 16.7, 20.0), ("past upright", 16.1, 20.0)]
     assert summary["algorithm"] == "gauss-seidel" and summary["step"] == 1e-3
     assert summary["steps"] == 20000
     mech = summary["instances"]["mechanics"]

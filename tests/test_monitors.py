@@ -84,6 +84,8 @@ def test_region_check_reports_first_time_duration_and_extreme():
     assert messages[1].startswith("mech.psi past upright (the block's centre of mass beyond hinge E: psi below "
                                   "72.5 deg - phi) from t=0.4 s to t=0.5 s (0.2 s), at most 11.5 deg past it "
                                   "(psi 61.0 deg against 72.5 deg at phi 0.0 deg, t=0.5 s)"), messages[1]
+    assert check.spans() == [{"what": "p1 < 0", "from": 0.1, "to": 0.2}, {"what": "p1 < 0", "from": 0.4, "to": 0.5},
+                             {"what": "past upright", "from": 0.4, "to": 0.5}]
     assert RegionCheck(parameters.values()).messages() == []
 
 
