@@ -163,6 +163,10 @@ def cmd_run(args):
             result = runner.run_scenario(sc, out, progress=progress, interrupts=interrupts)
             progress.done()
         except KeyboardInterrupt:
+            if interrupts.ran:  # a second signal while the run was ending
+                print(f"\ninterrupted twice: the run stopped at once; what it wrote stays in {out}",
+                      file=sys.stderr)
+                return EXIT_FAILED
             print(f"\ninterrupted ({interrupts.name or 'SIGINT (Ctrl-C)'}) before the run started: nothing ran",
                   file=sys.stderr)
             return interrupts.exit_code

@@ -29,6 +29,8 @@ class Interrupts:
 
     def __init__(self):
         self.received: int | None = None
+        self.ran = False
+        """True once a run started under `deferred` (a later KeyboardInterrupt comes from a second signal)."""
         self._deferring = False
         self._previous = {}
 
@@ -53,7 +55,7 @@ class Interrupts:
     @contextmanager
     def deferred(self):
         """Within this block the first signal only sets `received`."""
-        self._deferring = True
+        self._deferring = self.ran = True
         try:
             yield self
         finally:
