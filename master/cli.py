@@ -236,9 +236,10 @@ def cmd_study(args):
     from . import study
 
     out = Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}_study"
-    bad = [h for h in args.steps if not h >= 1e-9]
+    bad = [h for h in args.steps if not 1e-9 <= h <= scenario_mod.MAX_SECONDS]
     if bad:
-        print(f"error: --steps: every step must be at least 1e-9 s, got {bad}", file=sys.stderr)
+        print(f"error: --steps: every step must be at least 1e-9 s and at most {scenario_mod.MAX_SECONDS:.4g} s "
+              f"(what the 1 ns time grid holds), got {scenario_mod.shown(bad)}", file=sys.stderr)
         return EXIT_USAGE
     if out.exists() and not out.is_dir():
         print(f"error: --out: {out} exists and is not a folder", file=sys.stderr)
@@ -342,7 +343,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse, with the values its error messages echo cut short (an argument can be huge)."""
 
     def error(self, message):
-        super().error(scenario_mod.shown_path(message, 300))
+        super().error(scenario_mod.cut(message, 300))
 
 
 def _number(kind, what):

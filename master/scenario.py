@@ -41,10 +41,11 @@ def shown(value, limit=SHOWN_LENGTH) -> str:
 
 def shown_path(path, limit=200) -> str:
     """A path for a message: as it is, cut with '...' past `limit` characters (a name the OS refused)."""
-    return _cut(str(path), limit)
+    return cut(str(path), limit)
 
 
-def _cut(text, limit):
+def cut(text, limit):
+    """text, cut to at most `limit` characters with '...'."""
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
@@ -53,7 +54,7 @@ class ScenarioError(Exception):
 
     def __init__(self, path, problems):
         self.path = Path(path)
-        self.problems = [_cut(str(p), PROBLEM_LENGTH) for p in problems]
+        self.problems = [cut(str(p), PROBLEM_LENGTH) for p in problems]
         lines = "\n".join(f"  - {p}" for p in self.problems)
         n = len(self.problems)
         super().__init__(f"{self.path}: {n} problem{'s' if n != 1 else ''}:\n{lines}")

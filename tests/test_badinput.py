@@ -105,6 +105,9 @@ def test_command_line_times_beyond_the_grid_are_bad_input(write, tmp_path, capsy
         assert cli.main(["run", str(write(GOOD)), option, "1e300", "--out", str(out)]) == 2
         assert f"{option}: expected at most" in capsys.readouterr().err
     assert not out.exists()
+    assert cli.main(["study", str(write(GOOD)), "--steps", "1e-3,1e300", "--out", str(out)]) == 2
+    assert "--steps: every step must be at least 1e-9 s and at most 9.223e+09 s" in capsys.readouterr().err
+    assert not out.exists()
 
 
 def test_deeply_nested_toml_is_a_scenario_error(tmp_path):
