@@ -90,12 +90,22 @@ def defaults(names=None) -> Dict[str, float]:
     return {n: DEFAULTS[n].value for n in names}
 
 
+class ParameterErrors(ValueError):
+    """Parameter values a model cannot use: `problems` has one message per parameter, each
+    starting with its name."""
+
+    def __init__(self, problems):
+        self.problems = list(problems)
+        super().__init__("; ".join(self.problems))
+
+
 def check_limits(p, positive=(), non_negative=(), finite=()) -> None:
-    """Raise ValueError naming the first parameter of `p` [SI] outside what the model can use:
+    """Raise ParameterErrors naming every parameter of `p` [SI] outside what the model can use:
     the `positive` ones must be finite and > 0, the `non_negative` ones finite and >= 0, the
     `finite` ones finite (a mass of zero divides by zero, a negative stiffness pushes)."""
     from math import isfinite
 
+    problems = []
     for names, test, expected in ((positive, lambda x: x > 0.0, "a finite value > 0"),
                                   (non_negative, lambda x: x >= 0.0, "a finite value >= 0"),
                                   (finite, lambda x: True, "a finite value")):
@@ -103,4 +113,6 @@ def check_limits(p, positive=(), non_negative=(), finite=()) -> None:
             value = p[name]
             if not (isfinite(value) and test(value)):
                 unit = ALL[name].unit if name in ALL else "1"
-                raise ValueError(f"{name}: expected {expected} [{unit}], got {value!r}")
+                problems.append(f"{name}: expected {expected} [{unit}], got {value!r}")
+    if problems:
+        raise ParameterErrors(problems)

@@ -12,9 +12,15 @@ CHECKS = {"Mechanics": multibody.check, **{name: m.check for name, m in models.M
 
 
 def check_parameters(model_name, p):
-    """Raise ValueError naming the first parameter of `p` [SI] that the built-in model
-    `model_name` cannot use, its integrator's tolerances rtol and atol (> 0) included."""
-    parameters.check_limits(p, positive=("rtol", "atol"))
-    check = CHECKS.get(model_name)
-    if check is not None:
-        check(p)
+    """Raise ValueError (parameters.ParameterErrors, one message per parameter) naming the
+    parameters of `p` [SI] that the built-in model `model_name` cannot use, its integrator's
+    tolerances rtol and atol (> 0) included."""
+    problems = []
+    for check in (lambda q: parameters.check_limits(q, positive=("rtol", "atol")), CHECKS.get(model_name)):
+        try:
+            if check is not None:
+                check(p)
+        except ValueError as err:
+            problems += getattr(err, "problems", [str(err)])
+    if problems:
+        raise parameters.ParameterErrors(problems)

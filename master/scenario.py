@@ -726,7 +726,7 @@ class _Checker:
             except KeyError:
                 continue  # another FMU of the same model name, without our parameters
             except ValueError as err:
-                self.problems.append(f"[fmus.{name}.parameters] {err}")
+                self.problems += [f"[fmus.{name}.parameters] {p}" for p in getattr(err, "problems", [str(err)])]
 
     def shared_parameters(self, connections):
         """Connected built-in models must agree on the parameters they share (geometry, psi_0)."""

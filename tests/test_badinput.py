@@ -283,6 +283,14 @@ def test_physically_impossible_parameters_are_refused_before_the_run(instance, n
     assert not out.exists()
 
 
+def test_every_impossible_parameter_is_listed(write):
+    text = GOOD.replace("[fmus.mechanics.parameters]\n", "[fmus.mechanics.parameters]\nm1 = 0.0\nrtol = -1.0\nb1 = -1.0\n")
+    with pytest.raises(scenario.ScenarioError) as err:
+        scenario.load(write(text))
+    assert [p.split(":")[0] for p in err.value.problems] == [
+        "[fmus.mechanics.parameters] rtol", "[fmus.mechanics.parameters] m1", "[fmus.mechanics.parameters] b1"]
+
+
 def test_the_fmus_refuse_impossible_parameters_themselves(built_fmus):
     # The same check runs inside the FMU when initialization ends, for masters that check nothing.
     from bridgelift.master.slave import FmuError, FmuSlave
