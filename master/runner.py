@@ -10,7 +10,8 @@ from .monitors import DivergenceMonitor, RegionMonitor
 from .monolithic import roles
 from .plots import FIGURES
 from .results import CsvRecorder, Observer, OutputError, RunResult, write_summary
-from .slave import FmuSlave, format_time
+from .slave import format_time
+from .slave3 import open_slave
 
 
 class ParameterSnapshot(Observer):
@@ -80,7 +81,7 @@ def run_scenario(sc, out_dir, progress=None, interrupts=None) -> RunResult:
     bridge, not_a_bridge = roles(sc)
     try:
         for name, inst in sc.instances.items():
-            slaves[name] = FmuSlave(inst.fmu, name)
+            slaves[name] = open_slave(inst.fmu, name)
         monitors = [DivergenceMonitor()]
         # First: no other observer sees a point the run then does not complete.
         stop = [StopOnSignal(interrupts)] if interrupts is not None else []

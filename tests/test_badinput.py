@@ -247,7 +247,8 @@ def test_an_fmu_that_cannot_run_here_is_bad_input(case, expected, write, tmp_pat
         _rezip(src, dst, drop=lambda n: n.startswith("binaries/linux64/"))
     elif case == "backslashes":
         _rezip(src, dst, rename=lambda n: n.replace("/", "\\") if n.startswith("resources/") else n)
-        expected += "32 archive member name(s) contain backslashes"
+        renamed = sum(n.startswith("resources/") for n in zipfile.ZipFile(src).namelist())
+        expected += f"{renamed} archive member name(s) contain backslashes"
     elif case == "FMI 1.0":  # the unusual FMI 1.0 description that made fmpy fail on int(None)
         (tmp_path / "md.xml").write_text('<?xml version="1.0"?><fmiModelDescription fmiVersion="1.0" '
                                          'modelName="x" modelIdentifier="x" guid="{1}"><ModelVariables/>'
