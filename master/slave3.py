@@ -28,7 +28,6 @@ import copy
 import ctypes
 import itertools
 import math
-import shutil
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +37,7 @@ import fmpy
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave
 
+from . import extraction
 from .slave import (
     _LOG_KEPT,
     FmuError,
@@ -328,14 +328,14 @@ class Fmu3Slave(FmuSlave):
             if v.size > 1:
                 self._arrays.setdefault(v.value_reference, [None] * v.size)[v.offset] = v.start
 
-        self._unzipdir = fmpy.extract(str(self.path))
+        self._unzipdir = extraction.extract(self.path)
         try:
             self._fmu = FMU3Slave(guid=md.guid, unzipDirectory=self._unzipdir,
                                   modelIdentifier=md.coSimulation.modelIdentifier,
                                   instanceName=instance_name)
             self._instantiate()
         except BaseException:
-            shutil.rmtree(self._unzipdir, ignore_errors=True)
+            extraction.remove(self._unzipdir)
             raise
         dll = self._fmu.dll
         self._c_component = ctypes.c_void_p(self._component)
@@ -394,7 +394,7 @@ class Fmu3Slave(FmuSlave):
         # fmi3FreeInstance then), so the library stays loaded: unloading pythonfmu3's under
         # its live instance crashed the process.
         self._phase = "freed"
-        shutil.rmtree(self._unzipdir, ignore_errors=True)
+        extraction.remove(self._unzipdir)
 
     def __repr__(self) -> str:
         return f"Fmu3Slave({str(self.path)!r}, {self.name!r})"
