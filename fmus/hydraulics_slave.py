@@ -71,17 +71,16 @@ class Hydraulics(FmuBase):
         """[p1_0 [Pa], W_n = 0 [J]]."""
         return [self.params["p1_0"], 0.0]
 
-    def check_parameters(self):
-        """The model's own check of its parameters (`hydraulics.models`; ValueError naming one)."""
-        check = models.MODELS[self.modelName].check
-        if check is not None:
-            check(self.params)
-
     def bind(self):
         """Bind the geometry (`cylinder.bind`), S(psi_0) and the model's inflow law."""
         self._bound_geometry = cylinder.bind(self.params)
         self._last_psi = self._last_geometry = None
-        self._S0 = self._bound_geometry(self.params["psi_0"])[0]
+        try:
+            self._S0 = self._bound_geometry(self.params["psi_0"])[0]
+        except (ValueError, ZeroDivisionError):
+            # A geometry with no cylinder at psi_0: the parameter check says so at the end
+            # of initialization; until then x_cy is NaN.
+            self._S0 = float("nan")
         self._inflow = models.MODELS[self.modelName].inflow
         self._constant_inflow = models.MODELS[self.modelName].constant_inflow
 

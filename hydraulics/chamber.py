@@ -3,6 +3,7 @@
 `p` maps Table 1 names to SI values: E_o, V01, A1, A2, p2, f_v, x0, Q1, psi_0 and the
 cylinder geometry of `cylinder.GEOMETRY`.
 """
+from .. import parameters as _parameters
 from . import cylinder
 
 #: Parameters of the hydraulic side (geometry included).
@@ -88,3 +89,11 @@ def held_solution(V, S_dot, Q, p):
         return [p1 + c * H, s[1] + ((p1 * A1 - p2A2 - fvS) * H + 0.5 * A1 * c * H * H) * S_dot]
 
     return solution
+
+
+def check(p):
+    """Raise ValueError naming the first parameter the chamber model cannot use: E_o, V01 and A1
+    must be > 0, A2 and f_v >= 0, every other parameter finite [SI]."""
+    positive, non_negative = ("E_o", "V01", "A1"), ("A2", "f_v")
+    _parameters.check_limits(p, positive, non_negative,
+                             [n for n in PARAMETERS if n not in positive + non_negative])

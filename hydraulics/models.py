@@ -24,7 +24,7 @@ class Model(NamedTuple):
 
 #: FMU model name -> its Model. A new built-in hydraulic FMU registers here.
 MODELS = {
-    "Hydraulics": Model(chamber.inflow, chamber.p1_rate, None, chamber.constant_inflow),
-    "HydraulicsVariableFlow": Model(flow.inflow, flow.p1_dot, flow.profile, flow.constant_inflow),
+    "Hydraulics": Model(chamber.inflow, chamber.p1_rate, chamber.check, chamber.constant_inflow),
+    "HydraulicsVariableFlow": Model(flow.inflow, flow.p1_dot, flow.check, flow.constant_inflow),
     "HydraulicsReliefValve": Model(relief_valve.inflow, relief_valve.p1_dot, relief_valve.check),
 }

@@ -15,7 +15,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from .algorithms import ALGORITHMS, Connection, CouplingAlgorithm
 from .events import Event, EventSchedule
-from .results import Observer, RunResult
+from .results import Observer, OutputError, RunResult
 from .rollback import CouplingNotConverged
 from .slave import ConfigurationError, FmuError, TerminateRequest, UnknownVariableError, format_time
 
@@ -320,7 +320,7 @@ class Execution:
                     next_progress = wallclock.perf_counter() + PROGRESS_INTERVAL
         except TerminateRequest as e:
             terminated = reason = str(e)
-        except (FmuError, NonFiniteError, CouplingNotConverged) as e:
+        except (FmuError, NonFiniteError, CouplingNotConverged, OutputError) as e:
             reason = str(e)
         except KeyboardInterrupt:
             reached = self.start if t_end is None else t_end

@@ -19,6 +19,33 @@ FIGURES = {
 }
 
 
+#: Panel titles in the figures' own words, by variable.
+PANEL_TITLES = {
+    "q": "front-axle displacement", "q_dot": "front-axle velocity",
+    "y": "chassis displacement", "y_dot": "chassis velocity",
+    "phi": "chassis pitch angle", "phi_dot": "chassis pitch rate",
+    "psi": "bridge-block angle", "psi_dot": "bridge-block angular velocity",
+    "p1": "piston-chamber pressure", "F_n": "cylinder force",
+}
+#: Shading of the regions a run warned about, by the start of their "what".
+REGION_COLOURS = (("p1 < 0", "tab:red"), ("past upright", "tab:orange"), ("", "tab:purple"))
+
+
+def _mark(ax, events, regions, legend):
+    """Dashed lines at the events, shaded spans over the warned regions (labelled once, when `legend`)."""
+    labelled = set()
+    for r in regions:
+        colour = next(c for prefix, c in REGION_COLOURS if r["what"].startswith(prefix))
+        label = r["what"] if legend and r["what"] not in labelled else None
+        labelled.add(r["what"])
+        ax.axvspan(r["from"], r["to"], color=colour, alpha=0.15, lw=0, label=label)
+    for e in events:
+        label = f"event: {e['variable']} = {e['value']:g}" if legend else None
+        ax.axvline(e["acts_at"], color="0.3", ls="--", lw=0.8, label=label)
+    if legend and (events or regions):
+        ax.legend(fontsize=7, loc="best")
+
+
 def read_results(path):
     """Columns of a results.csv as a dict name -> numpy array (SI units); String columns are left out."""
     with open(path, newline="") as fh:
@@ -49,18 +76,23 @@ def _column(columns, variable):
     return None
 
 
-#: Figure size [in], resolution [dpi] and the fixed margins of the two panels (fractions of
-#: the figure). Fixed rather than computed: matplotlib's constrained layout measures every
-#: text of the figure, which made the five figures cost about 1.5 s.
-SIZE, DPI = (11, 4), 110
-MARGINS = {"left": 0.07, "right": 0.985, "bottom": 0.12, "top": 0.86, "wspace": 0.26}
+#: Height of a figure and width of one panel [in], resolution [dpi], and the fixed margins
+#: [in] around the panels. Fixed rather than computed: matplotlib's constrained layout
+#: measures every text of a figure, which made the five figures cost about 1.5 s.
+PANEL_WIDTH, HEIGHT, DPI = 5.5, 4.0, 110
+MARGINS_IN = {"left": 0.77, "right": 0.17, "bottom": 0.48, "top": 0.56}
+WSPACE = 0.26
 
 
-def plot_results(results_csv, out_dir, title=""):
-    """Write the figures whose variables were recorded as PNG files into out_dir; returns their paths."""
-    # matplotlib's object API with the Agg canvas, not pyplot: no figure manager or backend
-    # selection, and one figure redrawn for every file (making the axes and their ticks is
-    # a good part of a figure's cost).
+def plot_results(results_csv, out_dir, title="", events=(), regions=()):
+    """Write the figures whose variables were recorded as PNG files into out_dir; returns their paths.
+
+    `events` ({"acts_at" [s], "variable", "value"}, as summary.json lists the applied ones) are
+    marked by dashed lines, `regions` ({"what", "from" [s], "to" [s]}, the spans a run warned
+    about) shaded. A figure shows only the panels whose variable was recorded.
+    """
+    # matplotlib's object API with the Agg canvas, not pyplot: no figure manager, no backend
+    # selection, no global state.
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -69,27 +101,25 @@ def plot_results(results_csv, out_dir, title=""):
     written = []
     if t is None or len(t) == 0:
         return written
-    fig = Figure(figsize=SIZE)
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(1, 2)
-    fig.subplots_adjust(**MARGINS)
-    lines = [ax.plot(t, t, lw=1.0)[0] for ax in axes]
-    for ax in axes:
-        ax.set_xlabel("t [s]")
-        ax.grid(True, alpha=0.3)
     for stem, (fig_title, panels) in FIGURES.items():
-        found = [(_column(columns, v), label, scale) for v, label, scale in panels]
-        if not any(name for name, _, _ in found):
+        found = [(_column(columns, v), v, label, scale) for v, label, scale in panels]
+        found = [f for f in found if f[0] is not None]
+        if not found:
             continue
-        for ax, line, (name, label, scale), letter in zip(axes, lines, found, "ab"):
-            ax.set_visible(name is not None)
-            if name is None:
-                continue
-            line.set_data(t, columns[name] * scale)
-            ax.relim()
-            ax.autoscale_view()
+        width = PANEL_WIDTH * len(found)
+        fig = Figure(figsize=(width, HEIGHT))
+        FigureCanvasAgg(fig)
+        axes = fig.subplots(1, len(found), squeeze=False)
+        fig.subplots_adjust(left=MARGINS_IN["left"] / width, right=1 - MARGINS_IN["right"] / width,
+                            bottom=MARGINS_IN["bottom"] / HEIGHT, top=1 - MARGINS_IN["top"] / HEIGHT,
+                            wspace=WSPACE)
+        for k, (ax, (name, variable, label, scale), letter) in enumerate(zip(axes[0], found, "ab")):
+            ax.plot(t, columns[name] * scale, lw=1.0)
+            ax.set_xlabel("t [s]")
             ax.set_ylabel(label)
-            ax.set_title(f"{letter}: {name}", fontsize=9)
+            ax.set_title(f"{letter}: {PANEL_TITLES.get(variable, variable)}, {label}", fontsize=9)
+            ax.grid(True, alpha=0.3)
+            _mark(ax, [e for e in events if e.get("applied", True)], regions, legend=k == 0)
         fig.suptitle(f"{fig_title}{' - ' + title if title else ''}", fontsize=10)
         path = Path(out_dir) / f"{stem}.png"
         # zlib level 1 instead of 6: a third of the time, files about 1.4 times as large.

@@ -8,6 +8,7 @@ different cylinders, see docs/model.md.
 """
 from math import cos, pi, sin
 
+from .. import parameters as _parameters
 from ..hydraulics import cylinder
 
 #: Parameters of the multibody side (cylinder geometry included).
@@ -159,3 +160,12 @@ def bind(p):
         return rates
 
     return held
+
+
+def check(p):
+    """Raise ValueError naming the first parameter the multibody model cannot use: masses,
+    inertias and stiffnesses must be > 0, dampings >= 0, every other parameter finite [SI]."""
+    positive = ("m1", "m2", "m_s", "J2", "J_s", "k1", "k2", "k3")
+    non_negative = ("b1", "b2", "b3")
+    _parameters.check_limits(p, positive, non_negative,
+                             [n for n in PARAMETERS if n not in positive + non_negative])
