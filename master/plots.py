@@ -92,7 +92,8 @@ def plot_results(results_csv, out_dir, title="", events=(), regions=()):
     about) shaded. A figure shows only the panels whose variable was recorded.
     """
     # matplotlib's object API with the Agg canvas, not pyplot: no figure manager, no backend
-    # selection, no global state.
+    # selection, no global state. One figure per number of panels, redrawn for every file:
+    # making the axes and their ticks is a good part of a figure's cost.
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -101,28 +102,47 @@ def plot_results(results_csv, out_dir, title="", events=(), regions=()):
     written = []
     if t is None or len(t) == 0:
         return written
+    made = {}  # number of panels -> (figure, its axes, their curves)
+
+    def figure(n):
+        if n not in made:
+            width = PANEL_WIDTH * n
+            fig = Figure(figsize=(width, HEIGHT))
+            FigureCanvasAgg(fig)
+            axes = fig.subplots(1, n, squeeze=False)[0]
+            fig.subplots_adjust(left=MARGINS_IN["left"] / width, right=1 - MARGINS_IN["right"] / width,
+                                bottom=MARGINS_IN["bottom"] / HEIGHT, top=1 - MARGINS_IN["top"] / HEIGHT,
+                                wspace=WSPACE)
+            curves = []
+            for ax in axes:
+                curves.append(ax.plot(t, t, lw=1.0)[0])
+                ax.set_xlabel("t [s]")
+                ax.grid(True, alpha=0.3)
+            made[n] = fig, axes, curves
+        return made[n]
+
     for stem, (fig_title, panels) in FIGURES.items():
         found = [(_column(columns, v), v, label, scale) for v, label, scale in panels]
         found = [f for f in found if f[0] is not None]
         if not found:
             continue
-        width = PANEL_WIDTH * len(found)
-        fig = Figure(figsize=(width, HEIGHT))
-        FigureCanvasAgg(fig)
-        axes = fig.subplots(1, len(found), squeeze=False)
-        fig.subplots_adjust(left=MARGINS_IN["left"] / width, right=1 - MARGINS_IN["right"] / width,
-                            bottom=MARGINS_IN["bottom"] / HEIGHT, top=1 - MARGINS_IN["top"] / HEIGHT,
-                            wspace=WSPACE)
-        for k, (ax, (name, variable, label, scale), letter) in enumerate(zip(axes[0], found, "ab")):
-            ax.plot(t, columns[name] * scale, lw=1.0)
-            ax.set_xlabel("t [s]")
+        fig, axes, curves = figure(len(found))
+        for k, (ax, curve, (name, variable, label, scale), letter) in enumerate(
+                zip(axes, curves, found, "ab")):
+            curve.set_data(t, columns[name] * scale)
+            ax.relim()
+            ax.autoscale_view()
             ax.set_ylabel(label)
             ax.set_title(f"{letter}: {PANEL_TITLES.get(variable, variable)}, {label}", fontsize=9)
-            ax.grid(True, alpha=0.3)
             _mark(ax, [e for e in events if e.get("applied", True)], regions, legend=k == 0)
         fig.suptitle(f"{fig_title}{' - ' + title if title else ''}", fontsize=10)
         path = Path(out_dir) / f"{stem}.png"
         # zlib level 1 instead of 6: a third of the time, files about 1.4 times as large.
         fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 1})
         written.append(path)
+        for ax, curve in zip(axes, curves):  # the marks are this file's: off for the next
+            for artist in [a for a in ax.lines if a is not curve] + list(ax.patches):
+                artist.remove()
+            if ax.get_legend() is not None:
+                ax.get_legend().remove()
     return written
