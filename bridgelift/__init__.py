@@ -2,7 +2,23 @@
 
 This package must import only the Python standard library: it travels, with
 `bridgelift.mechanics`, `bridgelift.hydraulics` and `bridgelift.fmus`, inside the
-FMUs' resources.
+FMUs' resources. The Python API (`simulate`, `reference`, `sweep`, `Result`, in
+`bridgelift.api` and `bridgelift.master.sweep`) is therefore imported on first use;
+`bridgelift.reference` is the module of the monolithic solver, which calling runs the API's.
 """
 
 __version__ = "0.1.0"
+
+_API = {"simulate": "api", "Result": "api", "sweep": "master.sweep"}
+__all__ = ["simulate", "reference", "sweep", "Result"]
+
+
+def __getattr__(name):
+    # PEP 562: numpy, fmpy and the master load only when the API is used, not inside an FMU.
+    import importlib
+
+    if name == "reference":  # the solver's module; calling it runs the API function
+        return importlib.import_module(f"{__name__}.reference")
+    if name in _API:
+        return getattr(importlib.import_module(f"{__name__}.{_API[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

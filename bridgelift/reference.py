@@ -4,6 +4,9 @@ It calls the same `mechanics` and `hydraulics` functions as the FMUs, so its dif
 from a co-simulation of the same parameters is coupling error and nothing else.
 Not embedded in the FMUs (it needs numpy and scipy).
 """
+import sys
+import types
+
 import numpy as np
 from scipy.integrate import solve_ivp
 
@@ -90,3 +93,19 @@ def solve(p, t_eval, rtol=1e-10, atol=1e-10, model="Hydraulics", changes=(), sta
     if stats is not None:
         stats["nfev"] = nfev
     return dict(zip(STATES, out))
+
+
+class _Module(types.ModuleType):
+    """This module, callable: `bridgelift.reference(scenario, ...)` is the API's `bridgelift.api.reference`.
+
+    The package attribute `reference` is this module (the import system sets it), so the API
+    function of the same name is reached by calling the module; `reference.solve` stays.
+    """
+
+    def __call__(self, scenario, **options):
+        from .api import reference as solve_scenario
+
+        return solve_scenario(scenario, **options)
+
+
+sys.modules[__name__].__class__ = _Module

@@ -93,7 +93,7 @@ def _report(result, out, title):
 
 def cmd_run(args):
     """Run a scenario and write results.csv, summary.json and the figures into args.out."""
-    from . import runner
+    from .. import api
 
     loaded = _prepare(args)
     if loaded is None:
@@ -102,14 +102,14 @@ def cmd_run(args):
     print(f"  {sc.algorithm}, step {sc.step:g} s, extrapolation order {sc.extrapolation}, "
           f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
     progress = Progress()
-    result = runner.run_scenario(sc, out, progress=progress)
+    result = api.simulate(sc, out=out, progress=progress).run_result
     progress.done()
     return _report(result, out, sc.path.stem)
 
 
 def cmd_reference(args):
     """Solve a scenario monolithically and write results.csv, summary.json and the figures."""
-    from . import monolithic
+    from .. import api
 
     loaded = _prepare(args)
     if loaded is None:
@@ -118,7 +118,7 @@ def cmd_reference(args):
     print(f"  monolithic reference (scipy DOP853, rtol {args.rtol:g}), output every {sc.step:g} s, "
           f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
     try:
-        result = monolithic.run_reference(sc, out, rtol=args.rtol)
+        result = api.reference(sc, out=out, rtol=args.rtol).run_result
     except scenario_mod.ScenarioError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE

@@ -20,7 +20,7 @@ from .. import reference
 from ..hydraulics import chamber, cylinder
 from ..validity import RegionCheck
 from .execution import TimeGrid
-from .results import RunResult, write_summary
+from .results import RunResult, records, write_summary
 from .scenario import ScenarioError
 from .slave import typed_start
 
@@ -116,6 +116,29 @@ def run_reference(sc, out_dir, rtol=1e-10, atol=1e-10) -> RunResult:
     records (`time`, `<instance>.<variable>`). A solver failure keeps the rows computed
     before it and is reported in the result, as for a co-simulation.
     """
+    result, data, extra = solve_scenario(sc, rtol, atol, out_dir)
+    write_reference(out_dir, result, data, extra)
+    return result
+
+
+def write_reference(out_dir, result, data, extra) -> None:
+    """Write what `solve_scenario` returned into out_dir: results.csv (floats as repr) and summary.json."""
+    out = Path(out_dir)
+    columns = [data[name] for name in data.dtype.names]
+    with open(out / "results.csv", "w", newline="") as fh:
+        fh.write(",".join(data.dtype.names) + "\n")
+        for k in range(len(data)):
+            fh.write(",".join([repr(float(c[k])) for c in columns]) + "\n")
+    write_summary(out / "summary.json", result, extra)
+
+
+def solve_scenario(sc, rtol=1e-10, atol=1e-10, out_dir=None) -> tuple[RunResult, np.ndarray, dict]:
+    """Solve scenario `sc` monolithically, writing nothing: (RunResult, rows, the summary's other keys).
+
+    The rows are a structured array with the fields of `run_reference`'s results.csv.
+    ScenarioError if the scenario is not one the reference solves; then `out_dir`, if
+    given, is left as it was, else it is created and emptied of an earlier run's files.
+    """
     rp = problem(sc)
     known = set(outputs({k: np.zeros(1) for k in reference.STATES}, rp.parameters))
     own = {name: {**_start_values(sc.instances[name].model_description), **sc.instances[name].parameters}
@@ -126,10 +149,11 @@ def run_reference(sc, out_dir, rtol=1e-10, atol=1e-10) -> RunResult:
            if var not in known and not isinstance(own[inst].get(var), float)]
     if bad:
         raise ScenarioError(sc.path, bad)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    for stale in ("results.csv", "summary.json"):
-        (out / stale).unlink(missing_ok=True)
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        for stale in ("results.csv", "summary.json"):
+            (out / stale).unlink(missing_ok=True)
     wall = wallclock.perf_counter()
     stats, reason = {}, None
     try:
@@ -150,10 +174,7 @@ def run_reference(sc, out_dir, rtol=1e-10, atol=1e-10) -> RunResult:
                 # As a run records it: the event acts at t, so the rows after t show it.
                 column[rp.t[:n] > t] = value
         columns.append(column)
-    with open(out / "results.csv", "w", newline="") as fh:
-        fh.write(",".join(["time"] + [f"{i}.{v}" for i, v in sc.record]) + "\n")
-        for k in range(n):
-            fh.write(",".join([repr(float(rp.t[k]))] + [repr(float(c[k])) for c in columns]) + "\n")
+    data = records(["time"] + [f"{i}.{v}" for i, v in sc.record], zip(rp.t[:n], *(c[:n] for c in columns)))
     check = RegionCheck(rp.parameters)
     for k in range(n):
         check.update(rp.t[k], states["p1"][k], states["psi"][k], states["phi"][k])
@@ -162,9 +183,8 @@ def run_reference(sc, out_dir, rtol=1e-10, atol=1e-10) -> RunResult:
                        step=sc.step, algorithm="monolithic", n_steps=max(n - 1, 0),
                        wall_time=wallclock.perf_counter() - wall, counters={"nfev": stats.get("nfev", 0)},
                        warnings=check.messages(**rp.instances))
-    write_summary(out / "summary.json", result, {
+    return result, data, {
         "scenario": str(sc.path), "description": sc.description,
         "solver": {"method": "scipy DOP853", "rtol": rtol, "atol": atol, "atol_p1": atol * 1e7},
         "model": rp.model, "instances": rp.instances, "parameters": rp.parameters,
-        "changes": rp.changes})
-    return result
+        "changes": rp.changes}

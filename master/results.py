@@ -97,6 +97,41 @@ class CsvRecorder(Observer):
             self._file = None
 
 
+class ArrayRecorder(Observer):
+    """Keeps the rows `CsvRecorder` would write, in memory; `data()` gives them as a numpy structured array.
+
+    Fields `time` and `<instance>.<variable>`, float64 (int64 for Integer, Enumeration and
+    Boolean variables), holding exactly the values the CSV file would show.
+    """
+
+    def __init__(self, columns: Sequence[tuple[str, str]]):
+        self.columns = list(columns)
+        self.rows: list[tuple] = []
+        self._read = None
+        self._types = ["Real"] * len(self.columns)
+
+    def on_start(self, execution) -> None:
+        self._read = execution.reader(self.columns)
+        self._types = [execution.slaves[i].variable(v).type for i, v in self.columns]
+        self.on_step(execution.time)
+
+    def on_step(self, t: float) -> None:
+        self.rows.append((t, *self._read()))
+
+    def data(self):
+        """The rows recorded so far as a structured array (no rows: an empty one)."""
+        return records(["time"] + [f"{i}.{v}" for i, v in self.columns], self.rows,
+                       ["Real", *self._types])
+
+
+def records(names: Sequence[str], rows, types: Sequence[str] | None = None):
+    """A numpy structured array of `rows` (tuples) with fields `names`: float64, int64 where `types` says not Real."""
+    import numpy as np
+
+    kinds = [np.float64 if t == "Real" else np.int64 for t in (types or ["Real"] * len(names))]
+    return np.array(list(rows), dtype=np.dtype(list(zip(names, kinds))))
+
+
 _SUMMARY_KEYS = ("status", "reason", "warnings", "algorithm", "start", "stop", "t_end", "step",
                  "steps", "wall_time", "counters")
 

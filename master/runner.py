@@ -25,13 +25,23 @@ class ParameterSnapshot(Observer):
             self.values[name] = {p: slave.get(p) for p in slave.parameters}
 
 
-def run_scenario(sc, out_dir, progress=None) -> RunResult:
-    """Run scenario `sc` (from scenario.load) and write its results into out_dir; returns the RunResult."""
+def run_scenario(sc, out_dir, progress=None, observers=()) -> RunResult:
+    """Run scenario `sc` (from scenario.load) and write its results into out_dir; returns the RunResult.
+
+    `observers` see the run as well (`bridgelift.simulate` adds an in-memory recorder).
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     # Files of an earlier run in the same folder must not pass for this run's results.
     for stale in ["results.csv", "summary.json", *(f"{stem}.png" for stem in FIGURES)]:
         (out / stale).unlink(missing_ok=True)
+    result, extra = execute(sc, [CsvRecorder(out / "results.csv", sc.record), *observers], progress)
+    write_summary(out / "summary.json", result, extra)
+    return result
+
+
+def execute(sc, observers, progress=None) -> tuple[RunResult, dict]:
+    """Run scenario `sc` with `observers` (recorders), writing nothing: (RunResult, the summary's other keys)."""
     slaves = {}
     snapshot = ParameterSnapshot(slaves)
     extra = {
@@ -56,7 +66,7 @@ def run_scenario(sc, out_dir, progress=None) -> RunResult:
             parameters={n: i.parameters for n, i in sc.instances.items()},
             start_values={n: i.start for n, i in sc.instances.items()},
             events=[Event(*e) for e in sc.events],
-            observers=[snapshot, CsvRecorder(out / "results.csv", sc.record), *monitors],
+            observers=[snapshot, *observers, *monitors],
             progress=progress,
         )
     except Exception as err:  # an FMU that cannot be loaded or set up: fmpy raises many kinds
@@ -65,10 +75,8 @@ def run_scenario(sc, out_dir, progress=None) -> RunResult:
         where = f"instantiating {name}" if name not in slaves else "setting up the execution"
         result = RunResult(status="failed", reason=f"{where}: {err}", start=sc.start, stop=sc.stop,
                            t_end=sc.start, step=sc.step, algorithm=sc.algorithm, n_steps=0, wall_time=0.0)
-        write_summary(out / "summary.json", result, extra)
-        return result
+        return result, extra
     result = execution.run()
     for name, values in snapshot.values.items():
         extra["instances"][name]["parameters"] = values
-    write_summary(out / "summary.json", result, extra)
-    return result
+    return result, extra

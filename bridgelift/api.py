@@ -1,0 +1,105 @@
+"""The Python API, in FMPy's style: `simulate` a scenario through the master, or solve its `reference`.
+
+Both return a `Result`: `.data`, a numpy structured array (`time`, then one field
+`<instance>.<variable>` per recorded variable, the rows `results.csv` would have),
+`.summary` (what `summary.json` holds), `.warnings`, `.to_dataframe()`. With `out=None`
+nothing is written to disk; with `out=DIR` the same files as `bridgelift run` (or
+`bridgelift reference`) are written, figures aside. The `bridgelift` command is built on
+these two functions.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from .master import monolithic, runner, scenario as scenario_mod
+from .master.results import ArrayRecorder, RunResult, summary as summary_of
+from .master.variant import variant
+
+
+@dataclass
+class Result:
+    """One run: its rows (`data`), its summary (`summary`, the content of summary.json) and `run_result`."""
+
+    data: object
+    """numpy structured array: field `time` [s], then `<instance>.<variable>` [SI] per recorded variable."""
+    summary: dict
+    run_result: RunResult
+
+    @property
+    def status(self) -> str:
+        """'completed' or 'failed'."""
+        return self.run_result.status
+
+    @property
+    def ok(self) -> bool:
+        """True if the run reached the stop time."""
+        return self.run_result.ok
+
+    @property
+    def reason(self) -> str | None:
+        """Why the run failed (None when it completed)."""
+        return self.run_result.reason
+
+    @property
+    def warnings(self) -> list[str]:
+        """What the run's monitors noticed, each with its time (an unstable coupling, p1 < 0, ...)."""
+        return list(self.run_result.warnings)
+
+    def to_dataframe(self):
+        """`data` as a pandas DataFrame (pandas must be installed)."""
+        try:
+            import pandas
+        except ImportError:
+            raise ImportError("Result.to_dataframe() needs pandas: pip install pandas") from None
+        return pandas.DataFrame(self.data)
+
+
+def _load(scenario, fmu_dir, parameters, **settings):
+    """The checked scenario: a path is loaded with the settings, a loaded Scenario copied with them."""
+    if isinstance(scenario, scenario_mod.Scenario):
+        return variant(scenario, parameters=parameters, **settings)
+    sc = scenario_mod.load(scenario, fmu_dir=fmu_dir, **settings)
+    return variant(sc, parameters=parameters)
+
+
+def _as_json(result, extra):
+    """The summary exactly as summary.json holds it (paths and such as strings)."""
+    return json.loads(json.dumps(summary_of(result, extra), default=str))
+
+
+def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=None, parameters=None,
+             out=None, fmu_dir=None, progress=None) -> Result:
+    """Co-simulate `scenario` (a TOML or SSP path, or a Scenario from `bridgelift.master.scenario.load`).
+
+    `step` [s], `stop` [s], `algorithm` ('jacobi', 'gauss-seidel') and `extrapolation` (0, 1,
+    2) override the scenario's; `parameters` ({"hydraulics.Q1": 5e-4, ...}, SI) are set on
+    the instances before initialization. `out` is a folder for results.csv and summary.json
+    (None: nothing written); `fmu_dir` is where built-in FMUs are built; `progress(t, start,
+    stop)` is called about twice a second. Raises ScenarioError, listing every problem, for
+    bad input; a run that fails mid-way returns its rows so far and says why (`reason`).
+    """
+    sc = _load(scenario, fmu_dir, parameters, step=step, stop=stop, algorithm=algorithm,
+               extrapolation=extrapolation)
+    memory = ArrayRecorder(sc.record)
+    if out is None:
+        result, extra = runner.execute(sc, [memory], progress)
+        return Result(memory.data(), _as_json(result, extra), result)
+    result = runner.run_scenario(sc, out, progress, observers=[memory])
+    return Result(memory.data(), json.loads((Path(out) / "summary.json").read_text()), result)
+
+
+def reference(scenario, *, step=None, stop=None, parameters=None, rtol=1e-10, atol=1e-10, out=None,
+              fmu_dir=None) -> Result:
+    """Solve `scenario`'s coupled equations as one system (scipy DOP853): the same rows as `simulate`.
+
+    `step` [s] is the output interval (default: the scenario's communication step), `rtol`
+    and `atol` the solver's tolerances; the rest as for `simulate`. The scenario must be a
+    bridge of the built-in models (ScenarioError otherwise).
+    """
+    sc = _load(scenario, fmu_dir, parameters, step=step, stop=stop)
+    result, data, extra = monolithic.solve_scenario(sc, rtol, atol, out)
+    if out is not None:
+        monolithic.write_reference(out, result, data, extra)
+    return Result(data, _as_json(result, extra), result)

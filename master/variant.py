@@ -1,0 +1,113 @@
+"""A loaded scenario with other settings or parameter values, checked as `scenario.load` checks a file.
+
+`bridgelift.simulate(sc, step=..., parameters={"hydraulics.Q1": 5e-4})` and every run of a
+sweep go through `variant`: it copies the scenario (the original is left as it was) and
+reports every problem at once, each naming the setting or `<instance>.<parameter>`.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS
+from .execution import TimeGrid
+from .scenario import ScenarioError, _Checker, _value_problem, did_you_mean
+
+#: Settings a variant may change, as `simulate` takes them.
+SETTINGS = ("step", "stop", "algorithm", "extrapolation")
+
+
+def _plain(value):
+    """A numpy scalar as the Python number it holds (the scenario's type checks expect those)."""
+    return value.item() if hasattr(value, "item") and not isinstance(value, (str, bytes)) else value
+
+
+def _setting_problems(settings):
+    problems = []
+    for key in ("step", "stop"):
+        v = settings.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)):
+            problems.append(f"{key}: expected a number of seconds, got {v!r}")
+    step = settings.get("step")
+    if isinstance(step, (int, float)) and step < 1e-9:
+        problems.append(f"step: expected a positive number of seconds (at least 1e-9), got {step!r}")
+    algorithm = settings.get("algorithm")
+    if algorithm is not None and algorithm not in ALGORITHMS:
+        problems.append(f"algorithm: expected one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
+    order = settings.get("extrapolation")
+    if order is not None and (isinstance(order, bool) or order not in EXTRAPOLATION_ORDERS):
+        problems.append(f"extrapolation: expected one of {', '.join(map(str, EXTRAPOLATION_ORDERS))}, "
+                        f"got {order!r}")
+    return problems
+
+
+def _event_problems(sc):
+    """Events that the new time grid would put before the start or at the stop time."""
+    grid = TimeGrid.from_seconds(sc.start, sc.step, sc.stop)
+    problems = []
+    for t, inst, var, _ in sc.events:
+        n = grid.index_at_or_after(t)
+        if n >= grid.n_steps:
+            problems.append(f"event at {t!r} s on {inst}.{var}: with stop {sc.stop!r} s and step {sc.step!r} s "
+                            f"it would take effect at the stop time, after the last step")
+    return problems
+
+
+def _parameter_problems(instances, parameters):
+    """Set `parameters` ({"instance.variable": value}) on copies in `instances`; the problems found."""
+    problems = []
+    for key, value in parameters.items():
+        inst_name, _, var_name = str(key).partition(".")
+        if inst_name not in instances or not var_name:
+            problems.append(f"parameters {key!r}: expected '<instance>.<parameter>' with an instance "
+                            f"of the scenario ({', '.join(instances)})")
+            continue
+        inst = instances[inst_name]
+        var = inst.variables.get(var_name)
+        if var is None or var.causality != "parameter":
+            known = [v.name for v in inst.variables.values() if v.causality == "parameter"]
+            what = "no parameter" if var is None else f"a {var.causality} variable, not a parameter,"
+            problems.append(f"parameters {key!r}: {inst.fmu.name} has {what} '{var_name}'"
+                            f"{did_you_mean(var_name, known)}")
+        elif (p := _value_problem(var, value)) is not None:
+            problems.append(f"parameters {key!r}: {p}")
+        else:
+            inst.parameters[var_name] = value
+    return problems
+
+
+def variant(sc, *, parameters=None, **settings):
+    """A copy of scenario `sc` with `settings` (step [s], stop [s], algorithm, extrapolation; None
+    keeps the scenario's) and `parameters` ({"instance.parameter": value [SI]}) set.
+
+    Raises ScenarioError naming every problem: a bad setting or value, an unknown parameter,
+    parameters that connected built-in models share set differently, an event that the new
+    stop time leaves out.
+    """
+    unknown = sorted(set(settings) - set(SETTINGS))
+    if unknown:
+        raise TypeError(f"variant() got unknown settings {unknown}; known: {', '.join(SETTINGS)}")
+    settings = {k: _plain(v) for k, v in settings.items() if v is not None}
+    parameters = {k: _plain(v) for k, v in (parameters or {}).items()}
+    if not settings and not parameters:
+        return sc
+    problems = _setting_problems(settings)
+    if "stop" in settings and not problems and settings["stop"] <= sc.start:
+        problems.append(f"stop: stop time {settings['stop']!r} s must be after start time {sc.start!r} s")
+    instances = {name: dataclasses.replace(inst, parameters=dict(inst.parameters))
+                 for name, inst in sc.instances.items()}
+    problems += _parameter_problems(instances, parameters)
+    if problems:
+        raise ScenarioError(sc.path, problems)
+    new = dataclasses.replace(sc, instances=instances, **{k: float(v) if k in ("step", "stop") else v
+                                                          for k, v in settings.items()})
+    # The checks that span instances, as load() makes them; the checker's own problem list
+    # collects them.
+    checker = _Checker(sc.path, {}, None)
+    checker.instances = instances
+    checker.shared_parameters(sc.connections)
+    checker.builtin_parameters()
+    problems = checker.problems + _event_problems(new)
+    if problems:
+        raise ScenarioError(sc.path, problems)
+    return new
