@@ -56,8 +56,8 @@ class Result:
         return pandas.DataFrame(self.data)
 
 
-def _load(scenario, fmu_dir, parameters, **settings):
-    """The checked scenario: a path is loaded with the settings, a loaded Scenario copied with them."""
+def prepare(scenario, fmu_dir=None, parameters=None, **settings):
+    """The checked scenario to run: a path is loaded with the settings, a loaded Scenario copied with them."""
     if isinstance(scenario, scenario_mod.Scenario):
         return variant(scenario, parameters=parameters, **settings)
     sc = scenario_mod.load(scenario, fmu_dir=fmu_dir, **settings)
@@ -80,7 +80,7 @@ def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=No
     stop)` is called about twice a second. Raises ScenarioError, listing every problem, for
     bad input; a run that fails mid-way returns its rows so far and says why (`reason`).
     """
-    sc = _load(scenario, fmu_dir, parameters, step=step, stop=stop, algorithm=algorithm,
+    sc = prepare(scenario, fmu_dir, parameters, step=step, stop=stop, algorithm=algorithm,
                extrapolation=extrapolation)
     memory = ArrayRecorder(sc.record)
     if out is None:
@@ -98,7 +98,7 @@ def reference(scenario, *, step=None, stop=None, parameters=None, rtol=1e-10, at
     and `atol` the solver's tolerances; the rest as for `simulate`. The scenario must be a
     bridge of the built-in models (ScenarioError otherwise).
     """
-    sc = _load(scenario, fmu_dir, parameters, step=step, stop=stop)
+    sc = prepare(scenario, fmu_dir, parameters, step=step, stop=stop)
     result, data, extra = monolithic.solve_scenario(sc, rtol, atol, out)
     if out is not None:
         monolithic.write_reference(out, result, data, extra)

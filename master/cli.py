@@ -174,6 +174,32 @@ def cmd_study(args):
     return EXIT_OK if not interrupted and all(r["status"] != "error" for r in rows) else EXIT_FAILED
 
 
+def cmd_sweep(args):
+    """Run a parameter sweep of a scenario on Dask and write sweep.csv, sweep.json and the figures."""
+    from . import sweep
+
+    out = Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}_sweep"
+    if args.workers is not None and args.scheduler is not None:
+        print("error: --workers: the cluster at --scheduler has its own workers; give one of the two",
+              file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        rows = sweep.sweep(args.scenario, args.vary, sample=args.sample, n=args.n, seed=args.seed,
+                           metrics=args.metrics, scheduler=args.scheduler, workers=args.workers, out=out,
+                           keep_results=args.keep_results, resume=args.resume, fmu_dir=args.fmu_dir,
+                           step=args.step, stop=args.stop, algorithm=args.algorithm)
+    except (sweep.SweepError, scenario_mod.ScenarioError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"interrupted: the rows so far are in {out / 'sweep.csv'}", file=sys.stderr)
+        return EXIT_FAILED
+    failed = sum(r["status"] != "completed" for r in rows)
+    print(f"{len(rows)} runs, {failed} failed: wrote {out / 'sweep.csv'}, {out / 'sweep.json'} and the figures",
+          file=sys.stderr)
+    return EXIT_OK if not failed else EXIT_FAILED
+
+
 def cmd_fidelity(args):
     """Regenerate docs/fidelity.md: the paper's claims next to the reference and the co-simulation."""
     from . import fidelity
@@ -270,6 +296,33 @@ def build_parser():
     st.add_argument("--out", help="output folder (default: out/<scenario name>_study)")
     st.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
     st.set_defaults(func=cmd_study)
+
+    sw = sub.add_parser("sweep", help="run a scenario for many parameter values on Dask and tabulate metrics")
+    sw.add_argument("scenario", help="TOML scenario file (its [sweep] table gives defaults), or an SSP archive")
+    sw.add_argument("--vary", action="append", default=[], metavar="NAME=SPEC",
+                    help="what varies: instance.parameter (or step, stop, algorithm, extrapolation) = A:B:N "
+                         "(N points from A to B), V1,V2,... or V; repeat for each name")
+    sw.add_argument("--sample", choices=("grid", "random", "lhs"),
+                    help="grid (every combination, default), random or lhs (Latin hypercube) with --n runs")
+    sw.add_argument("--n", type=int, help="number of runs of random and lhs sampling")
+    sw.add_argument("--seed", type=int, help="seed of random and lhs sampling")
+    sw.add_argument("--metrics", type=_list(str), help="metrics, comma-separated: built-in names "
+                    "(p1_peak, lift_time[=DEG], psi_end, phi_max[=A:B], q_dot_settling, y_dot_settling, "
+                    "phi_dot_settling, damping_time, energy_residual) or module:function / file.py:function "
+                    "(default: every built-in one)")
+    sw.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786); "
+                                        "default: a local cluster")
+    sw.add_argument("--workers", type=int, help="worker processes of the local cluster (default: the CPUs; "
+                                                "0: serially in this process)")
+    sw.add_argument("--step", type=_seconds, help="communication step [s] (overrides the scenario)")
+    sw.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
+    sw.add_argument("--algorithm", choices=sorted(ALGORITHMS), help="coupling algorithm (overrides the scenario)")
+    sw.add_argument("--out", help="output folder (default: out/<scenario name>_sweep)")
+    sw.add_argument("--keep-results", action="store_true", help="keep every run's results.csv and summary.json "
+                                                                "in OUT/runs/<run>/")
+    sw.add_argument("--resume", action="store_true", help="keep OUT/sweep.csv and run only what has no row yet")
+    sw.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
+    sw.set_defaults(func=cmd_sweep)
 
     fid = sub.add_parser("fidelity", help="regenerate docs/fidelity.md (the paper's claims against our runs)")
     fid.add_argument("--root", default=".", help="the bridgelift checkout: scenarios/ are read, "

@@ -29,14 +29,14 @@ def _mean(r, var, a, b):
     return float(np.mean(r[var][m])) if m.any() else float("nan")
 
 
-def _settling_time(r, var):
+def settling_time(r, var):
     """Time [s] after which |var| stays below SETTLED x its peak in the first second."""
     t, x = r["time"], np.abs(r[var])
     above = np.nonzero(x > SETTLED * np.max(x[t <= 1.0]))[0]
     return float(t[above[-1]]) if len(above) else 0.0
 
 
-def _crossing(r, var, level):
+def crossing(r, var, level):
     """First time [s] var falls below level, or None."""
     below = np.nonzero(r[var] < level)[0]
     return float(r["time"][below[0]]) if len(below) else None
@@ -47,24 +47,24 @@ CLAIMS = [
     ("q_settled", "Fig. 4: m1 lower than its start by about 6.2 cm in the stable phase", -6.2, "cm",
      "mean of q over 5-7 s", lambda r: 100 * _mean(r, "q", 5.0, 7.0)),
     ("q_dot_settled", "Fig. 4: velocity of m1 near zero from the 5th second", 5.0, "s",
-     f"last time |q_dot| > {SETTLED:.0%} of its first-second peak", lambda r: _settling_time(r, "q_dot")),
+     f"last time |q_dot| > {SETTLED:.0%} of its first-second peak", lambda r: settling_time(r, "q_dot")),
     ("y_settled", "Fig. 5: m2 lower than its start by about 13.5 cm", -13.5, "cm",
      "mean of y over 7-9 s", lambda r: 100 * _mean(r, "y", 7.0, 9.0)),
     ("y_dot_settled", "Fig. 5: oscillation of m2 stabilizes around the 7th second", 7.0, "s",
-     f"last time |y_dot| > {SETTLED:.0%} of its first-second peak", lambda r: _settling_time(r, "y_dot")),
+     f"last time |y_dot| > {SETTLED:.0%} of its first-second peak", lambda r: settling_time(r, "y_dot")),
     ("phi_amplitude", "Fig. 6: largest pitch amplitude about 1.5 deg", 1.5, "deg",
      "max |phi| over the first 5 s (the oscillation)",
      lambda r: degrees(float(np.max(np.abs(r["phi"][r["time"] <= 5.0]))))),
     ("damping_time", "Conclusion: oscillations damped in about 5 s", 5.0, "s",
      "latest settling time of q_dot, y_dot, phi_dot",
-     lambda r: max(_settling_time(r, v) for v in ("q_dot", "y_dot", "phi_dot"))),
+     lambda r: max(settling_time(r, v) for v in ("q_dot", "y_dot", "phi_dot"))),
     ("psi_start", "Fig. 7: psi starts at 144 deg", 144.0, "deg", "psi at t = 0",
      lambda r: degrees(float(r["psi"][0]))),
     ("psi_end", "Fig. 7: psi is 53 deg at the end of the phase", 53.0, "deg", "psi at 20 s",
      lambda r: degrees(float(r["psi"][-1]))),
     ("lift_time", "Conclusion: the lift takes about 20 s", 20.0, "s",
      f"first time psi < {LIFT_END_DEG:g} deg (none: never)",
-     lambda r: _crossing(r, "psi", np.radians(LIFT_END_DEG))),
+     lambda r: crossing(r, "psi", np.radians(LIFT_END_DEG))),
     ("psi_dot_rises", "Fig. 7: |psi_dot| increases over time, slowly", None, "deg/s",
      "|psi_dot| at 5 s -> at 19 s",
      lambda r: tuple(abs(degrees(float(r["psi_dot"][np.searchsorted(r["time"], t)]))) for t in (5.0, 19.0))),

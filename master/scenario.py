@@ -70,7 +70,7 @@ class Scenario:
         return [Connection(*c, self.connection_extrapolation.get(c)) for c in self.connections]
 
 
-_TOP_KEYS = {"description", "simulation", "fmus", "connections", "record", "events"}
+_TOP_KEYS = {"description", "simulation", "fmus", "connections", "record", "events", "sweep"}  # sweep: master/sweep.py
 _SIM_KEYS = {"algorithm", "step", "start", "stop", "order", "extrapolation"}
 _FMU_KEYS = {"fmu", "parameters", "start"}
 _CONNECTION_KEYS = {"from", "to", "extrapolation"}
@@ -162,7 +162,7 @@ def check(path, data, *, overrides=None, fmu_dir=None) -> Scenario:
     return _Checker(Path(path), data, fmu_dir).scenario(overrides or {})
 
 
-_SSP_KEYS = {"description", "ssp", "simulation"}
+_SSP_KEYS = {"description", "ssp", "simulation", "sweep"}
 
 #: Parameters every built-in FMU has for its own integrator: each instance may set its own.
 SOLVER_PARAMETERS = {"rtol", "atol"}

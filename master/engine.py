@@ -1,0 +1,183 @@
+"""The engine under `bridgelift sweep` and `bridgelift study`: many runs on Dask distributed.
+
+`Engine(scheduler=None, workers=None)` starts a `distributed.LocalCluster` of worker
+processes (one thread each, `workers` of them, default: the CPUs), or connects to the
+scheduler at `scheduler` ("tcp://host:8786"), or, with `workers=0`, runs everything
+serially in this process (the same task functions, for comparison and debugging).
+
+Workers need bridgelift installed, not the client's files: `ship(sc)` sends the FMUs of a
+scenario once to every worker (`Client.scatter(..., broadcast=True)`, the bytes of each
+.fmu), and `materialize` writes them into the worker's local folder where the task opens
+them. `map` keeps at most a bounded number of tasks in flight and releases each future as
+soon as its result is handed over, so the client's memory does not grow with the number of
+runs. Plug-in modules go to the workers with `Client.upload_file` (`upload`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import logging
+import os
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+#: Tasks in flight per worker thread: enough to keep every worker busy while the client
+#: collects a result, few enough that thousands of runs never sit in the client at once.
+IN_FLIGHT_PER_THREAD = 2
+
+
+@dataclass
+class Shipped:
+    """A scenario whose FMUs travel as bytes: `scenario` names each FMU by the SHA-256 in `fmus`."""
+
+    scenario: object
+    fmus: dict       # sha256 hex -> bytes of the .fmu
+    origin: dict     # instance -> the client's path of its FMU (for the summaries)
+
+
+def pack(sc) -> Shipped:
+    """The scenario `sc` with its FMU files read into memory, each named by its content's hash."""
+    fmus, instances, origin = {}, {}, {}
+    for name, inst in sc.instances.items():
+        blob = Path(inst.fmu).read_bytes()
+        digest = hashlib.sha256(blob).hexdigest()
+        fmus[digest] = blob
+        instances[name] = dataclasses.replace(inst, fmu=Path(digest + ".fmu"))
+        origin[name] = str(Path(inst.fmu).resolve())
+    return Shipped(dataclasses.replace(sc, instances=instances), fmus, origin)
+
+
+def _local_folder() -> Path:
+    """Where this process keeps shipped FMUs: the Dask worker's own folder, else a temporary one."""
+    try:
+        from distributed import get_worker
+
+        return Path(get_worker().local_directory) / "bridgelift-fmus"
+    except (ImportError, ValueError):  # not inside a Dask worker
+        return Path(tempfile.gettempdir()) / f"bridgelift-fmus-{os.getuid()}"
+
+
+def materialize(shipped: Shipped):
+    """The shipped scenario with its FMUs written (once per process and content) into a local folder."""
+    folder = _local_folder()
+    folder.mkdir(parents=True, exist_ok=True)
+    for digest, blob in shipped.fmus.items():
+        path = folder / f"{digest}.fmu"
+        if not path.is_file():
+            # Written aside and renamed, so that a concurrent task never opens half a file.
+            partial = folder / f"{digest}.{os.getpid()}.part"
+            partial.write_bytes(blob)
+            partial.replace(path)
+    sc = shipped.scenario
+    instances = {name: dataclasses.replace(inst, fmu=folder / inst.fmu.name) for name, inst in sc.instances.items()}
+    return dataclasses.replace(sc, instances=instances)
+
+
+class Engine:
+    """Runs tasks on Dask (a LocalCluster, or the cluster at `scheduler`) or, with workers=0, serially here."""
+
+    def __init__(self, scheduler: str | None = None, workers: int | None = None):
+        if workers is not None and workers < 0:
+            raise ValueError(f"workers: expected 0 (serial) or more, got {workers}")
+        self.scheduler, self.workers = scheduler, workers
+        self.client = self.cluster = None
+
+    @property
+    def serial(self) -> bool:
+        """True when the tasks run in this process, one after the other."""
+        return self.scheduler is None and self.workers == 0
+
+    def __enter__(self) -> Engine:
+        if self.serial:
+            return self
+        from distributed import Client, LocalCluster
+
+        if self.scheduler is None:
+            self.cluster = LocalCluster(n_workers=self.workers or os.cpu_count() or 1, threads_per_worker=1,
+                                        processes=True, dashboard_address=None, silence_logs=logging.ERROR)
+            self.client = Client(self.cluster)
+        else:
+            self.client = Client(self.scheduler, timeout="30s")
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+        self.client = self.cluster = None
+
+    def describe(self) -> str:
+        """Where the tasks run, for the terminal and the summary files."""
+        if self.serial:
+            return "serially in this process"
+        threads = sum(self.client.nthreads().values())
+        where = self.scheduler or "a local cluster"
+        return f"on {threads} worker thread{'s' if threads != 1 else ''} of {where}"
+
+    def threads(self) -> int:
+        """Worker threads available now (1 when serial)."""
+        return 1 if self.serial else max(1, sum(self.client.nthreads().values()))
+
+    def share(self, value):
+        """`value` made available to every task: sent once to every worker (a future), or itself when serial."""
+        if self.serial:
+            return value
+        return self.client.scatter(value, broadcast=True, hash=False)
+
+    def upload(self, path: str | Path) -> None:
+        """Make the Python module file `path` importable in the tasks (Client.upload_file on Dask)."""
+        path = Path(path)
+        if self.serial:
+            if str(path.parent.resolve()) not in sys.path:
+                sys.path.insert(0, str(path.parent.resolve()))
+            return
+        self.client.upload_file(str(path))
+
+    def map(self, function, shared, jobs):
+        """Yield (index, result or exception) of `function(shared, job)` for every job, as they finish.
+
+        At most IN_FLIGHT_PER_THREAD tasks per worker thread are submitted at a time; a task
+        whose worker died yields the exception instead of a result. Closing the generator
+        (Ctrl-C in the caller) cancels the tasks still queued.
+        """
+        jobs = list(jobs)
+        if self.serial:
+            for index, job in enumerate(jobs):
+                try:
+                    yield index, function(shared, job)
+                except Exception as err:  # as a dead worker is reported on Dask
+                    yield index, err
+            return
+        from distributed import as_completed
+
+        pending = iter(enumerate(jobs))
+        running = {}
+        window = IN_FLIGHT_PER_THREAD * self.threads()
+        completed = as_completed()
+
+        def submit():
+            for index, job in pending:
+                future = self.client.submit(function, shared, job, pure=False)
+                running[future.key] = index
+                completed.add(future)
+                return
+
+        for _ in range(window):
+            submit()
+        try:
+            for future in completed:
+                index = running.pop(future.key)
+                try:
+                    outcome = future.result()
+                except Exception as err:  # KilledWorker and the like: the run, not the sweep, failed
+                    outcome = err
+                future.release()
+                del future
+                submit()
+                yield index, outcome
+        finally:
+            if running:
+                self.client.cancel(list(completed.futures))

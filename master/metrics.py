@@ -1,0 +1,130 @@
+"""Numbers a sweep computes from each run's rows: built-in metrics by name, plug-ins by `module:function`.
+
+A metric is `function(data) -> float | None`, where `data` is the run's structured array
+(`bridgelift.simulate(...).data`). A spec names one: a built-in (`METRICS`), optionally
+with an argument after `=` (`lift_time=60`: the time psi falls below 60 deg;
+`phi_max=0:5`: max |phi| over 0-5 s), or a plug-in `module:function` (an importable
+module, or a `file.py` that the sweep ships to its workers). The spec is the column's name
+in sweep.csv. The built-ins read the variables by name (`<instance>.psi`, ...), so they
+work on any scenario that records them; on a run that failed they measure the rows it
+computed. Units are SI: rad, s, Pa, J.
+"""
+from __future__ import annotations
+
+import importlib
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .fidelity import LIFT_END_DEG, crossing, settling_time
+from .plots import _column
+
+PHI_WINDOW = (0.0, 5.0)
+"""Default window [s] of phi_max: the chassis oscillation, as docs/fidelity.md measures it."""
+
+
+def series(data, variable):
+    """{'time': ..., variable: ...} of the first recorded `<instance>.<variable>`; KeyError if none."""
+    name = _column(data.dtype.names, variable)
+    if name is None:
+        raise KeyError(f"no recorded variable '<instance>.{variable}' (recorded: {', '.join(data.dtype.names[1:])})")
+    return {"time": data["time"], variable: data[name]}
+
+
+def _lift_time(data, arg):
+    deg = LIFT_END_DEG if arg is None else float(arg)
+    return crossing(series(data, "psi"), "psi", math.radians(deg))
+
+
+def _phi_max(data, arg):
+    a, b = PHI_WINDOW if arg is None else (float(x) for x in arg.split(":"))
+    r = series(data, "phi")
+    inside = (r["time"] >= a) & (r["time"] <= b)
+    return float(np.max(np.abs(r["phi"][inside]))) if inside.any() else None
+
+
+def _settling(variable):
+    return lambda data, arg: settling_time(series(data, variable), variable)
+
+
+def _energy_residual(data, arg):
+    w_n, w_psi = series(data, "W_n")["W_n"], series(data, "W_psi")["W_psi"]
+    return float(np.max(np.abs(w_n - w_psi)))
+
+
+@dataclass(frozen=True)
+class Builtin:
+    """A built-in metric: `measure(data, argument or None)`, its unit and what it is."""
+
+    measure: Callable
+    unit: str
+    text: str
+
+
+#: Built-in metrics by name.
+METRICS = {
+    "p1_peak": Builtin(lambda d, a: float(np.max(series(d, "p1")["p1"])), "Pa", "peak chamber pressure p1"),
+    "lift_time": Builtin(_lift_time, "s", f"first time psi < {LIFT_END_DEG:g} deg (=DEG for another angle; "
+                                          f"empty: never)"),
+    "psi_end": Builtin(lambda d, a: float(series(d, "psi")["psi"][-1]), "rad", "psi at the stop time"),
+    "phi_max": Builtin(_phi_max, "rad", f"max |phi| over {PHI_WINDOW[0]:g}-{PHI_WINDOW[1]:g} s (=A:B for "
+                                        f"another window [s])"),
+    "q_dot_settling": Builtin(_settling("q_dot"), "s", "settling time of q_dot (docs/fidelity.md)"),
+    "y_dot_settling": Builtin(_settling("y_dot"), "s", "settling time of y_dot (docs/fidelity.md)"),
+    "phi_dot_settling": Builtin(_settling("phi_dot"), "s", "settling time of phi_dot (docs/fidelity.md)"),
+    "damping_time": Builtin(lambda d, a: max(settling_time(series(d, v), v) for v in ("q_dot", "y_dot", "phi_dot")),
+                            "s", "latest settling time of q_dot, y_dot, phi_dot (docs/fidelity.md)"),
+    "energy_residual": Builtin(_energy_residual, "J", "interface energy residual max |W_n - W_psi|"),
+}
+
+
+def check(spec: str) -> str | None:
+    """Why `spec` names no metric (None if it does); plug-ins are checked where they are imported."""
+    if ":" in spec and "=" not in spec:
+        module, _, function = spec.partition(":")
+        return None if module and function.isidentifier() else (
+            f"metric {spec!r}: expected 'module:function' or 'file.py:function'")
+    name, _, arg = spec.partition("=")
+    if name not in METRICS:
+        from .scenario import did_you_mean
+
+        return (f"metric {spec!r}: no built-in metric {name!r}{did_you_mean(name, METRICS)}; built-in: "
+                f"{', '.join(METRICS)}, or a plug-in 'module:function'")
+    if arg and name not in ("lift_time", "phi_max"):
+        return f"metric {spec!r}: {name} takes no argument"
+    try:
+        if name == "lift_time" and arg:
+            float(arg)
+        elif name == "phi_max" and arg:
+            a, b = (float(x) for x in arg.split(":"))
+            if not a < b:
+                raise ValueError
+    except ValueError:
+        expected = "an angle [deg]" if name == "lift_time" else "a window A:B [s] with A < B"
+        return f"metric {spec!r}: expected {expected} after '='"
+    return None
+
+
+def resolve(spec: str) -> Callable:
+    """The function `data -> value` a (checked) spec names; a plug-in's module is imported here."""
+    if ":" in spec and "=" not in spec:
+        module, _, function = spec.partition(":")
+        return getattr(importlib.import_module(module), function)
+    name, _, arg = spec.partition("=")
+    builtin = METRICS[name]
+    return lambda data: builtin.measure(data, arg or None)
+
+
+def measure(specs, data):
+    """({spec: value or None}, [problems]) of `data`; a metric that fails gives None and a problem."""
+    values, problems = {}, []
+    for spec in specs:
+        try:
+            value = resolve(spec)(data) if len(data) else None
+            values[spec] = None if value is None else float(value)
+        except Exception as err:  # a plug-in's bug or a variable not recorded: this row's problem
+            values[spec] = None
+            problems.append(f"metric {spec}: {type(err).__name__}: {err}")
+    return values, problems

@@ -1,0 +1,432 @@
+"""Parameter sweeps: many `bridgelift.simulate` runs of one scenario on the Dask engine, one row each.
+
+What varies is given as specs `name=a:b:n` (n points from a to b), `name=v1,v2,...` or
+`name=v`, where `name` is a parameter `<instance>.<parameter>` or one of the settings
+`step`, `stop`, `algorithm`, `extrapolation`. `sample` says how the runs are chosen:
+
+- `grid`: every combination of the values (a range needs its n);
+- `random`: `n` independent draws, uniform in each range, or one of a list's values;
+- `lhs`: `n` points of a Latin hypercube (scipy.stats.qmc.LatinHypercube): each range is
+  cut into `n` equal strata and every stratum of every parameter holds exactly one run.
+
+Each run goes through `run_one`, on a worker or (serial) here, so the local, the
+distributed and the serial sweep cannot disagree. `sweep.csv` has one row per run (COLUMNS,
+then the parameters, then the metrics): a failed run is a row with its reason; rows are
+written as runs finish, so Ctrl-C keeps them, and `resume` skips runs that already have a
+row with the same values.
+"""
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import math
+import re
+import resource
+import sys
+import tempfile
+import time as wallclock
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import metrics as metrics_mod, scenario as scenario_mod
+from .engine import Engine, materialize, pack
+from .variant import SETTINGS
+
+SAMPLES = ("grid", "random", "lhs")
+#: The default metrics: every built-in one, with its default argument.
+DEFAULT_METRICS = tuple(metrics_mod.METRICS)
+#: Columns of sweep.csv before the varied values and after them come the metrics.
+COLUMNS = ("run",)
+OUTCOME = ("status", "reason", "warnings", "wall_time")
+SWEEP_KEYS = {"vary", "sample", "n", "seed", "metrics"}
+
+
+class SweepError(ValueError):
+    """A sweep that cannot start: every problem listed (a bad spec, an unknown parameter ...)."""
+
+    def __init__(self, problems):
+        self.problems = list(problems)
+        super().__init__("; ".join(self.problems))
+
+
+def value(text: str):
+    """A value as written in a spec or a sweep.csv cell: int, float, true/false, else the text."""
+    text = text.strip()
+    if text in ("true", "false"):
+        return text == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+@dataclass(frozen=True)
+class Vary:
+    """One varied name: `values` (a list), or a `low`..`high` range with `points` for the grid."""
+
+    name: str
+    values: tuple | None = None
+    low: float | None = None
+    high: float | None = None
+    points: int | None = None
+
+    def grid(self) -> list:
+        """The grid's values: the list, or `points` evenly spaced from low to high."""
+        if self.values is not None:
+            return list(self.values)
+        return [float(x) for x in np.linspace(self.low, self.high, self.points)]
+
+    def scale(self, u) -> list:
+        """Values for unit-interval numbers `u` in [0, 1): a point of the range, or the list entry of its stratum."""
+        if self.values is not None:
+            return [self.values[min(int(x * len(self.values)), len(self.values) - 1)] for x in u]
+        return [float(self.low + x * (self.high - self.low)) for x in u]
+
+
+_RANGE = re.compile(r"^([^:,]+):([^:,]+)(?::([^:,]+))?$")
+
+
+def parse_vary(spec) -> Vary:
+    """A Vary from `name=a:b[:n]`, `name=v1,v2,...`, `name=v` (or TOML's name and value); SweepError if bad."""
+    name, eq, text = spec.partition("=")
+    name, text = name.strip(), text.strip()
+    where = f"--vary {spec!r}"
+    if not eq or not name or not text:
+        raise SweepError([f"{where}: expected NAME=A:B:N, NAME=V1,V2,... or NAME=V"])
+    m = _RANGE.match(text)
+    if m:
+        low, high = value(m.group(1)), value(m.group(2))
+        points = value(m.group(3)) if m.group(3) is not None else None
+        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in (low, high)):
+            raise SweepError([f"{where}: a range A:B needs two numbers, got {m.group(1)!r} and {m.group(2)!r}"])
+        if points is not None and not (isinstance(points, int) and not isinstance(points, bool) and points >= 1):
+            raise SweepError([f"{where}: the number of points N must be a positive integer, got {m.group(3)!r}"])
+        if not low < high:
+            raise SweepError([f"{where}: a range needs A < B, got {low!r}:{high!r}"])
+        return Vary(name, low=float(low), high=float(high), points=points)
+    values = tuple(value(v) for v in text.split(",") if v.strip())
+    if not values:
+        raise SweepError([f"{where}: no values"])
+    return Vary(name, values=values)
+
+
+def vary_from_toml(name, spec) -> Vary:
+    """A Vary from a [sweep.vary] entry: a spec string ("3e-4:6e-4:7"), a list of values or one value."""
+    if isinstance(spec, str):
+        return parse_vary(f"{name}={spec}")
+    if isinstance(spec, list) and spec:
+        return Vary(name, values=tuple(spec))
+    if isinstance(spec, (int, float, bool)):
+        return Vary(name, values=(spec,))
+    raise SweepError([f"[sweep.vary] {name}: expected \"A:B:N\", a list of values or a value, got {spec!r}"])
+
+
+def samples(vary, sample="grid", n=None, seed=None) -> list[dict]:
+    """The runs' values, {name: value} each, in a fixed order (see the module's docstring)."""
+    problems = []
+    if sample not in SAMPLES:
+        problems.append(f"--sample: expected one of {', '.join(SAMPLES)}, got {sample!r}")
+    names = [v.name for v in vary]
+    twice = sorted({x for x in names if names.count(x) > 1})
+    if twice:
+        problems.append(f"--vary: {', '.join(twice)} varied more than once")
+    if not vary:
+        problems.append("--vary: nothing to vary; expected at least one NAME=...")
+    if sample == "grid":
+        problems += [f"--vary {v.name}: the grid needs a number of points (A:B:N)" for v in vary
+                     if v.values is None and v.points is None]
+        if n is not None:
+            problems.append("--n: the grid's size comes from --vary; --n is for random and lhs")
+    elif sample in SAMPLES and not (isinstance(n, int) and n >= 1):
+        problems.append(f"--n: {sample} sampling needs the number of runs (a positive integer), got {n!r}")
+    if problems:
+        raise SweepError(problems)
+    if sample == "grid":
+        return [dict(zip(names, combination)) for combination in itertools.product(*(v.grid() for v in vary))]
+    if sample == "random":
+        rng = np.random.default_rng(seed)
+        units = rng.random((n, len(vary)))
+    else:
+        from scipy.stats import qmc
+
+        units = qmc.LatinHypercube(d=len(vary), rng=np.random.default_rng(seed)).random(n)
+    columns = [v.scale(units[:, k]) for k, v in enumerate(vary)]
+    return [dict(zip(names, row)) for row in zip(*columns)]
+
+
+def run_one(shipped, job) -> dict:
+    """One run of a sweep (on a worker, or serially): its sweep.csv row, and its files if kept.
+
+    `job` has `run` (the index), `values` ({name: value}), `metrics` (specs) and `keep`
+    (return results.csv and summary.json as bytes). Never raises for a bad run: a problem
+    of the values (ScenarioError) or of the run is the row's `reason`.
+    """
+    from ..api import simulate
+
+    t0 = wallclock.perf_counter()
+    row = {"run": job["run"], **job["values"]}
+    settings = {k: v for k, v in job["values"].items() if k in SETTINGS}
+    parameters = {k: v for k, v in job["values"].items() if k not in SETTINGS}
+    files = {}
+    try:
+        sc = materialize(shipped)
+        with tempfile.TemporaryDirectory(prefix="bridgelift-run-") as tmp:
+            out = Path(tmp) if job["keep"] else None
+            result = simulate(sc, parameters=parameters, out=out, **settings)
+            if out is not None:
+                files = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    except scenario_mod.ScenarioError as err:
+        row.update(status="failed", reason="; ".join(err.problems), warnings=None)
+        data = None
+    except Exception as err:  # an FMU that cannot load, a bug: this run's failure, not the sweep's
+        row.update(status="failed", reason=f"{type(err).__name__}: {err}", warnings=None)
+        data = None
+    else:
+        row.update(status=result.status, reason=result.reason, warnings="; ".join(result.warnings) or None)
+        data = result.data
+    values, problems = metrics_mod.measure(job["metrics"], data) if data is not None else (
+        dict.fromkeys(job["metrics"]), [])
+    if problems:
+        row["warnings"] = "; ".join(filter(None, [row["warnings"], *problems]))
+    row["wall_time"] = wallclock.perf_counter() - t0
+    row.update(values)
+    return {"row": row, "files": files}
+
+
+def _cell(x):
+    if x is None:
+        return ""
+    if isinstance(x, bool):
+        return "true" if x else "false"
+    return repr(x) if isinstance(x, float) else x
+
+
+class Table:
+    """sweep.csv: a header, then one row appended and flushed per finished run."""
+
+    def __init__(self, path, columns, resume=False):
+        self.path, self.columns, self.rows = Path(path) if path else None, list(columns), []
+        if self.path is None:
+            return
+        if resume and self.path.is_file():
+            self.rows = self.read()
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with open(self.path, "w", newline="") as fh:
+                csv.writer(fh).writerow(self.columns)
+
+    def read(self) -> list[dict]:
+        """The rows already in the file; SweepError if its columns are not this sweep's."""
+        with open(self.path, newline="") as fh:
+            reader = csv.reader(fh)
+            header = next(reader, None)
+            if header != self.columns:
+                raise SweepError([f"--resume: {self.path} has the columns {header}, this sweep "
+                                  f"{self.columns}; vary the same names and compute the same metrics, "
+                                  f"or start in another --out"])
+            return [{k: (value(x) if x != "" else None) for k, x in zip(header, r)} for r in reader if r]
+
+    def add(self, row) -> None:
+        """Keep `row` and append it to the file."""
+        self.rows.append(row)
+        if self.path is not None:
+            with open(self.path, "a", newline="") as fh:
+                csv.writer(fh).writerow([_cell(row.get(c)) for c in self.columns])
+
+    def rewrite_sorted(self) -> None:
+        """Rewrite the file with the rows in the order of their run index."""
+        self.rows.sort(key=lambda r: r["run"])
+        if self.path is not None:
+            with open(self.path, "w", newline="") as fh:
+                w = csv.writer(fh)
+                w.writerow(self.columns)
+                for row in self.rows:
+                    w.writerow([_cell(row.get(c)) for c in self.columns])
+
+
+class Progress:
+    """Progress of a sweep on a stream: runs done and failed, rate and ETA; one rewritten line on a terminal."""
+
+    def __init__(self, total, stream=sys.stderr):
+        self.total, self.stream = total, stream
+        self.tty = stream.isatty()
+        self.t0 = wallclock.perf_counter()
+        self.done = self.failed = 0
+        self.last_decile = -1
+
+    def line(self) -> str:
+        """The current state as one line."""
+        elapsed = wallclock.perf_counter() - self.t0
+        rate = self.done / elapsed if elapsed > 0 else 0.0
+        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
+        return (f"  {self.done}/{self.total} runs done, {self.failed} failed, {60 * rate:.1f} runs/min, "
+                f"ETA {eta:.0f} s" if math.isfinite(eta) else
+                f"  {self.done}/{self.total} runs done, {self.failed} failed")
+
+    def update(self, row) -> None:
+        """Count a finished run and show the line (on a non-terminal: once per tenth of the sweep)."""
+        self.done += 1
+        self.failed += row["status"] != "completed"
+        if self.tty:
+            self.stream.write("\r" + self.line())
+        elif int(10 * self.done / max(self.total, 1)) > self.last_decile:
+            self.last_decile = int(10 * self.done / max(self.total, 1))
+            self.stream.write(self.line() + "\n")
+        self.stream.flush()
+
+    def finish(self) -> None:
+        """End the rewritten line."""
+        if self.tty:
+            self.stream.write("\n")
+
+
+def sweep_table(path):
+    """The [sweep] table of a TOML scenario file ({} if none, or not TOML); SweepError if malformed."""
+    path = Path(path)
+    if path.suffix.lower() in scenario_mod.SSP_SUFFIXES or not path.is_file():
+        return {}
+    try:
+        table = tomllib.loads(path.read_text(encoding="utf-8")).get("sweep", {})
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError):
+        return {}  # load() reports it
+    if not isinstance(table, dict):
+        raise SweepError([f"{path}: [sweep]: expected a table"])
+    problems = [f"{path}: [sweep]: unknown key {k!r}{scenario_mod.did_you_mean(k, SWEEP_KEYS)}; expected one "
+                f"of {', '.join(sorted(SWEEP_KEYS))}" for k in table if k not in SWEEP_KEYS]
+    if not isinstance(table.get("vary", {}), dict):
+        problems.append(f"{path}: [sweep] vary: expected a table name = \"A:B:N\" or [values]")
+    if not isinstance(table.get("metrics", []), list):
+        problems.append(f"{path}: [sweep] metrics: expected a list of metric names")
+    if problems:
+        raise SweepError(problems)
+    return table
+
+
+def _plugins(specs, engine):
+    """Metric specs with each `file.py:function` uploaded to the workers and renamed `module:function`."""
+    out = []
+    for spec in specs:
+        module, sep, function = spec.partition(":")
+        if sep and "=" not in spec and module.endswith(".py"):
+            path = Path(module)
+            if not path.is_file():
+                raise SweepError([f"metric {spec!r}: file not found: {path}"])
+            engine.upload(path)
+            spec = f"{path.stem}:{function}"
+        out.append(spec)
+    return out
+
+
+def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, scheduler=None, workers=None,
+          out=None, keep_results=False, resume=False, fmu_dir=None, step=None, stop=None, algorithm=None,
+          progress=None, stream=sys.stderr) -> list[dict]:
+    """Run a sweep of `scenario` (a path, or a loaded Scenario) and return its rows (dicts, by run index).
+
+    `vary` is a list of specs (`"hydraulics.Q1=3e-4:6e-4:7"`, ...) or Vary objects; with a
+    TOML path, its [sweep] table gives what is not passed. `metrics` are metric specs
+    (default: every built-in). `scheduler`/`workers` choose the engine (see master.engine;
+    workers=0: serial here). `out` is the folder for sweep.csv, sweep.json and the figures
+    (None: nothing written); `keep_results` keeps each run's results.csv and summary.json
+    in out/runs/<run>/; `resume` keeps the rows of an earlier sweep.csv there and runs only
+    the others. `step`, `stop`, `algorithm` override the scenario's. Raises SweepError or
+    ScenarioError (nothing run, nothing written) for bad input.
+    """
+    is_path = not isinstance(scenario, scenario_mod.Scenario)
+    table = sweep_table(scenario) if is_path else {}
+    if not vary:
+        vary = [vary_from_toml(k, v) for k, v in table.get("vary", {}).items()]
+    vary = [v if isinstance(v, Vary) else parse_vary(v) for v in vary]
+    sample = sample or table.get("sample", "grid")
+    n = n if n is not None else table.get("n")
+    seed = seed if seed is not None else table.get("seed")
+    specs = list(metrics if metrics is not None else table.get("metrics", DEFAULT_METRICS))
+    problems = [p for p in map(metrics_mod.check, specs) if p]
+    if keep_results and out is None:
+        problems.append("keep_results: needs an output folder")
+    if problems:
+        raise SweepError(problems)
+    runs = samples(vary, sample, n, seed)
+    from ..api import prepare
+
+    sc = prepare(scenario, fmu_dir, None, step=step, stop=stop, algorithm=algorithm)
+    # The first run's values are checked here, so that a misspelt name stops the sweep
+    # before anything runs; a value a run cannot take (out of range ...) is that run's row.
+    from .variant import variant
+
+    first = runs[0]
+    variant(sc, parameters={k: v for k, v in first.items() if k not in SETTINGS},
+            **{k: v for k, v in first.items() if k in SETTINGS})
+    out = Path(out) if out is not None else None
+    columns = [*COLUMNS, *(v.name for v in vary), *OUTCOME, *specs]
+    t0 = wallclock.perf_counter()
+    if out is not None:
+        if out.exists() and not out.is_dir():
+            raise SweepError([f"--out: {out} exists and is not a folder"])
+        if not resume:
+            for stale in ("sweep.csv", "sweep.json", *(p.name for p in out.glob("sweep_*.png"))):
+                (out / stale).unlink(missing_ok=True)
+    rows = Table(None if out is None else out / "sweep.csv", columns, resume)
+    seen = {tuple(r[v.name] for v in vary) for r in rows.rows}
+    todo = [(k, r) for k, r in enumerate(runs) if tuple(r.values()) not in seen]
+    skipped = len(runs) - len(todo)
+    interrupted = False
+    show = Progress(len(todo), stream)
+    with Engine(scheduler, workers) as engine:
+        specs_here = _plugins(specs, engine)
+        say = progress or (lambda line: stream.write(line + "\n"))
+        say(f"sweep of {sc.path}: {len(runs)} runs ({sample}), {len(todo)} to do"
+            f"{f', {skipped} already in sweep.csv' if skipped else ''}, {engine.describe()}"
+            f"{f' -> {out}' if out else ''}")
+        shipped = engine.share(pack(sc))
+        jobs = [{"run": k, "values": r, "metrics": specs_here, "keep": keep_results} for k, r in todo]
+        outcomes = engine.map(run_one, shipped, jobs)
+        try:
+            for index, outcome in outcomes:
+                k, values = todo[index]
+                if isinstance(outcome, BaseException):
+                    row = {"run": k, **values, "status": "failed", "warnings": None,
+                           "reason": f"the worker failed: {type(outcome).__name__}: {outcome}"}
+                else:
+                    row = outcome["row"]
+                    for name, blob in outcome["files"].items():
+                        folder = out / "runs" / f"{k:05d}"
+                        folder.mkdir(parents=True, exist_ok=True)
+                        (folder / name).write_bytes(blob)
+                # The names as the specs give them (a metric plug-in may have been renamed for the workers).
+                row.update({s: row.pop(h) for s, h in zip(specs, specs_here) if h in row and s != h})
+                rows.add(row)
+                show.update(row)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            outcomes.close()
+            show.finish()
+        where = engine.describe()
+    if interrupted:
+        (progress or (lambda line: stream.write(line + "\n")))(
+            f"  interrupted: {show.done} of {len(todo)} runs in sweep.csv; run again with --resume for the rest")
+    rows.rewrite_sorted()
+    wall = wallclock.perf_counter() - t0
+    if out is not None:
+        (out / "sweep.json").write_text(json.dumps({
+            "scenario": str(sc.path), "sample": sample, "n": n, "seed": seed,
+            "vary": [v.__dict__ for v in vary], "metrics": specs,
+            "units": {s: metrics_mod.METRICS[s.partition("=")[0]].unit for s in specs
+                      if s.partition("=")[0] in metrics_mod.METRICS},
+            "engine": where, "runs": len(runs), "done": show.done, "failed": show.failed,
+            "skipped": skipped, "interrupted": interrupted, "wall_time": wall,
+            "runs_per_minute": 60 * show.done / wall if wall > 0 else None,
+            "client_max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        }, indent=2, default=str) + "\n")
+        from .sweep_plots import plot_sweep
+
+        plot_sweep(rows.rows, [v.name for v in vary], specs, out, sample, title=Path(sc.path).stem)
+    if interrupted:
+        raise KeyboardInterrupt
+    return rows.rows
