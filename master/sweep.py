@@ -34,7 +34,7 @@ import numpy as np
 
 from . import metrics as metrics_mod, scenario as scenario_mod
 from .engine import Engine, materialize, pack
-from .variant import SETTINGS
+from .variant import SETTINGS, unknown_parameter
 
 SAMPLES = ("grid", "random", "lhs")
 #: The default metrics: every built-in one, with its default argument.
@@ -349,19 +349,18 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
     problems = [p for p in map(metrics_mod.check, specs) if p]
     if keep_results and out is None:
         problems.append("keep_results: needs an output folder")
-    if problems:
-        raise SweepError(problems)
-    runs = samples(vary, sample, n, seed)
+    try:
+        runs = samples(vary, sample, n, seed)
+    except SweepError as err:
+        problems += err.problems
     from ..api import prepare
 
     sc = prepare(scenario, fmu_dir, None, step=step, stop=stop, algorithm=algorithm)
-    # The first run's values are checked here, so that a misspelt name stops the sweep
-    # before anything runs; a value a run cannot take (out of range ...) is that run's row.
-    from .variant import variant
-
-    first = runs[0]
-    variant(sc, parameters={k: v for k, v in first.items() if k not in SETTINGS},
-            **{k: v for k, v in first.items() if k in SETTINGS})
+    # Misspelt names stop the sweep before anything runs; a value that a run cannot take
+    # (out of range, of the wrong type) is that run's row.
+    problems += [p for v in vary if v.name not in SETTINGS and (p := unknown_parameter(sc.instances, v.name))]
+    if problems:
+        raise SweepError(problems)
     out = Path(out) if out is not None else None
     columns = [*COLUMNS, *(v.name for v in vary), *OUTCOME, *specs]
     t0 = wallclock.perf_counter()

@@ -53,23 +53,31 @@ def _event_problems(sc):
     return problems
 
 
+def unknown_parameter(instances, key):
+    """Why `key` names no parameter of `instances` ('<instance>.<parameter>'), or None."""
+    inst_name, _, var_name = str(key).partition(".")
+    if inst_name not in instances or not var_name:
+        return (f"parameters {key!r}: expected '<instance>.<parameter>' with an instance "
+                f"of the scenario ({', '.join(instances)})")
+    inst = instances[inst_name]
+    var = inst.variables.get(var_name)
+    if var is None or var.causality != "parameter":
+        known = [v.name for v in inst.variables.values() if v.causality == "parameter"]
+        what = "no parameter" if var is None else f"a {var.causality} variable, not a parameter,"
+        return f"parameters {key!r}: {inst.fmu.name} has {what} '{var_name}'{did_you_mean(var_name, known)}"
+    return None
+
+
 def _parameter_problems(instances, parameters):
     """Set `parameters` ({"instance.variable": value}) on copies in `instances`; the problems found."""
     problems = []
     for key, value in parameters.items():
-        inst_name, _, var_name = str(key).partition(".")
-        if inst_name not in instances or not var_name:
-            problems.append(f"parameters {key!r}: expected '<instance>.<parameter>' with an instance "
-                            f"of the scenario ({', '.join(instances)})")
+        if (p := unknown_parameter(instances, key)) is not None:
+            problems.append(p)
             continue
+        inst_name, _, var_name = key.partition(".")
         inst = instances[inst_name]
-        var = inst.variables.get(var_name)
-        if var is None or var.causality != "parameter":
-            known = [v.name for v in inst.variables.values() if v.causality == "parameter"]
-            what = "no parameter" if var is None else f"a {var.causality} variable, not a parameter,"
-            problems.append(f"parameters {key!r}: {inst.fmu.name} has {what} '{var_name}'"
-                            f"{did_you_mean(var_name, known)}")
-        elif (p := _value_problem(var, value)) is not None:
+        if (p := _value_problem(inst.variables[var_name], value)) is not None:
             problems.append(f"parameters {key!r}: {p}")
         else:
             inst.parameters[var_name] = value

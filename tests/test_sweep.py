@@ -1,0 +1,241 @@
+"""bridgelift sweep: samplers, rows equal to serial simulate on a real LocalCluster and on separately
+started `dask scheduler` / `dask worker` processes, failed runs as rows, --resume, Ctrl-C."""
+import csv
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import bridgelift
+from bridgelift.master import cli, metrics, scenario, sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+VALVE = ROOT / "scenarios" / "tmm3m_lift_relief_valve.toml"
+STOP = 0.2
+#: A combination the relief valve refuses (dp_open < 0) is the failing run of these sweeps.
+VARY = ["hydraulics.p_set=30e6,60e6", "hydraulics.dp_open=-1e5:2e5:2"]
+METRICS = ["p1_peak", "psi_end", "phi_max=0:0.1", "energy_residual"]
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(built_fmus):
+    return built_fmus["Mechanics"].parent
+
+
+def _serial_rows(fmu_dir, runs, metric_specs=METRICS):
+    """The rows computed by hand: bridgelift.simulate of every combination, then the metrics."""
+    base = scenario.load(VALVE, stop=STOP, fmu_dir=fmu_dir)
+    rows = []
+    for values in runs:
+        row = {**values}
+        try:
+            result = bridgelift.simulate(base, parameters=values)
+        except scenario.ScenarioError as err:
+            row.update(status="failed", reason="; ".join(err.problems))
+            row.update(dict.fromkeys(metric_specs))
+        else:
+            row.update(status=result.status, reason=result.reason)
+            row.update(metrics.measure(metric_specs, result.data)[0])
+        rows.append(row)
+    return rows
+
+
+def _comparable(rows):
+    keep = lambda r: {k: v for k, v in r.items() if k not in ("run", "wall_time", "warnings")}
+    return [keep(r) for r in sorted(rows, key=lambda r: r["run"])] if "run" in rows[0] else [keep(r) for r in rows]
+
+
+# -- samplers -------------------------------------------------------------------------------------
+
+def test_grid_is_every_combination_in_order():
+    vary = [sweep.parse_vary("a.x=1:2:3"), sweep.parse_vary("b.y=10,20")]
+    runs = sweep.samples(vary, "grid")
+    assert runs == [{"a.x": x, "b.y": y} for x in (1.0, 1.5, 2.0) for y in (10, 20)]
+
+
+@pytest.mark.parametrize("sample", ["random", "lhs"])
+def test_random_and_lhs_are_reproducible_and_in_range(sample):
+    vary = [sweep.parse_vary("a.x=3e-4:6e-4"), sweep.parse_vary("b.y=30e6:60e6:7"),
+            sweep.parse_vary("algorithm=jacobi,gauss-seidel")]
+    runs = sweep.samples(vary, sample, n=40, seed=7)
+    assert runs == sweep.samples(vary, sample, n=40, seed=7)
+    assert runs != sweep.samples(vary, sample, n=40, seed=8)
+    assert len(runs) == 40
+    assert all(3e-4 <= r["a.x"] < 6e-4 and 30e6 <= r["b.y"] < 60e6 for r in runs)
+    assert {r["algorithm"] for r in runs} == {"jacobi", "gauss-seidel"}
+    if sample == "lhs":
+        # A Latin hypercube: each of the 40 equal strata of each range holds exactly one run,
+        # and each list value half of them.
+        for name, (low, high) in (("a.x", (3e-4, 6e-4)), ("b.y", (30e6, 60e6))):
+            strata = sorted(int((r[name] - low) / (high - low) * 40) for r in runs)
+            assert strata == list(range(40)), name
+        assert sum(r["algorithm"] == "jacobi" for r in runs) == 20
+    else:
+        # Independent uniform draws: numpy's generator with the seed, column after column of one matrix.
+        u = np.random.default_rng(7).random((40, 3))
+        assert [r["a.x"] for r in runs] == [3e-4 + x * 3e-4 for x in u[:, 0]]
+
+
+def test_bad_specs_are_all_reported():
+    with pytest.raises(sweep.SweepError) as err:
+        sweep.samples([sweep.parse_vary("a.x=1:2"), sweep.parse_vary("a.x=3")], "grid", n=5)
+    text = str(err.value)
+    assert "a.x varied more than once" in text and "needs a number of points" in text and "--n" in text
+    for bad in ("a.x", "a.x=2:1:3", "a.x=1:2:0", "a.x=1:b:3"):
+        with pytest.raises(sweep.SweepError, match="--vary"):
+            sweep.parse_vary(bad)
+    with pytest.raises(sweep.SweepError, match="lhs sampling needs the number of runs"):
+        sweep.samples([sweep.parse_vary("a.x=1:2")], "lhs")
+
+
+# -- the engine -----------------------------------------------------------------------------------
+
+def test_local_cluster_gives_the_rows_of_serial_simulate(fmu_dir, tmp_path):
+    rows = bridgelift.sweep(VALVE, VARY, metrics=METRICS, workers=2, stop=STOP, fmu_dir=fmu_dir,
+                            out=tmp_path, keep_results=True)
+    runs = sweep.samples([sweep.parse_vary(v) for v in VARY])
+    assert _comparable(rows) == _comparable(_serial_rows(fmu_dir, runs))
+    failed = [r for r in rows if r["status"] == "failed"]
+    assert len(failed) == 2 and all("dp_open: expected a finite value >= 0" in r["reason"] for r in failed)
+    assert all(r["p1_peak"] is None for r in failed)
+    # The table on disk is the rows, and the kept results are what simulate writes.
+    with open(tmp_path / "sweep.csv", newline="") as fh:
+        table = list(csv.DictReader(fh))
+    assert [float(r["p1_peak"]) for r in table if r["status"] == "completed"] == \
+        [r["p1_peak"] for r in rows if r["status"] == "completed"]
+    ok = next(r for r in rows if r["status"] == "completed")
+    kept = tmp_path / "runs" / f"{ok['run']:05d}" / "results.csv"
+    direct = bridgelift.simulate(VALVE, stop=STOP, fmu_dir=fmu_dir, out=tmp_path / "direct",
+                                 parameters={k: ok[k] for k in ("hydraulics.p_set", "hydraulics.dp_open")})
+    assert direct.ok and kept.read_bytes() == (tmp_path / "direct" / "results.csv").read_bytes()
+    assert {p.name for p in tmp_path.glob("sweep_*.png")} == {
+        "sweep_hydraulics.p_set.png", "sweep_hydraulics.dp_open.png", "sweep_heatmap.png"}
+    summary = json.loads((tmp_path / "sweep.json").read_text())
+    assert summary["done"] == 4 and summary["failed"] == 2 and "local cluster" in summary["engine"]
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _stop(process):
+    process.send_signal(signal.SIGINT)
+    try:
+        process.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait(timeout=10)
+
+
+def test_separate_scheduler_and_worker_give_the_same_rows(fmu_dir, tmp_path):
+    """`dask scheduler` and `dask worker` started here, in their own folders: FMUs and a plug-in travel."""
+    dask = Path(sys.executable).with_name("dask")
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    (tmp_path / "scheduler").mkdir()
+    (tmp_path / "worker").mkdir()
+    plugin = tmp_path / "lift_metrics.py"
+    plugin.write_text("def p1_end(data):\n    return float(data['hydraulics.p1'][-1])\n")
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "worker-cache")}  # no built FMUs there
+    scheduler = subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                                  "--no-dashboard"], cwd=tmp_path / "scheduler", env=env,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    worker = None
+    try:
+        worker = subprocess.Popen([str(dask), "worker", address, "--nthreads", "1", "--nworkers", "1",
+                                   "--no-dashboard", "--local-directory", str(tmp_path / "worker")],
+                                  cwd=tmp_path / "worker", env=env,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        from distributed import Client
+
+        with Client(address, timeout="30s") as client:
+            client.wait_for_workers(1, timeout=60)
+        specs = [*METRICS, f"{plugin}:p1_end"]
+        rows = bridgelift.sweep(VALVE, VARY, metrics=specs, scheduler=address, stop=STOP, fmu_dir=fmu_dir,
+                                out=tmp_path / "out")
+        assert not list((tmp_path / "worker-cache").glob("**/*.fmu"))
+        assert list((tmp_path / "worker").glob("**/bridgelift-fmus/*.fmu"))
+    finally:
+        if worker is not None:
+            _stop(worker)
+        _stop(scheduler)
+    sys.path.insert(0, str(tmp_path))
+    try:
+        runs = sweep.samples([sweep.parse_vary(v) for v in VARY])
+        expected = _serial_rows(fmu_dir, runs, [*METRICS, "lift_metrics:p1_end"])
+    finally:
+        sys.path.remove(str(tmp_path))
+    for row in expected:
+        row[f"{plugin}:p1_end"] = row.pop("lift_metrics:p1_end")
+    assert _comparable(rows) == _comparable(expected)
+    assert all(r[f"{plugin}:p1_end"] is not None for r in rows if r["status"] == "completed")
+
+
+# -- long sweeps ----------------------------------------------------------------------------------
+
+def test_resume_does_not_redo_finished_rows(fmu_dir, tmp_path):
+    args = ["sweep", str(VALVE), "--vary", "hydraulics.p_set=30e6,45e6", "--metrics", "p1_peak",
+            "--workers", "0", "--stop", str(STOP), "--out", str(tmp_path), "--fmu-dir", str(fmu_dir)]
+    assert cli.main(args) == 0
+    first = (tmp_path / "sweep.csv").read_text().splitlines()
+    assert len(first) == 3
+    # A larger sweep over the same name: the two finished rows stay as they are (their wall
+    # times too), only the new value runs.
+    grown = [a if a != "hydraulics.p_set=30e6,45e6" else "hydraulics.p_set=30e6,45e6,60e6" for a in args]
+    assert cli.main([*grown, "--resume"]) == 0
+    second = (tmp_path / "sweep.csv").read_text().splitlines()
+    assert second[:3] == first and len(second) == 4 and second[3].startswith("2,60000000.0,completed")
+    summary = json.loads((tmp_path / "sweep.json").read_text())
+    assert (summary["skipped"], summary["done"]) == (2, 1)
+    # Other columns than the file's: refused, nothing changed.
+    assert cli.main([*grown, "--resume", "--metrics", "psi_end"]) == 2
+    assert (tmp_path / "sweep.csv").read_text().splitlines() == second
+
+
+def test_ctrl_c_keeps_the_rows_so_far(fmu_dir, tmp_path):
+    """A KeyboardInterrupt (what Ctrl-C raises) during the third run: two rows stay, exit code 1."""
+    plugin = tmp_path / "interrupting.py"
+    plugin.write_text("calls = []\n\ndef third(data):\n    calls.append(1)\n"
+                      "    if len(calls) == 3:\n        raise KeyboardInterrupt\n    return 0.0\n")
+    code = cli.main(["sweep", str(VALVE), "--vary", "hydraulics.p_set=30e6:60e6:4", "--workers", "0",
+                     "--metrics", f"p1_peak,{plugin}:third", "--stop", "0.05", "--out", str(tmp_path / "out"),
+                     "--fmu-dir", str(fmu_dir)])
+    assert code == 1
+    lines = (tmp_path / "out" / "sweep.csv").read_text().splitlines()
+    assert len(lines) == 3 and lines[1].startswith("0,") and lines[2].startswith("1,")
+    assert json.loads((tmp_path / "out" / "sweep.json").read_text())["interrupted"] is True
+
+
+def test_bad_input_exits_2_and_writes_nothing(fmu_dir, tmp_path, capsys):
+    out = tmp_path / "out"
+    code = cli.main(["sweep", str(VALVE), "--vary", "hydraulics.p_sett=30e6,45e6", "--metrics", "p1_peek",
+                     "--workers", "0", "--out", str(out), "--fmu-dir", str(fmu_dir)])
+    assert code == 2 and not out.exists()
+    err = capsys.readouterr().err
+    assert "did you mean 'p1_peak'" in err
+    code = cli.main(["sweep", str(VALVE), "--vary", "hydraulics.p_sett=30e6,45e6", "--workers", "0",
+                     "--out", str(out), "--fmu-dir", str(fmu_dir)])
+    assert code == 2 and not out.exists()
+    assert "'hydraulics.p_sett'" in capsys.readouterr().err
+
+
+def test_sweep_table_in_the_scenario_file(fmu_dir, tmp_path):
+    text = VALVE.read_text() + ('\n[sweep]\nsample = "lhs"\nn = 3\nseed = 1\nmetrics = ["p1_peak"]\n'
+                                '[sweep.vary]\n"hydraulics.p_set" = "30e6:60e6"\n')
+    path = tmp_path / "valve.toml"
+    path.write_text(text)
+    assert scenario.load(path, fmu_dir=fmu_dir).instances  # load() accepts the table
+    rows = bridgelift.sweep(path, workers=0, stop=0.05, fmu_dir=fmu_dir)
+    expected = sweep.samples([sweep.parse_vary("hydraulics.p_set=30e6:60e6")], "lhs", n=3, seed=1)
+    assert [r["hydraulics.p_set"] for r in rows] == [e["hydraulics.p_set"] for e in expected]
+    assert list(rows[0])[-1] == "p1_peak" and all(r["status"] == "completed" for r in rows)
