@@ -157,7 +157,8 @@ def cmd_study(args):
     try:
         rows, pairs = study.run_study(args.scenario, steps=args.steps, algorithms=args.algorithms,
                                       orders=args.extrapolation, out=out, stop=args.stop, jobs=args.jobs,
-                                      fmu_dir=args.fmu_dir, progress=lambda line: print(line, file=sys.stderr))
+                                      fmu_dir=args.fmu_dir, progress=lambda line: print(line, file=sys.stderr),
+                                      scheduler=args.scheduler)
     except scenario_mod.ScenarioError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
@@ -293,6 +294,8 @@ def build_parser():
                     help="extrapolation orders, comma-separated (default 0,1,2)")
     st.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
     st.add_argument("--jobs", type=int, help="parallel runs (default: the number of CPUs)")
+    st.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786) to run on; "
+                                        "default: a local cluster of --jobs processes")
     st.add_argument("--out", help="output folder (default: out/<scenario name>_study)")
     st.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
     st.set_defaults(func=cmd_study)

@@ -90,6 +90,13 @@ class Engine:
         return self.scheduler is None and self.workers == 0
 
     def __enter__(self) -> Engine:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def start(self) -> Engine:
+        """Start the local cluster or connect to the scheduler (nothing when serial); returns self."""
         if self.serial:
             return self
         from distributed import Client, LocalCluster
@@ -102,7 +109,8 @@ class Engine:
             self.client = Client(self.scheduler, timeout="30s")
         return self
 
-    def __exit__(self, *exc) -> None:
+    def close(self) -> None:
+        """Disconnect, and shut the local cluster down (idempotent)."""
         if self.client is not None:
             self.client.close()
         if self.cluster is not None:

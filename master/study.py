@@ -1,7 +1,8 @@
 """Coupling-error studies: every (algorithm, extrapolation order, step) of a scenario against its reference.
 
-`run_study` runs the combinations in parallel worker processes (each a plain `bridgelift
-run` into its own folder), compares every run with the monolithic reference at the run's
+`run_study` runs the combinations on the Dask engine of `bridgelift sweep` (master/engine.py:
+a local cluster of worker processes, or an existing cluster's scheduler; each run a plain
+`bridgelift.simulate` whose results.csv and summary.json come back into its own folder), compares every run with the monolithic reference at the run's
 own communication points, and writes:
 
 - `study.csv`: one row per run (see COLUMNS), written as runs finish, so a study that is
@@ -20,17 +21,17 @@ import csv
 import json
 import math
 import os
+import tempfile
 import time as wallclock
 import traceback
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 
 from .. import reference
-from . import monolithic, runner, scenario as scenario_mod
+from . import monolithic, scenario as scenario_mod
+from .engine import Engine, materialize, pack
 from .plots import read_results
 
 #: Compared variables: (column suffix, which instance role).
@@ -55,13 +56,17 @@ class Combination:
         return f"{self.algorithm}_x{self.extrapolation}_h{self.step!r}"
 
 
-def _run_one(path, combination, out, stop, fmu_dir):
-    """Worker: run one combination; (summary dict or None, error text or None)."""
+def _run_one(shipped, combination):
+    """Task: run one combination of the shipped scenario; (summary dict, {file name: bytes}) or (None, error text)."""
+    from ..api import simulate
+
     try:
-        sc = scenario_mod.load(path, step=combination.step, algorithm=combination.algorithm,
-                               extrapolation=combination.extrapolation, stop=stop, fmu_dir=fmu_dir)
-        runner.run_scenario(sc, out)
-        return json.loads((Path(out) / "summary.json").read_text()), None
+        sc = materialize(shipped)
+        with tempfile.TemporaryDirectory(prefix="bridgelift-study-") as tmp:
+            simulate(sc, step=combination.step, algorithm=combination.algorithm,
+                     extrapolation=combination.extrapolation, out=tmp)
+            files = {p.name: p.read_bytes() for p in Path(tmp).iterdir() if p.is_file()}
+        return json.loads(files["summary.json"]), files
     except Exception:  # reported in the table, with its traceback's last line
         return None, traceback.format_exc(limit=3).strip().splitlines()[-1]
 
@@ -146,13 +151,22 @@ def _cell(value):
     return repr(value) if isinstance(value, float) else value
 
 
-def _row(c, future, out, reference_for, instances):
-    """The study.csv row of combination c from its worker's future; never raises for a bad run."""
+def _keep_files(outcome, folder):
+    """Write the files a task returned with its summary into `folder`."""
+    if isinstance(outcome, BaseException) or outcome[0] is None:
+        return
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, blob in outcome[1].items():
+        (folder / name).write_bytes(blob)
+
+
+def _row(c, outcome, out, reference_for, instances):
+    """The study.csv row of combination c from its task's outcome; never raises for a bad run."""
     row = {"algorithm": c.algorithm, "extrapolation": c.extrapolation, "step": c.step}
-    try:
-        summary, error = future.result()
-    except Exception as err:  # the worker process itself died (BrokenProcessPool, ...)
-        summary, error = None, f"{type(err).__name__}: {err}"
+    if isinstance(outcome, BaseException):  # the worker process itself died (KilledWorker, ...)
+        summary, error = None, f"{type(outcome).__name__}: {outcome}"
+    else:
+        summary, error = outcome
     if summary is None:
         row.update(status="error", stable=False, reason=error)
         return row
@@ -181,11 +195,12 @@ def _reference(path, step, stop, fmu_dir, rtol, progress):
 
 
 def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu_dir=None, rtol=1e-10,
-              progress=print):
+              progress=print, scheduler=None):
     """Run every combination of `algorithms` x `orders` x `steps` [s] of scenario `path` into `out`.
 
     `stop` [s] overrides the scenario's stop time; `jobs` is the number of worker processes
-    (default: the CPUs); `rtol` is the reference's tolerance.
+    of the local cluster (default: the CPUs), `scheduler` the address of an existing Dask
+    cluster to run on instead; `rtol` is the reference's tolerance.
     Returns (rows, summary). The scenario is checked first (ScenarioError, nothing run) and
     must be a bridge of built-in models, which the reference can solve.
     """
@@ -197,7 +212,6 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
         (out / stale).unlink(missing_ok=True)
     # Each combination once: two runs of the same one would write into the same folder.
     combinations = list(dict.fromkeys(Combination(a, k, h) for a in algorithms for k in orders for h in steps))
-    jobs = jobs or os.cpu_count() or 1
     table = _Table(out / "study.csv")
     references = {}
 
@@ -207,17 +221,16 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
         return references[h]
 
     t0 = wallclock.perf_counter()
-    progress(f"study of {base.path}: {len(combinations)} runs on {jobs} processes -> {out}")
-    ctx = get_context("spawn")  # a clean interpreter per worker: no inherited FMU or plotting state
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
-    # Workers load `path` itself: a TOML that points to an SSP keeps its own [simulation] settings.
-    futures = {pool.submit(_run_one, str(path), c, str(out / "runs" / c.folder), stop,
-                           None if fmu_dir is None else str(fmu_dir)): c for c in combinations}
+    engine = Engine(scheduler, jobs or os.cpu_count() or 1).start()
+    progress(f"study of {base.path}: {len(combinations)} runs {engine.describe()} -> {out}")
+    # Workers get the FMUs with the scenario; each run's files come back into its folder.
+    outcomes = engine.map(_run_one, engine.share(pack(base)), combinations)
     interrupted = False
     try:
-        for done, future in enumerate(as_completed(futures), 1):
-            c = futures[future]
-            row = _row(c, future, out, reference_for, rp.instances)
+        for done, (index, outcome) in enumerate(outcomes, 1):
+            c = combinations[index]
+            _keep_files(outcome, out / "runs" / c.folder)
+            row = _row(c, outcome, out, reference_for, rp.instances)
             table.add(row)
             err = row.get("max_psi")
             progress(f"  [{done}/{len(combinations)}] {c.algorithm:12s} x{c.extrapolation} h={c.step:<8g} "
@@ -228,7 +241,8 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
         interrupted = True
         progress(f"  interrupted: {len(table.rows)} of {len(combinations)} runs in the table; the rest cancelled")
     finally:
-        pool.shutdown(wait=not interrupted, cancel_futures=True)
+        outcomes.close()
+        engine.close()
     table.rewrite_sorted()
     summary = summarize(table.rows)
     (out / "study.json").write_text(json.dumps(
