@@ -383,6 +383,7 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
             f"{f', {skipped} already in sweep.csv' if skipped else ''}, {engine.describe()}"
             f"{f' -> {out}' if out else ''}")
         shipped = engine.share(pack(sc))
+        t_ready = wallclock.perf_counter()
         jobs = [{"run": k, "values": r, "metrics": specs_here, "keep": keep_results} for k, r in todo]
         outcomes = engine.map(run_one, shipped, jobs)
         try:
@@ -407,6 +408,7 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
             outcomes.close()
             show.finish()
         where = engine.describe()
+        run_wall = wallclock.perf_counter() - t_ready
     if interrupted:
         (progress or (lambda line: stream.write(line + "\n")))(
             f"  interrupted: {show.done} of {len(todo)} runs in sweep.csv; run again with --resume for the rest")
@@ -420,7 +422,8 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
                       if s.partition("=")[0] in metrics_mod.METRICS},
             "engine": where, "runs": len(runs), "done": show.done, "failed": show.failed,
             "skipped": skipped, "interrupted": interrupted, "wall_time": wall,
-            "runs_per_minute": 60 * show.done / wall if wall > 0 else None,
+            "runs_wall_time": run_wall,  # from the engine being ready to the last row
+            "runs_per_minute": 60 * show.done / run_wall if run_wall > 0 else None,
             "client_max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         }, indent=2, default=str) + "\n")
         from .sweep_plots import plot_sweep

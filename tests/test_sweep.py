@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import bridgelift
-from bridgelift.master import cli, metrics, scenario, sweep
+from bridgelift.master import cli, metrics, scenario, study, sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 VALVE = ROOT / "scenarios" / "tmm3m_lift_relief_valve.toml"
@@ -165,6 +165,10 @@ def test_separate_scheduler_and_worker_give_the_same_rows(fmu_dir, tmp_path):
                                 out=tmp_path / "out")
         assert not list((tmp_path / "worker-cache").glob("**/*.fmu"))
         assert list((tmp_path / "worker").glob("**/bridgelift-fmus/*.fmu"))
+        # `bridgelift study` runs on the same cluster and gives the rows of a local study.
+        study_args = dict(steps=[2e-3, 4e-3], algorithms=["jacobi"], orders=[1], stop=STOP, fmu_dir=fmu_dir,
+                          progress=lambda line: None)
+        remote, _ = study.run_study(VALVE, out=tmp_path / "study", scheduler=address, **study_args)
     finally:
         if worker is not None:
             _stop(worker)
@@ -179,6 +183,9 @@ def test_separate_scheduler_and_worker_give_the_same_rows(fmu_dir, tmp_path):
         row[f"{plugin}:p1_end"] = row.pop("lift_metrics:p1_end")
     assert _comparable(rows) == _comparable(expected)
     assert all(r[f"{plugin}:p1_end"] is not None for r in rows if r["status"] == "completed")
+    local, _ = study.run_study(VALVE, out=tmp_path / "local", jobs=1, **study_args)
+    drop = lambda rs: [{k: v for k, v in r.items() if k != "wall_time"} for r in rs]
+    assert drop(remote) == drop(local) and all(r["status"] == "completed" for r in remote)
 
 
 # -- long sweeps ----------------------------------------------------------------------------------
