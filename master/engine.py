@@ -101,6 +101,11 @@ class Engine:
             return self
         from distributed import Client, LocalCluster
 
+        # The in-process scheduler logs each start-up step at INFO, which the CLI shows;
+        # a level the user set on the logger is left alone.
+        if logging.getLogger("distributed").level == logging.NOTSET:
+            logging.getLogger("distributed").setLevel(logging.WARNING)
+
         if self.scheduler is None:
             self.cluster = LocalCluster(n_workers=self.workers or os.cpu_count() or 1, threads_per_worker=1,
                                         processes=True, dashboard_address=None, silence_logs=logging.ERROR)

@@ -1,7 +1,9 @@
 """Numbers a sweep computes from each run's rows: built-in metrics by name, plug-ins by `module:function`.
 
 A metric is `function(data) -> float | None`, where `data` is the run's structured array
-(`bridgelift.simulate(...).data`). A spec names one: a built-in (`METRICS`), optionally
+(`bridgelift.simulate(...).data`); the built-in coupling errors (`psi_error`, `p1_error`)
+also get the monolithic reference of the same parameters, which the sweep then solves for
+each run. A spec names one: a built-in (`METRICS`), optionally
 with an argument after `=` (`lift_time=60`: the time psi falls below 60 deg;
 `phi_max=0:5`: max |phi| over 0-5 s), or a plug-in `module:function` (an importable
 module, or a `file.py` that the sweep ships to its workers). The spec is the column's name
@@ -49,6 +51,14 @@ def _settling(variable):
     return lambda data, arg: settling_time(series(data, variable), variable)
 
 
+def _error(variable):
+    def measure(data, arg, reference):
+        a, b = series(data, variable), series(reference, variable)
+        n = min(len(a["time"]), len(b["time"]))
+        return float(np.max(np.abs(a[variable][:n] - b[variable][:n]))) if n else None
+    return measure
+
+
 def _energy_residual(data, arg):
     w_n, w_psi = series(data, "W_n")["W_n"], series(data, "W_psi")["W_psi"]
     return float(np.max(np.abs(w_n - w_psi)))
@@ -56,11 +66,13 @@ def _energy_residual(data, arg):
 
 @dataclass(frozen=True)
 class Builtin:
-    """A built-in metric: `measure(data, argument or None)`, its unit and what it is."""
+    """A built-in metric: `measure(data, argument or None[, reference data])`, its unit and what it is."""
 
     measure: Callable
     unit: str
     text: str
+    reference: bool = False
+    """True if `measure` also takes the reference's rows (and the sweep must solve it)."""
 
 
 #: Built-in metrics by name.
@@ -77,7 +89,17 @@ METRICS = {
     "damping_time": Builtin(lambda d, a: max(settling_time(series(d, v), v) for v in ("q_dot", "y_dot", "phi_dot")),
                             "s", "latest settling time of q_dot, y_dot, phi_dot (docs/fidelity.md)"),
     "energy_residual": Builtin(_energy_residual, "J", "interface energy residual max |W_n - W_psi|"),
+    "psi_error": Builtin(_error("psi"), "rad", "coupling error: max |psi - psi of the monolithic reference|",
+                         reference=True),
+    "p1_error": Builtin(_error("p1"), "Pa", "coupling error: max |p1 - p1 of the monolithic reference|",
+                        reference=True),
 }
+
+
+def needs_reference(specs) -> bool:
+    """True if a spec is a built-in metric that compares with the monolithic reference."""
+    return any(spec.partition("=")[0] in METRICS and METRICS[spec.partition("=")[0]].reference
+               for spec in specs if not (":" in spec and "=" not in spec))
 
 
 def check(spec: str) -> str | None:
@@ -108,21 +130,25 @@ def check(spec: str) -> str | None:
 
 
 def resolve(spec: str) -> Callable:
-    """The function `data -> value` a (checked) spec names; a plug-in's module is imported here."""
+    """The function `(data, reference) -> value` a (checked) spec names; a plug-in's module is imported here."""
     if ":" in spec and "=" not in spec:
         module, _, function = spec.partition(":")
-        return getattr(importlib.import_module(module), function)
+        plugin = getattr(importlib.import_module(module), function)
+        return lambda data, reference: plugin(data)
     name, _, arg = spec.partition("=")
     builtin = METRICS[name]
-    return lambda data: builtin.measure(data, arg or None)
+    if builtin.reference:
+        return lambda data, reference: None if reference is None else builtin.measure(data, arg or None, reference)
+    return lambda data, reference: builtin.measure(data, arg or None)
 
 
-def measure(specs, data):
-    """({spec: value or None}, [problems]) of `data`; a metric that fails gives None and a problem."""
+def measure(specs, data, reference=None):
+    """({spec: value or None}, [problems]) of `data` (and the `reference` rows, for the coupling errors);
+    a metric that fails gives None and a problem."""
     values, problems = {}, []
     for spec in specs:
         try:
-            value = resolve(spec)(data) if len(data) else None
+            value = resolve(spec)(data, reference) if len(data) else None
             values[spec] = None if value is None else float(value)
         except Exception as err:  # a plug-in's bug or a variable not recorded: this row's problem
             values[spec] = None

@@ -37,8 +37,8 @@ from .engine import Engine, materialize, pack
 from .variant import SETTINGS, unknown_parameter
 
 SAMPLES = ("grid", "random", "lhs")
-#: The default metrics: every built-in one, with its default argument.
-DEFAULT_METRICS = tuple(metrics_mod.METRICS)
+#: The default metrics: every built-in one that needs no reference solution, with its default argument.
+DEFAULT_METRICS = tuple(name for name, m in metrics_mod.METRICS.items() if not m.reference)
 #: Columns of sweep.csv before the varied values and after them come the metrics.
 COLUMNS = ("run",)
 OUTCOME = ("status", "reason", "warnings", "wall_time")
@@ -167,7 +167,7 @@ def run_one(shipped, job) -> dict:
     (return results.csv and summary.json as bytes). Never raises for a bad run: a problem
     of the values (ScenarioError) or of the run is the row's `reason`.
     """
-    from ..api import simulate
+    from ..api import reference, simulate
 
     t0 = wallclock.perf_counter()
     row = {"run": job["run"], **job["values"]}
@@ -190,8 +190,15 @@ def run_one(shipped, job) -> dict:
     else:
         row.update(status=result.status, reason=result.reason, warnings="; ".join(result.warnings) or None)
         data = result.data
-    values, problems = metrics_mod.measure(job["metrics"], data) if data is not None else (
+    ref, problems = None, []
+    if data is not None and metrics_mod.needs_reference(job["metrics"]):
+        try:
+            ref = reference(sc, parameters=parameters, step=settings.get("step"), stop=settings.get("stop")).data
+        except scenario_mod.ScenarioError as err:
+            problems.append(f"no reference for the coupling errors: {'; '.join(err.problems)}")
+    values, measured = metrics_mod.measure(job["metrics"], data, ref) if data is not None else (
         dict.fromkeys(job["metrics"]), [])
+    problems += measured
     if problems:
         row["warnings"] = "; ".join(filter(None, [row["warnings"], *problems]))
     row["wall_time"] = wallclock.perf_counter() - t0

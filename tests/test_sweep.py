@@ -22,7 +22,7 @@ VALVE = ROOT / "scenarios" / "tmm3m_lift_relief_valve.toml"
 STOP = 0.2
 #: A combination the relief valve refuses (dp_open < 0) is the failing run of these sweeps.
 VARY = ["hydraulics.p_set=30e6,60e6", "hydraulics.dp_open=-1e5:2e5:2"]
-METRICS = ["p1_peak", "psi_end", "phi_max=0:0.1", "energy_residual"]
+METRICS = ["p1_peak", "psi_end", "phi_max=0:0.1", "energy_residual", "psi_error"]
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +43,8 @@ def _serial_rows(fmu_dir, runs, metric_specs=METRICS):
             row.update(dict.fromkeys(metric_specs))
         else:
             row.update(status=result.status, reason=result.reason)
-            row.update(metrics.measure(metric_specs, result.data)[0])
+            ref = bridgelift.reference(base, parameters=values).data
+            row.update(metrics.measure(metric_specs, result.data, ref)[0])
         rows.append(row)
     return rows
 
@@ -106,6 +107,8 @@ def test_local_cluster_gives_the_rows_of_serial_simulate(fmu_dir, tmp_path):
     failed = [r for r in rows if r["status"] == "failed"]
     assert len(failed) == 2 and all("dp_open: expected a finite value >= 0" in r["reason"] for r in failed)
     assert all(r["p1_peak"] is None for r in failed)
+    # Gauss-Seidel at 1 ms over 0.2 s: a coupling error well below a milliradian, but not zero.
+    assert all(0 < r["psi_error"] < 1e-3 for r in rows if r["status"] == "completed")
     # The table on disk is the rows, and the kept results are what simulate writes.
     with open(tmp_path / "sweep.csv", newline="") as fh:
         table = list(csv.DictReader(fh))
@@ -246,3 +249,42 @@ def test_sweep_table_in_the_scenario_file(fmu_dir, tmp_path):
     expected = sweep.samples([sweep.parse_vary("hydraulics.p_set=30e6:60e6")], "lhs", n=3, seed=1)
     assert [r["hydraulics.p_set"] for r in rows] == [e["hydraulics.p_set"] for e in expected]
     assert list(rows[0])[-1] == "p1_peak" and all(r["status"] == "completed" for r in rows)
+
+
+def test_ctrl_c_on_a_local_cluster_keeps_the_rows(fmu_dir, tmp_path):
+    """SIGINT to the whole process group, as a terminal's Ctrl-C sends it, while a local cluster runs."""
+    out = tmp_path / "out"
+    process = subprocess.Popen(
+        [str(Path(sys.executable).with_name("bridgelift")), "sweep", str(VALVE), "--vary",
+         "hydraulics.p_set=30e6:60e6:60", "--metrics", "p1_peak", "--workers", "1", "--stop", str(STOP),
+         "--out", str(out), "--fmu-dir", str(fmu_dir)],
+        start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and process.poll() is None:
+            if (out / "sweep.csv").is_file() and len((out / "sweep.csv").read_text().splitlines()) >= 3:
+                break
+            time.sleep(0.1)
+        os.killpg(process.pid, signal.SIGINT)
+        _, err = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait(timeout=10)
+    assert process.returncode == 1, err[-2000:]
+    lines = (out / "sweep.csv").read_text().splitlines()
+    assert 3 <= len(lines) < 61 and all(line.split(",")[2] == "completed" for line in lines[1:])
+    assert json.loads((out / "sweep.json").read_text())["interrupted"] is True
+    assert "run again with --resume" in err
+
+
+def test_the_documented_sweep_table_is_valid(tmp_path):
+    text = (ROOT / "docs" / "scenarios.md").read_text()
+    block = text.split("## A sweep in the file", 1)[1].split("```toml\n", 1)[1].split("```", 1)[0]
+    path = tmp_path / "documented.toml"
+    path.write_text(block)
+    table = sweep.sweep_table(path)
+    vary = [sweep.vary_from_toml(k, v) for k, v in table["vary"].items()]
+    runs = sweep.samples(vary, table["sample"], table["n"], table["seed"])
+    assert len(runs) == 20 and {r["algorithm"] for r in runs} == {"jacobi", "gauss-seidel"}
+    assert not [p for p in map(metrics.check, table["metrics"]) if p]
