@@ -330,22 +330,29 @@ def _plugins(specs, engine):
     return out
 
 
-def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, scheduler=None, workers=None,
-          out=None, keep_results=False, resume=False, fmu_dir=None, step=None, stop=None, algorithm=None,
-          progress=None, stream=sys.stderr) -> list[dict]:
-    """Run a sweep of `scenario` (a path, or a loaded Scenario) and return its rows (dicts, by run index).
+@dataclass
+class Plan:
+    """A checked sweep: the scenario, what varies and how, the metric specs and every run's values."""
 
-    `vary` is a list of specs (`"hydraulics.Q1=3e-4:6e-4:7"`, ...) or Vary objects; with a
-    TOML path, its [sweep] table gives what is not passed. `metrics` are metric specs
-    (default: every built-in). `scheduler`/`workers` choose the engine (see master.engine;
-    workers=0: serial here). `out` is the folder for sweep.csv, sweep.json and the figures
-    (None: nothing written); `keep_results` keeps each run's results.csv and summary.json
-    in out/runs/<run>/; `resume` keeps the rows of an earlier sweep.csv there and runs only
-    the others. `step`, `stop`, `algorithm` override the scenario's. Raises SweepError or
-    ScenarioError (nothing run, nothing written) for bad input.
-    """
-    is_path = not isinstance(scenario, scenario_mod.Scenario)
-    table = sweep_table(scenario) if is_path else {}
+    scenario: object
+    vary: list
+    sample: str
+    n: int | None
+    seed: int | None
+    metrics: list
+    runs: list
+
+    def columns(self) -> list[str]:
+        """The columns of sweep.csv."""
+        return [*COLUMNS, *(v.name for v in self.vary), *OUTCOME, *self.metrics]
+
+
+def plan(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, fmu_dir=None, step=None,
+         stop=None, algorithm=None) -> Plan:
+    """The checked Plan of a sweep (see `sweep`); SweepError or ScenarioError listing the problems."""
+    from ..api import prepare
+
+    table = sweep_table(scenario) if not isinstance(scenario, scenario_mod.Scenario) else {}
     if not vary:
         vary = [vary_from_toml(k, v) for k, v in table.get("vary", {}).items()]
     vary = [v if isinstance(v, Vary) else parse_vary(v) for v in vary]
@@ -354,59 +361,97 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
     seed = seed if seed is not None else table.get("seed")
     specs = list(metrics if metrics is not None else table.get("metrics", DEFAULT_METRICS))
     problems = [p for p in map(metrics_mod.check, specs) if p]
-    if keep_results and out is None:
-        problems.append("keep_results: needs an output folder")
+    runs = []
     try:
         runs = samples(vary, sample, n, seed)
     except SweepError as err:
         problems += err.problems
-    from ..api import prepare
-
     sc = prepare(scenario, fmu_dir, None, step=step, stop=stop, algorithm=algorithm)
     # Misspelt names stop the sweep before anything runs; a value that a run cannot take
     # (out of range, of the wrong type) is that run's row.
     problems += [p for v in vary if v.name not in SETTINGS and (p := unknown_parameter(sc.instances, v.name))]
     if problems:
         raise SweepError(problems)
+    return Plan(sc, vary, sample, n, seed, specs, runs)
+
+
+def _numbered(runs, rows):
+    """(run number, values) of the runs without a row: a run's number is its place in the plan,
+    unless a kept row of another plan has it; then the next number after all of them."""
+    seen = {tuple(r[name] for name in runs[0]) for r in rows} if runs else set()
+    taken = {r["run"] for r in rows}
+    spare = max(taken, default=-1) + 1
+    todo = []
+    for k, values in enumerate(runs):
+        if tuple(values.values()) in seen:
+            continue
+        if k in taken:
+            k, spare = spare, spare + 1
+        todo.append((k, values))
+    return todo
+
+
+def _row(k, values, outcome, specs, specs_here, out):
+    """The sweep.csv row of run k from its task's outcome (kept files written into out/runs/<k>)."""
+    if isinstance(outcome, BaseException):
+        return {"run": k, **values, "status": "failed", "warnings": None,
+                "reason": f"the worker failed: {type(outcome).__name__}: {outcome}"}
+    row = outcome["row"]
+    row["run"] = k
+    for name, blob in outcome["files"].items():
+        folder = out / "runs" / f"{k:05d}"
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / name).write_bytes(blob)
+    # The names as the specs give them (a metric plug-in may have been renamed for the workers).
+    row.update({s: row.pop(h) for s, h in zip(specs, specs_here) if h in row and s != h})
+    return row
+
+
+def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, scheduler=None, workers=None,
+          out=None, keep_results=False, resume=False, fmu_dir=None, step=None, stop=None, algorithm=None,
+          progress=None, stream=sys.stderr) -> list[dict]:
+    """Run a sweep of `scenario` (a path, or a loaded Scenario) and return its rows (dicts, by run number).
+
+    `vary` is a list of specs (`"hydraulics.Q1=3e-4:6e-4:7"`, ...) or Vary objects; with a
+    TOML path, its [sweep] table gives what is not passed. `metrics` are metric specs
+    (default: DEFAULT_METRICS). `scheduler`/`workers` choose the engine (see master.engine;
+    workers=0: serial here). `out` is the folder for sweep.csv, sweep.json and the figures
+    (None: nothing written); `keep_results` keeps each run's results.csv and summary.json
+    in out/runs/<run>/; `resume` keeps the rows of an earlier sweep.csv there and runs only
+    the others. `step`, `stop`, `algorithm` override the scenario's; `progress(line)` gets
+    the lines about the sweep, `stream` the progress of the runs. Raises SweepError or
+    ScenarioError (nothing run, nothing written) for bad input; Ctrl-C (KeyboardInterrupt)
+    is raised again once the rows so far are written.
+    """
+    p = plan(scenario, vary, sample=sample, n=n, seed=seed, metrics=metrics, fmu_dir=fmu_dir, step=step,
+             stop=stop, algorithm=algorithm)
+    say = progress or (lambda line: stream.write(line + "\n"))
     out = Path(out) if out is not None else None
-    columns = [*COLUMNS, *(v.name for v in vary), *OUTCOME, *specs]
+    if keep_results and out is None:
+        raise SweepError(["keep_results: needs an output folder"])
+    if out is not None and out.exists() and not out.is_dir():
+        raise SweepError([f"--out: {out} exists and is not a folder"])
     t0 = wallclock.perf_counter()
-    if out is not None:
-        if out.exists() and not out.is_dir():
-            raise SweepError([f"--out: {out} exists and is not a folder"])
-        if not resume:
-            for stale in ("sweep.csv", "sweep.json", *(p.name for p in out.glob("sweep_*.png"))):
-                (out / stale).unlink(missing_ok=True)
-    rows = Table(None if out is None else out / "sweep.csv", columns, resume)
-    seen = {tuple(r[v.name] for v in vary) for r in rows.rows}
-    todo = [(k, r) for k, r in enumerate(runs) if tuple(r.values()) not in seen]
-    skipped = len(runs) - len(todo)
+    if out is not None and not resume:
+        for stale in ("sweep.csv", "sweep.json", *(f.name for f in out.glob("sweep_*.png"))):
+            (out / stale).unlink(missing_ok=True)
+    rows = Table(None if out is None else out / "sweep.csv", p.columns(), resume)
+    todo = _numbered(p.runs, rows.rows)
+    skipped = len(p.runs) - len(todo)
     interrupted = False
     show = Progress(len(todo), stream)
     with Engine(scheduler, workers) as engine:
-        specs_here = _plugins(specs, engine)
-        say = progress or (lambda line: stream.write(line + "\n"))
-        say(f"sweep of {sc.path}: {len(runs)} runs ({sample}), {len(todo)} to do"
+        specs_here = _plugins(p.metrics, engine)
+        say(f"sweep of {p.scenario.path}: {len(p.runs)} runs ({p.sample}), {len(todo)} to do"
             f"{f', {skipped} already in sweep.csv' if skipped else ''}, {engine.describe()}"
             f"{f' -> {out}' if out else ''}")
-        shipped = engine.share(pack(sc))
+        shipped = engine.share(pack(p.scenario))
         t_ready = wallclock.perf_counter()
         jobs = [{"run": k, "values": r, "metrics": specs_here, "keep": keep_results} for k, r in todo]
         outcomes = engine.map(run_one, shipped, jobs)
         try:
             for index, outcome in outcomes:
-                k, values = todo[index]
-                if isinstance(outcome, BaseException):
-                    row = {"run": k, **values, "status": "failed", "warnings": None,
-                           "reason": f"the worker failed: {type(outcome).__name__}: {outcome}"}
-                else:
-                    row = outcome["row"]
-                    for name, blob in outcome["files"].items():
-                        folder = out / "runs" / f"{k:05d}"
-                        folder.mkdir(parents=True, exist_ok=True)
-                        (folder / name).write_bytes(blob)
-                # The names as the specs give them (a metric plug-in may have been renamed for the workers).
-                row.update({s: row.pop(h) for s, h in zip(specs, specs_here) if h in row and s != h})
+                row = _row(*todo[index], outcome, p.metrics, specs_here, out)
                 rows.add(row)
                 show.update(row)
         except KeyboardInterrupt:
@@ -417,17 +462,16 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
         where = engine.describe()
         run_wall = wallclock.perf_counter() - t_ready
     if interrupted:
-        (progress or (lambda line: stream.write(line + "\n")))(
-            f"  interrupted: {show.done} of {len(todo)} runs in sweep.csv; run again with --resume for the rest")
+        say(f"  interrupted: {show.done} of {len(todo)} runs in sweep.csv; run again with --resume for the rest")
     rows.rewrite_sorted()
-    wall = wallclock.perf_counter() - t0
     if out is not None:
+        wall = wallclock.perf_counter() - t0
         (out / "sweep.json").write_text(json.dumps({
-            "scenario": str(sc.path), "sample": sample, "n": n, "seed": seed,
-            "vary": [v.__dict__ for v in vary], "metrics": specs,
-            "units": {s: metrics_mod.METRICS[s.partition("=")[0]].unit for s in specs
+            "scenario": str(p.scenario.path), "sample": p.sample, "n": p.n, "seed": p.seed,
+            "vary": [v.__dict__ for v in p.vary], "metrics": p.metrics,
+            "units": {s: metrics_mod.METRICS[s.partition("=")[0]].unit for s in p.metrics
                       if s.partition("=")[0] in metrics_mod.METRICS},
-            "engine": where, "runs": len(runs), "done": show.done, "failed": show.failed,
+            "engine": where, "runs": len(p.runs), "done": show.done, "failed": show.failed,
             "skipped": skipped, "interrupted": interrupted, "wall_time": wall,
             "runs_wall_time": run_wall,  # from the engine being ready to the last row
             "runs_per_minute": 60 * show.done / run_wall if run_wall > 0 else None,
@@ -435,7 +479,7 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
         }, indent=2, default=str) + "\n")
         from .sweep_plots import plot_sweep
 
-        plot_sweep(rows.rows, [v.name for v in vary], specs, out, sample, title=Path(sc.path).stem)
+        plot_sweep(rows.rows, [v.name for v in p.vary], p.metrics, out, p.sample, title=Path(p.scenario.path).stem)
     if interrupted:
         raise KeyboardInterrupt
     return rows.rows

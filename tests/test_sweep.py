@@ -3,7 +3,6 @@ started `dask scheduler` / `dask worker` processes, failed runs as rows, --resum
 import csv
 import json
 import os
-import shutil
 import signal
 import socket
 import subprocess
@@ -207,9 +206,15 @@ def test_resume_does_not_redo_finished_rows(fmu_dir, tmp_path):
     assert second[:3] == first and len(second) == 4 and second[3].startswith("2,60000000.0,completed")
     summary = json.loads((tmp_path / "sweep.json").read_text())
     assert (summary["skipped"], summary["done"]) == (2, 1)
+    # A value between the others: its place in the new plan is taken by a kept row, so it
+    # runs under the next free number.
+    between = [a if a != "hydraulics.p_set=30e6,45e6" else "hydraulics.p_set=30e6,37.5e6,45e6,60e6" for a in args]
+    assert cli.main([*between, "--resume"]) == 0
+    third = (tmp_path / "sweep.csv").read_text().splitlines()
+    assert third[:4] == second and third[4].startswith("3,37500000.0,completed")
     # Other columns than the file's: refused, nothing changed.
     assert cli.main([*grown, "--resume", "--metrics", "psi_end"]) == 2
-    assert (tmp_path / "sweep.csv").read_text().splitlines() == second
+    assert (tmp_path / "sweep.csv").read_text().splitlines() == third
 
 
 def test_ctrl_c_keeps_the_rows_so_far(fmu_dir, tmp_path):
