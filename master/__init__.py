@@ -14,6 +14,9 @@
   coupling-error studies against it (`bridgelift study`); `fidelity`: docs/fidelity.md.
 - `ssp`: SSP 1.0 archives: `export_ssp` writes a scenario as one, `load_ssp` reads one (ours
   or another tool's) into the same `Scenario`.
+- `variant`: a loaded scenario with other settings and parameter values (`bridgelift.simulate`);
+  `engine`: many runs on Dask (local cluster, scheduler, or serial); `sweep`, `metrics`,
+  `sweep_plots`: `bridgelift sweep`.
 """
 
 from .algorithms import ALGORITHMS, Connection, CouplingAlgorithm, GaussSeidel, Jacobi

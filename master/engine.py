@@ -169,7 +169,7 @@ class Engine:
         pending = iter(enumerate(jobs))
         running = {}
         window = IN_FLIGHT_PER_THREAD * self.threads()
-        completed = as_completed()
+        completed = as_completed(loop=self.client.loop)
 
         def submit():
             for index, job in pending:

@@ -293,3 +293,18 @@ def test_the_documented_sweep_table_is_valid(tmp_path):
     runs = sweep.samples(vary, table["sample"], table["n"], table["seed"])
     assert len(runs) == 20 and {r["algorithm"] for r in runs} == {"jacobi", "gauss-seidel"}
     assert not [p for p in map(metrics.check, table["metrics"]) if p]
+
+
+def test_the_sweep_benchmark_runs(fmu_dir, capsys, monkeypatch):
+    """benchmarks/bench_sweep.py end to end on a tiny sweep (its figures are measured by hand, not here)."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import bench_sweep
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    from bridgelift.fmus import build
+
+    monkeypatch.setattr(build, "default_cache_dir", lambda: fmu_dir)
+    assert bench_sweep.main(["--runs", "2", "--stop", "0.02", "--workers", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "serial" in out and "local cluster / serial:" in out and out.count("runs/min") == 4
