@@ -6,16 +6,15 @@
 The first form runs the same grid of `--runs` values of hydraulics.Q1 serially in this
 process (`--workers 0`) and on a LocalCluster (default: one worker per CPU) and prints runs
 per minute of each, with and without the cluster's start-up, and their ratio. The second
-runs one sweep of many very short runs on the local cluster and prints the client's peak
-resident memory (this process: the client and the LocalCluster's scheduler, not the
-workers), against its memory before the sweep.
+runs one sweep of many very short runs on the local cluster and prints the client's resident
+memory at every tenth of the runs and its peak (this process: the client and the
+LocalCluster's scheduler, not the workers): bounded memory stays flat from tenth to tenth.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
-import resource
 import sys
 import tempfile
 import time
@@ -25,15 +24,35 @@ ROOT = Path(__file__).resolve().parents[1]
 LIFT = ROOT / "scenarios" / "tmm3m_lift.toml"
 
 
-def _sweep(runs, stop, workers, out):
+def _sweep(runs, stop, workers, out, stream=None):
     from bridgelift.master import sweep
 
     t0 = time.perf_counter()
     rows = sweep.sweep(LIFT, [f"hydraulics.Q1=3e-4:6e-4:{runs}"], metrics=["p1_peak", "psi_end"], workers=workers,
-                       stop=stop, out=out, progress=lambda line: None, stream=open(os.devnull, "w"))
+                       stop=stop, out=out, progress=lambda line: None, stream=stream or open(os.devnull, "w"))
     total = time.perf_counter() - t0
     assert all(r["status"] == "completed" for r in rows), [r["reason"] for r in rows]
     return rows, total, json.loads((Path(out) / "sweep.json").read_text())
+
+
+class _MemoryAtProgress:
+    """A stream for the sweep's progress lines (one per tenth of the runs) that notes the client's RSS at each."""
+
+    def __init__(self):
+        import psutil  # a dependency of distributed
+
+        self.process = psutil.Process()
+        self.samples = []  # (runs done, RSS [MB])
+
+    def isatty(self):
+        return False
+
+    def write(self, line):
+        if "runs done" in line:
+            self.samples.append((int(line.split("/")[0]), self.process.memory_info().rss / 2**20))
+
+    def flush(self):
+        pass
 
 
 def throughput(args):
@@ -52,13 +71,14 @@ def throughput(args):
 
 
 def memory(args):
-    """Peak resident memory of the client over a sweep of many short runs."""
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    """The client's resident memory at every tenth of a sweep of many short runs, and its peak."""
+    stream = _MemoryAtProgress()
     with tempfile.TemporaryDirectory() as tmp:
-        rows, total, info = _sweep(args.runs, args.stop, args.workers, Path(tmp) / "memory")
+        rows, total, info = _sweep(args.runs, args.stop, args.workers, Path(tmp) / "memory", stream)
     print(f"{len(rows)} runs of 0 to {args.stop:g} s in {total:.1f} s ({60 * len(rows) / total:.0f} runs/min, "
           f"{info['engine']})")
-    print(f"  client peak RSS: {info['client_max_rss_mb']:.0f} MB (before the sweep: {before:.0f} MB)")
+    print("  client RSS after runs done: " + ", ".join(f"{done}: {mb:.0f} MB" for done, mb in stream.samples))
+    print(f"  client peak RSS: {info['client_max_rss_mb']:.0f} MB")
 
 
 def main(argv=None):
