@@ -70,18 +70,21 @@ def _as_json(result, extra):
 
 
 def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=None, parameters=None,
-             out=None, fmu_dir=None, progress=None) -> Result:
+             out=None, fmu_dir=None, progress=None, iteration_tolerance=None, max_iterations=None,
+             acceleration=None) -> Result:
     """Co-simulate `scenario` (a TOML or SSP path, or a Scenario from `bridgelift.master.scenario.load`).
 
-    `step` [s], `stop` [s], `algorithm` ('jacobi', 'gauss-seidel') and `extrapolation` (0, 1,
-    2) override the scenario's; `parameters` ({"hydraulics.Q1": 5e-4, ...}, SI) are set on
+    `step` [s], `stop` [s], `algorithm` ('jacobi', 'gauss-seidel', 'iterative-jacobi',
+    'iterative-gauss-seidel'), `extrapolation` (0, 1, 2) and the iterative algorithms'
+    `iteration_tolerance`, `max_iterations` and `acceleration` override the scenario's; `parameters` ({"hydraulics.Q1": 5e-4, ...}, SI) are set on
     the instances before initialization. `out` is a folder for results.csv and summary.json
     (None: nothing written); `fmu_dir` is where built-in FMUs are built; `progress(t, start,
     stop)` is called about twice a second. Raises ScenarioError, listing every problem, for
     bad input; a run that fails mid-way returns its rows so far and says why (`reason`).
     """
     sc = prepare(scenario, fmu_dir, parameters, step=step, stop=stop, algorithm=algorithm,
-               extrapolation=extrapolation)
+                 extrapolation=extrapolation, iteration_tolerance=iteration_tolerance,
+                 max_iterations=max_iterations, acceleration=acceleration)
     memory = ArrayRecorder(sc.record)
     if out is None:
         result, extra = runner.execute(sc, [memory], progress)

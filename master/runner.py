@@ -48,6 +48,7 @@ def execute(sc, observers, progress=None) -> tuple[RunResult, dict]:
         "scenario": str(sc.path),
         "description": sc.description,
         "extrapolation": sc.extrapolation,
+        "algorithm_options": sc.algorithm_options(),
         "instances": {n: {"fmu": str(i.fmu.resolve())} for n, i in sc.instances.items()},
     }
     bridge, not_a_bridge = roles(sc)
@@ -68,6 +69,7 @@ def execute(sc, observers, progress=None) -> tuple[RunResult, dict]:
             events=[Event(*e) for e in sc.events],
             observers=[snapshot, *observers, *monitors],
             progress=progress,
+            algorithm_options=sc.algorithm_options(),
         )
     except Exception as err:  # an FMU that cannot be loaded or set up: fmpy raises many kinds
         for s in slaves.values():

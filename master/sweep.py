@@ -279,7 +279,7 @@ class Progress:
     def update(self, row) -> None:
         """Count a finished run and show the line (on a non-terminal: once per tenth of the sweep)."""
         self.done += 1
-        self.failed += row["status"] != "completed"
+        self.failed += row["status"] == "failed"
         if self.tty:
             self.stream.write("\r" + self.line())
         elif int(10 * self.done / max(self.total, 1)) > self.last_decile:

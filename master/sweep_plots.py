@@ -35,7 +35,7 @@ def plot_sweep(rows, names, metrics, out, sample, title=""):
     written = []
     if not rows or not metrics:
         return written
-    failed = np.array([r["status"] != "completed" for r in rows])
+    failed = np.array([r["status"] == "failed" for r in rows])
     for name in names:
         x, labels = _positions([r[name] for r in rows])
         nr, nc = _grid_of(len(metrics))

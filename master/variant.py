@@ -11,10 +11,10 @@ import math
 
 from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS
 from .execution import TimeGrid
-from .scenario import ScenarioError, _Checker, _value_problem, did_you_mean
+from .scenario import ITERATION_KEYS, ScenarioError, _Checker, _value_problem, did_you_mean, iteration_problems
 
 #: Settings a variant may change, as `simulate` takes them.
-SETTINGS = ("step", "stop", "algorithm", "extrapolation")
+SETTINGS = ("step", "stop", "algorithm", "extrapolation", *ITERATION_KEYS)
 
 
 def _plain(value):
@@ -38,7 +38,7 @@ def _setting_problems(settings):
     if order is not None and (isinstance(order, bool) or order not in EXTRAPOLATION_ORDERS):
         problems.append(f"extrapolation: expected one of {', '.join(map(str, EXTRAPOLATION_ORDERS))}, "
                         f"got {order!r}")
-    return problems
+    return problems + iteration_problems(settings, {k: k for k in ITERATION_KEYS})
 
 
 def _event_problems(sc):
@@ -85,8 +85,9 @@ def _parameter_problems(instances, parameters):
 
 
 def variant(sc, *, parameters=None, **settings):
-    """A copy of scenario `sc` with `settings` (step [s], stop [s], algorithm, extrapolation; None
-    keeps the scenario's) and `parameters` ({"instance.parameter": value [SI]}) set.
+    """A copy of scenario `sc` with `settings` (step [s], stop [s], algorithm, extrapolation and
+    the iteration settings; None keeps the scenario's) and `parameters` ({"instance.parameter":
+    value [SI]}) set.
 
     Raises ScenarioError naming every problem: a bad setting or value, an unknown parameter,
     parameters that connected built-in models share set differently, an event that the new
@@ -115,6 +116,7 @@ def variant(sc, *, parameters=None, **settings):
     checker.instances = instances
     checker.shared_parameters(sc.connections)
     checker.builtin_parameters()
+    checker.state_support({"algorithm": new.algorithm, "where": {"algorithm": "algorithm"}})
     problems = checker.problems + _event_problems(new)
     if problems:
         raise ScenarioError(sc.path, problems)

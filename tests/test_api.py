@@ -87,17 +87,25 @@ def test_a_loaded_scenario_is_not_changed(fmu_dir):
 
 def test_bad_parameters_are_all_named(fmu_dir):
     with pytest.raises(scenario.ScenarioError) as err:
-        bridgelift.simulate(scenario.load(LIFT, fmu_dir=fmu_dir), step=-1.0,
+        bridgelift.simulate(scenario.load(LIFT, fmu_dir=fmu_dir), step=-1.0, max_iterations=0,
                             parameters={"hydraulics.Q2": 1.0, "hydraulics.p1": 1.0, "pump.Q1": 1.0,
                                         "hydraulics.Q1": "fast", "mechanics.psi_0": 2.0})
     text = str(err.value)
     assert "step: expected a positive number" in text
+    assert "max_iterations: expected a whole number of iterations >= 1" in text
     assert re.search(r"'hydraulics.Q2'.*no parameter 'Q2'", text)
     assert "'hydraulics.p1'" in text and "not a parameter" in text
     assert "'pump.Q1'" in text and "'hydraulics.Q1': expected a number" in text
     # psi_0 is shared by both models: setting it on one only is refused, as in a file.
     with pytest.raises(scenario.ScenarioError, match="psi_0"):
         bridgelift.simulate(LIFT, fmu_dir=fmu_dir, parameters={"mechanics.psi_0": 2.0})
+
+
+def test_iterative_settings_reach_the_run(fmu_dir):
+    result = bridgelift.simulate(scenario.load(LIFT, fmu_dir=fmu_dir), stop=0.02, algorithm="iterative-gauss-seidel",
+                                 max_iterations=3, acceleration="aitken")
+    assert result.ok and result.summary["algorithm"] == "iterative-gauss-seidel"
+    assert result.summary["algorithm_options"] == {"max_iterations": 3, "acceleration": "aitken"}
 
 
 def test_to_dataframe(fmu_dir):
