@@ -146,6 +146,7 @@ def _list(kind, allowed=None):
 def cmd_study(args):
     """Run a coupling-error study of a scenario against its monolithic reference."""
     from . import study
+    from .engine import EngineError
 
     out = Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}_study"
     bad = [h for h in args.steps if not h >= 1e-9]
@@ -163,7 +164,7 @@ def cmd_study(args):
                                       orders=args.extrapolation, out=out, stop=args.stop, jobs=args.jobs,
                                       fmu_dir=args.fmu_dir, progress=lambda line: print(line, file=sys.stderr),
                                       scheduler=args.scheduler)
-    except scenario_mod.ScenarioError as err:
+    except (scenario_mod.ScenarioError, EngineError) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
     print("| algorithm | extrapolation | observed order (psi) | observed order (p1) | largest stable step [s] |"
@@ -182,6 +183,7 @@ def cmd_study(args):
 def cmd_sweep(args):
     """Run a parameter sweep of a scenario on Dask and write sweep.csv, sweep.json and the figures."""
     from . import sweep
+    from .engine import EngineError
 
     out = Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}_sweep"
     if args.workers is not None and args.scheduler is not None:
@@ -193,7 +195,7 @@ def cmd_sweep(args):
                            metrics=args.metrics, scheduler=args.scheduler, workers=args.workers, out=out,
                            keep_results=args.keep_results, resume=args.resume, fmu_dir=args.fmu_dir,
                            step=args.step, stop=args.stop, algorithm=args.algorithm)
-    except (sweep.SweepError, scenario_mod.ScenarioError) as err:
+    except (sweep.SweepError, scenario_mod.ScenarioError, EngineError) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

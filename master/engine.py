@@ -75,6 +75,14 @@ def materialize(shipped: Shipped):
     return dataclasses.replace(sc, instances=instances)
 
 
+#: How long [s] a scheduler given by address may take to answer.
+CONNECT_TIMEOUT = 30
+
+
+class EngineError(RuntimeError):
+    """The engine could not start: no scheduler at the address, or a malformed address."""
+
+
 class Engine:
     """Runs tasks on Dask (a LocalCluster, or the cluster at `scheduler`) or, with workers=0, serially here."""
 
@@ -111,7 +119,10 @@ class Engine:
                                         processes=True, dashboard_address=None, silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
         else:
-            self.client = Client(self.scheduler, timeout="30s")
+            try:
+                self.client = Client(self.scheduler, timeout=f"{CONNECT_TIMEOUT}s")
+            except (OSError, ValueError) as err:  # unreachable, or not an address
+                raise EngineError(f"--scheduler {self.scheduler}: no Dask scheduler to connect to: {err}") from None
         return self
 
     def close(self) -> None:

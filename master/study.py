@@ -207,6 +207,8 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
     out = Path(out)
     base = scenario_mod.load(path, stop=stop, fmu_dir=fmu_dir)  # also builds the built-in FMUs, once
     rp = monolithic.problem(base)
+    # Started first: a scheduler that does not answer leaves the folder as it was.
+    engine = Engine(scheduler, jobs or os.cpu_count() or 1).start()
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("study.csv", "study.json", "error_vs_step.png", "error_vs_wall.png", "energy_residual.png"):
         (out / stale).unlink(missing_ok=True)
@@ -221,7 +223,6 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
         return references[h]
 
     t0 = wallclock.perf_counter()
-    engine = Engine(scheduler, jobs or os.cpu_count() or 1).start()
     progress(f"study of {base.path}: {len(combinations)} runs {engine.describe()} -> {out}")
     # Workers get the FMUs with the scenario; each run's files come back into its folder.
     outcomes = engine.map(_run_one, engine.share(pack(base)), combinations)

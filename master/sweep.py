@@ -432,15 +432,15 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
     if out is not None and out.exists() and not out.is_dir():
         raise SweepError([f"--out: {out} exists and is not a folder"])
     t0 = wallclock.perf_counter()
-    if out is not None and not resume:
-        for stale in ("sweep.csv", "sweep.json", *(f.name for f in out.glob("sweep_*.png"))):
-            (out / stale).unlink(missing_ok=True)
-    rows = Table(None if out is None else out / "sweep.csv", p.columns(), resume)
-    todo = _numbered(p.runs, rows.rows)
-    skipped = len(p.runs) - len(todo)
     interrupted = False
-    show = Progress(len(todo), stream)
-    with Engine(scheduler, workers) as engine:
+    with Engine(scheduler, workers) as engine:  # first: a scheduler that does not answer changes no file
+        if out is not None and not resume:
+            for stale in ("sweep.csv", "sweep.json", *(f.name for f in out.glob("sweep_*.png"))):
+                (out / stale).unlink(missing_ok=True)
+        rows = Table(None if out is None else out / "sweep.csv", p.columns(), resume)
+        todo = _numbered(p.runs, rows.rows)
+        skipped = len(p.runs) - len(todo)
+        show = Progress(len(todo), stream)
         specs_here = _plugins(p.metrics, engine)
         say(f"sweep of {p.scenario.path}: {len(p.runs)} runs ({p.sample}), {len(todo)} to do"
             f"{f', {skipped} already in sweep.csv' if skipped else ''}, {engine.describe()}"

@@ -308,3 +308,17 @@ def test_the_sweep_benchmark_runs(fmu_dir, capsys, monkeypatch):
     assert bench_sweep.main(["--runs", "2", "--stop", "0.02", "--workers", "1"]) == 0
     out = capsys.readouterr().out
     assert "serial" in out and "local cluster / serial:" in out and out.count("runs/min") == 4
+
+
+def test_a_scheduler_that_does_not_answer_is_bad_input(fmu_dir, tmp_path, monkeypatch, capsys):
+    from bridgelift.master import engine
+
+    monkeypatch.setattr(engine, "CONNECT_TIMEOUT", 2)
+    address = f"tcp://127.0.0.1:{_free_port()}"  # nothing listens there
+    for command in (["sweep", str(VALVE), "--vary", "hydraulics.p_set=30e6,45e6"],
+                    ["study", str(VALVE), "--steps", "2e-3"]):
+        out = tmp_path / command[0]
+        assert cli.main([*command, "--scheduler", address, "--stop", str(STOP), "--out", str(out),
+                         "--fmu-dir", str(fmu_dir)]) == 2
+        assert f"--scheduler {address}: no Dask scheduler" in capsys.readouterr().err
+        assert not out.exists()
