@@ -148,6 +148,8 @@ def cmd_study(args):
     from . import study
     from .engine import EngineError
 
+    _quiet_dask()
+
     out = Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}_study"
     bad = [h for h in args.steps if not h >= 1e-9]
     if bad:
@@ -180,11 +182,20 @@ def cmd_study(args):
     return EXIT_OK if not interrupted and all(r["status"] != "error" for r in rows) else EXIT_FAILED
 
 
+def _quiet_dask():
+    """Keep Dask's INFO lines (each step of a cluster's start and shut-down) off the terminal,
+    where main's logging shows INFO; set after the import, which sets Dask's own levels."""
+    import distributed  # noqa: F401
+
+    logging.getLogger("distributed").setLevel(logging.WARNING)
+
+
 def cmd_sweep(args):
     """Run a parameter sweep of a scenario on Dask and write sweep.csv, sweep.json and the figures."""
     from . import sweep
     from .engine import EngineError
 
+    _quiet_dask()
     out = Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}_sweep"
     if args.workers is not None and args.scheduler is not None:
         print("error: --workers: the cluster at --scheduler has its own workers; give one of the two",

@@ -18,6 +18,7 @@ import dataclasses
 import hashlib
 import logging
 import os
+import signal
 import sys
 import tempfile
 from dataclasses import dataclass
@@ -109,14 +110,16 @@ class Engine:
             return self
         from distributed import Client, LocalCluster
 
-        # The in-process scheduler logs each start-up step at INFO, which the CLI shows;
-        # a level the user set on the logger is left alone.
-        if logging.getLogger("distributed").level == logging.NOTSET:
-            logging.getLogger("distributed").setLevel(logging.WARNING)
-
         if self.scheduler is None:
-            self.cluster = LocalCluster(n_workers=self.workers or os.cpu_count() or 1, threads_per_worker=1,
-                                        processes=True, dashboard_address=None, silence_logs=logging.ERROR)
+            # Ctrl-C at a terminal reaches the whole process group: the worker processes start
+            # with SIGINT ignored (a disposition a new process inherits), so that this process
+            # alone stops the sweep, keeps its rows and shuts them down.
+            handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
+            try:
+                self.cluster = LocalCluster(n_workers=self.workers or os.cpu_count() or 1, threads_per_worker=1,
+                                            processes=True, dashboard_address=None, silence_logs=logging.ERROR)
+            finally:
+                signal.signal(signal.SIGINT, handler)
             self.client = Client(self.cluster)
         else:
             try:

@@ -281,6 +281,8 @@ def test_ctrl_c_on_a_local_cluster_keeps_the_rows(fmu_dir, tmp_path):
     assert 3 <= len(lines) < 61 and all(line.split(",")[2] == "completed" for line in lines[1:])
     assert json.loads((out / "sweep.json").read_text())["interrupted"] is True
     assert "run again with --resume" in err
+    # The worker processes ignore the terminal's SIGINT: only the client stops, and it shuts them down.
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err
 
 
 def test_the_documented_sweep_table_is_valid(tmp_path):
