@@ -185,8 +185,9 @@ def cmd_study(args):
 def _quiet_dask():
     """Keep Dask's INFO lines (each step of a cluster's start and shut-down) off the terminal,
     where main's logging shows INFO; set after the import, which sets Dask's own levels."""
-    import distributed  # noqa: F401
+    import importlib
 
+    importlib.import_module("distributed")
     logging.getLogger("distributed").setLevel(logging.WARNING)
 
 
