@@ -104,9 +104,9 @@ class CsvRecorder(Observer):
 class ArrayRecorder(Observer):
     """Keeps the rows `CsvRecorder` would write, in memory; `data()` gives them as a numpy structured array.
 
-    Fields `time` and `<instance>.<variable>`, float64 (int64 for Integer, Enumeration and
-    Boolean variables, Python str for String ones), holding exactly the values the CSV file
-    would show.
+    Fields `time` and `<instance>.<variable>`, float64 for Real (and FMI 3.0's Float32),
+    Python str for String, uint64 for UInt64, int64 for the other integer and Boolean
+    types, holding exactly the values the CSV file would show.
     """
 
     def __init__(self, columns: Sequence[tuple[str, str]]):
@@ -130,12 +130,12 @@ class ArrayRecorder(Observer):
 
 
 def records(names: Sequence[str], rows, types: Sequence[str] | None = None):
-    """A numpy structured array of `rows` (tuples) with fields `names`: float64 for the FMI type
-    (`types`, default all) Real, object (str) for String, int64 for the others."""
+    """A numpy structured array of `rows` (tuples) with fields `names`, typed by the master's type
+    names `types` (default all Real): see ArrayRecorder."""
     import numpy as np
 
-    kinds = [np.float64 if t == "Real" else object if t == "String" else np.int64
-             for t in (types or ["Real"] * len(names))]
+    kind = {"Real": np.float64, "Float32": np.float64, "String": object, "UInt64": np.uint64}
+    kinds = [kind.get(t, np.int64) for t in (types or ["Real"] * len(names))]
     return np.array(list(rows), dtype=np.dtype(list(zip(names, kinds))))
 
 

@@ -12,6 +12,7 @@ from bridgelift.master import cli, scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 LIFT = ROOT / "scenarios" / "tmm3m_lift.toml"
+MIXED = ROOT / "scenarios" / "tmm3m_lift_mixed_fmi.toml"  # an FMI 3.0 Mechanics with FMI 2.0 Hydraulics
 STOP = "0.3"
 
 
@@ -40,13 +41,13 @@ def _without_wall(summary):
     return {k: v for k, v in summary.items() if k != "wall_time"}
 
 
-@pytest.mark.parametrize("command", ["run", "reference"])
-def test_api_gives_the_cli_numbers_bit_for_bit(command, fmu_dir, tmp_path):
+@pytest.mark.parametrize("command, path", [("run", LIFT), ("reference", LIFT), ("run", MIXED)])
+def test_api_gives_the_cli_numbers_bit_for_bit(command, path, fmu_dir, tmp_path):
     cli_out = tmp_path / "cli"
-    assert cli.main([command, str(LIFT), "--stop", STOP, "--out", str(cli_out), "--fmu-dir", str(fmu_dir)]) == 0
+    assert cli.main([command, str(path), "--stop", STOP, "--out", str(cli_out), "--fmu-dir", str(fmu_dir)]) == 0
     function = bridgelift.simulate if command == "run" else bridgelift.reference
-    in_memory = function(LIFT, stop=float(STOP), fmu_dir=fmu_dir)
-    on_disk = function(LIFT, stop=float(STOP), fmu_dir=fmu_dir, out=tmp_path / "api")
+    in_memory = function(path, stop=float(STOP), fmu_dir=fmu_dir)
+    on_disk = function(path, stop=float(STOP), fmu_dir=fmu_dir, out=tmp_path / "api")
     _same_as_csv(in_memory.data, cli_out / "results.csv")
     assert np.array_equal(in_memory.data, on_disk.data)
     assert (tmp_path / "api" / "results.csv").read_bytes() == (cli_out / "results.csv").read_bytes()
