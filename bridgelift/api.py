@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from pathlib import Path
 
 from .master import monolithic, runner, scenario as scenario_mod
 from .master.results import ArrayRecorder, RunResult, summary as summary_of
@@ -71,7 +70,7 @@ def _as_json(result, extra):
 
 def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=None, parameters=None,
              out=None, fmu_dir=None, progress=None, iteration_tolerance=None, max_iterations=None,
-             acceleration=None) -> Result:
+             acceleration=None, interrupts=None) -> Result:
     """Co-simulate `scenario` (a TOML or SSP path, or a Scenario from `bridgelift.master.scenario.load`).
 
     `step` [s], `stop` [s], `algorithm` ('jacobi', 'gauss-seidel', 'iterative-jacobi',
@@ -79,7 +78,9 @@ def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=No
     `iteration_tolerance`, `max_iterations` and `acceleration` override the scenario's; `parameters` ({"hydraulics.Q1": 5e-4, ...}, SI) are set on
     the instances before initialization. `out` is a folder for results.csv and summary.json
     (None: nothing written); `fmu_dir` is where built-in FMUs are built; `progress(t, start,
-    stop)` is called about twice a second. Raises ScenarioError, listing every problem, for
+    stop)` is called about twice a second; with `interrupts` (an entered
+    `bridgelift.master.interrupts.Interrupts`) a SIGINT or SIGTERM ends the run at the next
+    communication point, with status 'interrupted'. Raises ScenarioError, listing every problem, for
     bad input; a run that fails mid-way returns its rows so far and says why (`reason`).
     """
     sc = prepare(scenario, fmu_dir, parameters, step=step, stop=stop, algorithm=algorithm,
@@ -87,10 +88,10 @@ def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=No
                  max_iterations=max_iterations, acceleration=acceleration)
     memory = ArrayRecorder(sc.record)
     if out is None:
-        result, extra = runner.execute(sc, [memory], progress)
-        return Result(memory.data(), _as_json(result, extra), result)
-    result = runner.run_scenario(sc, out, progress, observers=[memory])
-    return Result(memory.data(), json.loads((Path(out) / "summary.json").read_text()), result)
+        result, extra = runner.execute(sc, [memory], progress, interrupts)
+    else:
+        result, extra = runner.run_into(sc, out, progress, interrupts, observers=[memory])
+    return Result(memory.data(), _as_json(result, extra), result)
 
 
 def reference(scenario, *, step=None, stop=None, parameters=None, rtol=1e-10, atol=1e-10, out=None,

@@ -4,11 +4,13 @@ from __future__ import annotations
 from pathlib import Path
 
 from .events import Event
-from .execution import Execution
+from .execution import Execution, TimeGrid
+from .interrupts import StopOnSignal
 from .monitors import DivergenceMonitor, RegionMonitor
 from .monolithic import roles
 from .plots import FIGURES
-from .results import CsvRecorder, Observer, RunResult, write_summary
+from .results import CsvRecorder, Observer, OutputError, RunResult, write_summary
+from .slave import format_time
 from .slave3 import open_slave
 
 
@@ -25,23 +27,62 @@ class ParameterSnapshot(Observer):
             self.values[name] = {p: slave.get(p) for p in slave.parameters}
 
 
-def run_scenario(sc, out_dir, progress=None, observers=()) -> RunResult:
+def _events(sc, result):
+    """The scenario's events for summary.json: when each is due and acts [s], whether it was applied."""
+    grid = TimeGrid.from_seconds(sc.start, sc.step, sc.stop)
+    listed = []
+    for t, inst, var, value in sc.events:
+        acts = grid.time(grid.index_at_or_after(t))
+        # An event acts before the step from its point: a run that failed in that step applied it.
+        applied = acts < result.t_end or (acts == result.t_end and result.status == "failed")
+        listed.append({"time": t, "acts_at": acts, "variable": f"{inst}.{var}", "value": value,
+                       "applied": applied})
+    return listed
+
+
+def _write_summary(out, result, extra):
+    try:
+        write_summary(out / "summary.json", result, extra)
+    except OutputError as err:
+        result.output_errors.append(str(err))
+
+
+def _interrupted(result, interrupts):
+    """Report a run that a signal ended as interrupted, whichever call the signal landed in."""
+    if interrupts is None or interrupts.received is None:
+        return
+    at = f"after t={format_time(result.t_end)} s"
+    landed = "" if result.reason is None or result.reason.startswith("interrupted") else f" ({result.reason})"
+    result.status = "interrupted"
+    result.reason = f"interrupted by the user ({interrupts.name}) {at}{landed}"
+
+
+def run_scenario(sc, out_dir, progress=None, interrupts=None, observers=()) -> RunResult:
     """Run scenario `sc` (from scenario.load) and write its results into out_dir; returns the RunResult.
 
-    `observers` see the run as well (`bridgelift.simulate` adds an in-memory recorder).
+    With `interrupts` (master/interrupts.py) a first SIGINT or SIGTERM during the run ends it
+    at the next communication point, with status 'interrupted'; one before the run starts
+    raises KeyboardInterrupt, after freeing whatever was instantiated. `observers` see the
+    run as well (`bridgelift.simulate` adds an in-memory recorder).
     """
+    return run_into(sc, out_dir, progress, interrupts, observers)[0]
+
+
+def run_into(sc, out_dir, progress=None, interrupts=None, observers=()) -> tuple[RunResult, dict]:
+    """`run_scenario`, returning (RunResult, the summary's other keys)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     # Files of an earlier run in the same folder must not pass for this run's results.
     for stale in ["results.csv", "summary.json", *(f"{stem}.png" for stem in FIGURES)]:
         (out / stale).unlink(missing_ok=True)
-    result, extra = execute(sc, [CsvRecorder(out / "results.csv", sc.record), *observers], progress)
-    write_summary(out / "summary.json", result, extra)
-    return result
+    result, extra = execute(sc, [CsvRecorder(out / "results.csv", sc.record), *observers], progress, interrupts)
+    _write_summary(out, result, extra)
+    return result, extra
 
 
-def execute(sc, observers, progress=None) -> tuple[RunResult, dict]:
-    """Run scenario `sc` with `observers` (recorders), writing nothing: (RunResult, the summary's other keys)."""
+def execute(sc, observers, progress=None, interrupts=None) -> tuple[RunResult, dict]:
+    """Run scenario `sc` with `observers` (recorders), writing nothing: (RunResult, the summary's
+    other keys). `interrupts` as for run_scenario."""
     slaves = {}
     snapshot = ParameterSnapshot(slaves)
     extra = {
@@ -56,6 +97,8 @@ def execute(sc, observers, progress=None) -> tuple[RunResult, dict]:
         for name, inst in sc.instances.items():
             slaves[name] = open_slave(inst.fmu, name)
         monitors = [DivergenceMonitor()]
+        # First: no other observer sees a point the run then does not complete.
+        stop = [StopOnSignal(interrupts)] if interrupts is not None else []
         if not not_a_bridge:  # the model-region warnings are the bridge's
             monitors.append(RegionMonitor(bridge["mechanics"], bridge["hydraulics"],
                                           slaves[bridge["mechanics"]]))
@@ -67,18 +110,30 @@ def execute(sc, observers, progress=None) -> tuple[RunResult, dict]:
             parameters={n: i.parameters for n, i in sc.instances.items()},
             start_values={n: i.start for n, i in sc.instances.items()},
             events=[Event(*e) for e in sc.events],
-            observers=[snapshot, *observers, *monitors],
+            observers=[*stop, snapshot, *observers, *monitors],
             progress=progress,
             algorithm_options=sc.algorithm_options(),
         )
-    except Exception as err:  # an FMU that cannot be loaded or set up: fmpy raises many kinds
+    except BaseException as err:  # an FMU that cannot be loaded or set up: fmpy raises many kinds
         for s in slaves.values():
             s.free()
+        if not isinstance(err, Exception):
+            raise  # Ctrl-C before the run: nothing ran
+        if interrupts is not None and interrupts.received is not None:
+            raise KeyboardInterrupt from err  # the signal landed in an FMU's instantiation
         where = f"instantiating {name}" if name not in slaves else "setting up the execution"
         result = RunResult(status="failed", reason=f"{where}: {err}", start=sc.start, stop=sc.stop,
                            t_end=sc.start, step=sc.step, algorithm=sc.algorithm, n_steps=0, wall_time=0.0)
         return result, extra
-    result = execution.run()
+    if interrupts is not None:
+        with interrupts.deferred():
+            result = execution.run()
+    else:
+        result = execution.run()
+    _interrupted(result, interrupts)
+    result.warnings[:0] = sc.warnings
     for name, values in snapshot.values.items():
         extra["instances"][name]["parameters"] = values
+    extra["events"] = _events(sc, result)
+    extra["regions"] = [r for m in monitors for r in getattr(m, "regions", [])]
     return result, extra

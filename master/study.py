@@ -2,8 +2,9 @@
 
 `run_study` runs the combinations on the Dask engine of `bridgelift sweep` (master/engine.py:
 a local cluster of worker processes, or an existing cluster's scheduler; each run a plain
-`bridgelift.simulate` whose results.csv and summary.json come back into its own folder), compares every run with the monolithic reference at the run's
-own communication points, and writes:
+`bridgelift.simulate` whose results.csv and summary.json come back into its own folder),
+compares every run with the monolithic reference at the run's own communication points,
+and writes:
 
 - `study.csv`: one row per run (see COLUMNS), written as runs finish, so a study that is
   stopped keeps what it measured;

@@ -63,7 +63,10 @@ def test_default_scenario_outputs(lift):
     assert len(warnings) == 2 and not any("unstable" in w for w in warnings), warnings
     assert warnings[0].startswith("hydraulics.p1 < 0 (below vacuum) from t=16.7"), warnings
     assert warnings[1].startswith("mechanics.psi past upright (the block's centre of mass beyond hinge E: "
-                                  "psi below 72.5 deg at zero pitch) from t=16.0"), warnings
+                                  "psi below 72.5 deg - phi) from t=16.0"), warnings
+    # The figures shade what the warnings are about: summary.json has the spans.
+    assert [(r["what"], round(r["from"], 1), r["to"]) for r in summary["regions"]] == [
+        ("p1 < 0", 16.7, 20.0), ("past upright", 16.1, 20.0)]
     assert summary["algorithm"] == "gauss-seidel" and summary["step"] == 1e-3
     assert summary["steps"] == 20000
     mech = summary["instances"]["mechanics"]
@@ -124,3 +127,12 @@ def test_set_up_failure_is_reported_and_leaves_no_stale_results(built_fmus, tmp_
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "failed" and summary["reason"] == result.reason
     assert not (out / "results.csv").exists()
+
+
+def test_the_readme_quotes_the_run(lift):
+    _, out = lift
+    r = read_results(out / "results.csv")
+    readme = (SCENARIOS.parent / "README.md").read_text()
+    psi = np.degrees(r["mechanics.psi"])
+    assert f"psi goes from {psi[0]:.1f} deg to {psi[-1]:.1f} deg at 20 s" in readme
+    assert f"instead of {np.max(r['hydraulics.p1']) / 1e6:.1f} MPa" in readme
