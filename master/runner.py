@@ -57,21 +57,38 @@ def _interrupted(result, interrupts):
     result.reason = f"interrupted by the user ({interrupts.name}) {at}{landed}"
 
 
-def run_scenario(sc, out_dir, progress=None, interrupts=None, record_interval=None) -> RunResult:
+def run_scenario(sc, out_dir, progress=None, interrupts=None, observers=(), record_interval=None) -> RunResult:
     """Run scenario `sc` (from scenario.load) and write its results into out_dir; returns the RunResult.
-
-    `record_interval` [s]: results.csv gets a row per interval instead of one per communication
-    point (see `results.EveryInterval`).
 
     With `interrupts` (master/interrupts.py) a first SIGINT or SIGTERM during the run ends it
     at the next communication point, with status 'interrupted'; one before the run starts
-    raises KeyboardInterrupt, after freeing whatever was instantiated.
+    raises KeyboardInterrupt, after freeing whatever was instantiated. `observers` see the
+    run as well (`bridgelift.simulate` adds an in-memory recorder). `record_interval` [s]:
+    results.csv gets a row per interval instead of one per communication point (see
+    `results.EveryInterval`).
     """
+    return run_into(sc, out_dir, progress, interrupts, observers, record_interval)[0]
+
+
+def run_into(sc, out_dir, progress=None, interrupts=None, observers=(),
+             record_interval=None) -> tuple[RunResult, dict]:
+    """`run_scenario`, returning (RunResult, the summary's other keys)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     # Files of an earlier run in the same folder must not pass for this run's results.
     for stale in ["results.csv", "summary.json", *(f"{stem}.png" for stem in FIGURES)]:
         (out / stale).unlink(missing_ok=True)
+    recorder = CsvRecorder(out / "results.csv", sc.record)
+    if record_interval is not None:
+        recorder = EveryInterval(recorder, record_interval)
+    result, extra = execute(sc, [recorder, *observers], progress, interrupts)
+    _write_summary(out, result, extra)
+    return result, extra
+
+
+def execute(sc, observers, progress=None, interrupts=None) -> tuple[RunResult, dict]:
+    """Run scenario `sc` with `observers` (recorders), writing nothing: (RunResult, the summary's
+    other keys). `interrupts` as for run_scenario."""
     slaves = {}
     snapshot = ParameterSnapshot(slaves)
     extra = {
@@ -85,9 +102,6 @@ def run_scenario(sc, out_dir, progress=None, interrupts=None, record_interval=No
     try:
         for name, inst in sc.instances.items():
             slaves[name] = open_slave(inst.fmu, name)
-        recorder = CsvRecorder(out / "results.csv", sc.record)
-        if record_interval is not None:
-            recorder = EveryInterval(recorder, record_interval)
         monitors = [DivergenceMonitor()]
         # First: no other observer sees a point the run then does not complete.
         stop = [StopOnSignal(interrupts)] if interrupts is not None else []
@@ -102,7 +116,7 @@ def run_scenario(sc, out_dir, progress=None, interrupts=None, record_interval=No
             parameters={n: i.parameters for n, i in sc.instances.items()},
             start_values={n: i.start for n, i in sc.instances.items()},
             events=[Event(*e) for e in sc.events],
-            observers=[*stop, snapshot, recorder, *monitors],
+            observers=[*stop, snapshot, *observers, *monitors],
             progress=progress,
             algorithm_options=sc.algorithm_options(),
         )
@@ -116,8 +130,7 @@ def run_scenario(sc, out_dir, progress=None, interrupts=None, record_interval=No
         where = f"instantiating {name}" if name not in slaves else "setting up the execution"
         result = RunResult(status="failed", reason=f"{where}: {err}", start=sc.start, stop=sc.stop,
                            t_end=sc.start, step=sc.step, algorithm=sc.algorithm, n_steps=0, wall_time=0.0)
-        _write_summary(out, result, extra)
-        return result
+        return result, extra
     if interrupts is not None:
         with interrupts.deferred():
             result = execution.run()
@@ -129,5 +142,4 @@ def run_scenario(sc, out_dir, progress=None, interrupts=None, record_interval=No
         extra["instances"][name]["parameters"] = values
     extra["events"] = _events(sc, result)
     extra["regions"] = [r for m in monitors for r in getattr(m, "regions", [])]
-    _write_summary(out, result, extra)
-    return result
+    return result, extra

@@ -112,7 +112,7 @@ class Scenario:
         return options
 
 
-_TOP_KEYS = {"description", "simulation", "fmus", "connections", "record", "events"}
+_TOP_KEYS = {"description", "simulation", "fmus", "connections", "record", "events", "sweep"}  # sweep: master/sweep.py
 ITERATION_KEYS = ("iteration_tolerance", "max_iterations", "acceleration")
 """[simulation] settings of the iterative algorithms (master/iterative.py); others ignore them."""
 _SIM_KEYS = {"algorithm", "step", "start", "stop", "order", "extrapolation", *ITERATION_KEYS}
@@ -309,7 +309,7 @@ def check(path, data, *, overrides=None, fmu_dir=None) -> Scenario:
     return _Checker(Path(path), data, fmu_dir).scenario(overrides or {})
 
 
-_SSP_KEYS = {"description", "ssp", "simulation"}
+_SSP_KEYS = {"description", "ssp", "simulation", "sweep"}
 
 #: Parameters every built-in FMU has for its own integrator: each instance may set its own.
 SOLVER_PARAMETERS = {"rtol", "atol"}

@@ -79,3 +79,17 @@ def test_bad_record_interval_is_bad_input(tmp_path, capsys, bad):
         cli.main(["run", str(SCENARIOS / "tmm3m_lift.toml"), "--record-interval", bad, "--out", str(out)])
     assert exit_.value.code == 2
     assert "--record-interval" in capsys.readouterr().err and not out.exists()
+
+
+def test_simulate_keeps_a_row_per_interval(built_fmus, tmp_path):
+    import bridgelift
+
+    fmu_dir = built_fmus["Mechanics"].parent
+    lift = SCENARIOS / "tmm3m_lift.toml"
+    full = bridgelift.simulate(lift, stop=0.02, fmu_dir=fmu_dir)
+    thin = bridgelift.simulate(lift, stop=0.02, fmu_dir=fmu_dir, record_interval=0.005,
+                               out=tmp_path / "thin")
+    assert list(thin.data["time"]) == pytest.approx([0.0, 0.005, 0.01, 0.015, 0.02])
+    picked = [list(full.data["time"]).index(t) for t in thin.data["time"]]
+    assert list(full.data["mechanics.psi"][picked]) == list(thin.data["mechanics.psi"])
+    assert len(rows(tmp_path / "thin" / "results.csv")) == 1 + 5

@@ -1,0 +1,113 @@
+"""The Python API, in FMPy's style: `simulate` a scenario through the master, or solve its `reference`.
+
+Both return a `Result`: `.data`, a numpy structured array (`time`, then one field
+`<instance>.<variable>` per recorded variable, the rows `results.csv` would have),
+`.summary` (what `summary.json` holds), `.warnings`, `.to_dataframe()`. With `out=None`
+nothing is written to disk; with `out=DIR` the same files as `bridgelift run` (or
+`bridgelift reference`) are written, figures aside. The `bridgelift` command is built on
+these two functions.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+from .master import monolithic, runner, scenario as scenario_mod
+from .master.results import ArrayRecorder, EveryInterval, RunResult, summary as summary_of
+from .master.variant import variant
+
+
+@dataclass
+class Result:
+    """One run: its rows (`data`), its summary (`summary`, the content of summary.json) and `run_result`."""
+
+    data: object
+    """numpy structured array: field `time` [s], then `<instance>.<variable>` [SI] per recorded variable."""
+    summary: dict
+    run_result: RunResult
+
+    @property
+    def status(self) -> str:
+        """'completed' or 'failed'."""
+        return self.run_result.status
+
+    @property
+    def ok(self) -> bool:
+        """True if the run reached the stop time."""
+        return self.run_result.ok
+
+    @property
+    def reason(self) -> str | None:
+        """Why the run failed (None when it completed)."""
+        return self.run_result.reason
+
+    @property
+    def warnings(self) -> list[str]:
+        """What the run's monitors noticed, each with its time (an unstable coupling, p1 < 0, ...)."""
+        return list(self.run_result.warnings)
+
+    def to_dataframe(self):
+        """`data` as a pandas DataFrame (pandas must be installed)."""
+        try:
+            import pandas
+        except ImportError:
+            raise ImportError("Result.to_dataframe() needs pandas: pip install pandas") from None
+        return pandas.DataFrame(self.data)
+
+
+def prepare(scenario, fmu_dir=None, parameters=None, **settings):
+    """The checked scenario to run: a path is loaded with the settings, a loaded Scenario copied with them."""
+    if isinstance(scenario, scenario_mod.Scenario):
+        return variant(scenario, parameters=parameters, **settings)
+    sc = scenario_mod.load(scenario, fmu_dir=fmu_dir, **settings)
+    return variant(sc, parameters=parameters)
+
+
+def _as_json(result, extra):
+    """The summary exactly as summary.json holds it (paths and such as strings)."""
+    return json.loads(json.dumps(summary_of(result, extra), default=str))
+
+
+def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=None, parameters=None,
+             out=None, fmu_dir=None, progress=None, iteration_tolerance=None, max_iterations=None,
+             acceleration=None, interrupts=None, record_interval=None) -> Result:
+    """Co-simulate `scenario` (a TOML or SSP path, or a Scenario from `bridgelift.master.scenario.load`).
+
+    `step` [s], `stop` [s], `algorithm` ('jacobi', 'gauss-seidel', 'iterative-jacobi',
+    'iterative-gauss-seidel'), `extrapolation` (0, 1, 2) and the iterative algorithms'
+    `iteration_tolerance`, `max_iterations` and `acceleration` override the scenario's; `parameters` ({"hydraulics.Q1": 5e-4, ...}, SI) are set on
+    the instances before initialization. `out` is a folder for results.csv and summary.json
+    (None: nothing written); `fmu_dir` is where built-in FMUs are built; `progress(t, start,
+    stop)` is called about twice a second; with `interrupts` (an entered
+    `bridgelift.master.interrupts.Interrupts`) a SIGINT or SIGTERM ends the run at the next
+    communication point, with status 'interrupted'. `record_interval` [s] keeps a row per
+    interval instead of one per communication point (`bridgelift.master.results.EveryInterval`),
+    in the result and in results.csv. Raises ScenarioError, listing every problem, for
+    bad input; a run that fails mid-way returns its rows so far and says why (`reason`).
+    """
+    sc = prepare(scenario, fmu_dir, parameters, step=step, stop=stop, algorithm=algorithm,
+                 extrapolation=extrapolation, iteration_tolerance=iteration_tolerance,
+                 max_iterations=max_iterations, acceleration=acceleration)
+    memory = ArrayRecorder(sc.record)
+    kept = memory if record_interval is None else EveryInterval(memory, record_interval)
+    if out is None:
+        result, extra = runner.execute(sc, [kept], progress, interrupts)
+    else:
+        result, extra = runner.run_into(sc, out, progress, interrupts, observers=[kept],
+                                        record_interval=record_interval)
+    return Result(memory.data(), _as_json(result, extra), result)
+
+
+def reference(scenario, *, step=None, stop=None, parameters=None, rtol=1e-10, atol=1e-10, out=None,
+              fmu_dir=None) -> Result:
+    """Solve `scenario`'s coupled equations as one system (scipy DOP853): the same rows as `simulate`.
+
+    `step` [s] is the output interval (default: the scenario's communication step), `rtol`
+    and `atol` the solver's tolerances; the rest as for `simulate`. The scenario must be a
+    bridge of the built-in models (ScenarioError otherwise).
+    """
+    sc = prepare(scenario, fmu_dir, parameters, step=step, stop=stop)
+    result, data, extra = monolithic.solve_scenario(sc, rtol, atol, out)
+    if out is not None:
+        monolithic.write_reference(out, result, data, extra)
+    return Result(data, _as_json(result, extra), result)
