@@ -63,7 +63,7 @@ from bridgelift.fmus import build
 from bridgelift.master import scenario as scenario_module
 from bridgelift.master.algorithms import Connection, JacobiLibcosimOrder, dependency_order
 from bridgelift.master.execution import Execution
-from bridgelift.master.results import Observer
+from bridgelift.master.results import CsvRecorder, Observer
 from bridgelift.master.slave import FmuSlave
 
 REPO = Path(__file__).resolve().parents[1]
@@ -73,7 +73,10 @@ CHECKED = ("mechanics", "psi")
 """The variable whose end value the sanity check compares between the masters."""
 WARMUP_STOP = 0.05
 """Simulated time [s] of the untimed warm-up run of every case (one-off imports, caches)."""
-TARGET_RATIO = 2.0
+TARGET_RATIO = 3.5
+"""libcosim's wall time over ours that issue 9 asks for (it was 2 before)."""
+FLOOR_TARGET_US = 25.0
+"""FMU Python work per step [µs], Mechanics and Hydraulics together, that issue 9 asks for."""
 
 
 class BenchmarkError(RuntimeError):
@@ -111,13 +114,17 @@ class MemoryRecorder(Observer):
         self.rows.append(self._read())
 
 
-def run_ours(sc, algorithm) -> Sample:
-    """Run scenario `sc` with our master and `algorithm` (a name or CouplingAlgorithm subclass)."""
+def run_ours(sc, algorithm, csv: Path | None = None) -> Sample:
+    """Run scenario `sc` with our master and `algorithm` (a name or CouplingAlgorithm subclass).
+
+    With `csv`, the values are written to that file by `run`'s own recorder (CsvRecorder)
+    instead of being kept in memory; the sample's `checked` is then read back from it.
+    """
     slaves = {}
     try:
         for name, inst in sc.instances.items():
             slaves[name] = FmuSlave(inst.fmu, name)
-        recorder = MemoryRecorder(sc.record)
+        recorder = MemoryRecorder(sc.record) if csv is None else CsvRecorder(csv, sc.record)
         execution = Execution(
             slaves, [Connection(*c) for c in sc.connections], algorithm=algorithm,
             step=sc.step, start=sc.start, stop=sc.stop, order=sc.order,
@@ -135,8 +142,12 @@ def run_ours(sc, algorithm) -> Sample:
     if not result.ok:
         raise BenchmarkError(f"our master ({result.algorithm}) failed: {result.reason}")
     k = sc.record.index(CHECKED)
-    return Sample(wall, cpu, result.n_steps, [row[k] for row in recorder.rows[1:]],
-                  {"counters": result.counters})
+    if csv is None:
+        rows = recorder.rows[1:]
+    else:
+        with open(csv) as f:
+            rows = [[float(v) for v in line.split(",")[1:]] for line in f.readlines()[2:]]
+    return Sample(wall, cpu, result.n_steps, [row[k] for row in rows], {"counters": result.counters})
 
 
 # --------------------------------------------------------------------------- the floor
@@ -193,10 +204,135 @@ class _PythonDriver:
         if not self.slaves[name].do_step(t, h):
             raise BenchmarkError(f"floor: {name}.do_step failed at t={t} s")
 
+    def calls(self, name):
+        """(get, set, do_step) of instance `name` as the loop calls them: here the FMU class's
+        own methods, so that the floor holds no dispatch of this driver (do_step returns
+        False on failure)."""
+        slave = self.slaves[name]
+        return slave.get_real, slave.set_real, slave.do_step
+
     def close(self):
         """Terminate every instance."""
         for slave in self.slaves.values():
             slave.terminate()
+
+
+class _SplitDriver(_PythonDriver):
+    """_PythonDriver that records every call by instance (to replay one FMU alone) and counts
+    the rhs evaluations and closed-form steps of each FMU's integrator."""
+
+    def __init__(self, sc):
+        super().__init__(sc)
+        self.log = {name: [] for name in self.slaves}  # ("set"|"get"|"step", args)
+        self.rhs_calls = {name: 0 for name in self.slaves}
+        self.exact_steps = {name: 0 for name in self.slaves}
+        for name, slave in self.slaves.items():
+            slave.step_rhs = self._counting(name, slave.step_rhs)
+            slave.step_solution = self._counting_exact(name, slave.step_solution)
+
+    def _counting(self, name, step_rhs):
+        def counted_step_rhs():
+            f = step_rhs()
+
+            def counted(t, y):
+                self.rhs_calls[name] += 1
+                return f(t, y)
+            return counted
+        return counted_step_rhs
+
+    def _counting_exact(self, name, step_solution):
+        def counted_step_solution(current_time, step_size):
+            solution = step_solution(current_time, step_size)
+            self.exact_steps[name] += solution is not None
+            return solution
+        return counted_step_solution
+
+    def get(self, name, handle):
+        """As _PythonDriver.get, recorded."""
+        self.log[name].append(("get", (handle,)))
+        return super().get(name, handle)
+
+    def set(self, name, handle, values):
+        """As _PythonDriver.set, recorded."""
+        self.log[name].append(("set", (handle, list(values))))
+        super().set(name, handle, values)
+
+    def do_step(self, name, t, h):
+        """As _PythonDriver.do_step, recorded."""
+        self.log[name].append(("step", (t, h)))
+        super().do_step(name, t, h)
+
+    def calls(self, name):
+        """(get, set, do_step) of instance `name`, recorded."""
+        return (lambda handle: self.get(name, handle), lambda handle, v: self.set(name, handle, v),
+                lambda t, h: self.do_step(name, t, h))
+
+    def close(self):
+        """Keep the integrators' step counts, then terminate."""
+        self.steps = {name: (s._n_accepted, s._n_rejected) for name, s in self.slaves.items()}
+        super().close()
+
+
+def _replay(sc, name, calls, with_gets) -> float:
+    """Process CPU time [s] of one FMU (a fresh _PythonDriver instance) making `calls` alone:
+    its do_step and set calls, and its get calls if `with_gets`. The inputs are those the
+    coupled run set, so the FMU computes what it computed there."""
+    driver = _PythonDriver(sc)
+    slave = driver.slaves[name]
+    plan = [(kind, args) for kind, args in calls if with_gets or kind != "get"]
+    setup = sc.instances[name]
+    try:
+        slave.setup_experiment(sc.start, sc.stop, None)
+        for var, value in {**setup.parameters, **setup.start}.items():
+            slave.set_real([driver.refs[name][var]], [float(value)])
+        slave.enter_initialization_mode()
+        slave.exit_initialization_mode()
+        do_step, get_real, set_real = slave.do_step, slave.get_real, slave.set_real
+        gc.collect()
+        cpu0 = time.process_time()
+        for kind, args in plan:
+            if kind == "step":
+                do_step(*args)
+            elif kind == "get":
+                get_real(*args)
+            else:
+                set_real(*args)
+        return time.process_time() - cpu0
+    finally:
+        driver.close()
+
+
+def floor_split(sc, order, repeat=3) -> dict:
+    """Per instance: CPU µs/step of its do_step and set calls and of its get calls, each FMU
+    replaying alone what it did in a floor run (best of `repeat`); and from that run, rhs
+    evaluations, internal steps and closed-form steps (`step_solution`) per communication step."""
+    recorder = _SplitDriver(sc)
+    n = run_floor(sc, order, lambda _: recorder).n_steps
+    split = {}
+    for name in order:
+        calls = recorder.log[name]
+        steps_sets = min(_replay(sc, name, calls, False) for _ in range(repeat))
+        everything = min(_replay(sc, name, calls, True) for _ in range(repeat))
+        split[name] = {"do_step_set_us": round(1e6 * steps_sets / n, 2),
+                       "get_us": round(1e6 * max(everything - steps_sets, 0.0) / n, 2),
+                       "rhs_per_step": round(recorder.rhs_calls[name] / n, 3),
+                       "exact_per_step": round(recorder.exact_steps[name] / n, 3),
+                       "accepted_per_step": round(recorder.steps[name][0] / n, 3),
+                       "rejected_per_step": round(recorder.steps[name][1] / n, 3)}
+    return split
+
+
+def print_floor_split(split: dict, floor: dict) -> None:
+    """The floor by FMU: where the FMUs' Python time goes and how many rhs evaluations it buys."""
+    total = sum(f["do_step_set_us"] + f["get_us"] for f in split.values())
+    print(f"\nFloor by FMU (CPU, each FMU replaying its calls of a floor run alone, best of 3: "
+          f"{total:.1f} µs/step together; the floor's {floor['cpu_us_per_step']:.1f} CPU µs/step "
+          f"add the harness's own loop):")
+    for name, f in split.items():
+        exact = f", {f['exact_per_step']:.2f} of them closed-form" if f["exact_per_step"] else ""
+        print(f"  {name:<12} do_step+set {f['do_step_set_us']:5.1f} µs/step, get {f['get_us']:4.1f} "
+              f"µs/step; {f['rhs_per_step']:.2f} rhs evaluations/step ({f['accepted_per_step']:.2f} "
+              f"accepted{exact}, {f['rejected_per_step']:.2f} rejected internal steps/step)")
 
 
 class _FmiDriver:
@@ -237,6 +373,11 @@ class _FmiDriver:
         """One fmi2DoStep of instance `name`."""
         self.slaves[name].do_step(t, h)
 
+    def calls(self, name):
+        """(get, set, do_step) of instance `name`: FmuSlave's own methods (they raise on failure)."""
+        slave = self.slaves[name]
+        return slave.get_reals, slave.set_reals, slave.do_step
+
     def close(self):
         """Terminate and free every instance."""
         for slave in self.slaves.values():
@@ -249,8 +390,8 @@ def run_floor(sc, order, driver_class) -> Sample:
 
     Per step, like `Jacobi` plus the recording of `Execution`: every do_step; then in
     `order` one set of the inputs fed by instances already read and one get of the
-    instance's connected outputs; then the remaining inputs; then one get per instance of
-    its other recorded outputs. With `_PythonDriver` this is the FMUs' own Python work, with
+    instance's connected outputs and its recorded variables; then the remaining inputs;
+    then one get per instance without connected outputs of its recorded variables. With `_PythonDriver` this is the FMUs' own Python work, with
     `_FmiDriver` that plus the FMI boundary (ctypes, pythonfmu's binary).
     """
     driver = driver_class(sc)
@@ -259,6 +400,11 @@ def run_floor(sc, order, driver_class) -> Sample:
     for src, var, _, _ in sc.connections:
         if var not in connected[src]:
             connected[src].append(var)
+    for name in order:
+        # As the master does (CouplingAlgorithm.read_along): the recorded variables of an
+        # instance with connected outputs come in the same get as those.
+        if connected[name]:
+            connected[name] += [v for i, v in sc.record if i == name and v not in connected[name]]
     plan, late = [], []
     for name in order:
         incoming = [(dv, si, connected[si].index(sv))
@@ -268,30 +414,39 @@ def run_floor(sc, order, driver_class) -> Sample:
             chosen = [c for c in incoming if keep(c)]
             group.append((name, driver.handle(name, [c[0] for c in chosen]) if chosen else None,
                           [(c[1], c[2]) for c in chosen],
-                          driver.handle(name, connected[name]) if group is plan else None))
+                          driver.handle(name, connected[name])
+                          if group is plan and connected[name] else None))
     others = []
     for name in order:
         variables = [v for i, v in sc.record if i == name and v not in connected[name]]
         if variables:
             others.append((name, driver.handle(name, variables), variables))
     values = {name: [] for name in order}
+    calls = {name: driver.calls(name) for name in order}
+    plan = [(name, in_handle, sources, out_handle, calls[name][0], calls[name][1])
+            for name, in_handle, sources, out_handle in plan]
+    late = [(name, in_handle, sources, calls[name][1]) for name, in_handle, sources, _ in late
+            if in_handle is not None]
+    others_named = others
+    others = [(calls[name][0], handle) for name, handle, _ in others]
+    steppers = [(name, calls[name][2]) for name in order]
     if CHECKED[1] in connected[CHECKED[0]]:
         i_checked = connected[CHECKED[0]].index(CHECKED[1])
         pick = lambda recorded: values[CHECKED[0]][i_checked]
     else:
-        k_checked = next(k for k, o in enumerate(others) if o[0] == CHECKED[0] and CHECKED[1] in o[2])
-        i_checked = others[k_checked][2].index(CHECKED[1])
+        names = [(name, variables) for name, _, variables in others_named]
+        k_checked = next(k for k, o in enumerate(names) if o[0] == CHECKED[0] and CHECKED[1] in o[1])
+        i_checked = names[k_checked][1].index(CHECKED[1])
         pick = lambda recorded: recorded[k_checked][i_checked]
 
     def exchange():
         """Inputs consistent with outputs, in `order`, as `CouplingAlgorithm._exchange` does."""
-        for name, in_handle, sources, out_handle in plan:
+        for name, in_handle, sources, out_handle, get, set_ in plan:
             if in_handle is not None:
-                driver.set(name, in_handle, [values[s][i] for s, i in sources])
-            values[name] = driver.get(name, out_handle) if connected[name] else []
-        for name, in_handle, sources, _ in late:
-            if in_handle is not None:
-                driver.set(name, in_handle, [values[s][i] for s, i in sources])
+                set_(in_handle, [values[s][i] for s, i in sources])
+            values[name] = get(out_handle) if out_handle is not None else []
+        for name, in_handle, sources, set_ in late:
+            set_(in_handle, [values[s][i] for s, i in sources])
 
     start, stop, step = (round(x * NS_PER_S) for x in (sc.start, sc.stop, sc.step))
     n_steps = -((start - stop) // step)
@@ -304,11 +459,11 @@ def run_floor(sc, order, driver_class) -> Sample:
         for n in range(n_steps):
             next_tick = min(start + (n + 1) * step, stop)
             t, h = tick / NS_PER_S, (next_tick - tick) / NS_PER_S
-            for name in order:
-                driver.do_step(name, t, h)
+            for name, do_step in steppers:
+                if do_step(t, h) is False:
+                    raise BenchmarkError(f"floor: {name}.do_step failed at t={t} s")
             exchange()
-            recorded = [driver.get(name, handle) for name, handle, _ in others]
-            rows.append(pick(recorded))
+            rows.append(pick([get(handle) for get, handle in others] if others else None))
             tick = next_tick
     finally:
         driver.close()
@@ -495,6 +650,7 @@ def _run_libcosim(sc, observer_kind: str) -> Sample:
 CASES = {
     "ours jacobi": "our master, Jacobi",
     "ours gauss-seidel": "our master, Gauss-Seidel",
+    "ours gs csv": "our master, Gauss-Seidel, writing results.csv as `bridgelift run` does",
     "libcosim ts": "libcosim fixed-step, time-series observer on the same variables",
     "libcosim lv": "libcosim fixed-step, last-value observer (reads every variable)",
     "libcosim ts 1cpu": "libcosim ts with the process confined to one CPU while it runs",
@@ -512,17 +668,21 @@ def figures(samples: list[Sample]) -> dict:
             "median_s": round(statistics.median(walls), 4),
             "cpu_s_best_run": round(samples[walls.index(best)].cpu, 4),
             "steps_per_s": round(n / best, 1), "us_per_step": round(best / n * 1e6, 2),
-            "us_per_step_median": round(statistics.median(walls) / n * 1e6, 2)}
+            "us_per_step_median": round(statistics.median(walls) / n * 1e6, 2),
+            "cpu_us_per_step": round(min(s.cpu for s in samples) / n * 1e6, 2)}
 
 
 def print_table(results: dict) -> None:
     """One line per case: best and median wall time, steps, steps/s, µs/step, CPU time."""
     print(f"\n{'case':<19} {'best [s]':>9} {'median [s]':>10} {'steps':>7} {'steps/s':>9} "
-          f"{'µs/step':>9} {'median µs/step':>14} {'cpu [s]':>8}")
+          f"{'µs/step':>9} {'median µs/step':>14} {'cpu [s]':>8} {'cpu µs/step':>11}")
     for name, f in results.items():
         print(f"{name:<19} {f['best_s']:>9.3f} {f['median_s']:>10.3f} {f['steps']:>7d} "
               f"{f['steps_per_s']:>9.0f} {f['us_per_step']:>9.1f} {f['us_per_step_median']:>14.1f} "
-              f"{f['cpu_s_best_run']:>8.3f}")
+              f"{f['cpu_s_best_run']:>8.3f} {f['cpu_us_per_step']:>11.1f}")
+    print("  (cpu: process CPU time of the best run; cpu µs/step: of the least-CPU run. On a busy "
+          "machine the wall times include waiting for a CPU, and the CPU time is the fairer figure "
+          "of a single-threaded case; libcosim's includes its worker thread.)")
     for name in results:
         print(f"  {name:<17} {CASES[name]}")
 
@@ -574,6 +734,8 @@ def main(argv=None) -> int:
     parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     parser.add_argument("--profile", action="store_true",
                         help="also profile one Jacobi run of our master with cProfile")
+    parser.add_argument("--cases", help="comma-separated cases to run (default: all); "
+                        "'floor' is always run, the other figures are relative to it")
     args = parser.parse_args(argv)
     if args.repeat < 1 or not args.stop > 0 or not args.step > 0:
         parser.error("--repeat must be >= 1, --stop and --step > 0")
@@ -605,16 +767,23 @@ def main(argv=None) -> int:
         runners = {
             "ours jacobi": lambda s: run_ours(s, "jacobi"),
             "ours gauss-seidel": lambda s: run_ours(s, "gauss-seidel"),
+            "ours gs csv": lambda s: run_ours(s, "gauss-seidel", Path(tmp) / "results.csv"),
             "libcosim ts": lambda s: run_libcosim(s, "ts"),
             "libcosim lv": lambda s: run_libcosim(s, "lv"),
             "libcosim ts 1cpu": lambda s: run_libcosim(s, "ts", one_cpu=True),
             "floor": lambda s: run_floor(s, order, _PythonDriver),
             "floor+fmi": lambda s: run_floor(s, order, _FmiDriver),
         }
+        if args.cases:
+            wanted = {c.strip() for c in args.cases.split(",")} | {"floor"}
+            unknown = wanted - set(runners)
+            if unknown:
+                parser.error(f"--cases: unknown {', '.join(sorted(unknown))}; known: {', '.join(runners)}")
+            runners = {k: v for k, v in runners.items() if k in wanted}
         if libcosim is None:
             runners = {k: v for k, v in runners.items() if not k.startswith("libcosim")}
         elif not hasattr(os, "sched_setaffinity"):
-            del runners["libcosim ts 1cpu"]
+            runners.pop("libcosim ts 1cpu", None)
         names = list(runners)
         samples: dict[str, list[Sample]] = {name: [] for name in names}
         try:
@@ -626,7 +795,9 @@ def main(argv=None) -> int:
                     print(f"  repeat {r + 1}/{args.repeat}: {name} ...", end="", flush=True)
                     samples[name].append(runners[name](sc))
                     print(f" {samples[name][-1].wall:.3f} s", flush=True)
-            reference = run_ours(sc, JacobiLibcosimOrder) if libcosim is not None else None
+            split = floor_split(sc, order) if "floor" in runners else None
+            reference = (run_ours(sc, JacobiLibcosimOrder)
+                         if libcosim is not None and "libcosim ts" in runners else None)
             profile = profile_ours(sc) if args.profile else None
         except BenchmarkError as e:
             print(f"\nbenchmark failed: {e}", file=sys.stderr)
@@ -642,13 +813,29 @@ def main(argv=None) -> int:
                            "recorded": [f"{i}.{v}" for i, v in sc.record]},
               "cases": results, "descriptions": CASES}
     floor = results["floor"]["us_per_step"]
+    print_floor_split(split, results["floor"])
+    floor_cpu = results["floor"]["cpu_us_per_step"]
+    alone = sum(f["do_step_set_us"] + f["get_us"] for f in split.values())
+    report["fmus_alone_cpu_us_per_step"] = round(alone, 2)
+    verdict = lambda us: "meets" if us <= FLOOR_TARGET_US else "ABOVE"
+    print(f"  target {FLOOR_TARGET_US:g} µs/step: floor {floor:.1f} wall ({verdict(floor)}), "
+          f"{floor_cpu:.1f} CPU ({verdict(floor_cpu)}); the FMUs alone {alone:.1f} CPU "
+          f"({verdict(alone)})")
+    report["floor_split"] = split
     print(f"\nOverhead above the floor ({floor:.1f} µs/step of FMU Python work):")
     for name, f in results.items():
         if name != "floor":
             print(f"  {name:<19} {f['us_per_step'] - floor:+8.1f} µs/step "
                   f"({f['us_per_step'] / floor:.2f}x the floor)")
 
-    if libcosim is not None:
+    if {"ours gs csv", "ours gauss-seidel"} <= set(results):
+        csv_us = results["ours gs csv"]["us_per_step"] - results["ours gauss-seidel"]["us_per_step"]
+        share = csv_us / results["ours gs csv"]["us_per_step"]
+        report["csv_us_per_step"] = round(csv_us, 2)
+        print(f"\nWriting results.csv ({len(sc.record) + 1} columns): {csv_us:+.1f} µs/step, "
+              f"{100 * share:.0f} % of a Gauss-Seidel run that writes it")
+    full_set = {"ours jacobi", "ours gauss-seidel", "libcosim ts", "libcosim lv"} <= set(results)
+    if libcosim is not None and full_set:
         ratios = {}
         print(f"\nlibcosim wall time / our wall time (best of {args.repeat}; median in brackets; "
               f"target >= {TARGET_RATIO:g}x):")
@@ -710,7 +897,7 @@ def main(argv=None) -> int:
         else:
             print(f"  step counts differ: ours {len(ours_j)}, libcosim {len(lc.checked)}")
         report["sanity"] = sanity
-    for name in ("floor", "floor+fmi"):
+    for name in [n for n in ("floor", "floor+fmi") if n in samples and "ours jacobi" in samples]:
         # The floors must do our Jacobi's work, no less: same calls, so the same numbers.
         same = samples[name][0].checked == samples["ours jacobi"][0].checked
         report.setdefault("floor_identical_to_ours_jacobi", {})[name] = same

@@ -13,7 +13,7 @@ import json
 from dataclasses import dataclass
 
 from .master import monolithic, runner, scenario as scenario_mod
-from .master.results import ArrayRecorder, RunResult, summary as summary_of
+from .master.results import ArrayRecorder, EveryInterval, RunResult, summary as summary_of
 from .master.variant import variant
 
 
@@ -70,7 +70,7 @@ def _as_json(result, extra):
 
 def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=None, parameters=None,
              out=None, fmu_dir=None, progress=None, iteration_tolerance=None, max_iterations=None,
-             acceleration=None, interrupts=None) -> Result:
+             acceleration=None, interrupts=None, record_interval=None) -> Result:
     """Co-simulate `scenario` (a TOML or SSP path, or a Scenario from `bridgelift.master.scenario.load`).
 
     `step` [s], `stop` [s], `algorithm` ('jacobi', 'gauss-seidel', 'iterative-jacobi',
@@ -80,17 +80,21 @@ def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=No
     (None: nothing written); `fmu_dir` is where built-in FMUs are built; `progress(t, start,
     stop)` is called about twice a second; with `interrupts` (an entered
     `bridgelift.master.interrupts.Interrupts`) a SIGINT or SIGTERM ends the run at the next
-    communication point, with status 'interrupted'. Raises ScenarioError, listing every problem, for
+    communication point, with status 'interrupted'. `record_interval` [s] keeps a row per
+    interval instead of one per communication point (`bridgelift.master.results.EveryInterval`),
+    in the result and in results.csv. Raises ScenarioError, listing every problem, for
     bad input; a run that fails mid-way returns its rows so far and says why (`reason`).
     """
     sc = prepare(scenario, fmu_dir, parameters, step=step, stop=stop, algorithm=algorithm,
                  extrapolation=extrapolation, iteration_tolerance=iteration_tolerance,
                  max_iterations=max_iterations, acceleration=acceleration)
     memory = ArrayRecorder(sc.record)
+    kept = memory if record_interval is None else EveryInterval(memory, record_interval)
     if out is None:
-        result, extra = runner.execute(sc, [memory], progress, interrupts)
+        result, extra = runner.execute(sc, [kept], progress, interrupts)
     else:
-        result, extra = runner.run_into(sc, out, progress, interrupts, observers=[memory])
+        result, extra = runner.run_into(sc, out, progress, interrupts, observers=[kept],
+                                        record_interval=record_interval)
     return Result(memory.data(), _as_json(result, extra), result)
 
 

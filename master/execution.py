@@ -91,13 +91,14 @@ def _check_finite(instance: str, names: list[str], values: list[float], t: float
 class _Sampler:
     """Reads the observed variables once per communication point and checks them.
 
-    Connected outputs come from the algorithm's cache (already read by the
+    Connected outputs, and the Real variables the algorithm reads along with
+    them (`read_along`), come from the algorithm's cache (already read by the
     exchange); other Real variables are read in one batch per instance.
     """
 
     def __init__(self, slaves: Mapping, algorithm: CouplingAlgorithm,
                  columns: list[tuple[str, str]]):
-        self.outputs = outputs = algorithm.connected_outputs()
+        self.outputs = outputs = algorithm.read_outputs()
         cached = {(inst, name): (k, i) for k, (inst, names, _) in enumerate(outputs)
                   for i, name in enumerate(names)}
         reals: dict[str, list[str]] = {}
@@ -128,14 +129,20 @@ class _Sampler:
     def sample(self, t: float) -> list:
         """Values of all columns at `t` [s]; NonFiniteError if a checked one is not finite."""
         rows = []
+        # _check_finite's test inline (once per communication point and batch, a hot path).
         for inst, names, values in self.outputs:
-            _check_finite(inst, names, values, t)
+            total = sum(values)
+            if total - total != 0.0:
+                _check_finite(inst, names, values, t)
             rows.append(values)
         for inst, names, slave, handle in self.batches:
             values = slave.get_reals(handle)
-            _check_finite(inst, names, values, t)
+            total = sum(values)
+            if total - total != 0.0:
+                _check_finite(inst, names, values, t)
             rows.append(values)
-        rows.append([_recorded(slave.get(name)) for slave, name in self.singles])
+        if self.singles:
+            rows.append([_recorded(slave.get(name)) for slave, name in self.singles])
         return [rows[k][i] for k, i in self.where]
 
 
@@ -231,6 +238,7 @@ class Execution:
                                          dict(algorithm_options or {}))
         self.events = EventSchedule(events, slaves, self.grid,
                                     {(c.dst_instance, c.dst_variable) for c in connections})
+        self.algorithm.read_along(self.columns)  # one get per slave and step, not two
         self._sampler = _Sampler(slaves, self.algorithm, self.columns)
         self._values: list = []
         self.time = start
