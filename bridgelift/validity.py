@@ -1,10 +1,12 @@
 """Where the paper's model leaves its physics, as a run goes: a plain check shared by runs and the reference.
 
-No hydraulic model here (eq. 12 or the swapped ones) has cavitation, so nothing keeps the
+The single-chamber models (eq. 12 and its variants) have no cavitation, so nothing keeps the
 chamber pressure p1 above vacuum; and p2 is constant, so once the block is past upright
 (gravity pulls it on over) the cylinder must hold it back with F_n < 0, which drives p1 down
 towards and below vacuum. Results in either region are the equations' answer, not the
-machine's.
+machine's. The two-chamber model (HydraulicsCounterbalance) holds the block past upright with
+its rod pressure p2 and has a vapour-pressure floor p_vap: for it, the check is p1 below that
+floor, and past upright is within its physics (the region is still tracked, for the figures).
 """
 from math import degrees, pi
 
@@ -37,10 +39,15 @@ def _when(r):
 
 class RegionCheck:
     """Fed (t, p1, psi, phi) [s, Pa, rad, rad] at every output point; says when and how long
-    the run was outside the model's physics."""
+    the run was outside the model's physics.
 
-    def __init__(self, p):
+    `floor` [Pa] is the lowest pressure the running model is valid at (None: 0, vacuum, for
+    the models without one); `holds_overrun` says that the model holds the block past upright
+    (a pressurized rod chamber), so that being there is no warning."""
+
+    def __init__(self, p, floor=None, holds_overrun=False):
         self.p = p
+        self.floor, self.holds_overrun = floor, holds_overrun
         self.regions = {"p1_negative": _Region(), "past_upright": _Region()}
         self.t_previous = None
 
@@ -49,7 +56,8 @@ class RegionCheck:
         interval = 0.0 if self.t_previous is None else t - self.t_previous
         self.t_previous = t
         beyond = _beyond_upright(phi, psi, self.p)
-        for key, measure, inside in (("p1_negative", -p1, p1 < 0.0),
+        floor = 0.0 if self.floor is None else self.floor
+        for key, measure, inside in (("p1_negative", -p1, p1 < floor),
                                      ("past_upright", beyond, multibody.past_upright(phi, psi, self.p))):
             r = self.regions[key]
             if not inside:
@@ -83,7 +91,7 @@ class RegionCheck:
 
     def spans(self):
         """[{"what": region, "from": s, "to": s}] for every spell inside a region (for figures)."""
-        words = {"p1_negative": "p1 < 0", "past_upright": "past upright"}
+        words = {"p1_negative": "p1 < 0" if self.floor is None else "p1 < p_vap", "past_upright": "past upright"}
         return [{"what": words[key], "from": a, "to": b} for key, r in self.regions.items() for a, b in r.spans]
 
     def messages(self, hydraulics="hydraulics", mechanics="mechanics"):
@@ -92,7 +100,14 @@ class RegionCheck:
         out = []
         for key, f in self.findings().items():
             r = self.regions[key]
-            if key == "p1_negative":
+            if key == "p1_negative" and self.floor is not None:
+                out.append(f"{hydraulics}.p1 < p_vap = {self.floor / 1e6:.3g} MPa (below the vapour floor) "
+                           f"{_when(r)}, lowest {f['extreme'] / 1e6:.3g} MPa at t={f['t_extreme']:g} s: the "
+                           f"integration undershot the model's anti-cavitation flow (a tighter tolerance "
+                           f"or a smaller step)")
+            elif key == "past_upright" and self.holds_overrun:
+                continue
+            elif key == "p1_negative":
                 out.append(f"{hydraulics}.p1 < 0 (below vacuum) {_when(r)}, lowest {f['extreme'] / 1e6:.3g} MPa "
                            f"at t={f['t_extreme']:g} s: outside the model's physics (no hydraulic model here "
                            f"has cavitation)")

@@ -44,6 +44,7 @@ BUILTIN: Dict[str, Tuple[str, str]] = {
     "Hydraulics": ("hydraulics_slave", "Hydraulics"),
     "HydraulicsVariableFlow": ("hydraulics_variable_flow", "HydraulicsVariableFlow"),
     "HydraulicsReliefValve": ("hydraulics_relief_valve", "HydraulicsReliefValve"),
+    "HydraulicsCounterbalance": ("hydraulics_counterbalance", "HydraulicsCounterbalance"),
 }
 
 

@@ -29,6 +29,10 @@ class Hydraulics(FmuBase):
                    "eqs. (11)-(15), (21)")
     #: Parameter name -> description, where a subclass gives a parameter another meaning.
     PARAMETER_DESCRIPTIONS = {}
+    #: The chamber parameters the FMU declares (a subclass with p2 as a state drops p2).
+    CHAMBER_PARAMETERS = chamber.PARAMETERS
+    #: What F_n depends on in initialization mode besides psi, psi_dot and the geometry.
+    F_N_INITIAL = ("p1_0", "A1", "A2", "p2", "f_v")
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -44,18 +48,18 @@ class Hydraulics(FmuBase):
             "F_n", self._F_n, "N",
             "cylinder pushing force F_n = p1 A1 - p2 A2 - f_v dS/dt, eq. (11)",
             depends_on=("psi", "psi_dot"),
-            initial_depends_on=("psi", "psi_dot", "p1_0", "A1", "A2", "p2", "f_v") + geometry)
+            initial_depends_on=("psi", "psi_dot") + self.F_N_INITIAL + geometry)
         self.add_output("p1", lambda: self.states[0], "Pa", "piston-chamber pressure, eq. (12)",
                         initial_depends_on=("p1_0",), nominal=P1_NOMINAL)
         self.add_output(
             "x_cy", lambda: self._geometry(self.psi)[0] - self._S0 + self.params["x0"], "m",
             "piston position x_cy = S(psi) - S(psi_0) + x0, eq. (13)",
             depends_on=("psi",), initial_depends_on=("psi", "psi_0", "x0") + geometry)
-        self.add_output("W_n", lambda: self.states[1], "J",
+        self.add_output("W_n", lambda: self.states[-1], "J",
                         "work done by the cylinder force on the piston, the integral of "
                         "F_n dS/dt dt (equals Mechanics' W_psi in the exact coupled solution)",
                         nominal=W_NOMINAL)
-        for name in chamber.PARAMETERS:
+        for name in self.CHAMBER_PARAMETERS:
             self.add_parameter(name, tunable=(name == "Q1"),
                                description=self.PARAMETER_DESCRIPTIONS.get(name))
         self.add_parameter("psi_0", description="bridge-block angle at which x_cy = x0 "

@@ -10,9 +10,10 @@ from . import cylinder
 PARAMETERS = ("E_o", "V01", "A1", "A2", "p2", "f_v", "x0", "Q1") + cylinder.GEOMETRY
 
 
-def force(p1, S_dot, p):
-    """Cylinder pushing force p1 A1 - p2 A2 - f_v S_dot [N], eq. (11), from p1 [Pa] and the piston speed S_dot [m/s]."""
-    return p1 * p["A1"] - p["p2"] * p["A2"] - p["f_v"] * S_dot
+def force(p1, S_dot, p, p2=None):
+    """Cylinder pushing force p1 A1 - p2 A2 - f_v S_dot [N], eq. (11), from p1 [Pa] and the piston
+    speed S_dot [m/s]; p2 [Pa] is the constant p["p2"] unless given (a rod-chamber state)."""
+    return p1 * p["A1"] - (p["p2"] if p2 is None else p2) * p["A2"] - p["f_v"] * S_dot
 
 
 def volume(psi, p):
@@ -26,9 +27,10 @@ def pressure_rate(V, S_dot, Q, p):
     return p["E_o"] / V * (Q - p["A1"] * S_dot)
 
 
-def F_n(p1, psi, psi_dot, p):
-    """Cylinder pushing force F_n = p1 A1 - p2 A2 - f_v x_cy_dot [N], eq. (11); p1 [Pa]."""
-    return force(p1, cylinder.S_dot(psi, psi_dot, p), p)
+def F_n(p1, psi, psi_dot, p, p2=None):
+    """Cylinder pushing force F_n = p1 A1 - p2 A2 - f_v x_cy_dot [N], eq. (11); p1 [Pa], p2 [Pa]
+    as in `force`."""
+    return force(p1, cylinder.S_dot(psi, psi_dot, p), p, p2)
 
 
 def inflow(t, p1, p):

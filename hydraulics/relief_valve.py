@@ -42,15 +42,20 @@ DEFAULTS = {
 }
 
 
-def Q_relief(p1, p):
-    """Flow returned to tank by the relief valve [m^3/s] at chamber pressure p1 [Pa]; 0 at or below p_set."""
-    d = p1 - p["p_set"]
+def opening(d, w):
+    """The valve's rounded linear characteristic [Pa]: 0 for d <= 0, d^2 / (2 w) over the band
+    0 < d < w, d - w / 2 above it; d [Pa] is the pressure above cracking, w [Pa] the band
+    (0: a kink). Continuously differentiable for w > 0; times a flow gain it is a flow."""
     if d <= 0.0:
         return 0.0
-    w = p["dp_open"]
     if d < w:
-        return p["K_v"] * d * d / (2.0 * w)
-    return p["K_v"] * (d - 0.5 * w)
+        return d * d / (2.0 * w)
+    return d - 0.5 * w
+
+
+def Q_relief(p1, p):
+    """Flow returned to tank by the relief valve [m^3/s] at chamber pressure p1 [Pa]; 0 at or below p_set."""
+    return p["K_v"] * opening(p1 - p["p_set"], p["dp_open"])
 
 
 def inflow(t, p1, p):

@@ -186,7 +186,9 @@ def cmd_reference(args):
             if loaded is None:
                 return EXIT_USAGE
             sc, out, folder = loaded
-            print(f"  monolithic reference (scipy DOP853, rtol {args.rtol:g}), output every {sc.step:g} s, "
+            from .monolithic import method_of
+
+            print(f"  monolithic reference (scipy {method_of(sc)}, rtol {args.rtol:g}), output every {sc.step:g} s, "
                   f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
             try:
                 result = api.reference(sc, out=out, rtol=args.rtol).run_result

@@ -104,13 +104,16 @@ class RegionMonitor(Observer):
     """Warns when the bridge model leaves its physics (p1 < 0, block past upright); see bridgelift.validity.
 
     `mechanics` and `hydraulics` name the instances; parameters are read from the mechanics
-    slave after initialization.
+    slave after initialization. `hydraulic_slave`, if given, is the hydraulic instance: when it
+    has a vapour floor p_vap (HydraulicsCounterbalance), the warnings use that floor and past
+    upright is no warning (its rod chamber holds the block).
     """
 
-    def __init__(self, mechanics: str, hydraulics: str, slave):
+    def __init__(self, mechanics: str, hydraulics: str, slave, hydraulic_slave=None):
         from ..validity import RegionCheck
 
         self.names = (mechanics, hydraulics)
+        self._hydraulic = hydraulic_slave
         self.regions: list[dict] = []
         """{"what", "from", "to"} [s] of every spell outside the model's physics (for the figures)."""
         self.columns = [(hydraulics, "p1"), (mechanics, "psi"), (mechanics, "phi")]
@@ -118,7 +121,11 @@ class RegionMonitor(Observer):
 
     def on_start(self, execution) -> None:
         self.execution = execution
-        self.check = self._check_class({"alpha3": self._slave.get("alpha3")})
+        h = self._hydraulic
+        two_chamber = h is not None and "p_vap" in h.parameters and "p2" in h.outputs
+        self.check = self._check_class({"alpha3": self._slave.get("alpha3")},
+                                       floor=h.get("p_vap") if two_chamber else None,
+                                       holds_overrun=two_chamber)
         self.read = execution.reader(self.columns)
         self.on_step(execution.time)
 

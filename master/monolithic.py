@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import reference
-from ..hydraulics import chamber, cylinder
+from ..hydraulics import chamber, cylinder, models
 from ..validity import RegionCheck
 from .execution import TimeGrid
 from .results import RunResult, records, write_summary
@@ -79,6 +79,15 @@ def roles(sc) -> tuple[dict, list[str]]:
     return found, problems
 
 
+def method_of(sc) -> str:
+    """The scipy method the reference solves scenario `sc` with: its hydraulic model's
+    (`Model.method`), DOP853 when the scenario has no hydraulic model of ours."""
+    found, _ = roles(sc)
+    if "hydraulics" not in found:
+        return "DOP853"
+    return models.MODELS[sc.instances[found["hydraulics"]].model_description.modelName].method
+
+
 def problem(sc) -> ReferenceProblem:
     """The reference problem of scenario `sc`; ScenarioError if it is not a bridge of built-in models."""
     found, problems = roles(sc)
@@ -103,7 +112,11 @@ def outputs(states, p):
     psi, psi_dot, p1 = states["psi"], states["psi_dot"], states["p1"]
     out = {name: states[name] for name in reference.STATES[:8]}
     out["p1"] = p1
-    out["F_n"] = np.array([chamber.F_n(a, b, c, p) for a, b, c in zip(p1, psi, psi_dot)])
+    # p2: a state of the model (HydraulicsCounterbalance), else eq. (11)'s constant.
+    p2 = states.get("p2", [None] * len(p1))
+    out["F_n"] = np.array([chamber.F_n(a, b, c, p, d) for a, b, c, d in zip(p1, psi, psi_dot, p2)])
+    if "p2" in states:
+        out["p2"] = states["p2"]
     out["x_cy"] = np.array([cylinder.x_cy(a, p) for a in psi])
     out["W_n"] = out["W_psi"] = states["W"]  # one work in the monolithic system
     return out
@@ -140,7 +153,7 @@ def solve_scenario(sc, rtol=1e-10, atol=1e-10, out_dir=None) -> tuple[RunResult,
     given, is left as it was, else it is created and emptied of an earlier run's files.
     """
     rp = problem(sc)
-    known = set(outputs({k: np.zeros(1) for k in reference.STATES}, rp.parameters))
+    known = set(outputs({k: np.zeros(1) for k in reference.states(rp.model)}, rp.parameters))
     own = {name: {**_start_values(sc.instances[name].model_description), **sc.instances[name].parameters}
            for name in rp.instances.values()}
     role_of = {name: role for role, name in rp.instances.items()}
@@ -175,7 +188,9 @@ def solve_scenario(sc, rtol=1e-10, atol=1e-10, out_dir=None) -> tuple[RunResult,
                 column[rp.t[:n] > t] = value
         columns.append(column)
     data = records(["time"] + [f"{i}.{v}" for i, v in sc.record], zip(rp.t[:n], *(c[:n] for c in columns)))
-    check = RegionCheck(rp.parameters)
+    two_chamber = models.MODELS[rp.model].p2_dot is not None
+    check = RegionCheck(rp.parameters, floor=rp.parameters["p_vap"] if two_chamber else None,
+                        holds_overrun=two_chamber)
     for k in range(n):
         check.update(rp.t[k], states["p1"][k], states["psi"][k], states["phi"][k])
     result = RunResult(status="completed" if reason is None else "failed", reason=reason,
@@ -185,6 +200,6 @@ def solve_scenario(sc, rtol=1e-10, atol=1e-10, out_dir=None) -> tuple[RunResult,
                        warnings=check.messages(**rp.instances))
     return result, data, {
         "scenario": str(sc.path), "description": sc.description,
-        "solver": {"method": "scipy DOP853", "rtol": rtol, "atol": atol, "atol_p1": atol * 1e7},
+        "solver": {"method": f"scipy {models.MODELS[rp.model].method}", "rtol": rtol, "atol": atol, "atol_p1": atol * 1e7},
         "model": rp.model, "instances": rp.instances, "parameters": rp.parameters,
         "changes": rp.changes, "regions": check.spans()}

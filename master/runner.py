@@ -107,7 +107,7 @@ def execute(sc, observers, progress=None, interrupts=None) -> tuple[RunResult, d
         stop = [StopOnSignal(interrupts)] if interrupts is not None else []
         if not not_a_bridge:  # the model-region warnings are the bridge's
             monitors.append(RegionMonitor(bridge["mechanics"], bridge["hydraulics"],
-                                          slaves[bridge["mechanics"]]))
+                                          slaves[bridge["mechanics"]], slaves[bridge["hydraulics"]]))
         execution = Execution(
             slaves,
             sc.master_connections(),

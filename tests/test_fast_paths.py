@@ -11,7 +11,7 @@ import pytest
 
 from bridgelift import parameters
 from bridgelift.fmus import rk
-from bridgelift.hydraulics import chamber, cylinder, models, relief_valve
+from bridgelift.hydraulics import chamber, counterbalance, cylinder, models, relief_valve
 from bridgelift.mechanics import multibody
 
 P = parameters.values()
@@ -51,6 +51,7 @@ def test_cylinder_geometry_is_the_plain_one_exactly():
 @pytest.mark.parametrize("model", sorted(models.MODELS))
 def test_chamber_rates_are_the_plain_equations_exactly(model):
     p = {**P_LIFT, **{name: value for name, (value, _, _) in relief_valve.DEFAULTS.items()},
+         **{name: value for name, (value, _, _) in counterbalance.DEFAULTS.items()},
          "Q1_table": "0 0; 2 5e-4; 18 5e-4; 20 0", "t_ramp_up": 0.0, "t_hold": 0.0,
          "t_ramp_down": 0.0}
     inflow = models.MODELS[model].inflow

@@ -194,8 +194,9 @@ def test_readme_table_gives_every_parameter_its_default_and_unit(built_fmus):
     import re
 
     short = {"M": ["Mechanics"], "H": ["Hydraulics"], "VF": ["HydraulicsVariableFlow"],
-             "RV": ["HydraulicsReliefValve"], "all": list(build.BUILTIN),
-             "hydraulic": ["Hydraulics", "HydraulicsVariableFlow", "HydraulicsReliefValve"]}
+             "RV": ["HydraulicsReliefValve"], "CB": ["HydraulicsCounterbalance"], "all": list(build.BUILTIN),
+             "hydraulic": ["Hydraulics", "HydraulicsVariableFlow", "HydraulicsReliefValve",
+                           "HydraulicsCounterbalance"]}
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     rows = re.findall(r"^\| `(\w+)` \| ([^|]+) \| ([^|]+) \| ([^|]+) \|", readme, re.M)
     table = {}
