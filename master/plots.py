@@ -1,4 +1,5 @@
-"""PNG figures of a run: the paper's Figs. 4-7 (q, y, phi, psi and their rates) plus p1 and F_n."""
+"""PNG figures of a run: the paper's Figs. 4-7 (q, y, phi, psi and their rates) plus p1 (and p2,
+when recorded) and F_n."""
 from __future__ import annotations
 
 import csv
@@ -19,6 +20,10 @@ FIGURES = {
 }
 
 
+#: variable -> (a variable drawn on the same panel when it is recorded, the panel's label then):
+#: the rod-chamber pressure p2 of a two-chamber model (HydraulicsCounterbalance) next to p1.
+OVERLAYS = {"p1": ("p2", "p1, p2 [MPa]")}
+
 #: Panel titles in the figures' own words, by variable.
 PANEL_TITLES = {
     "q": "front-axle displacement", "q_dot": "front-axle velocity",
@@ -26,6 +31,7 @@ PANEL_TITLES = {
     "phi": "chassis pitch angle", "phi_dot": "chassis pitch rate",
     "psi": "bridge-block angle", "psi_dot": "bridge-block angular velocity",
     "p1": "piston-chamber pressure", "F_n": "cylinder force",
+    "p2": "rod-chamber pressure",
 }
 #: Shading of the regions a run warned about, by the start of their "what".
 REGION_COLOURS = (("p1 < 0", "tab:red"), ("past upright", "tab:orange"), ("", "tab:purple"))
@@ -130,11 +136,21 @@ def plot_results(results_csv, out_dir, title="", events=(), regions=()):
         for k, (ax, curve, (name, variable, label, scale), letter) in enumerate(
                 zip(axes, curves, found, "ab")):
             curve.set_data(t, columns[name] * scale)
+            overlay, overlay_label = OVERLAYS.get(variable, (None, None))
+            overlay = overlay and _column(columns, overlay)
+            curve.set_label(variable if overlay else "_nolegend_")
+            panel_title = PANEL_TITLES.get(variable, variable)
+            if overlay:
+                other = overlay.split(".", 1)[-1]
+                ax.plot(t, columns[overlay] * scale, lw=1.0, label=other)
+                label, panel_title = overlay_label, f"{panel_title} and {PANEL_TITLES.get(other, other)}"
             ax.relim()
             ax.autoscale_view()
             ax.set_ylabel(label)
-            ax.set_title(f"{letter}: {PANEL_TITLES.get(variable, variable)}, {label}", fontsize=9)
-            _mark(ax, [e for e in events if e.get("applied", True)], regions, legend=k == 0)
+            ax.set_title(f"{letter}: {panel_title}, {label}", fontsize=9)
+            _mark(ax, [e for e in events if e.get("applied", True)], regions, legend=k == 0 or bool(overlay))
+            if overlay and not (events or regions):
+                ax.legend(fontsize=7, loc="best")
         fig.suptitle(f"{fig_title}{' - ' + title if title else ''}", fontsize=10)
         path = Path(out_dir) / f"{stem}.png"
         # zlib level 1 instead of 6: a third of the time, files about 1.4 times as large.
