@@ -3,7 +3,9 @@
 `bridgelift fidelity` runs `scenarios/paper_table1.toml` and `scenarios/tmm3m_lift.toml`
 through the master and through the monolithic reference, measures every claim of the paper
 on both (CLAIMS: what the paper says, how we measure it), writes the overlaid figures of the
-paper's Figs. 4-7 and, unless told not to, a coupling-error study of the default scenario.
+paper's Figs. 4-7, the whole lift with a counterbalance valve next to the default
+(`scenarios/tmm3m_lift_counterbalance.toml`) and, unless told not to, a coupling-error study
+of the default scenario.
 Only the generated file says what the numbers are, so it cannot drift from the code.
 """
 from __future__ import annotations
@@ -21,6 +23,8 @@ SCENARIOS = ("paper_table1", "tmm3m_lift")
 #: Settling tolerance: a rate has settled once it stays below this fraction of its first-second peak.
 SETTLED = 0.05
 LIFT_END_DEG = 53.0
+#: The two-chamber scenario shown next to the default (its own section: the paper has no claim on it).
+COUNTERBALANCE = "tmm3m_lift_counterbalance"
 #: The heading the study section starts with; `--no-study` keeps the section found under it.
 STUDY_HEADING = "## Coupling error of the default scenario"
 
@@ -192,6 +196,78 @@ def plot_overlay(cosim, ref, path, title):
     plt.close(fig)
 
 
+#: The cylinder panels added to Figs. 4-7 in the counterbalance figure.
+CYLINDER_PANELS = [("cylinder a", "p1", 1e-6, "p1 [MPa] (p2 dotted)"), ("cylinder b", "F_n", 1e-3, "F_n [kN]")]
+
+
+def counterbalance_section(measured, default, docs):
+    """Markdown of the whole lift with HydraulicsCounterbalance next to the default, and its figure
+    docs/img/fidelity_<COUNTERBALANCE>.png; `measured` and `default` are `runs` results."""
+    cosim, ref, run, ref_run, sc = measured
+    d_cosim, d_ref = default[0], default[1]
+    at = lambda r, var, t: float(r[var][np.searchsorted(r["time"], t - 1e-9)])
+    rows = [("psi at 16 s [deg]", lambda r: degrees(at(r, "psi", 16.0))),
+            ("psi at 20 s [deg]", lambda r: degrees(at(r, "psi", 20.0))),
+            ("lowest p1 [MPa]", lambda r: float(np.min(r["p1"])) / 1e6),
+            ("p1 at 20 s [MPa]", lambda r: at(r, "p1", 20.0) / 1e6),
+            ("lowest p2 [MPa]", lambda r: float(np.min(r["p2"])) / 1e6 if "p2" in r else None),
+            ("highest p2 [MPa]", lambda r: float(np.max(r["p2"])) / 1e6 if "p2" in r else None),
+            ("F_n at 20 s [kN]", lambda r: at(r, "F_n", 20.0) / 1e3)]
+    p = monolithic.problem(sc).parameters
+    cell = lambda v: "3 (constant)" if v is None else f"{v:.3g}"
+    lines = ["## The whole lift with a counterbalance valve", "",
+             f"`scenarios/{COUNTERBALANCE}.toml`: {sc.description}. Both chamber pressures are states, the "
+             f"rod chamber returns to tank through a counterbalance valve set to {p['p_cb'] / 1e6:g} MPa with "
+             f"pilot ratio {p['r_pilot']:g}, and an anti-cavitation flow keeps both pressures above "
+             f"p_vap = {p['p_vap'] / 1e3:g} kPa (docs/model.md). Co-simulation: {sc.algorithm}, step "
+             f"{sc.step:g} s; reference: scipy {monolithic.method_of(sc)} at rtol 1e-10.", "",
+             "| | default (reference) | counterbalance (reference) | counterbalance (co-simulation) |",
+             "|---|---|---|---|"]
+    lines += [f"| {label} | {cell(fn(d_ref))} | {cell(fn(ref))} | {cell(fn(cosim))} |" for label, fn in rows]
+    errors = ", ".join(f"{var} {float(np.max(np.abs(cosim[var] - ref[var]))):.2g} {unit}"
+                       for var, unit in (("psi", "rad"), ("p1", "Pa"), ("p2", "Pa")))
+    lines += ["", f"Largest difference co-simulation - reference over the 20 s: {errors}.", "",
+              "Past upright (16.1 s) the default needs p1 below vacuum to hold the block back; here the "
+              "valve closes until the rod pressure p2 holds it and meters the rod oil out at the rate the "
+              "pump fills the piston chamber, so the block is lowered at the pump's pace and p1 stays "
+              "positive. The valve starts to throttle before upright, once p1 falls below the pilot "
+              "pressure that holds it wide open (p2 rises from about 10 s): the back pressure a "
+              "counterbalance valve costs.", "",
+              "Warnings of the counterbalance runs:", ""]
+    for kind, result in (("reference", ref_run), ("co-simulation", run)):
+        lines += [f"- {kind}: {w}" for w in result.warnings] or [f"- {kind}: none"]
+    path = docs / "img" / f"fidelity_{COUNTERBALANCE}.png"
+    plot_counterbalance(cosim, ref, d_ref, path)
+    lines += ["", f"![Figs. 4-7 and the cylinder, counterbalance next to the default](img/{path.name})", ""]
+    return "\n".join(lines)
+
+
+def plot_counterbalance(cosim, ref, default, path):
+    """Figs. 4-7 and the cylinder (p1 with p2, F_n): the default's reference, the counterbalance
+    reference (solid) and co-simulation (dashed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(5, 2, figsize=(11, 15), constrained_layout=True)
+    for ax, (label, var, scale, ylabel) in zip(axes.flat, PANELS + CYLINDER_PANELS):
+        ax.plot(default["time"], default[var] * scale, color="0.6", lw=1.4, label="default (reference)")
+        ax.plot(ref["time"], ref[var] * scale, lw=1.6, label="counterbalance (reference)")
+        ax.plot(cosim["time"], cosim[var] * scale, "--", lw=1.0, label="counterbalance (co-simulation)")
+        if var == "p1":
+            ax.plot(ref["time"], ref["p2"] * scale, ":", color="tab:red", lw=1.4, label="p2 (reference)")
+            ax.legend(fontsize=7)
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(f"{COUNTERBALANCE}: the whole lift with a counterbalance valve, next to the default", fontsize=10)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 HEADER = """# Fidelity: the paper's claims next to our numbers
 
 Generated by `bridgelift fidelity` (do not edit by hand): every number below is measured on
@@ -264,6 +340,8 @@ def generate(root, fmu_dir=None, with_study=True, progress=None):
         for name, (cosim, ref, *_rest) in measured.items():
             plot_overlay(cosim, ref, docs / "img" / f"fidelity_{name}.png", f"{name}: reference and co-simulation")
         text = HEADER + "\n" + claims_section(measured)
+        text += "\n" + counterbalance_section(runs(COUNTERBALANCE, work, root, fmu_dir),
+                                               measured["tmm3m_lift"], docs)
         if with_study:
             text += "\n" + study_section(Path(work) / "study", root, fmu_dir, progress)
             shutil.copy(Path(work) / "study" / "error_vs_step.png", docs / "img" / "study_error_vs_step.png")

@@ -14,6 +14,13 @@ def test_claims_section_of_docs_fidelity_md_is_up_to_date(built_fmus, tmp_path):
     committed = DOC.read_text()
     # The study section after the claims has wall times; only the claims must match exactly.
     assert committed.startswith(fresh), "docs/fidelity.md is stale: run `bridgelift fidelity`"
+    (tmp_path / "docs" / "img").mkdir(parents=True)
+    counterbalance = fidelity.counterbalance_section(
+        fidelity.runs(fidelity.COUNTERBALANCE, tmp_path, ROOT, built_fmus["Mechanics"].parent),
+        measured["tmm3m_lift"], tmp_path / "docs")
+    assert committed.startswith(fresh + "\n" + counterbalance), \
+        "docs/fidelity.md is stale: run `bridgelift fidelity`"
+    assert (tmp_path / "docs" / "img" / f"fidelity_{fidelity.COUNTERBALANCE}.png").is_file()
 
 
 def test_claims_are_measured_as_documented(built_fmus, tmp_path):
