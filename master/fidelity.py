@@ -231,7 +231,7 @@ def counterbalance_section(measured, default, docs):
               "valve closes until the rod pressure p2 holds it and meters the rod oil out at the rate the "
               "pump fills the piston chamber, so the block is lowered at the pump's pace and p1 stays "
               "positive. The valve starts to throttle before upright, once p1 falls below the pilot "
-              "pressure that holds it wide open (p2 rises from about 10 s): the back pressure a "
+              "pressure that holds it wide open (p2 rises from about 9.5 s): the back pressure a "
               "counterbalance valve costs.", "",
               "Warnings of the counterbalance runs:", ""]
     for kind, result in (("reference", ref_run), ("co-simulation", run)):
