@@ -107,8 +107,10 @@ def test_fidelity_no_study_keeps_the_study_section(tmp_path, monkeypatch, capsys
     monkeypatch.setattr(fidelity, "runs", lambda name, *a, **k: (None, None, None, None, None))
     monkeypatch.setattr(fidelity, "plot_overlay", lambda *a, **k: None)
     monkeypatch.setattr(fidelity, "claims_section", lambda measured: "new claims\n")
+    monkeypatch.setattr(fidelity, "counterbalance_section", lambda measured, default, docs: "new lift\n")
     fidelity.generate(tmp_path, with_study=False)
-    assert (tmp_path / "docs" / "fidelity.md").read_text() == fidelity.HEADER + "\nnew claims\n\n" + committed
+    assert (tmp_path / "docs" / "fidelity.md").read_text() == (fidelity.HEADER + "\nnew claims\n\nnew lift\n\n"
+                                                               + committed)
 
 
 def test_version_and_quiet_third_party_logging(capsys):
