@@ -29,6 +29,13 @@ A coupling algorithm is a strategy object. The contract, for a subclass of
    `canInterpolateInputs` gets the polynomial's value and derivatives at t
    instead (fmi2SetRealInputDerivatives) and follows it within the step.
 
+5. What each connected input held during its slave's latest `_do_step` is kept in
+   `node.held` (one value per incoming connection, in `node.incoming` order; for
+   a destination that follows the polynomial, its mean over the step). Inputs
+   set through `_set_inputs` and `_set_step_inputs` are tracked; a subclass that
+   sets inputs another way calls `_given(inputs, values)` as well. The error
+   indicators (master/indicators.py) compare it with the sources' outputs.
+
 Register a subclass by name in `ALGORITHMS`.
 """
 
@@ -54,6 +61,8 @@ class Connection:
     dst_variable: str
     extrapolation: int | None = None
     """Order 0, 1 or 2 of the input extrapolation; None: the algorithm's global order."""
+    nominal: float | None = None
+    """Scale [unit of the variable] of the error indicator on this connection; None: the source's."""
 
     def __str__(self) -> str:
         return (f"{self.src_instance}.{self.src_variable} -> "
@@ -177,11 +186,13 @@ def _describe_loop(slaves, edges, remaining: set[str]) -> str:
 class _Inputs:
     """A batch of one slave's connected inputs, where their values come from, and their orders."""
 
-    __slots__ = ("slave", "handle", "sources", "orders", "derivatives")
+    __slots__ = ("slave", "handle", "sources", "orders", "derivatives", "given", "positions")
 
-    def __init__(self, slave, handle, sources, orders):
+    def __init__(self, slave, handle, sources, orders, given=None, positions=()):
         self.slave, self.handle, self.sources, self.orders = slave, handle, sources, orders
         self.derivatives = bool(getattr(slave, "can_interpolate_inputs", False))
+        # The destination node's `given` list and where these inputs sit in it.
+        self.given, self.positions = given, tuple(positions)
 
 
 class _Node:
@@ -196,7 +207,7 @@ class _Node:
 
     __slots__ = ("name", "slave", "out_names", "out_handle", "values", "time", "history",
                  "early", "late", "early_x", "late_x", "early_0", "late_feeds_through", "early_x_feeds_through",
-                 "early_feeds_through")
+                 "early_feeds_through", "incoming", "given", "held")
 
     def __init__(self, name: str, slave):
         self.name, self.slave = name, slave
@@ -213,6 +224,9 @@ class _Node:
         self.early_x_feeds_through = self.early_feeds_through = False
         # Only an explicit order can give a node late inputs that reach its outputs.
         self.late_feeds_through = False
+        self.incoming: list[Connection] = []
+        self.given: list[float] = []  # latest value set on each incoming connection
+        self.held: list[float] = []   # what they held during the latest do_step
 
 
 class CouplingAlgorithm:
@@ -259,6 +273,8 @@ class CouplingAlgorithm:
                 node.values = [math.nan] * len(node.out_names)
         for node in nodes.values():
             incoming = [c for c in self.connections if c.dst_instance == node.name]
+            node.incoming = incoming
+            node.given, node.held = [math.nan] * len(incoming), [math.nan] * len(incoming)
             early = [c for c in incoming if position[c.src_instance] < position[node.name]]
             late = [c for c in incoming if c not in early]
             node.early, node.late = (self._inputs(node, cs, nodes) for cs in (early, late))
@@ -284,7 +300,10 @@ class CouplingAlgorithm:
             src = nodes[c.src_instance]
             sources.append((src, src.out_names.index(c.src_variable)))
         handle = node.slave.real_refs([c.dst_variable for c in connections])
-        return _Inputs(node.slave, handle, sources, [self.order_of(c) for c in connections])
+        positions = [[d.dst_variable for d in self.connections if d.dst_instance == node.name]
+                     .index(c.dst_variable) for c in connections]
+        return _Inputs(node.slave, handle, sources, [self.order_of(c) for c in connections],
+                       node.given, positions)
 
     # -- building blocks ----------------------------------------------------
 
@@ -309,9 +328,18 @@ class CouplingAlgorithm:
             values.append(sum(wj * v[i] for wj, (_, v) in zip(w, past)) + w[-1] * src.values[i])
         return values
 
+    @staticmethod
+    def _given(inputs: _Inputs, values: Sequence[float]) -> None:
+        """Note that `inputs` were set to `values` (see the module docstring, 5)."""
+        given = inputs.given
+        for p, v in zip(inputs.positions, values):
+            given[p] = v
+
     def _set_inputs(self, inputs: _Inputs | None) -> None:
         if inputs is not None:
-            inputs.slave.set_reals(inputs.handle, self._input_values(inputs))
+            values = self._input_values(inputs)
+            inputs.slave.set_reals(inputs.handle, values)
+            self._given(inputs, values)
             self.n_set += 1
 
     def _set_step_inputs(self, inputs: _Inputs | None, t: float, h: float) -> None:
@@ -319,13 +347,17 @@ class CouplingAlgorithm:
         if inputs is None:
             return
         if not inputs.derivatives:
-            inputs.slave.set_reals(inputs.handle, self._step_values(inputs, t, h))
+            values = self._step_values(inputs, t, h)
+            inputs.slave.set_reals(inputs.handle, values)
+            self._given(inputs, values)
             self.n_set += 1
             return
-        weights = []
+        weights, means = [], []
         for (src, i), k in zip(inputs.sources, inputs.orders):
             times, u = self._points(src, i, k)
             weights.append([[w * x for w, x in zip(ws, u)] for ws in derivative_weights(times, t)])
+            means.append(sum(w * x for w, x in zip(mean_weights(times, t, h), u)))
+        self._given(inputs, means)
         inputs.slave.set_reals(inputs.handle, [sum(d[0]) for d in weights])
         for order in range(1, max(inputs.orders) + 1):
             inputs.slave.set_real_input_derivatives(
@@ -341,6 +373,7 @@ class CouplingAlgorithm:
             self.n_get += 1
 
     def _do_step(self, node: _Node, t: float, h: float) -> None:
+        node.held[:] = node.given
         node.slave.do_step(t, h)
         self.n_do_step_calls += 1
 
@@ -404,14 +437,15 @@ class CouplingAlgorithm:
 
     def checkpoint(self) -> tuple:
         """The algorithm's own state at this communication point (outputs read, their history), for `rollback`."""
-        return self._now, [(n.values[:], n.time, None if n.history is None else tuple(n.history))
-                           for n in self.nodes]
+        return self._now, [(n.values[:], n.time, None if n.history is None else tuple(n.history),
+                            n.given[:]) for n in self.nodes]
 
     def rollback(self, checkpoint: tuple) -> None:
         """Return to a `checkpoint()`; the slaves' own states are restored by master.rollback.Snapshot."""
         self._now, nodes = checkpoint
-        for node, (values, time, history) in zip(self.nodes, nodes):
+        for node, (values, time, history, given) in zip(self.nodes, nodes):
             node.values[:] = values
+            node.given[:] = given
             node.time = time
             if history is not None:
                 node.history.clear()

@@ -83,7 +83,10 @@ def _report(result, out, title):
     for warning in result.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     if result.status == "completed":
-        print(f"completed: {result.n_steps} steps in {result.wall_time:.2f} s wall", file=sys.stderr)
+        st = result.stepping
+        rejected = (f" ({st['steps_rejected']} rejected, {st['step_min_used']:.3g} to {st['step_max_used']:.3g} s)"
+                    if "tolerance" in st and st.get("steps_accepted") else "")
+        print(f"completed: {result.n_steps} steps{rejected} in {result.wall_time:.2f} s wall", file=sys.stderr)
     else:
         print(f"FAILED at t = {result.t_end:g} s: {result.reason}", file=sys.stderr)
     written = [str(p) for p in (out / "results.csv", out / "summary.json") if p.is_file()]
@@ -99,7 +102,9 @@ def cmd_run(args):
     if loaded is None:
         return EXIT_USAGE
     sc, out = loaded
-    print(f"  {sc.algorithm}, step {sc.step:g} s, extrapolation order {sc.extrapolation}, "
+    step = (f"step {sc.step:g} s" if sc.tolerance is None else
+            f"error-controlled step (tolerance {sc.tolerance:g}, {sc.error_indicator} indicator, first step {sc.step:g} s)")
+    print(f"  {sc.algorithm}, {step}, extrapolation order {sc.extrapolation}, "
           f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
     progress = Progress()
     result = runner.run_scenario(sc, out, progress=progress)
@@ -203,7 +208,8 @@ def _load_scenario(args):
     """The checked scenario of args.scenario (TOML, or SSP by suffix) with the command-line overrides."""
     return scenario_mod.load(args.scenario, step=args.step, algorithm=getattr(args, "algorithm", None),
                              stop=args.stop, extrapolation=getattr(args, "extrapolation", None),
-                             fmu_dir=args.fmu_dir)
+                             fmu_dir=args.fmu_dir, tolerance=getattr(args, "tolerance", None),
+                             step_min=getattr(args, "step_min", None), step_max=getattr(args, "step_max", None))
 
 
 def cmd_export_ssp(args):
@@ -244,6 +250,11 @@ def build_parser():
     run.add_argument("--extrapolation", type=int, choices=EXTRAPOLATION_ORDERS,
                      help="global input-extrapolation order (overrides the scenario)")
     run.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
+    run.add_argument("--tolerance", type=_positive,
+                     help="error-controlled communication step with this tolerance of the coupling error "
+                          "indicator (docs/scenarios.md); --step is then the first step")
+    run.add_argument("--step-min", type=_seconds, help="smallest error-controlled step [s] (default 1e-6)")
+    run.add_argument("--step-max", type=_seconds, help="largest error-controlled step [s] (default: the run)")
     run.add_argument("--out", help="output folder (default: out/<scenario name>)")
     run.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
     run.set_defaults(func=cmd_run)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from .algorithms import ALGORITHMS, Connection, CouplingAlgorithm
+from .rollback import CouplingNotConverged
 from .events import Event, EventSchedule
 from .results import Observer, RunResult
 from .slave import ConfigurationError, FmuError, UnknownVariableError, format_time
@@ -21,6 +22,9 @@ from .slave import ConfigurationError, FmuError, UnknownVariableError, format_ti
 TICKS_PER_SECOND = 1_000_000_000
 PROGRESS_INTERVAL = 0.5
 """Least wall-clock time [s] between two calls of the progress callback."""
+FIXED_STEP_WARNING = 0.05
+"""A fixed-step run warns once its connection defect (master/indicators.py), relative to
+the values' scale, passes this: the inputs a step used were 5 % off what the sources did."""
 
 
 def to_ticks(t: float) -> int:
@@ -169,7 +173,9 @@ class Execution:
     `observers` (see `results.Observer`) see every communication point;
     `progress(t, start, stop)` is
     called at most every PROGRESS_INTERVAL of wall-clock time and once at
-    the end. Set-up errors raise ConfigurationError here, listing all found;
+    the end. With `step_control` (a stepcontrol.StepControl) the step is
+    error-controlled and `step` is the first one; events then act exactly at
+    their time. Set-up errors raise ConfigurationError here, listing all found;
     `run()` then never raises for a failing FMU, a non-finite value or
     Ctrl-C, and frees the slaves at its end, so an Execution runs once.
     """
@@ -181,7 +187,8 @@ class Execution:
                  parameters: Mapping[str, Mapping[str, Any]] | None = None,
                  start_values: Mapping[str, Mapping[str, Any]] | None = None,
                  events: Iterable[Event] = (), observers: Iterable[Observer] = (),
-                 progress: Callable[[float, float, float], None] | None = None):
+                 progress: Callable[[float, float, float], None] | None = None,
+                 step_control=None):
         self.slaves = slaves
         connections = list(connections)
         self.grid = TimeGrid.from_seconds(start, step, stop)
@@ -207,8 +214,12 @@ class Execution:
         if problems:
             raise ConfigurationError(problems)
         self.algorithm = self._algorithm(algorithm, connections, order, extrapolation)
-        self.events = EventSchedule(events, slaves, self.grid,
+        self.event_list = list(events)
+        self.events = EventSchedule(self.event_list, slaves, self.grid,
                                     {(c.dst_instance, c.dst_variable) for c in connections})
+        self.step_control = step_control
+        self.indicator = self._indicator()
+        self.stepping = None
         self._sampler = _Sampler(slaves, self.algorithm, self.columns)
         self._values: list = []
         self.time = start
@@ -238,6 +249,52 @@ class Execution:
                 raise ConfigurationError([f"unknown algorithm {algorithm!r}; known: {', '.join(ALGORITHMS)}"])
             algorithm = ALGORITHMS[algorithm]
         return algorithm(self.slaves, connections, order, extrapolation)
+
+    def _indicator(self):
+        from .indicators import ConnectionDefect, EnergyResidual
+
+        control = self.step_control
+        if control is None:
+            return ConnectionDefect(self.algorithm)
+        problems = []
+        if not (isinstance(control.tolerance, (int, float)) and 0 < control.tolerance < 1):
+            problems.append(f"tolerance {control.tolerance!r}: expected a number between 0 and 1")
+        if (control.step_min is not None and control.step_max is not None
+                and control.step_min > control.step_max):
+            problems.append(f"step_min {control.step_min!r} s is larger than step_max {control.step_max!r} s")
+        fixed = [n for n, s in self.slaves.items() if not getattr(s, "can_handle_variable_step", True)]
+        if fixed:
+            problems.append(f"{', '.join(fixed)} declares canHandleVariableCommunicationStepSize=\"false\": "
+                            f"its step cannot change, so the step cannot be error-controlled; "
+                            f"run without a tolerance")
+        if control.indicator == "energy":
+            if control.power_bond is None:
+                problems.append("error indicator 'energy' needs a power bond (two work outputs)")
+            else:
+                for inst, var in control.power_bond:
+                    try:
+                        self.slaves[inst].variable(var)
+                    except (KeyError, UnknownVariableError) as e:
+                        problems.append(f"power bond: {e}")
+        elif control.indicator != "connections":
+            problems.append(f"error indicator {control.indicator!r}; expected connections or energy")
+        if problems:
+            raise ConfigurationError(problems)
+        if control.indicator == "energy":
+            return EnergyResidual(self.slaves, control.power_bond, self.stop - self.start,
+                                  ConnectionDefect(self.algorithm).order)
+        return ConnectionDefect(self.algorithm)
+
+    def _watch(self, stats, t: float, h: float, indicator: float) -> None:
+        """Book a fixed step of h [s] to t [s]; warn once when its indicator passes FIXED_STEP_WARNING."""
+        stats.accept(t, h, indicator)
+        if not indicator <= FIXED_STEP_WARNING and not self._warned_indicator:
+            self._warned_indicator = True
+            c = self.indicator.worst
+            self.warn(f"coupling error: at t={format_time(t)} s the value {c.dst_instance}.{c.dst_variable} "
+                      f"was given over the step differs from what {c.src_instance}.{c.src_variable} did by "
+                      f"{indicator:.3g} of its scale (warning above {FIXED_STEP_WARNING:g}); use a "
+                      f"smaller step, input extrapolation or --tolerance")
 
     def _initialize(self) -> None:
         for slave in self.slaves.values():
@@ -272,23 +329,42 @@ class Execution:
             for observer in observers:
                 observer.on_start(self)
             t_end = t
-            next_progress = wall_start + PROGRESS_INTERVAL
-            tick = grid.start
-            for n in range(grid.n_steps):
-                if n in events.due:
-                    events.apply(n)
-                next_tick = grid.tick(n + 1)
-                algorithm.step(t, (next_tick - tick) / TICKS_PER_SECOND)
-                tick, t = next_tick, next_tick / TICKS_PER_SECOND
-                self._values = sampler.sample(t)
-                self.time = t
-                for observer in observers:
-                    observer.on_step(t)
-                t_end = t
-                if self.progress is not None and wallclock.perf_counter() >= next_progress:
-                    self.progress(t, self.start, self.stop)
-                    next_progress = wallclock.perf_counter() + PROGRESS_INTERVAL
-        except (FmuError, NonFiniteError) as e:
+            if self.step_control is not None:
+                from .stepcontrol import AdaptiveLoop
+
+                loop = AdaptiveLoop(self, self.step_control, self.indicator)
+                self.stepping = loop.stats
+                try:
+                    loop.run(wall_start)
+                finally:
+                    t_end = self.time
+            else:
+                from .stepcontrol import StepStatistics
+
+                stats = self.stepping = StepStatistics()
+                self._warned_indicator = False
+                indicator = self.indicator
+                indicator.start(t)
+                next_progress = wall_start + PROGRESS_INTERVAL
+                tick = grid.start
+                for n in range(grid.n_steps):
+                    if n in events.due:
+                        events.apply(n)
+                    next_tick = grid.tick(n + 1)
+                    h = (next_tick - tick) / TICKS_PER_SECOND
+                    algorithm.step(t, h)
+                    t_start, tick, t = t, next_tick, next_tick / TICKS_PER_SECOND
+                    self._values = sampler.sample(t)
+                    self._watch(stats, t, h, indicator.measure(t_start, h))
+                    indicator.accept(t)
+                    self.time = t
+                    for observer in observers:
+                        observer.on_step(t)
+                    t_end = t
+                    if self.progress is not None and wallclock.perf_counter() >= next_progress:
+                        self.progress(t, self.start, self.stop)
+                        next_progress = wallclock.perf_counter() + PROGRESS_INTERVAL
+        except (FmuError, NonFiniteError, CouplingNotConverged) as e:
             reason = str(e)
         except KeyboardInterrupt:
             reached = self.start if t_end is None else t_end
@@ -311,7 +387,11 @@ class Execution:
                 status="completed" if reason is None else "failed", reason=reason,
                 start=self.start, stop=self.stop, t_end=self.start if t_end is None else t_end,
                 step=self.step, algorithm=self.algorithm.name, n_steps=self.algorithm.n_steps,
-                wall_time=wallclock.perf_counter() - wall_start, counters=self.algorithm.counters)
+                wall_time=wallclock.perf_counter() - wall_start, counters=self.algorithm.counters,
+                stepping=self.stepping.summary() if self.stepping is not None else {})
+            if self.step_control is not None:
+                result.stepping["tolerance"] = self.step_control.tolerance
+                result.stepping["error_indicator"] = self.step_control.indicator
             for observer in self.observers:
                 observer.on_end(result)
             result.warnings = list(self.warnings)  # on_end may add the last ones

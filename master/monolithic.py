@@ -79,8 +79,12 @@ def roles(sc) -> tuple[dict, list[str]]:
     return found, problems
 
 
-def problem(sc) -> ReferenceProblem:
-    """The reference problem of scenario `sc`; ScenarioError if it is not a bridge of built-in models."""
+def problem(sc, times=None) -> ReferenceProblem:
+    """The reference problem of scenario `sc`; ScenarioError if it is not a bridge of built-in models.
+
+    `times` [s], increasing from the start time, are the points to sample (a run's own
+    communication points, uniform or not); default: the scenario's grid.
+    """
     found, problems = roles(sc)
     if problems:
         raise ScenarioError(sc.path, problems)
@@ -90,10 +94,15 @@ def problem(sc) -> ReferenceProblem:
         p.update(_start_values(inst.model_description))
         p.update(inst.parameters)
     grid = TimeGrid.from_seconds(sc.start, sc.step, sc.stop)
-    # Events act at the first communication point at or after their time, as in the master.
-    events = [(grid.time(grid.index_at_or_after(t)), inst, var, value) for t, inst, var, value in sc.events]
+    if times is None:
+        t = np.array([grid.time(n) for n in range(grid.n_steps + 1)])
+    else:
+        t = np.asarray(times, float)
+    # Events act at the first communication point at or after their time, as in the master
+    # (an error-controlled run lands on the event time itself).
+    events = [(float(t[min(np.searchsorted(t, te - 0.5e-9), len(t) - 1)]), inst, var, value)
+              for te, inst, var, value in sc.events]
     # Initial conditions: the FMUs start from their *_0 parameters, set before initialization.
-    t = np.array([grid.time(n) for n in range(grid.n_steps + 1)])
     model = sc.instances[found["hydraulics"]].model_description.modelName
     return ReferenceProblem(p, model, [(t_, var, value) for t_, _, var, value in events], found, t, events)
 

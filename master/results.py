@@ -34,6 +34,8 @@ class RunResult:
     counters: dict[str, int] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     """What observers noticed (an instability, a model outside its physics), each with its time."""
+    stepping: dict[str, Any] = field(default_factory=dict)
+    """Accepted/rejected steps, step sizes used [s], largest error indicator (stepcontrol.StepStatistics)."""
 
     @property
     def ok(self) -> bool:
@@ -105,7 +107,9 @@ def summary(result: RunResult, extra: dict[str, Any] | None = None) -> dict[str,
     """The summary as a dict: the result's fields (`n_steps` as `steps`) then `extra`."""
     data = asdict(result)
     data["steps"] = data.pop("n_steps")
+    stepping = data.pop("stepping")
     data = {k: data[k] for k in _SUMMARY_KEYS}
+    data.update(stepping)
     clash = set(data) & set(extra or {})
     if clash:
         raise ValueError(f"extra summary keys {sorted(clash)} would overwrite the result's")

@@ -58,6 +58,7 @@ def run_scenario(sc, out_dir, progress=None) -> RunResult:
             events=[Event(*e) for e in sc.events],
             observers=[snapshot, CsvRecorder(out / "results.csv", sc.record), *monitors],
             progress=progress,
+            step_control=sc.step_control(),
         )
     except Exception as err:  # an FMU that cannot be loaded or set up: fmpy raises many kinds
         for s in slaves.values():

@@ -64,16 +64,35 @@ class Scenario:
     events: list  # of (time, instance, variable, value)
     extrapolation: int = 0  # global input-extrapolation order
     connection_extrapolation: dict = field(default_factory=dict)  # connection tuple -> own order
+    connection_nominal: dict = field(default_factory=dict)  # connection tuple -> indicator scale
+    tolerance: float | None = None  # error-controlled step when set (master/stepcontrol.py)
+    step_min: float | None = None
+    step_max: float | None = None
+    error_indicator: str = "connections"
+    power_bond: tuple | None = None  # ((instance, work output), (instance, work output))
 
     def master_connections(self) -> list:
         """The connections as the master's `Connection`s, each with its own extrapolation order."""
-        return [Connection(*c, self.connection_extrapolation.get(c)) for c in self.connections]
+        return [Connection(*c, self.connection_extrapolation.get(c), self.connection_nominal.get(c))
+                for c in self.connections]
+
+    def step_control(self):
+        """The run's stepcontrol.StepControl, or None for a fixed step."""
+        from .stepcontrol import StepControl
+
+        if self.tolerance is None:
+            return None
+        return StepControl(self.tolerance, self.step_min, self.step_max, self.error_indicator,
+                           self.power_bond)
 
 
 _TOP_KEYS = {"description", "simulation", "fmus", "connections", "record", "events"}
-_SIM_KEYS = {"algorithm", "step", "start", "stop", "order", "extrapolation"}
+_SIM_KEYS = {"algorithm", "step", "start", "stop", "order", "extrapolation",
+             "tolerance", "step_min", "step_max", "error_indicator", "power_bond"}
+#: What [simulation] error_indicator may name (master/indicators.py).
+ERROR_INDICATORS = ("connections", "energy")
 _FMU_KEYS = {"fmu", "parameters", "start"}
-_CONNECTION_KEYS = {"from", "to", "extrapolation"}
+_CONNECTION_KEYS = {"from", "to", "extrapolation", "nominal"}
 _RECORD_KEYS = {"variables"}
 _EVENT_KEYS = {"time", "variable", "value"}
 
@@ -131,16 +150,19 @@ def resolve_fmu(ref, base_dir, fmu_dir=None):
 SSP_SUFFIXES = (".ssp", ".ssd")
 
 
-def load(path, *, step=None, algorithm=None, stop=None, extrapolation=None, fmu_dir=None) -> Scenario:
+def load(path, *, step=None, algorithm=None, stop=None, extrapolation=None, fmu_dir=None,
+         tolerance=None, step_min=None, step_max=None) -> Scenario:
     """Read and validate a scenario: a TOML file, or an SSP archive (.ssp) or bare .ssd by suffix.
 
-    Command-line overrides (step [s], algorithm, stop [s], global extrapolation order) win.
+    Command-line overrides (step [s], algorithm, stop [s], global extrapolation order,
+    tolerance, step_min and step_max [s] of the error-controlled step) win.
     Raises ScenarioError listing every problem found.
     """
     path = Path(path)
-    overrides = {"step": step, "algorithm": algorithm, "stop": stop, "extrapolation": extrapolation}
+    overrides = {"step": step, "algorithm": algorithm, "stop": stop, "extrapolation": extrapolation,
+                 "tolerance": tolerance, "step_min": step_min, "step_max": step_max}
     if path.suffix.lower() in SSP_SUFFIXES:
-        return _load_ssp(path, path, overrides, "--extrapolation")
+        return _step_control(path, _load_ssp(path, path, overrides, "--extrapolation"), overrides)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -150,8 +172,40 @@ def load(path, *, step=None, algorithm=None, stop=None, extrapolation=None, fmu_
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ScenarioError(path, [f"not valid TOML: {err}"]) from None
     if "ssp" in data:
-        return _from_ssp(path, data, overrides)
+        return _step_control(path, _from_ssp(path, data, overrides), overrides)
     return check(path, data, overrides=overrides, fmu_dir=fmu_dir)
+
+
+def _step_control(path, sc, overrides):
+    """Scenario `sc` of an SSP with the command line's error-control settings, checked."""
+    problems = []
+    for key in ("tolerance", "step_min", "step_max"):
+        setattr(sc, key, overrides.get(key))
+    _check_step_control(sc, {k: f"--{k.replace('_', '-')}" for k in ("tolerance", "step_min", "step_max")},
+                        problems)
+    if problems:
+        raise ScenarioError(path, problems)
+    return sc
+
+
+def _check_step_control(sc, where, problems):
+    """Problems with the error-control settings of scenario `sc` (each named by `where[key]`)."""
+    tol = sc.tolerance
+    if tol is not None and not (_is_number(tol) and 0 < tol < 1):
+        problems.append(f"{where['tolerance']}: expected a number between 0 and 1, got {tol!r}")
+    for key in ("step_min", "step_max"):
+        v = getattr(sc, key)
+        if v is not None and not (_is_number(v) and math.isfinite(v) and v >= 1e-9):
+            problems.append(f"{where[key]}: expected a positive number of seconds (at least 1e-9), got {v!r}")
+    if (_is_number(sc.step_min) and _is_number(sc.step_max) and sc.step_min > sc.step_max):
+        problems.append(f"{where['step_min']}: {sc.step_min!r} s is larger than step_max {sc.step_max!r} s")
+    if tol is not None:
+        fixed = [n for n, i in sc.instances.items()
+                 if not i.model_description.coSimulation.canHandleVariableCommunicationStepSize]
+        if fixed:
+            problems.append(f"{where['tolerance']}: {', '.join(fixed)} declares "
+                            f"canHandleVariableCommunicationStepSize=\"false\" (its step cannot change), "
+                            f"so the communication step cannot be error-controlled; run without a tolerance")
 
 
 def check(path, data, *, overrides=None, fmu_dir=None) -> Scenario:
@@ -221,6 +275,7 @@ class _Checker:
         self.instances = {}
         self.connected_inputs = {}  # (instance, input) -> "[[connections]] #n" that drives it
         self.connection_extrapolation = {}
+        self.connection_nominal = {}
 
     def scenario(self, overrides) -> Scenario:
         """The validated Scenario, or ScenarioError with every problem."""
@@ -246,15 +301,42 @@ class _Checker:
         except (ConfigurationError, TypeError):
             grid = None  # the settings are wrong, and simulation() said so
         events = self.events(grid)
+        power_bond = self.power_bond(settings)
         if self.problems:
             raise ScenarioError(self.path, self.problems)
-        return Scenario(path=self.path, description=description, instances=self.instances,
+        sc = Scenario(path=self.path, description=description, instances=self.instances,
                         connections=connections, algorithm=settings["algorithm"],
                         step=float(settings["step"]), start=float(settings["start"]),
                         stop=float(settings["stop"]), order=order, record=record,
                         events=sorted(events, key=lambda e: e[0]),
                         extrapolation=settings["extrapolation"],
-                        connection_extrapolation=self.connection_extrapolation)
+                        connection_extrapolation=self.connection_extrapolation,
+                        connection_nominal=self.connection_nominal,
+                        tolerance=settings["tolerance"], step_min=settings["step_min"],
+                        step_max=settings["step_max"], error_indicator=settings["error_indicator"],
+                        power_bond=power_bond)
+        _check_step_control(sc, settings["where"], self.problems)
+        if self.problems:
+            raise ScenarioError(self.path, self.problems)
+        return sc
+
+    def power_bond(self, settings):
+        """The [simulation] power_bond as two (instance, output) pairs, checked; None when absent."""
+        bond, where = settings["power_bond"], settings["where"]["power_bond"]
+        indicator = settings["error_indicator"]
+        if indicator not in ERROR_INDICATORS:
+            self.problems.append(f"{settings['where']['error_indicator']}: expected one of "
+                                 f"{', '.join(ERROR_INDICATORS)}, got {indicator!r}")
+        if bond is None:
+            if indicator == "energy":
+                self.problems.append(f"{settings['where']['error_indicator']}: 'energy' needs [simulation] "
+                                     f"power_bond = [\"<instance>.<work>\", \"<instance>.<work>\"]")
+            return None
+        if not (isinstance(bond, list) and len(bond) == 2):
+            self.problems.append(f"{where}: expected two '<instance>.<output>' work variables, got {bond!r}")
+            return None
+        pairs = [self.variable(ref, where, ("output",)) for ref in bond]
+        return tuple(pairs) if all(pairs) else None
 
     def table(self, key, what):
         """The table data[key] ({} when absent)."""
@@ -285,7 +367,9 @@ class _Checker:
         _unknown_keys("[simulation]", sim, _SIM_KEYS, self.problems)
         settings = {k: (overrides[k] if overrides.get(k) is not None else sim.get(k, d))
                     for k, d in (("algorithm", "jacobi"), ("step", None), ("start", 0.0),
-                                 ("stop", None), ("order", None), ("extrapolation", 0))}
+                                 ("stop", None), ("order", None), ("extrapolation", 0),
+                                 ("tolerance", None), ("step_min", None), ("step_max", None),
+                                 ("error_indicator", "connections"), ("power_bond", None))}
         where = {k: ("--" + k if overrides.get(k) is not None else f"[simulation] {k}") for k in settings}
         settings["where"] = where
         if settings["algorithm"] not in ALGORITHMS:
@@ -417,6 +501,12 @@ class _Checker:
             else:
                 self.connected_inputs[dst] = where
                 connections.append((*src, *dst))
+                if "nominal" in c:
+                    if _is_number(c["nominal"]) and math.isfinite(c["nominal"]) and c["nominal"] > 0:
+                        self.connection_nominal[(*src, *dst)] = float(c["nominal"])
+                    else:
+                        self.problems.append(f"{where} nominal: expected a positive number (the "
+                                             f"error indicator's scale of this connection), got {c['nominal']!r}")
                 if "extrapolation" in c:
                     if _is_order(c["extrapolation"]):
                         self.connection_extrapolation[(*src, *dst)] = c["extrapolation"]

@@ -118,6 +118,8 @@ class Variable:
     unit: str | None = None
     start: Any = None
     description: str | None = None
+    nominal: float | None = None
+    """The declared `nominal` of a Real (None when the model description gives none)."""
 
     @property
     def settable_before_init(self) -> bool:
@@ -154,8 +156,10 @@ def typed_start(type_: str, text: str | None) -> Any:
 
 def _variable(v) -> Variable:
     unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
+    nominal = getattr(v, "nominal", None)
     return Variable(v.name, v.valueReference, v.type, v.causality, v.variability,
-                    v.initial, unit, typed_start(v.type, v.start), v.description)
+                    v.initial, unit, typed_start(v.type, v.start), v.description,
+                    float(nominal) if nominal is not None else None)
 
 
 def feedthrough(model_description) -> dict[str, set[str]]:
@@ -218,6 +222,7 @@ class FmuSlave:
         self.feedthrough = feedthrough(md)
         self.can_get_set_state = md.coSimulation.canGetAndSetFMUstate
         self.can_interpolate_inputs = md.coSimulation.canInterpolateInputs
+        self.can_handle_variable_step = md.coSimulation.canHandleVariableCommunicationStepSize
         self.rolls_back = False
         """True while a master may restore an earlier state (fmi2DoStep's noSetFMUStatePriorToCurrentPoint false)."""
 

@@ -1,0 +1,155 @@
+"""Coupling-error indicators: how far the inputs a step used were from what the sources did.
+
+Both need no FMU internals and, for `ConnectionDefect`, no FMU call either: they work on
+the values the coupling algorithm has already read.
+
+`ConnectionDefect` (the default). Over a step [t, t + h] each destination held, for each
+connected input, a value u_given: the source's value held, or the mean over the step of the
+extrapolation polynomial (`algorithms`, module docstring 4 and 5). Once the step is done
+the source's actual output at t + h is known, so the same mean can be taken of the
+interpolating polynomial through the source's points up to t + h, of order max(k, 1) for a
+connection of extrapolation order k: u_corrected. The defect is
+
+    d_c = |u_given - u_corrected| / (nominal_c + |y_c|)
+
+with y_c the source's value at t + h and nominal_c the variable's declared `nominal` (or
+the connection's own, from the scenario). A variable that declares none has FMI's default
+nominal 1, raised to the largest magnitude it has had in the run so far: a force of 5e5 N
+that crosses zero is not measured against 1 N there. Divided by a tolerance TOL it is the
+familiar |e| / (atol + rtol |y|) with atol = TOL nominal and rtol = TOL. Since the FMUs
+hold their inputs over a step, d_c h is the error of the impulse a step passed on.
+
+The scalar over connections is the maximum, not the RMS: a tolerance then bounds every
+connection's defect, whatever the number of connections (an RMS over n connections lets
+one of them reach sqrt(n) times the tolerance while the others are exact, which is the
+common case: in a Gauss-Seidel step the interpolated connections have no defect at all).
+
+`EnergyResidual` (selectable): on a power bond, two work outputs W_a, W_b that are equal in
+the exact coupled solution (the bridge's W_n and W_psi), the residual of one step
+|delta(W_a - W_b)| / (|delta W_a| + |delta W_b| + E h / T), with E the work's nominal (as
+above) and T the run's length, so that a step is given its share of it.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Sequence
+
+from .algorithms import CouplingAlgorithm, _unit_mean_weights
+
+
+class ConnectionDefect:
+    """The defect of every connection over the latest step (see the module docstring).
+
+    A connection's own `nominal` wins over its source variable's. Call `start()` once after the initial
+    exchange, then per step `measure(t, h)` (pure: a rejected step leaves no trace) and,
+    once a step is accepted, `accept(t + h)`.
+    """
+
+    name = "connections"
+
+    def __init__(self, algorithm: CouplingAlgorithm):
+        self.algorithm = algorithm
+        nodes = {n.name: n for n in algorithm.nodes}
+        self.terms = []  # (connection, src node, output index, dst held list, position, order)
+        self.order = None
+        depth = {}
+        for dst in algorithm.nodes:
+            for position, c in enumerate(dst.incoming):
+                src = nodes[c.src_instance]
+                k = max(algorithm.order_of(c), 1)
+                declared = c.nominal
+                if declared is None:
+                    declared = getattr(src.slave.variable(c.src_variable), "nominal", None)
+                self.terms.append([c, src, src.out_names.index(c.src_variable), dst.held, position, k,
+                                   declared, 0.0])
+                depth[src.name] = max(depth.get(src.name, 0), k)
+                order = algorithm.order_of(c) + 1
+                self.order = order if self.order is None else min(self.order, order)
+        self.order = self.order or 1
+        """Order in h of the defect of the lowest-order connection: the controller's exponent."""
+        self.history = {name: deque(maxlen=k) for name, k in depth.items()}
+        self.sources = {name: nodes[name] for name in depth}
+        self.worst = None
+        """The connection with the largest defect in the latest `measure`."""
+
+    def start(self, t: float) -> None:
+        """Remember the sources' values at the start time `t` [s]."""
+        self.accept(t)
+
+    def accept(self, t: float) -> None:
+        """The step to `t` [s] is accepted: its source values become history."""
+        for name, past in self.history.items():
+            past.append((t, tuple(self.sources[name].values)))
+        for term in self.terms:
+            y = abs(term[1].values[term[2]])
+            if y > term[7]:
+                term[7] = y
+
+    def measure(self, t: float, h: float) -> float:
+        """The largest normalized defect over the step from `t` over `h` [s] just taken."""
+        worst, largest = None, 0.0
+        for term in self.terms:
+            c, src, i, held, position, k, nominal, peak = term
+            past = list(self.history[src.name])[-k:]
+            w = _unit_mean_weights(tuple(round((tp - t) / h, 12) for tp, _ in past)
+                                   + (1.0,))
+            y = src.values[i]
+            corrected = sum(wj * v[i] for wj, (_, v) in zip(w, past)) + w[-1] * y
+            scale = (nominal if nominal is not None else max(1.0, peak, abs(y))) + abs(y)
+            d = abs(held[position] - corrected) / scale if scale > 0.0 else 0.0
+            if not d <= largest:  # NaN counts as the largest
+                worst, largest = c, d
+        self.worst = worst
+        return largest
+
+
+class EnergyResidual:
+    """The interface energy residual of the latest step on the power bond `works` = (a, b).
+
+    `works` are two (instance, output) pairs whose values are equal in the exact
+    coupled solution; `span` [s] is the run's length. Reads both outputs once per
+    `measure` (one get per instance).
+    """
+
+    name = "energy"
+
+    def __init__(self, slaves, works: Sequence[tuple[str, str]], span: float, order: int = 1):
+        (ia, va), (ib, vb) = works
+        self.slaves, self.works, self.span = slaves, ((ia, va), (ib, vb)), span
+        self.order = order
+        nominal = slaves[ia].variable(va).nominal
+        self.nominal = nominal
+        self.peak = 0.0
+        self.last = None
+        self.worst = f"{ia}.{va} - {ib}.{vb}"
+
+    def _read(self) -> tuple[float, float]:
+        (ia, va), (ib, vb) = self.works
+        return self.slaves[ia].get(va), self.slaves[ib].get(vb)
+
+    def start(self, t: float) -> None:
+        """Remember both works at the start time `t` [s]."""
+        self.accept(t)
+
+    def accept(self, t: float) -> None:
+        """The step to `t` [s] is accepted."""
+        self.last = self._read()
+        self.peak = max(self.peak, abs(self.last[0]))
+
+    def measure(self, t: float, h: float) -> float:
+        """Normalized energy residual of the step from `t` over `h` [s] just taken."""
+        a, b = self._read()
+        da, db = a - self.last[0], b - self.last[1]
+        energy = self.nominal if self.nominal is not None else max(self.peak, abs(a))
+        scale = abs(da) + abs(db) + energy * h / self.span
+        return abs(da - db) / scale if scale > 0.0 else 0.0
+
+
+INDICATORS = {"connections": ConnectionDefect, "energy": EnergyResidual}
+"""The error indicators by the name `[simulation] error_indicator` gives them."""
+
+
+def describe(value: float) -> str:
+    """An indicator value for a message."""
+    return "not finite" if not math.isfinite(value) else f"{value:.3g}"
