@@ -149,6 +149,10 @@ def cmd_study(args):
     from . import study
 
     out = Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}_study"
+    bad_tol = [t for t in args.tolerances or () if not 0 < t < 1]
+    if bad_tol:
+        print(f"error: --tolerances: every tolerance must be between 0 and 1, got {bad_tol}", file=sys.stderr)
+        return EXIT_USAGE
     bad = [h for h in args.steps if not h >= 1e-9]
     if bad:
         print(f"error: --steps: every step must be at least 1e-9 s, got {bad}", file=sys.stderr)
@@ -162,7 +166,8 @@ def cmd_study(args):
     try:
         rows, pairs = study.run_study(args.scenario, steps=args.steps, algorithms=args.algorithms,
                                       orders=args.extrapolation, out=out, stop=args.stop, jobs=args.jobs,
-                                      fmu_dir=args.fmu_dir, progress=lambda line: print(line, file=sys.stderr))
+                                      fmu_dir=args.fmu_dir, progress=lambda line: print(line, file=sys.stderr),
+                                      tolerances=args.tolerances or ())
     except scenario_mod.ScenarioError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
@@ -209,7 +214,8 @@ def _load_scenario(args):
     return scenario_mod.load(args.scenario, step=args.step, algorithm=getattr(args, "algorithm", None),
                              stop=args.stop, extrapolation=getattr(args, "extrapolation", None),
                              fmu_dir=args.fmu_dir, tolerance=getattr(args, "tolerance", None),
-                             step_min=getattr(args, "step_min", None), step_max=getattr(args, "step_max", None))
+                             step_min=getattr(args, "step_min", None), step_max=getattr(args, "step_max", None),
+                             check_every=getattr(args, "check_every", None))
 
 
 def cmd_export_ssp(args):
@@ -255,6 +261,8 @@ def build_parser():
                           "indicator (docs/scenarios.md); --step is then the first step")
     run.add_argument("--step-min", type=_seconds, help="smallest error-controlled step [s] (default 1e-6)")
     run.add_argument("--step-max", type=_seconds, help="largest error-controlled step [s] (default: the run)")
+    run.add_argument("--check-every", type=int,
+                     help="estimate the error (step doubling) on every N-th step only (default 1)")
     run.add_argument("--out", help="output folder (default: out/<scenario name>)")
     run.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
     run.set_defaults(func=cmd_run)
@@ -277,6 +285,9 @@ def build_parser():
     st.add_argument("--extrapolation", type=_list(int, EXTRAPOLATION_ORDERS), default=list(EXTRAPOLATION_ORDERS),
                     help="extrapolation orders, comma-separated (default 0,1,2)")
     st.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
+    st.add_argument("--tolerances", type=_list(float),
+                    help="comma-separated tolerances: error-controlled runs of every algorithm and "
+                         "extrapolation order as well, from the first of --steps (e.g. 1e-3,1e-4,1e-5)")
     st.add_argument("--jobs", type=int, help="parallel runs (default: the number of CPUs)")
     st.add_argument("--out", help="output folder (default: out/<scenario name>_study)")
     st.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")

@@ -217,14 +217,14 @@ class Execution:
         self.event_list = list(events)
         self.events = EventSchedule(self.event_list, slaves, self.grid,
                                     {(c.dst_instance, c.dst_variable) for c in connections})
-        self.step_control = step_control
-        self.indicator = self._indicator()
-        self.stepping = None
         self._sampler = _Sampler(slaves, self.algorithm, self.columns)
         self._values: list = []
         self.time = start
         """Current communication point [s]: the one the observers are told about."""
         self.warnings: list[str] = []
+        self.step_control = step_control
+        self.indicator = self._indicator()
+        self.stepping = None
         self._ran = False
 
     def warn(self, message: str) -> None:
@@ -251,7 +251,8 @@ class Execution:
         return algorithm(self.slaves, connections, order, extrapolation)
 
     def _indicator(self):
-        from .indicators import ConnectionDefect, EnergyResidual
+        from .indicators import ConnectionDefect, EnergyResidual, StepDoubling
+        from .rollback import missing_state_support
 
         control = self.step_control
         if control is None:
@@ -276,13 +277,19 @@ class Execution:
                         self.slaves[inst].variable(var)
                     except (KeyError, UnknownVariableError) as e:
                         problems.append(f"power bond: {e}")
-        elif control.indicator != "connections":
-            problems.append(f"error indicator {control.indicator!r}; expected connections or energy")
+        elif control.indicator not in ("connections", "doubling"):
+            problems.append(f"error indicator {control.indicator!r}; expected doubling, connections or energy")
         if problems:
             raise ConfigurationError(problems)
         if control.indicator == "energy":
             return EnergyResidual(self.slaves, control.power_bond, self.stop - self.start,
                                   ConnectionDefect(self.algorithm).order)
+        if control.indicator == "doubling":
+            if not missing_state_support(self.slaves):
+                return StepDoubling(self.algorithm, self.stop - self.start, whole=control.check_every > 1,
+                                    h_ref=self.step)
+            self.warn(f"step doubling needs every FMU's state ({', '.join(missing_state_support(self.slaves))} "
+                      f"cannot save it): the connection-defect indicator is used instead")
         return ConnectionDefect(self.algorithm)
 
     def _watch(self, stats, t: float, h: float, indicator: float) -> None:

@@ -24,6 +24,21 @@ connection's defect, whatever the number of connections (an RMS over n connectio
 one of them reach sqrt(n) times the tolerance while the others are exact, which is the
 common case: in a Gauss-Seidel step the interpolated connections have no defect at all).
 
+`StepDoubling` (selectable, the default of error-controlled runs): each step H is taken
+twice from the same saved state, once whole and once as two halves; the connected outputs
+y at its end differ by (2^p - 1) times the local error of the halves, for a coupling of
+global order p in the step (1 with zero-order hold, 2 with extrapolation or converged
+iteration). The indicator is that local error, relative to nominal + |y| as above, per unit
+of step relative to the whole run: est / (max(H, H_0) / T), H_0 the first step: a step
+shorter than that is judged per step, not per unit step, since at the start of a run (the
+extrapolations have no history yet, the coupling is of order 1) the error per unit step
+would drive the step to step_min. Summed over a run, local errors so
+bounded stay below the tolerance times the scale, which is what makes a tolerance say
+something about the outputs themselves: the two indicators above look only at the
+inputs' means over a step, and miss what an FMU holding its inputs constant does
+within the step (measured on the bridge: docs/scenarios.md). It costs three steps per
+two and needs canGetAndSetFMUstate.
+
 `EnergyResidual` (selectable): on a power bond, two work outputs W_a, W_b that are equal in
 the exact coupled solution (the bridge's W_n and W_psi), the residual of one step
 |delta(W_a - W_b)| / (|delta W_a| + |delta W_b| + E h / T), with E the work's nominal (as
@@ -146,7 +161,77 @@ class EnergyResidual:
         return abs(da - db) / scale if scale > 0.0 else 0.0
 
 
-INDICATORS = {"connections": ConnectionDefect, "energy": EnergyResidual}
+class StepDoubling:
+    """Local error of the connected outputs by step doubling (see the module docstring).
+
+    `attempt(t, h, snapshot)` takes the step from `t` over `h` [s] twice from `snapshot`
+    (a rollback.Snapshot of that point) and leaves the slaves at the end of the two halves;
+    it returns the indicator. `span` [s] is the run's length; a step shorter than `h_ref` [s]
+    (the first step) is judged as if it were that long. With `whole` the estimate is
+    that of the whole step (2^p times the halves'), for runs that take plain steps of that size.
+    """
+
+    name = "doubling"
+
+    def __init__(self, algorithm: CouplingAlgorithm, span: float, whole: bool = False, h_ref: float = 0.0):
+        self.algorithm, self.span, self.h_ref = algorithm, span, h_ref
+        self.whole = whole
+        self.outputs = algorithm.connected_outputs()
+        self.nominals = [[algorithm.slaves[inst].variable(n).nominal for n in names]
+                         for inst, names, _ in self.outputs]
+        self.peaks = [[1.0] * len(names) for _, names, _ in self.outputs]
+        extrapolating = all(algorithm.order_of(c) > 0 for c in algorithm.connections)
+        self.p = getattr(algorithm, "coupling_order", None) or (2 if extrapolating else 1)
+        self.order = self.p
+        """Order in h of the indicator (local error per unit step): the controller's exponent."""
+        self.worst = None
+
+    def start(self, t: float) -> None:
+        """Note the magnitudes of the outputs at the start time `t` [s]."""
+        self.accept(t)
+
+    def accept(self, t: float) -> None:
+        """The step to `t` [s] is accepted."""
+        for peaks, (_, _, values) in zip(self.peaks, self.outputs):
+            for i, v in enumerate(values):
+                if abs(v) > peaks[i]:
+                    peaks[i] = abs(v)
+
+    def attempt(self, t: float, h: float, snapshot) -> float:
+        """Step from `t` over `h` [s] as one step and as two halves; the indicator."""
+        algorithm = self.algorithm
+        algorithm.step(t, h)
+        whole = [list(values) for _, _, values in self.outputs]
+        snapshot.restore()
+        # In whole ticks of 1 ns, as the execution keeps time.
+        tick, half = round(t * 1e9), round(h * 1e9) // 2
+        algorithm.step(t, half / 1e9)
+        algorithm.step((tick + half) / 1e9, (round(h * 1e9) - half) / 1e9)
+        largest, worst = 0.0, None
+        # Until every extrapolation has its points (the first steps) the scheme is not yet of
+        # order p, the whole step's error does not scale as assumed: judge the halves taken.
+        full = all(n.history is None or len(n.history) == n.history.maxlen for n in algorithm.nodes)
+        per = max(h, self.h_ref) / self.span
+        factor = (2 ** self.p if self.whole and full else 1.0) / ((2 ** self.p - 1) * per)
+        for (inst, names, values), big, nominals, peaks in zip(self.outputs, whole, self.nominals, self.peaks):
+            for i, y in enumerate(values):
+                nominal = nominals[i] if nominals[i] is not None else max(peaks[i], abs(y))
+                e = abs(y - big[i]) * factor / (nominal + abs(y))
+                if not e <= largest:
+                    largest, worst = e, f"{inst}.{names[i]}"
+        self.worst = worst
+        return largest
+
+
+def single_attempt(indicator, algorithm: CouplingAlgorithm):
+    """`attempt(t, h, snapshot)` for an indicator measured on one plain step."""
+    def attempt(t: float, h: float, snapshot) -> float:
+        algorithm.step(t, h)
+        return indicator.measure(t, h)
+    return attempt
+
+
+INDICATORS = {"doubling": StepDoubling, "connections": ConnectionDefect, "energy": EnergyResidual}
 """The error indicators by the name `[simulation] error_indicator` gives them."""
 
 

@@ -68,8 +68,9 @@ class Scenario:
     tolerance: float | None = None  # error-controlled step when set (master/stepcontrol.py)
     step_min: float | None = None
     step_max: float | None = None
-    error_indicator: str = "connections"
+    error_indicator: str = "doubling"
     power_bond: tuple | None = None  # ((instance, work output), (instance, work output))
+    check_every: int = 1  # step doubling on every n-th step only
 
     def master_connections(self) -> list:
         """The connections as the master's `Connection`s, each with its own extrapolation order."""
@@ -83,14 +84,14 @@ class Scenario:
         if self.tolerance is None:
             return None
         return StepControl(self.tolerance, self.step_min, self.step_max, self.error_indicator,
-                           self.power_bond)
+                           self.power_bond, self.check_every)
 
 
 _TOP_KEYS = {"description", "simulation", "fmus", "connections", "record", "events"}
 _SIM_KEYS = {"algorithm", "step", "start", "stop", "order", "extrapolation",
-             "tolerance", "step_min", "step_max", "error_indicator", "power_bond"}
+             "tolerance", "step_min", "step_max", "error_indicator", "power_bond", "check_every"}
 #: What [simulation] error_indicator may name (master/indicators.py).
-ERROR_INDICATORS = ("connections", "energy")
+ERROR_INDICATORS = ("doubling", "connections", "energy")
 _FMU_KEYS = {"fmu", "parameters", "start"}
 _CONNECTION_KEYS = {"from", "to", "extrapolation", "nominal"}
 _RECORD_KEYS = {"variables"}
@@ -151,7 +152,7 @@ SSP_SUFFIXES = (".ssp", ".ssd")
 
 
 def load(path, *, step=None, algorithm=None, stop=None, extrapolation=None, fmu_dir=None,
-         tolerance=None, step_min=None, step_max=None) -> Scenario:
+         tolerance=None, step_min=None, step_max=None, check_every=None) -> Scenario:
     """Read and validate a scenario: a TOML file, or an SSP archive (.ssp) or bare .ssd by suffix.
 
     Command-line overrides (step [s], algorithm, stop [s], global extrapolation order,
@@ -160,7 +161,8 @@ def load(path, *, step=None, algorithm=None, stop=None, extrapolation=None, fmu_
     """
     path = Path(path)
     overrides = {"step": step, "algorithm": algorithm, "stop": stop, "extrapolation": extrapolation,
-                 "tolerance": tolerance, "step_min": step_min, "step_max": step_max}
+                 "tolerance": tolerance, "step_min": step_min, "step_max": step_max,
+                 "check_every": check_every}
     if path.suffix.lower() in SSP_SUFFIXES:
         return _step_control(path, _load_ssp(path, path, overrides, "--extrapolation"), overrides)
     try:
@@ -179,10 +181,11 @@ def load(path, *, step=None, algorithm=None, stop=None, extrapolation=None, fmu_
 def _step_control(path, sc, overrides):
     """Scenario `sc` of an SSP with the command line's error-control settings, checked."""
     problems = []
-    for key in ("tolerance", "step_min", "step_max"):
-        setattr(sc, key, overrides.get(key))
-    _check_step_control(sc, {k: f"--{k.replace('_', '-')}" for k in ("tolerance", "step_min", "step_max")},
-                        problems)
+    for key in ("tolerance", "step_min", "step_max", "check_every"):
+        if overrides.get(key) is not None:
+            setattr(sc, key, overrides[key])
+    _check_step_control(sc, {k: f"--{k.replace('_', '-')}"
+                             for k in ("tolerance", "step_min", "step_max", "check_every")}, problems)
     if problems:
         raise ScenarioError(path, problems)
     return sc
@@ -191,6 +194,10 @@ def _step_control(path, sc, overrides):
 def _check_step_control(sc, where, problems):
     """Problems with the error-control settings of scenario `sc` (each named by `where[key]`)."""
     tol = sc.tolerance
+    n = sc.check_every
+    if not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
+        problems.append(f"{where.get('check_every', '[simulation] check_every')}: expected a whole number "
+                        f"of steps, at least 1, got {n!r}")
     if tol is not None and not (_is_number(tol) and 0 < tol < 1):
         problems.append(f"{where['tolerance']}: expected a number between 0 and 1, got {tol!r}")
     for key in ("step_min", "step_max"):
@@ -314,7 +321,7 @@ class _Checker:
                         connection_nominal=self.connection_nominal,
                         tolerance=settings["tolerance"], step_min=settings["step_min"],
                         step_max=settings["step_max"], error_indicator=settings["error_indicator"],
-                        power_bond=power_bond)
+                        power_bond=power_bond, check_every=settings["check_every"])
         _check_step_control(sc, settings["where"], self.problems)
         if self.problems:
             raise ScenarioError(self.path, self.problems)
@@ -369,7 +376,7 @@ class _Checker:
                     for k, d in (("algorithm", "jacobi"), ("step", None), ("start", 0.0),
                                  ("stop", None), ("order", None), ("extrapolation", 0),
                                  ("tolerance", None), ("step_min", None), ("step_max", None),
-                                 ("error_indicator", "connections"), ("power_bond", None))}
+                                 ("error_indicator", "doubling"), ("power_bond", None), ("check_every", 1))}
         where = {k: ("--" + k if overrides.get(k) is not None else f"[simulation] {k}") for k in settings}
         settings["where"] = where
         if settings["algorithm"] not in ALGORITHMS:

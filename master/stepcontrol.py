@@ -25,6 +25,7 @@ import math
 import time as wallclock
 from dataclasses import dataclass
 
+from .indicators import single_attempt
 from .rollback import CouplingNotConverged, Snapshot, enable_rollback, missing_state_support
 
 SAFETY = 0.9
@@ -42,15 +43,19 @@ DEFAULT_STEP_MIN = 1e-6
 class StepControl:
     """Settings of an error-controlled run: `tolerance` [1], steps [s], the indicator's name.
 
-    `step_max` None means the whole run; `power_bond` names the two work outputs ((instance, output), (instance, output))
+    `step_max` None means the whole run; `check_every` n > 1 takes n - 1 plain steps of the
+    controlled size between two estimates (step doubling: the estimate is then that of the
+    whole step, not of its halves); `power_bond` names the two work outputs ((instance, output), (instance, output))
     the energy indicator compares.
     """
 
     tolerance: float
     step_min: float | None = None
     step_max: float | None = None
-    indicator: str = "connections"
+    indicator: str = "doubling"
     power_bond: tuple | None = None
+    check_every: int = 1
+    """Estimate the error on every n-th step only (step doubling); the steps between keep the step."""
 
 
 class PIController:
@@ -139,6 +144,9 @@ class AdaptiveLoop:
         from .execution import NonFiniteError, to_ticks
 
         rollback = not self.no_states
+        attempt = getattr(indicator, "attempt", None)
+        if attempt is None:
+            attempt = single_attempt(indicator, algorithm)
         if rollback:
             enable_rollback(ex.slaves)
         else:
@@ -148,20 +156,25 @@ class AdaptiveLoop:
         tick, stop = to_ticks(ex.start), to_ticks(ex.stop)
         indicator.start(tick / self.tps)
         h = self.h0
+        every, since_check = max(int(self.control.check_every), 1), 0
         next_progress = wall_start + 0.5
         while tick < stop:
             self._apply_events(tick)
             limit = min(stop, next(iter(self.events), stop))
             rejected_here = False
+            checking = since_check == 0
             while True:
                 h_try = min(h, limit - tick)
                 t, dt = tick / self.tps, h_try / self.tps
                 snapshot = Snapshot(ex.slaves, algorithm) if rollback else None
                 try:
                     try:
-                        algorithm.step(t, dt)
-                        err = indicator.measure(t, dt) / tol
-                        if not err <= 1.0 and rollback and h_try > self.h_min:
+                        if checking:
+                            err = attempt(t, dt, snapshot) / tol
+                        else:
+                            algorithm.step(t, dt)
+                            err = None
+                        if err is not None and not err <= 1.0 and rollback and h_try > self.h_min:
                             raise _Retry(err)
                         values = sampler.sample((tick + h_try) / self.tps)
                     except (CouplingNotConverged, NonFiniteError, _Retry) as e:
@@ -170,21 +183,23 @@ class AdaptiveLoop:
                         err = e.err if isinstance(e, _Retry) else math.inf
                         snapshot.restore()
                         stats.rejected += 1
-                        rejected_here = True
-                        h = max(self.h_min, int(h_try * self.controller.factor(err, False, True)))
+                        rejected_here = checking = True
+                        h = max(self.h_min, round(h_try * self.controller.factor(err, False, True)))
                         continue
                 finally:
                     if snapshot is not None:
                         snapshot.free()
                 break
-            if not err <= 1.0:
-                stats.over_tolerance += 1
-            stats.accept((tick + h_try) / self.tps, dt, err * tol)
+            stats.accept((tick + h_try) / self.tps, dt, 0.0 if err is None else err * tol)
             indicator.accept((tick + h_try) / self.tps)
-            factor = self.controller.factor(err, True, rejected_here)
-            proposal = min(max(int(h_try * factor), self.h_min), self.h_max)
-            # A step cut short to land on an event or the stop says little about the next.
-            h = max(proposal, h) if h_try < h and err <= 1.0 else proposal
+            since_check = 0 if rejected_here else (since_check + 1) % every
+            if err is not None:
+                if not err <= 1.0:
+                    stats.over_tolerance += 1
+                factor = self.controller.factor(err, True, rejected_here)
+                proposal = min(max(round(h_try * factor), self.h_min), self.h_max)
+                # A step cut short to land on an event or the stop says little about the next.
+                h = max(proposal, h) if h_try < h and err <= 1.0 else proposal
             tick += h_try
             ex._values = values
             ex.time = tick / self.tps

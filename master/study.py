@@ -7,8 +7,13 @@ own communication points, and writes:
 - `study.csv`: one row per run (see COLUMNS), written as runs finish, so a study that is
   stopped keeps what it measured;
 - `study.json`: per (algorithm, extrapolation) the observed order of the max psi error,
-  fitted on the stable steps, and the largest stable step;
+  fitted on the stable steps, and the largest stable step; per (algorithm, extrapolation)
+  of the error-controlled runs (`tolerances`), the error at each tolerance and whether it
+  falls with the tolerance;
 - `error_vs_step.png`, `error_vs_wall.png`, `energy_residual.png`.
+
+An error-controlled run (a tolerance; its step is then the first step) has non-uniform
+communication points: it is compared with the reference solved at its own times.
 
 A run is stable when it completed without the master's divergence warning (see
 `monitors.DivergenceMonitor`). A failed or diverging run is a row of the table, never an
@@ -36,30 +41,35 @@ from .plots import read_results
 #: Compared variables: (column suffix, which instance role).
 VARIABLES = (("psi", "mechanics"), ("psi_dot", "mechanics"), ("F_n", "hydraulics"),
              ("p1", "hydraulics"), ("q", "mechanics"), ("y", "mechanics"), ("phi", "mechanics"))
-COLUMNS = (["algorithm", "extrapolation", "step", "status", "stable", "steps", "wall_time"]
+COLUMNS = (["algorithm", "extrapolation", "step", "tolerance", "status", "stable", "steps", "steps_rejected",
+            "step_mean", "iterations", "error_indicator_max", "wall_time"]
            + [f"{kind}_{v}" for v, _ in VARIABLES for kind in ("max", "rms", "end")]
            + ["energy_residual_max", "energy_residual_end", "work_end", "t_end", "compared_to", "reason"])
 
 
 @dataclass(frozen=True)
 class Combination:
-    """One run of a study: coupling algorithm, extrapolation order and communication step [s]."""
+    """One run of a study: coupling algorithm, extrapolation order, communication step [s]
+    (the first step when `tolerance`, of the error-controlled step, is set)."""
 
     algorithm: str
     extrapolation: int
     step: float
+    tolerance: float | None = None
 
     @property
     def folder(self) -> str:
         """Name of the run's output folder."""
-        return f"{self.algorithm}_x{self.extrapolation}_h{self.step!r}"
+        tol = "" if self.tolerance is None else f"_tol{self.tolerance!r}"
+        return f"{self.algorithm}_x{self.extrapolation}_h{self.step!r}{tol}"
 
 
 def _run_one(path, combination, out, stop, fmu_dir):
     """Worker: run one combination; (summary dict or None, error text or None)."""
     try:
         sc = scenario_mod.load(path, step=combination.step, algorithm=combination.algorithm,
-                               extrapolation=combination.extrapolation, stop=stop, fmu_dir=fmu_dir)
+                               extrapolation=combination.extrapolation, stop=stop, fmu_dir=fmu_dir,
+                               tolerance=combination.tolerance)
         runner.run_scenario(sc, out)
         return json.loads((Path(out) / "summary.json").read_text()), None
     except Exception:  # reported in the table, with its traceback's last line
@@ -97,11 +107,35 @@ def fit_order(steps, errors):
     return float(np.polyfit(x, y, 1)[0])
 
 
+def iterations(counters):
+    """Total coupling iterations from an algorithm's counters (None for a non-iterative one)."""
+    for key in ("iterations_total", "n_iterations", "iterations"):
+        if isinstance(counters.get(key), (int, float)):
+            return counters[key]
+    return None
+
+
+def summarize_adaptive(rows):
+    """Per (algorithm, extrapolation) of the error-controlled rows: tolerances, errors, monotone or not."""
+    pairs = {}
+    for r in rows:
+        if r.get("tolerance") is not None and "max_psi" in r:
+            pairs.setdefault((r["algorithm"], r["extrapolation"]), []).append(r)
+    out = []
+    for (alg, k), rs in sorted(pairs.items()):
+        rs = sorted(rs, key=lambda r: -r["tolerance"])
+        out.append({"algorithm": alg, "extrapolation": k, "tolerances": [r["tolerance"] for r in rs],
+                    "max_psi": [r["max_psi"] for r in rs], "steps": [r.get("steps") for r in rs],
+                    "monotone": all(a["max_psi"] > b["max_psi"] for a, b in zip(rs, rs[1:]))})
+    return out
+
+
 def summarize(rows):
     """Per (algorithm, extrapolation): observed order on the stable steps and the largest stable step."""
     pairs = {}
     for r in rows:
-        pairs.setdefault((r["algorithm"], r["extrapolation"]), []).append(r)
+        if r.get("tolerance") is None:
+            pairs.setdefault((r["algorithm"], r["extrapolation"]), []).append(r)
     out = []
     for (alg, k), rs in sorted(pairs.items()):
         rs = sorted(rs, key=lambda r: r["step"])
@@ -132,7 +166,7 @@ class _Table:
             csv.writer(fh).writerow([_cell(row.get(c)) for c in COLUMNS])
 
     def rewrite_sorted(self):
-        self.rows.sort(key=lambda r: (r["algorithm"], r["extrapolation"], r["step"]))
+        self.rows.sort(key=lambda r: (r["algorithm"], r["extrapolation"], r.get("tolerance") or 0.0, r["step"]))
         with open(self.path, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(COLUMNS)
@@ -148,7 +182,7 @@ def _cell(value):
 
 def _row(c, future, out, reference_for, instances):
     """The study.csv row of combination c from its worker's future; never raises for a bad run."""
-    row = {"algorithm": c.algorithm, "extrapolation": c.extrapolation, "step": c.step}
+    row = {"algorithm": c.algorithm, "extrapolation": c.extrapolation, "step": c.step, "tolerance": c.tolerance}
     try:
         summary, error = future.result()
     except Exception as err:  # the worker process itself died (BrokenProcessPool, ...)
@@ -158,20 +192,24 @@ def _row(c, future, out, reference_for, instances):
         return row
     warnings = summary.get("warnings") or []
     unstable = [w for w in warnings if w.startswith("coupling looks unstable")]
-    row.update(status=summary["status"], steps=summary["steps"], wall_time=summary["wall_time"],
+    row.update(status=summary["status"], steps=summary.get("steps_accepted", summary["steps"]),
+               steps_rejected=summary.get("steps_rejected"), step_mean=summary.get("step_mean"),
+               iterations=iterations(summary.get("counters") or {}),
+               error_indicator_max=summary.get("error_indicator_max"), wall_time=summary["wall_time"],
                t_end=summary["t_end"], reason=summary["reason"] or "; ".join(unstable) or None,
                stable=summary["status"] == "completed" and not unstable)
     try:
         results = read_results(out / "runs" / c.folder / "results.csv")
     except (OSError, ValueError, StopIteration):  # failed before its first row: nothing to compare
         return row
-    row.update(compare(results, reference_for(c.step), instances))
+    row.update(compare(results, reference_for(c, results["time"]), instances))
     return row
 
 
-def _reference(path, step, stop, fmu_dir, rtol, progress):
-    """Reference outputs at the communication points of `step` [s] (up to where the solver got)."""
-    p = monolithic.problem(scenario_mod.load(path, step=step, stop=stop, fmu_dir=fmu_dir))
+def _reference(path, step, stop, fmu_dir, rtol, progress, times=None):
+    """Reference outputs at the communication points of `step` [s], or at `times` [s] (up to
+    where the solver got)."""
+    p = monolithic.problem(scenario_mod.load(path, step=step, stop=stop, fmu_dir=fmu_dir), times=times)
     try:
         states = reference.solve(p.parameters, p.t, rtol=rtol, model=p.model, changes=p.changes)
     except reference.ReferenceFailure as err:
@@ -181,8 +219,10 @@ def _reference(path, step, stop, fmu_dir, rtol, progress):
 
 
 def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu_dir=None, rtol=1e-10,
-              progress=print):
-    """Run every combination of `algorithms` x `orders` x `steps` [s] of scenario `path` into `out`.
+              progress=print, tolerances=()):
+    """Run every combination of `algorithms` x `orders` x `steps` [s] of scenario `path` into `out`,
+    and, for each tolerance in `tolerances`, every `algorithms` x `orders` error-controlled
+    from the first of `steps`.
 
     `stop` [s] overrides the scenario's stop time; `jobs` is the number of worker processes
     (default: the CPUs); `rtol` is the reference's tolerance.
@@ -196,15 +236,19 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
     for stale in ("study.csv", "study.json", "error_vs_step.png", "error_vs_wall.png", "energy_residual.png"):
         (out / stale).unlink(missing_ok=True)
     # Each combination once: two runs of the same one would write into the same folder.
-    combinations = list(dict.fromkeys(Combination(a, k, h) for a in algorithms for k in orders for h in steps))
+    combinations = list(dict.fromkeys(
+        [Combination(a, k, h) for a in algorithms for k in orders for h in steps]
+        + [Combination(a, k, steps[0], tol) for a in algorithms for k in orders for tol in tolerances]))
     jobs = jobs or os.cpu_count() or 1
     table = _Table(out / "study.csv")
     references = {}
 
-    def reference_for(h):
-        if h not in references:
-            references[h] = _reference(path, h, stop, fmu_dir, rtol, progress)
-        return references[h]
+    def reference_for(c, times):
+        if c.tolerance is not None:  # its own communication points
+            return _reference(path, c.step, stop, fmu_dir, rtol, progress, times=times)
+        if c.step not in references:
+            references[c.step] = _reference(path, c.step, stop, fmu_dir, rtol, progress)
+        return references[c.step]
 
     t0 = wallclock.perf_counter()
     progress(f"study of {base.path}: {len(combinations)} runs on {jobs} processes -> {out}")
@@ -220,7 +264,8 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
             row = _row(c, future, out, reference_for, rp.instances)
             table.add(row)
             err = row.get("max_psi")
-            progress(f"  [{done}/{len(combinations)}] {c.algorithm:12s} x{c.extrapolation} h={c.step:<8g} "
+            how = f"h={c.step:<8g}" if c.tolerance is None else f"tol={c.tolerance:<6g}"
+            progress(f"  [{done}/{len(combinations)}] {c.algorithm:12s} x{c.extrapolation} {how} "
                      f"{row['status']:9s} {'stable' if row['stable'] else 'UNSTABLE':8s} "
                      f"max psi err {'-' if err is None else f'{err:.2e}'} rad, "
                      f"{row.get('wall_time') or 0:.2f} s")
@@ -233,9 +278,20 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
     summary = summarize(table.rows)
     (out / "study.json").write_text(json.dumps(
         {"scenario": str(path), "reference_rtol": rtol, "wall_time": wallclock.perf_counter() - t0,
-         "interrupted": interrupted, "pairs": summary}, indent=2) + "\n")
+         "interrupted": interrupted, "pairs": summary, "adaptive": summarize_adaptive(table.rows)},
+        indent=2) + "\n")
     plot_study(table.rows, out, title=base.path.stem)
     return table.rows, summary
+
+
+def pareto_front(rows):
+    """The rows no other row beats in both wall time and max psi error, by wall time."""
+    front, best = [], math.inf
+    for r in sorted(rows, key=lambda r: (r["wall_time"], r["max_psi"])):
+        if r["max_psi"] < best:
+            front.append(r)
+            best = r["max_psi"]
+    return front
 
 
 def plot_study(rows, out, title=""):
@@ -247,8 +303,12 @@ def plot_study(rows, out, title=""):
 
     pairs = {}
     for r in rows:
-        if "max_psi" in r:
+        if "max_psi" in r and r.get("tolerance") is None:
             pairs.setdefault((r["algorithm"], r["extrapolation"]), []).append(r)
+    adaptive = {}
+    for r in rows:
+        if "max_psi" in r and r.get("tolerance") is not None:
+            adaptive.setdefault((r["algorithm"], r["extrapolation"]), []).append(r)
     figures = [("error_vs_step.png", "step", "communication step [s]", "max_psi", "max |psi error| [rad]"),
                ("error_vs_wall.png", "wall_time", "wall time [s]", "max_psi", "max |psi error| [rad]"),
                ("energy_residual.png", "step", "communication step [s]", "energy_residual_max",
@@ -264,6 +324,16 @@ def plot_study(rows, out, title=""):
             bad = [r for r in rs if not r["stable"]]
             if bad:
                 ax.loglog([r[xkey] for r in bad], [r[ykey] for r in bad], "x", color="red", ms=10)
+        if xkey == "wall_time":
+            for (alg, k), rs in sorted(adaptive.items()):
+                rs = sorted(rs, key=lambda r: -r["tolerance"])
+                tolerances = ", ".join(format(r["tolerance"], "g") for r in rs)
+                ax.loglog([r["wall_time"] for r in rs], [r["max_psi"] for r in rs], "^:",
+                          label=f"{alg}, extrapolation {k}, tolerance {tolerances}")
+            front = pareto_front([r for r in rows if "max_psi" in r and r.get("wall_time") and r["stable"]])
+            if front:
+                ax.step([r["wall_time"] for r in front], [r["max_psi"] for r in front], "k-", where="post",
+                        lw=2, alpha=0.4, label="Pareto front (stable runs)")
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         ax.grid(True, which="both", alpha=0.3)

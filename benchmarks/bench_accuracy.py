@@ -1,0 +1,173 @@
+#!/usr/bin/env python3
+"""Accuracy per cost: co-simulation against the monolithic solve, in one process and one run.
+
+For each scenario (the default and the two swapped-hydraulics ones) it measures, side by
+side on this machine:
+
+- the monolithic reference (`bridgelift reference`: scipy DOP853) at rtol 1e-10, whose
+  wall time is the unit of every ratio, and at the largest of REFERENCE_RTOLS whose psi is
+  within TARGET of it;
+- fixed-step runs (FIXED), the error-controlled runs (ADAPTIVE) and, when they are
+  registered in master/algorithms.ALGORITHMS, the iterative algorithms (ITERATIVE);
+
+and prints, per run, the wall time, its ratio to the rtol 1e-10 reference, the max abs psi
+error over the run against that reference (solved at the run's own communication points),
+steps, rejected steps and coupling iterations; then, per scenario, the fastest run whose
+error is at most TARGET (1e-4 rad).
+
+A wall time is the summary's `wall_time` (`bridgelift run`: initialization, stepping,
+recording results.csv; `bridgelift reference`: the solve and writing results.csv), the
+best of `--repeat` runs. Loading the FMUs and the error comparison are not timed.
+
+Run: python benchmarks/bench_accuracy.py [--stop T] [--repeat N] [--scenarios a.toml,..] [--json FILE]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from bridgelift import reference  # noqa: E402
+from bridgelift.master import monolithic, runner, scenario as scenario_mod  # noqa: E402
+from bridgelift.master.algorithms import ALGORITHMS  # noqa: E402
+from bridgelift.master.plots import read_results  # noqa: E402
+from bridgelift.master.study import iterations  # noqa: E402
+
+TARGET = 1e-4
+"""Max abs psi error [rad] a configuration must reach."""
+SCENARIOS = ("tmm3m_lift.toml", "tmm3m_lift_variable_flow.toml", "tmm3m_lift_relief_valve.toml")
+REFERENCE_RTOLS = (1e-5, 1e-6, 1e-7, 1e-8)
+#: (label, algorithm, extrapolation, step [s], tolerance or None, error indicator or None)
+FIXED = [(f"fixed GS x2 {h * 1e3:g} ms", "gauss-seidel", 2, h, None, None) for h in (0.004, 0.006, 0.008, 0.010)] + [
+    ("fixed GS x1 8 ms", "gauss-seidel", 1, 0.008, None, None),
+    ("fixed Jacobi x2 4 ms", "jacobi", 2, 0.004, None, None),
+]
+ADAPTIVE = [(f"adaptive GS x2 tol {tol:g} doubling", "gauss-seidel", 2, 0.004, tol, "doubling")
+            for tol in (1e-3, 2e-4, 1e-4)] + [
+    ("adaptive Jacobi x2 tol 1e-4 doubling", "jacobi", 2, 0.004, 1e-4, "doubling"),
+    ("adaptive GS x2 tol 1e-5 connections", "gauss-seidel", 2, 0.004, 1e-5, "connections"),
+]
+ITERATIVE_NAMES = ("iterative-gauss-seidel", "iterative-jacobi")
+
+
+def iterative_configurations():
+    """The iterative runs, for the iterative algorithms ALGORITHMS has (none on a branch without them)."""
+    out = []
+    for name in ITERATIVE_NAMES:
+        if name in ALGORITHMS:
+            out += [(f"fixed {name} 8 ms", name, 1, 0.008, None, None),
+                    (f"adaptive {name} tol 1e-4 doubling", name, 1, 0.004, 1e-4, "doubling")]
+    return out
+
+
+def _set_indicator(sc, indicator):
+    if indicator is not None:
+        sc.error_indicator = indicator
+    return sc
+
+
+def run_configuration(path, config, stop, work, repeat):
+    """One configuration: best wall time [s], the last run's results and summary."""
+    label, algorithm, order, step, tolerance, indicator = config
+    best, summary = None, None
+    for k in range(repeat):
+        sc = _set_indicator(scenario_mod.load(path, algorithm=algorithm, extrapolation=order, step=step,
+                                              stop=stop, tolerance=tolerance), indicator)
+        out = work / f"{label.replace(' ', '_')}_{k}"
+        runner.run_scenario(sc, out)
+        summary = json.loads((out / "summary.json").read_text())
+        best = summary["wall_time"] if best is None else min(best, summary["wall_time"])
+    return best, read_results(out / "results.csv"), summary, sc
+
+
+def psi_error(sc, results, rtol=1e-10):
+    """Max abs psi error [rad] of a run's results against the reference at the run's own times."""
+    p = monolithic.problem(sc, times=results["time"])
+    states = reference.solve(p.parameters, p.t, rtol=rtol, model=p.model, changes=p.changes)
+    return float(np.max(np.abs(results[f"{p.instances['mechanics']}.psi"] - states["psi"])))
+
+
+def reference_runs(path, stop, work, repeat):
+    """(wall time [s] at rtol 1e-10, [(rtol, wall [s], psi error vs 1e-10 [rad])])."""
+    sc = scenario_mod.load(path, stop=stop)
+    walls, psi = {}, {}
+    for rtol in (1e-10, *REFERENCE_RTOLS):
+        for k in range(repeat):
+            out = work / f"reference_{rtol:g}_{k}"
+            result = monolithic.run_reference(sc, out, rtol=rtol)
+            walls[rtol] = min(walls.get(rtol, np.inf), result.wall_time)
+        psi[rtol] = read_results(out / "results.csv")[f"{monolithic.problem(sc).instances['mechanics']}.psi"]
+    return walls[1e-10], [(r, walls[r], float(np.max(np.abs(psi[r] - psi[1e-10])))) for r in REFERENCE_RTOLS]
+
+
+def bench_scenario(name, stop, repeat, work, show):
+    """Every configuration of one scenario; a dict of the figures."""
+    path = ROOT / "scenarios" / name
+    ref_wall, coarse = reference_runs(path, stop, work, repeat)
+    show(f"\n## {name}" + (f" (stop {stop:g} s)" if stop else ""))
+    show(f"reference rtol 1e-10: {ref_wall:.3f} s wall (1.00x)")
+    ok = [c for c in coarse if c[2] <= TARGET]
+    loose = max(ok, key=lambda c: c[0]) if ok else None
+    for rtol, wall, err in coarse:
+        show(f"reference rtol {rtol:g}: {wall:.3f} s ({wall / ref_wall:.2f}x), psi off rtol 1e-10 by {err:.2e} rad"
+             + ("  <- largest rtol within target" if loose and rtol == loose[0] else ""))
+    show("| configuration | wall [s] | ratio | max psi error [rad] | steps | rejected | step mean [s] | iterations |")
+    show("|---|---|---|---|---|---|---|---|")
+    rows = []
+    for config in FIXED + ADAPTIVE + iterative_configurations():
+        wall, results, summary, sc = run_configuration(path, config, stop, work, repeat)
+        err = psi_error(sc, results) if summary["status"] == "completed" else float("nan")
+        row = {"configuration": config[0], "wall_time": wall, "ratio": wall / ref_wall, "max_psi": err,
+               "status": summary["status"], "steps": summary.get("steps_accepted"),
+               "rejected": summary.get("steps_rejected"), "step_mean": summary.get("step_mean"),
+               "iterations": iterations(summary.get("counters") or {}), "counters": summary.get("counters")}
+        rows.append(row)
+        it = "-" if row["iterations"] is None else row["iterations"]
+        show(f"| {config[0]} | {wall:.3f} | {row['ratio']:.2f}x | {err:.2e} | {row['steps']} | {row['rejected']} | "
+             f"{row['step_mean']:.2e} | {it} |" + ("" if row["status"] == "completed" else f" {summary['reason']}"))
+    within = [r for r in rows if r["max_psi"] <= TARGET]
+    best = min(within, key=lambda r: r["wall_time"]) if within else None
+    if best:
+        show(f"fastest within {TARGET:g} rad: {best['configuration']}: {best['ratio']:.2f}x the rtol 1e-10 "
+             f"reference ({best['wall_time']:.3f} s against {ref_wall:.3f} s), {best['max_psi']:.2e} rad")
+    else:
+        show(f"no configuration within {TARGET:g} rad")
+    return {"scenario": name, "reference_wall_time": ref_wall,
+            "reference_coarse": [{"rtol": r, "wall_time": w, "psi_error": e} for r, w, e in coarse],
+            "runs": rows, "best": best}
+
+
+def main(argv=None):
+    """Run the benchmark; print the tables and the ratios."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--stop", type=float, help="stop time [s] (default: the scenarios' 20 s)")
+    parser.add_argument("--repeat", type=int, default=1, help="runs per configuration, the best counts")
+    parser.add_argument("--scenarios", default=",".join(SCENARIOS), help="comma-separated files in scenarios/")
+    parser.add_argument("--json", help="also write the figures to this JSON file")
+    args = parser.parse_args(argv)
+    print(f"bench_accuracy: {platform.node()}, Python {platform.python_version()}, target {TARGET:g} rad, "
+          f"iterative algorithms: {', '.join(n for n in ITERATIVE_NAMES if n in ALGORITHMS) or 'none registered'}")
+    figures = []
+    with tempfile.TemporaryDirectory(prefix="bench_accuracy_") as tmp:
+        for name in args.scenarios.split(","):
+            figures.append(bench_scenario(name, args.stop, args.repeat, Path(tmp), lambda line: print(line, flush=True)))
+    print("\n## summary: fastest configuration within the target, wall time against the rtol 1e-10 reference")
+    for f in figures:
+        b = f["best"]
+        print(f"{f['scenario']}: " + (f"{b['ratio']:.2f}x ({b['configuration']}, {b['max_psi']:.2e} rad)" if b
+                                      else "none within the target"))
+    if args.json:
+        Path(args.json).write_text(json.dumps(figures, indent=2, default=str) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
