@@ -45,13 +45,14 @@ TARGET = 1e-4
 """Max abs psi error [rad] a configuration must reach."""
 SCENARIOS = ("tmm3m_lift.toml", "tmm3m_lift_variable_flow.toml", "tmm3m_lift_relief_valve.toml")
 REFERENCE_RTOLS = (1e-5, 1e-6, 1e-7, 1e-8)
-#: (label, algorithm, extrapolation, step [s], tolerance or None, error indicator or None)
+#: (label, algorithm, extrapolation, step [s], tolerance or None, error indicator or None[, check_every])
 FIXED = [(f"fixed GS x2 {h * 1e3:g} ms", "gauss-seidel", 2, h, None, None) for h in (0.004, 0.006, 0.008, 0.010)] + [
     ("fixed GS x1 8 ms", "gauss-seidel", 1, 0.008, None, None),
     ("fixed Jacobi x2 4 ms", "jacobi", 2, 0.004, None, None),
 ]
 ADAPTIVE = [(f"adaptive GS x2 tol {tol:g} doubling", "gauss-seidel", 2, 0.004, tol, "doubling")
             for tol in (1e-3, 2e-4, 1e-4)] + [
+    ("adaptive GS x2 tol 2e-4 doubling every 8th", "gauss-seidel", 2, 0.004, 2e-4, "doubling", 8),
     ("adaptive Jacobi x2 tol 1e-4 doubling", "jacobi", 2, 0.004, 1e-4, "doubling"),
     ("adaptive GS x2 tol 1e-5 connections", "gauss-seidel", 2, 0.004, 1e-5, "connections"),
 ]
@@ -76,11 +77,12 @@ def _set_indicator(sc, indicator):
 
 def run_configuration(path, config, stop, work, repeat):
     """One configuration: best wall time [s], the last run's results and summary."""
-    label, algorithm, order, step, tolerance, indicator = config
+    label, algorithm, order, step, tolerance, indicator, *every = config
     best, summary = None, None
     for k in range(repeat):
         sc = _set_indicator(scenario_mod.load(path, algorithm=algorithm, extrapolation=order, step=step,
-                                              stop=stop, tolerance=tolerance), indicator)
+                                              stop=stop, tolerance=tolerance,
+                                              check_every=every[0] if every else None), indicator)
         out = work / f"{label.replace(' ', '_')}_{k}"
         runner.run_scenario(sc, out)
         summary = json.loads((out / "summary.json").read_text())

@@ -66,7 +66,8 @@ class ConnectionDefect:
     def __init__(self, algorithm: CouplingAlgorithm):
         self.algorithm = algorithm
         nodes = {n.name: n for n in algorithm.nodes}
-        self.terms = []  # (connection, src node, output index, dst held list, position, order)
+        # Terms grouped by (source, points used), so that the weights are computed once per group.
+        groups: dict[tuple[str, int], list] = {}
         self.order = None
         depth = {}
         for dst in algorithm.nodes:
@@ -76,8 +77,9 @@ class ConnectionDefect:
                 declared = c.nominal
                 if declared is None:
                     declared = getattr(src.slave.variable(c.src_variable), "nominal", None)
-                self.terms.append([c, src, src.out_names.index(c.src_variable), dst.held, position, k,
-                                   declared, 0.0])
+                # [connection, output index, dst held list, position, nominal, largest |y| so far]
+                groups.setdefault((src.name, k), []).append(
+                    [c, src.out_names.index(c.src_variable), dst.held, position, declared, 1.0])
                 depth[src.name] = max(depth.get(src.name, 0), k)
                 order = algorithm.order_of(c) + 1
                 self.order = order if self.order is None else min(self.order, order)
@@ -85,6 +87,8 @@ class ConnectionDefect:
         """Order in h of the defect of the lowest-order connection: the controller's exponent."""
         self.history = {name: deque(maxlen=k) for name, k in depth.items()}
         self.sources = {name: nodes[name] for name in depth}
+        self.groups = [(nodes[name], k, self.history[name], k < depth[name], terms)
+                       for (name, k), terms in groups.items()]
         self.worst = None
         """The connection with the largest defect in the latest `measure`."""
 
@@ -96,25 +100,31 @@ class ConnectionDefect:
         """The step to `t` [s] is accepted: its source values become history."""
         for name, past in self.history.items():
             past.append((t, tuple(self.sources[name].values)))
-        for term in self.terms:
-            y = abs(term[1].values[term[2]])
-            if y > term[7]:
-                term[7] = y
+        for src, _, _, _, terms in self.groups:
+            values = src.values
+            for term in terms:
+                y = abs(values[term[1]])
+                if y > term[5]:
+                    term[5] = y
 
     def measure(self, t: float, h: float) -> float:
         """The largest normalized defect over the step from `t` over `h` [s] just taken."""
         worst, largest = None, 0.0
-        for term in self.terms:
-            c, src, i, held, position, k, nominal, peak = term
-            past = list(self.history[src.name])[-k:]
-            w = _unit_mean_weights(tuple(round((tp - t) / h, 12) for tp, _ in past)
-                                   + (1.0,))
-            y = src.values[i]
-            corrected = sum(wj * v[i] for wj, (_, v) in zip(w, past)) + w[-1] * y
-            scale = (nominal if nominal is not None else max(1.0, peak, abs(y))) + abs(y)
-            d = abs(held[position] - corrected) / scale if scale > 0.0 else 0.0
-            if not d <= largest:  # NaN counts as the largest
-                worst, largest = c, d
+        for src, k, past, fewer, terms in self.groups:
+            if fewer:
+                past = list(past)[-k:]
+            w = _unit_mean_weights(tuple([round((tp - t) / h, 12) for tp, _ in past]) + (1.0,))
+            w_end = w[-1]
+            values = src.values
+            for c, i, held, position, nominal, peak in terms:
+                y = values[i]
+                corrected = w_end * y
+                for wj, (_, v) in zip(w, past):
+                    corrected += wj * v[i]
+                scale = (nominal if nominal is not None else max(peak, abs(y))) + abs(y)
+                d = abs(held[position] - corrected) / scale
+                if not d <= largest:  # NaN counts as the largest
+                    worst, largest = c, d
         self.worst = worst
         return largest
 
