@@ -34,7 +34,9 @@ A coupling algorithm is a strategy object. The contract, for a subclass of
    a destination that follows the polynomial, its mean over the step). Inputs
    set through `_set_inputs` and `_set_step_inputs` are tracked; a subclass that
    sets inputs another way calls `_given(inputs, values)` as well. The error
-   indicators (master/indicators.py) compare it with the sources' outputs.
+   indicators (master/indicators.py) compare it with the sources' outputs. A subclass
+   whose global order in the step is not what its extrapolation says (1 with zero-order
+   hold, else 2) sets the class attribute `coupling_order`; step doubling uses it.
 
 Register a subclass by name in `ALGORITHMS`.
 """

@@ -190,8 +190,12 @@ class StepDoubling:
         self.nominals = [[algorithm.slaves[inst].variable(n).nominal for n in names]
                          for inst, names, _ in self.outputs]
         self.peaks = [[1.0] * len(names) for _, names, _ in self.outputs]
+        # Held inputs limit every explicit scheme to order 2; zero-order hold makes it order 1.
+        # An algorithm may say its own order (`coupling_order`); converged iteration, whose
+        # inputs are means over the step of a line, is order 2 whatever the extrapolation.
         extrapolating = all(algorithm.order_of(c) > 0 for c in algorithm.connections)
-        self.p = getattr(algorithm, "coupling_order", None) or (2 if extrapolating else 1)
+        iterative = algorithm.name.startswith("iterative")
+        self.p = getattr(algorithm, "coupling_order", None) or (2 if extrapolating or iterative else 1)
         self.order = self.p
         """Order in h of the indicator (local error per unit step): the controller's exponent."""
         self.worst = None
