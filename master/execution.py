@@ -14,10 +14,10 @@ from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from .algorithms import ALGORITHMS, Connection, CouplingAlgorithm
-from .rollback import CouplingNotConverged
 from .events import Event, EventSchedule
 from .results import Observer, RunResult
-from .slave import ConfigurationError, FmuError, UnknownVariableError, format_time
+from .rollback import CouplingNotConverged
+from .slave import ConfigurationError, FmuError, TerminateRequest, UnknownVariableError, format_time
 
 TICKS_PER_SECOND = 1_000_000_000
 PROGRESS_INTERVAL = 0.5
@@ -138,8 +138,23 @@ class _Sampler:
             values = slave.get_reals(handle)
             _check_finite(inst, names, values, t)
             rows.append(values)
-        rows.append([int(slave.get(name)) for slave, name in self.singles])
+        rows.append([_recorded(slave.get(name)) for slave, name in self.singles])
         return [rows[k][i] for k, i in self.where]
+
+
+def _recorded(value):
+    # Integer, Enumeration and Boolean as integers (so results.csv stays numeric), String as text.
+    return value if isinstance(value, str) else int(value)
+
+
+def fixed_step_problems(fixed_step: Iterable[str], grid: TimeGrid, key: str = "step") -> list[str]:
+    """Why the instances `fixed_step` (canHandleVariableCommunicationStepSize false) cannot run on `grid`."""
+    if not fixed_step or (grid.stop - grid.start) % grid.step == 0:
+        return []
+    return [f"{key}: {', '.join(fixed_step)} cannot change the communication step "
+            f"(canHandleVariableCommunicationStepSize=\"false\"), but stop - start = "
+            f"{(grid.stop - grid.start) / TICKS_PER_SECOND!r} s is not a whole number of steps of "
+            f"{grid.step / TICKS_PER_SECOND!r} s; choose a step that divides it"]
 
 
 def _setting_problems(slaves: Mapping, values: Mapping, kind: str) -> list[str]:
@@ -171,7 +186,8 @@ class Execution:
     `start_values` ({instance: {variable: value}}) are set before
     initialization; `events` are applied between steps (see module `events`);
     `observers` (see `results.Observer`) see every communication point;
-    `progress(t, start, stop)` is
+    `algorithm_options` are keyword arguments for the algorithm's constructor
+    (`substeps`, the iterative algorithms' settings); `progress(t, start, stop)` is
     called at most every PROGRESS_INTERVAL of wall-clock time and once at
     the end. With `step_control` (a stepcontrol.StepControl) the step is
     error-controlled and `step` is the first one; events then act exactly at
@@ -188,6 +204,7 @@ class Execution:
                  start_values: Mapping[str, Mapping[str, Any]] | None = None,
                  events: Iterable[Event] = (), observers: Iterable[Observer] = (),
                  progress: Callable[[float, float, float], None] | None = None,
+                 algorithm_options: Mapping[str, Any] | None = None,
                  step_control=None):
         self.slaves = slaves
         connections = list(connections)
@@ -201,19 +218,22 @@ class Execution:
                     for key, s in slaves.items() if key != s.name]
         problems += _setting_problems(slaves, self.parameters, "parameters")
         problems += _setting_problems(slaves, self.start_values, "start values")
+        problems += fixed_step_problems([n for n, s in slaves.items() if getattr(s, "fixed_step", False)],
+                                        self.grid)
         self.columns = list(dict.fromkeys(
             tuple(c) for o in self.observers for c in getattr(o, "columns", ())))
         for inst, name in self.columns:
             try:
                 if inst not in slaves:
                     problems.append(f"recorded {inst}.{name}: unknown instance {inst!r}")
-                elif slaves[inst].variable(name).type == "String":
-                    problems.append(f"recorded {inst}.{name}: String variables cannot be recorded")
+                else:
+                    slaves[inst].variable(name)
             except UnknownVariableError as e:
                 problems.append(f"recorded: {e}")
         if problems:
             raise ConfigurationError(problems)
-        self.algorithm = self._algorithm(algorithm, connections, order, extrapolation)
+        self.algorithm = self._algorithm(algorithm, connections, order, extrapolation,
+                                         dict(algorithm_options or {}))
         self.event_list = list(events)
         self.events = EventSchedule(self.event_list, slaves, self.grid,
                                     {(c.dst_instance, c.dst_variable) for c in connections})
@@ -239,7 +259,7 @@ class Execution:
             raise ValueError(f"{list(columns)}: not all declared in an observer's `columns`") from None
         return lambda: [self._values[i] for i in view]
 
-    def _algorithm(self, algorithm, connections, order, extrapolation) -> CouplingAlgorithm:
+    def _algorithm(self, algorithm, connections, order, extrapolation, options) -> CouplingAlgorithm:
         if isinstance(algorithm, CouplingAlgorithm):
             if algorithm.slaves is not self.slaves or algorithm.connections != connections:
                 raise ConfigurationError(["the algorithm instance was built on other slaves or connections"])
@@ -248,7 +268,7 @@ class Execution:
             if algorithm not in ALGORITHMS:
                 raise ConfigurationError([f"unknown algorithm {algorithm!r}; known: {', '.join(ALGORITHMS)}"])
             algorithm = ALGORITHMS[algorithm]
-        return algorithm(self.slaves, connections, order, extrapolation)
+        return algorithm(self.slaves, connections, order, extrapolation, **options)
 
     def _indicator(self):
         from .indicators import ConnectionDefect, EnergyResidual, StepDoubling
@@ -263,7 +283,7 @@ class Execution:
         if (control.step_min is not None and control.step_max is not None
                 and control.step_min > control.step_max):
             problems.append(f"step_min {control.step_min!r} s is larger than step_max {control.step_max!r} s")
-        fixed = [n for n, s in self.slaves.items() if not getattr(s, "can_handle_variable_step", True)]
+        fixed = [n for n, s in self.slaves.items() if getattr(s, "fixed_step", False)]
         if fixed:
             problems.append(f"{', '.join(fixed)} declares canHandleVariableCommunicationStepSize=\"false\": "
                             f"its step cannot change, so the step cannot be error-controlled; "
@@ -328,7 +348,7 @@ class Execution:
         wall_start = wallclock.perf_counter()
         grid, algorithm, events, sampler = self.grid, self.algorithm, self.events, self._sampler
         observers = self.observers
-        t_end, reason, unexpected = None, None, None
+        t_end, reason, unexpected, terminated = None, None, None, None
         try:
             self._initialize()
             t = self.time = grid.time(0)
@@ -371,6 +391,8 @@ class Execution:
                     if self.progress is not None and wallclock.perf_counter() >= next_progress:
                         self.progress(t, self.start, self.stop)
                         next_progress = wallclock.perf_counter() + PROGRESS_INTERVAL
+        except TerminateRequest as e:
+            terminated = reason = str(e)
         except (FmuError, NonFiniteError, CouplingNotConverged) as e:
             reason = str(e)
         except KeyboardInterrupt:
@@ -380,18 +402,19 @@ class Execution:
             # Not a simulation failure but a bug or an environment problem:
             # clean up, then let it through with its traceback.
             unexpected, reason = e, f"{type(e).__name__}: {e}"
-        return self._finish(wall_start, t_end, reason, unexpected)
+        return self._finish(wall_start, t_end, reason, unexpected, terminated)
 
     def _finish(self, wall_start: float, t_end: float | None, reason: str | None,
-                unexpected: BaseException | None) -> RunResult:
+                unexpected: BaseException | None, terminated: str | None = None) -> RunResult:
         try:
             for slave in self.slaves.values():
                 try:
                     slave.terminate()
                 except FmuError as e:
-                    reason = reason or str(e)
+                    reason = str(e) if reason is None or reason == terminated else reason
+            status = "completed" if reason is None else "terminated" if reason == terminated else "failed"
             result = RunResult(
-                status="completed" if reason is None else "failed", reason=reason,
+                status=status, reason=reason,
                 start=self.start, stop=self.stop, t_end=self.start if t_end is None else t_end,
                 step=self.step, algorithm=self.algorithm.name, n_steps=self.algorithm.n_steps,
                 wall_time=wallclock.perf_counter() - wall_start, counters=self.algorithm.counters,

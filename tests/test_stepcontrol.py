@@ -131,7 +131,7 @@ def test_step_doubling_without_state_support_falls_back_to_the_connection_defect
 
 
 def test_an_fmu_with_a_fixed_step_is_refused():
-    slaves, _ = ramp(can_handle_variable_step=False)
+    slaves, _ = ramp(fixed_step=True)
     with pytest.raises(ConfigurationError, match="canHandleVariableCommunicationStepSize"):
         run_ramp(1e-3, 0.01, StepControl(1e-3), slaves=slaves)
 
