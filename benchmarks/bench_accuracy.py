@@ -45,27 +45,31 @@ TARGET = 1e-4
 """Max abs psi error [rad] a configuration must reach."""
 SCENARIOS = ("tmm3m_lift.toml", "tmm3m_lift_variable_flow.toml", "tmm3m_lift_relief_valve.toml")
 REFERENCE_RTOLS = (1e-5, 1e-6, 1e-7, 1e-8)
-#: (label, algorithm, extrapolation, step [s], tolerance or None, error indicator or None[, check_every])
+#: (label, algorithm, extrapolation, step [s], tolerance or None, error indicator or None[, other
+#: scenario.load settings: check_every, the iterative algorithms' acceleration ...])
 FIXED = [(f"fixed GS x2 {h * 1e3:g} ms", "gauss-seidel", 2, h, None, None) for h in (0.004, 0.006, 0.008, 0.010)] + [
     ("fixed GS x1 8 ms", "gauss-seidel", 1, 0.008, None, None),
     ("fixed Jacobi x2 4 ms", "jacobi", 2, 0.004, None, None),
 ]
 ADAPTIVE = [(f"adaptive GS x2 tol {tol:g} doubling", "gauss-seidel", 2, 0.004, tol, "doubling")
             for tol in (1e-3, 2e-4, 1e-4)] + [
-    ("adaptive GS x2 tol 2e-4 doubling every 8th", "gauss-seidel", 2, 0.004, 2e-4, "doubling", 8),
+    ("adaptive GS x2 tol 2e-4 doubling every 8th", "gauss-seidel", 2, 0.004, 2e-4, "doubling", {"check_every": 8}),
     ("adaptive Jacobi x2 tol 1e-4 doubling", "jacobi", 2, 0.004, 1e-4, "doubling"),
     ("adaptive GS x2 tol 1e-5 connections", "gauss-seidel", 2, 0.004, 1e-5, "connections"),
 ]
-ITERATIVE_NAMES = ("iterative-gauss-seidel", "iterative-jacobi")
+#: The iterative algorithms, when ALGORITHMS has them, with the acceleration that suits each
+#: (docs/scenarios.md: Aitken stalls under Jacobi) and iteration tolerance 1e-4.
+ITERATIVE = {"iterative-gauss-seidel": "aitken", "iterative-jacobi": "iqn-ils"}
 
 
 def iterative_configurations():
     """The iterative runs, for the iterative algorithms ALGORITHMS has (none on a branch without them)."""
     out = []
-    for name in ITERATIVE_NAMES:
+    for name, acceleration in ITERATIVE.items():
         if name in ALGORITHMS:
-            out += [(f"fixed {name} 8 ms", name, 1, 0.008, None, None),
-                    (f"adaptive {name} tol 1e-4 doubling", name, 1, 0.004, 1e-4, "doubling")]
+            options = {"acceleration": acceleration, "iteration_tolerance": 1e-4}
+            out += [(f"fixed {name} x1 8 ms", name, 1, 0.008, None, None, options),
+                    (f"adaptive {name} x1 tol 1e-4 doubling", name, 1, 0.004, 1e-4, "doubling", options)]
     return out
 
 
@@ -77,12 +81,12 @@ def _set_indicator(sc, indicator):
 
 def run_configuration(path, config, stop, work, repeat):
     """One configuration: best wall time [s], the last run's results and summary."""
-    label, algorithm, order, step, tolerance, indicator, *every = config
+    label, algorithm, order, step, tolerance, indicator, *options = config
     best, summary = None, None
     for k in range(repeat):
         sc = _set_indicator(scenario_mod.load(path, algorithm=algorithm, extrapolation=order, step=step,
-                                              stop=stop, tolerance=tolerance,
-                                              check_every=every[0] if every else None), indicator)
+                                              stop=stop, tolerance=tolerance, **(options[0] if options else {})),
+                            indicator)
         out = work / f"{label.replace(' ', '_')}_{k}"
         runner.run_scenario(sc, out)
         summary = json.loads((out / "summary.json").read_text())
@@ -156,7 +160,7 @@ def main(argv=None):
     parser.add_argument("--json", help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
     print(f"bench_accuracy: {platform.node()}, Python {platform.python_version()}, target {TARGET:g} rad, "
-          f"iterative algorithms: {', '.join(n for n in ITERATIVE_NAMES if n in ALGORITHMS) or 'none registered'}")
+          f"iterative algorithms: {', '.join(n for n in ITERATIVE if n in ALGORITHMS) or 'none registered'}")
     figures = []
     with tempfile.TemporaryDirectory(prefix="bench_accuracy_") as tmp:
         for name in args.scenarios.split(","):
