@@ -141,7 +141,7 @@ class AdaptiveLoop:
         """Step from start to stop; raises what the fixed-step loop would (FmuError, ...)."""
         ex, stats, indicator, tol = self.ex, self.stats, self.indicator, self.control.tolerance
         algorithm, sampler = ex.algorithm, ex._sampler
-        from .execution import NonFiniteError, to_ticks
+        from .execution import PROGRESS_INTERVAL, NonFiniteError, to_ticks
 
         rollback = not self.no_states
         attempt = getattr(indicator, "attempt", None)
@@ -157,7 +157,7 @@ class AdaptiveLoop:
         indicator.start(tick / self.tps)
         h = self.h0
         every, since_check = max(int(self.control.check_every), 1), 0
-        next_progress = wall_start + 0.5
+        next_progress = wall_start + PROGRESS_INTERVAL
         while tick < stop:
             self._apply_events(tick)
             limit = min(stop, next(iter(self.events), stop))
@@ -207,7 +207,7 @@ class AdaptiveLoop:
                 observer.on_step(ex.time)
             if ex.progress is not None and wallclock.perf_counter() >= next_progress:
                 ex.progress(ex.time, ex.start, ex.stop)
-                next_progress = wallclock.perf_counter() + 0.5
+                next_progress = wallclock.perf_counter() + PROGRESS_INTERVAL
         if stats.over_tolerance:
             ex.warn(f"{stats.over_tolerance} accepted steps were above the tolerance {tol:g} "
                     f"(largest indicator {stats.indicator_max:.3g} at t={stats.indicator_time:g} s)"
