@@ -27,7 +27,8 @@ def test_toy_jacobi_past_its_stability_limit_is_flagged_and_gauss_seidel_is_not(
     assert _unstable(jacobi) and "mech.x" in " ".join(jacobi.warnings)
     for algorithm, h in (("gauss-seidel", 0.2), ("jacobi", 0.01)):
         result, _ = run(bridge_like(), algorithm, h, 20.0, observers=[DivergenceMonitor()])
-        assert result.warnings == [], (algorithm, h)
+        # (Gauss-Seidel at 0.2 s, omega h = 0.4, gets the coupling-error warning instead: 0.113.)
+        assert _unstable(result) == [], (algorithm, h)
 
 
 @pytest.mark.parametrize("algorithm, step, stop, unstable", [
