@@ -12,7 +12,8 @@ side on this machine:
 
 and prints, per run, the wall time, its ratio to the rtol 1e-10 reference, the max abs psi
 error over the run against that reference (solved at the run's own communication points),
-steps, rejected steps and coupling iterations; then, per scenario, the fastest run whose
+steps, rejected steps, coupling iterations and fmi2DoStep calls (with the wall time per call:
+where the time goes); then, per scenario, the fastest run whose
 error is at most TARGET (1e-4 rad).
 
 A wall time is the summary's `wall_time` (`bridgelift run`: initialization, stepping,
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import platform
 import sys
 import tempfile
@@ -125,8 +127,9 @@ def bench_scenario(name, stop, repeat, work, show):
     for rtol, wall, err in coarse:
         show(f"reference rtol {rtol:g}: {wall:.3f} s ({wall / ref_wall:.2f}x), psi off rtol 1e-10 by {err:.2e} rad"
              + ("  <- largest rtol within target" if loose and rtol == loose[0] else ""))
-    show("| configuration | wall [s] | ratio | max psi error [rad] | steps | rejected | step mean [s] | iterations |")
-    show("|---|---|---|---|---|---|---|---|")
+    show("| configuration | wall [s] | ratio | max psi error [rad] | steps | rejected | step mean [s] | iterations "
+         "| do_step calls | wall per do_step [us] |")
+    show("|---|---|---|---|---|---|---|---|---|---|")
     rows = []
     for config in FIXED + ADAPTIVE + iterative_configurations():
         wall, results, summary, sc = run_configuration(path, config, stop, work, repeat)
@@ -137,8 +140,10 @@ def bench_scenario(name, stop, repeat, work, show):
                "iterations": iterations(summary.get("counters") or {}), "counters": summary.get("counters")}
         rows.append(row)
         it = "-" if row["iterations"] is None else row["iterations"]
+        calls = (row["counters"] or {}).get("n_do_step_calls") or 0
         show(f"| {config[0]} | {wall:.3f} | {row['ratio']:.2f}x | {err:.2e} | {row['steps']} | {row['rejected']} | "
-             f"{row['step_mean']:.2e} | {it} |" + ("" if row["status"] == "completed" else f" {summary['reason']}"))
+             f"{row['step_mean']:.2e} | {it} | {calls} | {1e6 * wall / calls if calls else math.nan:.0f} |"
+             + ("" if row["status"] == "completed" else f" {summary['reason']}"))
     within = [r for r in rows if r["max_psi"] <= TARGET]
     best = min(within, key=lambda r: r["wall_time"]) if within else None
     if best:
