@@ -4,12 +4,16 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import signal
 import sys
 import time
 from pathlib import Path
 
 from . import scenario as scenario_mod
 from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS
+from .interrupts import Interrupts
+from .results import describe_os_error
+from .outputs import OutputFolder, OutputPathError, check_output_file
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -51,17 +55,27 @@ def cmd_fmus(args):
     """Build the built-in FMUs into args.out."""
     from ..fmus import build
 
-    for name, path in build.build_all(args.out).items():
-        print(f"built {name}: {path}")
+    OutputFolder(args.out, "--out")
+    for name, path in build.build_all(args.out, args.fmi_version).items():
+        print(f"built {name} (FMI {args.fmi_version}.0): {path}")
     return EXIT_OK
 
 
-def _prepare(args):
-    """(scenario, output folder), or None after printing why not (bad options or scenario)."""
-    out = Path(args.out) if args.out else Path("out") / Path(args.scenario).stem
+#: Files a run or a reference writes into its folder, whose presence means an earlier one was there.
+_RESULT_FILES = ("results.csv", "summary.json")
+
+
+def _prepare(args, default_out):
+    """(scenario, output folder), or None after printing why not (bad options, scenario or
+    output folder); the folder is made only once the scenario is good. `default_out(stem)`
+    is the folder when --out is not given."""
+    out = Path(args.out) if args.out else default_out(Path(args.scenario).stem)
     folders = [("--out", out)] + ([("--fmu-dir", Path(args.fmu_dir))] if args.fmu_dir else [])
-    not_folders = [f"{option}: {path} exists and is not a folder" for option, path in folders
-                   if path.exists() and not path.is_dir()]
+    try:
+        not_folders = [f"{option}: {path} exists and is not a folder" for option, path in folders
+                       if path.exists() and not path.is_dir()]
+    except OSError as err:
+        not_folders = [f"{err.filename}: {err.strerror}"]
     if not_folders:
         print("error: " + "; ".join(not_folders), file=sys.stderr)
         return None
@@ -70,8 +84,30 @@ def _prepare(args):
     except scenario_mod.ScenarioError as err:
         print(f"error: {err}", file=sys.stderr)
         return None
+    try:
+        folder = OutputFolder(out, "--out")
+    except OutputPathError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return None
     print(f"bridgelift: {sc.path} ({sc.description or 'no description'})", file=sys.stderr)
-    return sc, out
+    earlier = [name for name in _RESULT_FILES if (out / name).is_file()]
+    if earlier:
+        print(f"  replacing the results of an earlier run in {out} ({', '.join(earlier)} and its figures)",
+              file=sys.stderr)
+    return sc, out, folder
+
+
+def _plural(n, word):
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
+def _summary_marks(path):
+    """The events and warned regions summary.json lists, for the figures ({} if it has none)."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return {"events": data.get("events") or [], "regions": data.get("regions") or []}
 
 
 def _report(result, out, title):
@@ -79,7 +115,15 @@ def _report(result, out, title):
     from . import plots
 
     csv_path = out / "results.csv"
-    figures = plots.plot_results(csv_path, out, title=title) if csv_path.is_file() else []
+    figures, unfinished = [], None
+    try:
+        if csv_path.is_file() and not result.output_errors:
+            marks = _summary_marks(out / "summary.json")
+            figures = plots.plot_results(csv_path, out, title=title, **marks)
+    except KeyboardInterrupt:
+        unfinished = "interrupted while drawing them"
+    except OSError as err:
+        unfinished = f"{err.filename or out}: {describe_os_error(err)}"
     for warning in result.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     if result.status == "completed":
@@ -87,51 +131,96 @@ def _report(result, out, title):
         rejected = (f" ({st['steps_rejected']} rejected, {st['step_min_used']:.3g} to {st['step_max_used']:.3g} s)"
                     if "tolerance" in st and st.get("steps_accepted") else "")
         print(f"completed: {result.n_steps} steps{rejected} in {result.wall_time:.2f} s wall", file=sys.stderr)
+    elif result.status == "interrupted":
+        print(f"INTERRUPTED at t = {result.t_end:g} s: {result.reason}", file=sys.stderr)
     elif result.status == "terminated":
         print(f"terminated at t = {result.t_end:g} s: {result.reason}", file=sys.stderr)
     else:
         print(f"FAILED at t = {result.t_end:g} s: {result.reason}", file=sys.stderr)
+    for error in result.output_errors:
+        print(f"error: {error}", file=sys.stderr)
     written = [str(p) for p in (out / "results.csv", out / "summary.json") if p.is_file()]
-    print(f"  wrote {', '.join(written)} and {len(figures)} figures", file=sys.stderr)
-    return EXIT_OK if result.status in ("completed", "terminated") else EXIT_FAILED
+    print(f"  wrote {', '.join(written) or 'no result file'} and {_plural(len(figures), 'figure')}"
+          + (f" (the figures are incomplete: {unfinished})" if unfinished else ""), file=sys.stderr)
+    ok = result.status in ("completed", "terminated") and not result.output_errors and unfinished is None
+    return EXIT_OK if ok else EXIT_FAILED
 
 
 def cmd_run(args):
     """Run a scenario and write results.csv, summary.json and the figures into args.out."""
     from . import runner
 
-    loaded = _prepare(args)
-    if loaded is None:
-        return EXIT_USAGE
-    sc, out = loaded
-    step = (f"step {sc.step:g} s" if sc.tolerance is None else
-            f"error-controlled step (tolerance {sc.tolerance:g}, {sc.error_indicator} indicator, first step {sc.step:g} s)")
-    print(f"  {sc.algorithm}, {step}, extrapolation order {sc.extrapolation}, "
-          f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
-    if sc.algorithm_options():
-        print(f"  {', '.join(f'{k} {v}' for k, v in sc.algorithm_options().items())}", file=sys.stderr)
-    progress = Progress()
-    result = runner.run_scenario(sc, out, progress=progress)
-    progress.done()
-    return _report(result, out, sc.path.stem)
+    with Interrupts() as interrupts:
+        try:
+            loaded = _prepare(args, lambda stem: Path("out") / stem)
+            if loaded is None:
+                return EXIT_USAGE
+            sc, out, _ = loaded
+            for warning in sc.warnings:
+                print(f"warning: {warning}", file=sys.stderr)
+            step = (f"step {sc.step:g} s" if sc.tolerance is None else
+                    f"error-controlled step (tolerance {sc.tolerance:g}, {sc.error_indicator} indicator, "
+                    f"first step {sc.step:g} s)")
+            print(f"  {sc.algorithm}, {step}, extrapolation order {sc.extrapolation}, "
+                  f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
+            if sc.algorithm_options():
+                print(f"  {', '.join(f'{k} {v}' for k, v in sc.algorithm_options().items())}", file=sys.stderr)
+            progress = Progress()
+            result = runner.run_scenario(sc, out, progress=progress, interrupts=interrupts)
+            progress.done()
+        except KeyboardInterrupt:
+            if interrupts.ran:  # a second signal while the run was ending
+                print(f"\ninterrupted twice: the run stopped at once; what it wrote stays in {out}",
+                      file=sys.stderr)
+                return EXIT_FAILED
+            print(f"\ninterrupted ({interrupts.name or 'SIGINT (Ctrl-C)'}) before the run started: nothing ran",
+                  file=sys.stderr)
+            return interrupts.exit_code
+        return _report(result, out, sc.path.stem)
 
 
 def cmd_reference(args):
     """Solve a scenario monolithically and write results.csv, summary.json and the figures."""
     from . import monolithic
 
-    loaded = _prepare(args)
-    if loaded is None:
-        return EXIT_USAGE
-    sc, out = loaded
-    print(f"  monolithic reference (scipy DOP853, rtol {args.rtol:g}), output every {sc.step:g} s, "
-          f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
+    with Interrupts() as interrupts:
+        try:
+            loaded = _prepare(args, lambda stem: Path("out") / stem / "reference")
+            if loaded is None:
+                return EXIT_USAGE
+            sc, out, folder = loaded
+            print(f"  monolithic reference (scipy DOP853, rtol {args.rtol:g}), output every {sc.step:g} s, "
+                  f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
+            try:
+                result = monolithic.run_reference(sc, out, rtol=args.rtol)
+            except scenario_mod.ScenarioError as err:
+                folder.discard()
+                print(f"error: {err}", file=sys.stderr)
+                return EXIT_USAGE
+        except KeyboardInterrupt:
+            print(f"\ninterrupted ({interrupts.name or 'SIGINT (Ctrl-C)'}): the reference was not "
+                  f"completed", file=sys.stderr)
+            return interrupts.exit_code
+        return _report(result, out, f"{sc.path.stem} (reference)")
+
+
+def cmd_compare(args):
+    """Compare a run's results.csv with a reference's: max, RMS and end error per variable, and a figure."""
+    from . import compare
+
+    out = Path(args.out) if args.out else Path(args.run_dir) / "compare"
     try:
-        result = monolithic.run_reference(sc, out, rtol=args.rtol)
-    except scenario_mod.ScenarioError as err:
+        compare.check_folders(args.run_dir, args.reference_dir)
+        OutputFolder(out, "--out")
+        stats = compare.compare(args.run_dir, args.reference_dir, out)
+    except compare.CompareError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
-    return _report(result, out, f"{sc.path.stem} (reference)")
+    print("| variable | max abs error | at t [s] | RMS error | end error |\n|---|---|---|---|---|")
+    for name, s in stats.items():
+        print(f"| {name} | {s['max']:.3e} | {s['t_max']:g} | {s['rms']:.3e} | {s['end']:.3e} |")
+    print(f"wrote {out / 'compare.csv'}, {out / 'compare.json'} and {out / 'differences.png'}", file=sys.stderr)
+    return EXIT_OK
 
 
 def _list(kind, allowed=None):
@@ -157,9 +246,10 @@ def cmd_study(args):
     if bad_tol:
         print(f"error: --tolerances: every tolerance must be between 0 and 1, got {bad_tol}", file=sys.stderr)
         return EXIT_USAGE
-    bad = [h for h in args.steps if not h >= 1e-9]
+    bad = [h for h in args.steps if not 1e-9 <= h <= scenario_mod.MAX_SECONDS]
     if bad:
-        print(f"error: --steps: every step must be at least 1e-9 s, got {bad}", file=sys.stderr)
+        print(f"error: --steps: every step must be at least 1e-9 s and at most {scenario_mod.MAX_SECONDS:.4g} s "
+              f"(what the 1 ns time grid holds), got {scenario_mod.shown(bad)}", file=sys.stderr)
         return EXIT_USAGE
     if out.exists() and not out.is_dir():
         print(f"error: --out: {out} exists and is not a folder", file=sys.stderr)
@@ -167,12 +257,14 @@ def cmd_study(args):
     if args.jobs is not None and args.jobs < 1:
         print(f"error: --jobs: expected at least 1 process, got {args.jobs}", file=sys.stderr)
         return EXIT_USAGE
+    folder = OutputFolder(out, "--out")
     try:
         rows, pairs = study.run_study(args.scenario, steps=args.steps, algorithms=args.algorithms,
                                       orders=args.extrapolation, out=out, stop=args.stop, jobs=args.jobs,
                                       fmu_dir=args.fmu_dir, progress=lambda line: print(line, file=sys.stderr),
                                       tolerances=args.tolerances or ())
     except scenario_mod.ScenarioError as err:
+        folder.discard()
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
     print("| algorithm | extrapolation | observed order (psi) | observed order (p1) | largest stable step [s] |"
@@ -196,6 +288,10 @@ def cmd_fidelity(args):
     missing = [str(root / d) for d in ("scenarios", "docs") if not (root / d).is_dir()]
     if missing:
         print(f"error: --root: {root} is not a bridgelift checkout (no {' or '.join(missing)})", file=sys.stderr)
+        return EXIT_USAGE
+    if args.no_study and fidelity.existing_study(root) is None:
+        print(f"error: --no-study: {root / 'docs' / 'fidelity.md'} has no study section to keep; run without "
+              f"--no-study once", file=sys.stderr)
         return EXIT_USAGE
     path = fidelity.generate(root, fmu_dir=args.fmu_dir, with_study=not args.no_study,
                              progress=lambda line: print(line, file=sys.stderr))
@@ -232,15 +328,24 @@ def cmd_export_ssp(args):
     if output.suffix.lower() != ".ssp":
         print(f"error: -o: {output}: an SSP archive's name must end in .ssp", file=sys.stderr)
         return EXIT_USAGE
-    if output.is_dir():
-        print(f"error: -o: {output} is a folder; expected a file name ending in .ssp", file=sys.stderr)
+    try:
+        if output.is_dir():
+            print(f"error: -o: {output} is a folder; expected a file name ending in .ssp", file=sys.stderr)
+            return EXIT_USAGE
+    except OSError as err:
+        print(f"error: -o: {scenario_mod.shown_path(output)}: {describe_os_error(err)}", file=sys.stderr)
         return EXIT_USAGE
     try:
         sc = _load_scenario(args)
     except scenario_mod.ScenarioError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
-    ssp.export_ssp(sc, output)
+    check_output_file(output, "-o", ".ssp")
+    try:
+        ssp.export_ssp(sc, output)
+    except ValueError as err:  # a value SSP 1.0 has no type for
+        print(f"error: {sc.path}: {err}", file=sys.stderr)
+        return EXIT_USAGE
     print(f"wrote {output}: {len(sc.instances)} FMU instances, {len(sc.connections)} connections, "
           f"{sc.algorithm} step {sc.step:g} s, {sc.start:g} s to {sc.stop:g} s", file=sys.stderr)
     if sc.events or sc.order is not None:
@@ -250,6 +355,13 @@ def cmd_export_ssp(args):
         print("  substeps and the iteration settings are not written (SSP has no place for them)",
               file=sys.stderr)
     return EXIT_OK
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with the values its error messages echo cut short (an argument can be huge)."""
+
+    def error(self, message):
+        super().error(scenario_mod.cut(message, 300))
 
 
 def _number(kind, what):
@@ -277,8 +389,11 @@ def _iteration_arguments(parser):
 
 def build_parser():
     """The argument parser of the `bridgelift` command."""
-    parser = argparse.ArgumentParser(prog="bridgelift", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+    from .. import __version__
+
+    parser = _Parser(prog="bridgelift", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"bridgelift {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     run = sub.add_parser("run", help="run a scenario file through the co-simulation master")
     run.add_argument("scenario", help="TOML scenario file (see docs/scenarios.md), or an SSP archive .ssp "
@@ -305,9 +420,17 @@ def build_parser():
     ref.add_argument("--rtol", type=_positive, default=1e-10, help="relative tolerance (default 1e-10)")
     ref.add_argument("--step", type=_seconds, help="output interval [s] (default: the scenario's step)")
     ref.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
-    ref.add_argument("--out", help="output folder (default: out/<scenario name>)")
+    ref.add_argument("--out", help="output folder (default: out/<scenario name>/reference, "
+                                   "beside the run's out/<scenario name>)")
     ref.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
     ref.set_defaults(func=cmd_reference)
+
+    cmp = sub.add_parser("compare", help="difference between a run and its reference (or any two runs), "
+                                         "per variable, and a figure of it")
+    cmp.add_argument("run_dir", help="output folder of `bridgelift run` (with results.csv)")
+    cmp.add_argument("reference_dir", help="output folder of `bridgelift reference` (default out/<name>/reference)")
+    cmp.add_argument("--out", help="where compare.csv, compare.json and differences.png go (default: RUN_DIR/compare)")
+    cmp.set_defaults(func=cmd_compare)
 
     st = sub.add_parser("study", help="coupling error of every algorithm, extrapolation and step against the reference")
     st.add_argument("scenario", help="TOML scenario file of the built-in bridge models")
@@ -329,12 +452,15 @@ def build_parser():
     fid = sub.add_parser("fidelity", help="regenerate docs/fidelity.md (the paper's claims against our runs)")
     fid.add_argument("--root", default=".", help="the bridgelift checkout: scenarios/ are read, "
                      "docs/fidelity.md and docs/img/ written (default: the current folder)")
-    fid.add_argument("--no-study", action="store_true", help="leave out the coupling-error study (about 1 min)")
+    fid.add_argument("--no-study", action="store_true", help="do not rerun the coupling-error study (about 1 min): "
+                     "keep the study section docs/fidelity.md has")
     fid.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
     fid.set_defaults(func=cmd_fidelity)
 
     fmus = sub.add_parser("fmus", help="build the built-in FMUs (Mechanics, Hydraulics and the swappable hydraulic models)")
     fmus.add_argument("--out", required=True, help="folder to write the .fmu files into")
+    fmus.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+                      help="FMI 2.0 (pythonfmu, the default) or FMI 3.0 (pythonfmu3) co-simulation FMUs")
     fmus.set_defaults(func=cmd_fmus)
 
     export = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 archive (FMUs, connections, "
@@ -351,10 +477,28 @@ def build_parser():
 
 def main(argv=None):
     """Entry point of the `bridgelift` command; returns the exit code."""
+    from .results import OutputError
+
     args = build_parser().parse_args(argv)
-    # Library modules report slow steps (such as building an FMU) through logging.
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    return args.func(args)
+    # Our modules report slow steps (such as building an FMU) through logging; other
+    # libraries' INFO messages (matplotlib's font cache) are not for the user.
+    logging.basicConfig(level=logging.WARNING, format="%(message)s")
+    logging.getLogger("bridgelift").setLevel(logging.INFO)
+    try:
+        return args.func(args)
+    except OutputPathError as err:  # found before anything ran
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except OutputError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_FAILED
+    except OSError as err:  # an output the OS refused half-way: one line, not a traceback
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"error: {where}{describe_os_error(err)}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:  # a command without its own handling (fmus, study's set-up ...)
+        print("\ninterrupted (SIGINT (Ctrl-C))", file=sys.stderr)
+        return 128 + signal.SIGINT
 
 
 if __name__ == "__main__":

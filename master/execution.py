@@ -15,7 +15,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from .algorithms import ALGORITHMS, Connection, CouplingAlgorithm
 from .events import Event, EventSchedule
-from .results import Observer, RunResult
+from .results import Observer, OutputError, RunResult
 from .rollback import CouplingNotConverged
 from .slave import ConfigurationError, FmuError, TerminateRequest, UnknownVariableError, format_time
 
@@ -143,8 +143,9 @@ class _Sampler:
 
 
 def _recorded(value):
-    # Integer, Enumeration and Boolean as integers (so results.csv stays numeric), String as text.
-    return value if isinstance(value, str) else int(value)
+    # Integer, Enumeration and Boolean as integers (so results.csv stays numeric), String as
+    # text, FMI 3.0's Float32 as the number it is.
+    return value if isinstance(value, (str, float)) else int(value)
 
 
 def fixed_step_problems(fixed_step: Iterable[str], grid: TimeGrid, key: str = "step") -> list[str]:
@@ -393,7 +394,7 @@ class Execution:
                         next_progress = wallclock.perf_counter() + PROGRESS_INTERVAL
         except TerminateRequest as e:
             terminated = reason = str(e)
-        except (FmuError, NonFiniteError, CouplingNotConverged) as e:
+        except (FmuError, NonFiniteError, CouplingNotConverged, OutputError) as e:
             reason = str(e)
         except KeyboardInterrupt:
             reached = self.start if t_end is None else t_end

@@ -7,19 +7,47 @@ from __future__ import annotations
 import difflib
 import fnmatch
 import math
+import reprlib
 import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property
 from types import SimpleNamespace
 from pathlib import Path
-
-import fmpy
+from typing import Callable, NamedTuple
 
 from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS, Connection, dependency_order
 from .acceleration import ACCELERATIONS
-from .execution import TimeGrid, fixed_step_problems
+from .execution import TICKS_PER_SECOND, TimeGrid, fixed_step_problems
+from .fmucheck import FmuFileError, read_checked
 from .iterative import IterativeCoupling
 from .slave import ConfigurationError, feedthrough
+from .slave3 import INACCESSIBLE_TYPES, as_master_types, fmi_version, unsupported_features
+
+
+#: Longest value echoed in a message [characters]; longer ones are cut with an ellipsis.
+SHOWN_LENGTH = 80
+#: Longest problem line [characters]: a safety net for whatever a message echoes.
+PROBLEM_LENGTH = 500
+
+_reprs = reprlib.Repr()
+_reprs.maxlevel, _reprs.maxstring, _reprs.maxother = 3, SHOWN_LENGTH, SHOWN_LENGTH
+_reprs.maxlist = _reprs.maxtuple = _reprs.maxdict = 6
+
+
+def shown(value, limit=SHOWN_LENGTH) -> str:
+    """repr(value) for a message: at most `limit` characters (cut with '...'), nesting cut at 3 levels."""
+    text = _reprs.repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def shown_path(path, limit=200) -> str:
+    """A path for a message: as it is, cut with '...' past `limit` characters (a name the OS refused)."""
+    return cut(str(path), limit)
+
+
+def cut(text, limit):
+    """text, cut to at most `limit` characters with '...'."""
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 class ScenarioError(Exception):
@@ -27,7 +55,7 @@ class ScenarioError(Exception):
 
     def __init__(self, path, problems):
         self.path = Path(path)
-        self.problems = list(problems)
+        self.problems = [cut(str(p), PROBLEM_LENGTH) for p in problems]
         lines = "\n".join(f"  - {p}" for p in self.problems)
         n = len(self.problems)
         super().__init__(f"{self.path}: {n} problem{'s' if n != 1 else ''}:\n{lines}")
@@ -77,6 +105,7 @@ class Scenario:
     error_indicator: str = "doubling"
     power_bond: tuple | None = None  # ((instance, work output), (instance, work output))
     check_every: int = 1  # step doubling on every n-th step only
+    warnings: list = field(default_factory=list)  # what the check noticed but allows (an unconnected input)
 
     def master_connections(self) -> list:
         """The connections as the master's `Connection`s, each with its own extrapolation order."""
@@ -108,7 +137,7 @@ STEP_CONTROL_KEYS = ("tolerance", "step_min", "step_max", "error_indicator", "po
 _SIM_KEYS = {"algorithm", "step", "start", "stop", "order", "extrapolation", *ITERATION_KEYS, *STEP_CONTROL_KEYS}
 #: What [simulation] error_indicator may name (master/indicators.py).
 ERROR_INDICATORS = ("doubling", "connections", "energy")
-_FMU_KEYS = {"fmu", "parameters", "start", "substeps"}
+_FMU_KEYS = {"fmu", "parameters", "start", "substeps", "fmi_version"}
 _CONNECTION_KEYS = {"from", "to", "extrapolation", "nominal"}
 _RECORD_KEYS = {"variables"}
 _EVENT_KEYS = {"time", "variable", "value"}
@@ -116,6 +145,66 @@ _EVENT_KEYS = {"time", "variable", "value"}
 
 def _is_number(x):
     return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+#: The largest time [s] the master's grid of integer 1 ns ticks holds (a signed 64-bit count,
+#: as libcosim's): about 292 years. Every time value is checked against it.
+MAX_SECONDS = (2**63 - 1) / TICKS_PER_SECOND
+
+
+class Kind(NamedTuple):
+    """What a settings key must hold: `expected` (words for a message), `ok(value)` for its type
+    and, optionally, `bound(value)`: why a value of the right type is out of range, or None."""
+
+    expected: str
+    ok: Callable
+    bound: Callable | None = None
+
+
+def _time_bound(x):
+    if not math.isfinite(x):
+        return "expected a finite number of seconds"
+    if abs(x) > MAX_SECONDS:
+        return f"expected at most {MAX_SECONDS:.4g} s in magnitude (what the master's 1 ns time grid holds)"
+    return None
+
+
+SECONDS = Kind("a number of seconds", _is_number, _time_bound)
+STRING = Kind("a string", lambda x: isinstance(x, str))
+INTEGER = Kind("an integer", lambda x: isinstance(x, int) and not isinstance(x, bool))
+WHOLE = Kind("a whole number", INTEGER.ok)
+NUMBER = Kind("a number", _is_number, lambda x: None if math.isfinite(x) else "expected a finite number")
+ORDER = Kind("a list naming every instance once", lambda x: isinstance(x, list) and all(isinstance(n, str) for n in x))
+
+#: [simulation] key -> its Kind, checked before any other use of the value; a new key declares
+#: its kind here (and its name in _SIM_KEYS).
+SIMULATION_KINDS = {"algorithm": STRING, "step": SECONDS, "start": SECONDS, "stop": SECONDS,
+                    "order": ORDER, "extrapolation": INTEGER,
+                    "iteration_tolerance": NUMBER, "max_iterations": WHOLE, "acceleration": STRING,
+                    "tolerance": NUMBER, "step_min": SECONDS, "step_max": SECONDS, "error_indicator": STRING,
+                    "power_bond": Kind("a list of two '<instance>.<output>' names", lambda x: isinstance(x, list)),
+                    "check_every": WHOLE}
+
+
+def kind_problem(kind, value):
+    """Why `value` is not of `kind` (see Kind), or None."""
+    if not kind.ok(value):
+        return f"expected {kind.expected}, got {_type_name(value)} {shown(value)}"
+    why = kind.bound(value) if kind.bound is not None else None
+    return None if why is None else f"{why}, got {shown(value)}"
+
+
+def checked_kinds(settings, where, kinds, problems):
+    """Replace each value of `settings` that is not of its kind in `kinds` by None, adding a
+    problem named by where[key]; returns the keys replaced."""
+    bad = set()
+    for key, kind in kinds.items():
+        value = settings.get(key)
+        if value is not None and (p := kind_problem(kind, value)) is not None:
+            problems.append(f"{where[key]}: {p}")
+            settings[key] = None
+            bad.add(key)
+    return bad
 
 
 def _is_order(x):
@@ -132,16 +221,18 @@ def iteration_problems(settings, where):
     tol, n, acc = (settings.get(k) for k in ITERATION_KEYS)
     if tol is not None and not (_is_number(tol) and 0 < tol < 1):
         problems.append(f"{where['iteration_tolerance']}: expected a number between 0 and 1 "
-                        f"(relative to nominal), got {tol!r}")
+                        f"(relative to nominal), got {shown(tol)}")
     if n is not None and not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
-        problems.append(f"{where['max_iterations']}: expected a whole number of iterations >= 1, got {n!r}")
+        problems.append(f"{where['max_iterations']}: expected a whole number of iterations >= 1, got {shown(n)}")
     if acc is not None and acc not in ACCELERATIONS:
-        problems.append(f"{where['acceleration']}: expected one of {', '.join(ACCELERATIONS)}, got {acc!r}")
+        problems.append(f"{where['acceleration']}: expected one of {', '.join(ACCELERATIONS)}, got {shown(acc)}")
     return problems
 
 
 def did_you_mean(name, candidates):
     """' (did you mean ...?)' for the closest of candidates to name, or ''."""
+    if len(name) > SHOWN_LENGTH:  # no name that long is close to one of ours; difflib would be slow
+        return ""
     close = difflib.get_close_matches(name, list(candidates), n=1)
     return f" (did you mean '{close[0]}'?)" if close else ""
 
@@ -149,32 +240,56 @@ def did_you_mean(name, candidates):
 def _unknown_keys(where, table, allowed, problems):
     for key in table:
         if key not in allowed:
-            problems.append(f"{where}: unknown key '{key}'{did_you_mean(key, sorted(allowed))}; "
+            problems.append(f"{where}: unknown key {shown(key)}{did_you_mean(key, sorted(allowed))}; "
                             f"expected one of {', '.join(sorted(allowed))}")
 
 
 def _value_problem(var, value):
     """Why `value` cannot be set on model variable `var`, or None."""
+    from .slave3 import INTEGER_TYPES, NUMBER_TYPES
+
+    # FMI 3.0's other number types take the values of the FMI 2.0 type they resemble.
+    kind = "Real" if var.type in NUMBER_TYPES else "Integer" if var.type in INTEGER_TYPES else var.type
     expected = {"Real": "a number", "Integer": "an integer", "Enumeration": "an integer",
-                "Boolean": "true or false", "String": "a string"}[var.type]
+                "Boolean": "true or false", "String": "a string"}[kind]
     ok = {"Real": _is_number(value) and math.isfinite(value),
           "Integer": isinstance(value, int) and not isinstance(value, bool),
           "Enumeration": isinstance(value, int) and not isinstance(value, bool),
           "Boolean": isinstance(value, bool),
-          "String": isinstance(value, str)}[var.type]
+          "String": isinstance(value, str)}[kind]
     if ok:
         return None
-    return f"expected {expected} ({var.type}{', ' + var.unit if var.unit else ''}), got {_type_name(value)} {value!r}"
+    return f"expected {expected} ({var.type}{', ' + var.unit if var.unit else ''}), got {_type_name(value)} {shown(value)}"
 
 
-def resolve_fmu(ref, base_dir, fmu_dir=None):
-    """Path of the .fmu a scenario names: a built-in model name (built when stale) or a path relative to the file."""
+def resolve_fmu(ref, base_dir, fmu_dir=None, fmi_version=None):
+    """Path of the .fmu a scenario names: a built-in model name (built when stale, as FMI
+    `fmi_version`, default 2) or a path relative to the file."""
     from ..fmus import build
 
     if ref in build.BUILTIN:
-        return build.ensure_built(ref, fmu_dir or build.default_cache_dir())
+        return build.ensure_built(ref, fmu_dir or build.default_cache_dir(), fmi_version or 2)
     path = Path(ref)
     return path if path.is_absolute() else (Path(base_dir) / path)
+
+
+def fmi_problem(md, version=None):
+    """Why the master cannot run the FMU of model description `md` (or, with `version`, why it
+    is not that FMI version), or None. FMI 3.0 descriptions are renamed to the master's types
+    (`slave3.as_master_types`)."""
+    found = fmi_version(md) if str(md.fmiVersion) in ("2.0", "3.0") else None
+    if version is not None and found != version:
+        return f"is FMI {md.fmiVersion}; fmi_version = {version} expects FMI {version}.0"
+    if found == 2 and md.coSimulation is not None:
+        return None
+    if found == 3:
+        problems = unsupported_features(md)
+        if problems:
+            return f"is FMI 3.0 and " + "; ".join(problems)
+        as_master_types(md)
+        return None
+    return (f"is FMI {md.fmiVersion}{'' if md.coSimulation else ' without co-simulation'}; "
+            f"expected FMI 2.0 or 3.0 co-simulation")
 
 
 #: Files that are SSP 1.0 systems rather than TOML scenarios (master/ssp.py reads them).
@@ -206,6 +321,9 @@ def load(path, *, step=None, algorithm=None, stop=None, extrapolation=None, fmu_
         raise ScenarioError(path, [f"cannot be read: {err.strerror or err}"]) from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ScenarioError(path, [f"not valid TOML: {err}"]) from None
+    except RecursionError:
+        raise ScenarioError(path, ["arrays or tables nested too deeply to read; a scenario needs "
+                                   "at most a few levels"]) from None
     if "ssp" in data:
         return _step_control(path, _from_ssp(path, data, overrides), overrides)
     return check(path, data, overrides=overrides, fmu_dir=fmu_dir)
@@ -228,7 +346,7 @@ def _check_step_control(sc, where, problems):
     """Problems with the error-control settings of scenario `sc` (each named by `where[key]`)."""
     tol = sc.tolerance
     every = sc.check_every
-    if not (isinstance(every, int) and not isinstance(every, bool) and every >= 1):
+    if every is not None and not (isinstance(every, int) and not isinstance(every, bool) and every >= 1):
         problems.append(f"{where.get('check_every', '[simulation] check_every')}: expected a whole number "
                         f"of steps, at least 1, got {every!r}")
     if tol is not None and not (_is_number(tol) and 0 < tol < 1):
@@ -272,20 +390,31 @@ def _from_ssp(path, data, overrides):
         sim = {}
     _unknown_keys("[simulation] (with 'ssp')", sim, {"algorithm", "step", "stop", "extrapolation",
                                                      *ITERATION_KEYS}, problems)
+    ssp_path = None
     if not isinstance(data["ssp"], str):
-        problems.append(f"ssp: expected the path of an .ssp archive, got {data['ssp']!r}")
+        problems.append(f"ssp: expected the path of an .ssp archive, got {shown(data['ssp'])}")
+    else:
+        ssp_path = Path(data["ssp"]) if Path(data["ssp"]).is_absolute() else path.parent / data["ssp"]
+        try:
+            if not ssp_path.is_file():
+                problems.append(f"ssp: file not found: {shown_path(ssp_path)} (expected an .ssp archive, "
+                                f"relative to this file)")
+        except OSError as err:
+            problems.append(f"ssp: {shown_path(ssp_path)}: {err.strerror or err}")
     # Checked here, where they are written: the SSP reader would report them as its overrides.
+    sim = dict(sim)
+    bad = checked_kinds(sim, {k: f"[simulation] {k}" for k in SIMULATION_KINDS}, SIMULATION_KINDS, problems)
     for key in ("step", "stop"):
         v = sim.get(key)
-        if v is not None and not (_is_number(v) and math.isfinite(v) and v >= 1e-9):
-            problems.append(f"[simulation] {key}: expected a positive number of seconds, got {v!r}")
+        if key not in bad and v is not None and not v >= 1e-9:
+            problems.append(f"[simulation] {key}: expected a positive number of seconds, got {shown(v)}")
     if sim.get("algorithm") is not None and sim["algorithm"] not in ALGORITHMS:
-        problems.append(f"[simulation] algorithm: expected one of {', '.join(ALGORITHMS)}, got {sim['algorithm']!r}")
+        problems.append(f"[simulation] algorithm: expected one of {', '.join(ALGORITHMS)}, "
+                        f"got {shown(sim['algorithm'])}")
     if problems:
         raise ScenarioError(path, problems)
     settings = {k: overrides.get(k) if overrides.get(k) is not None else sim.get(k)
                 for k in ("algorithm", "step", "stop", "extrapolation", *ITERATION_KEYS)}
-    ssp_path = Path(data["ssp"]) if Path(data["ssp"]).is_absolute() else path.parent / data["ssp"]
     sc = _load_ssp(path, ssp_path, settings, "[simulation] extrapolation")
     if "description" in data:
         sc.description = data["description"]
@@ -300,7 +429,7 @@ def _load_ssp(path, ssp_path, settings, key):
     order = settings["extrapolation"]
     if order is not None and not _is_order(order):
         raise ScenarioError(path, [f"{key}: expected an extrapolation order "
-                                   f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}, got {order!r}"])
+                                   f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}, got {shown(order)}"])
     cli = key.startswith("--")  # `key` says where the settings came from: the command line or the file
     where = {k: "--" + k.replace("_", "-") if cli else f"[simulation] {k}" for k in ITERATION_KEYS}
     problems = iteration_problems(settings, where)
@@ -336,12 +465,14 @@ class _Checker:
         settings = self.simulation(overrides)
         self.fmus()
         self.state_support(settings)
+        reported = len(self.problems)
         connections = self.connections()
+        # Else an input may look unconnected only because its connection or FMU was reported.
+        connections_ok = len(self.problems) == reported and len(self.instances) == len(self.declared)
         order = settings["order"]
-        if order is not None and (not isinstance(order, list) or not all(isinstance(n, str) for n in order)
-                                  or sorted(order) != sorted(self.declared)):
+        if order is not None and sorted(order) != sorted(self.declared):
             self.problems.append(f"{settings['where']['order']}: expected a list naming every instance once "
-                                 f"({', '.join(self.declared)}), got {order!r}")
+                                 f"({', '.join(self.declared)}), got {shown(order)}")
         elif order is None:
             self.algebraic_loops(connections)
         self.shared_parameters(connections)
@@ -349,7 +480,7 @@ class _Checker:
         record = self.record()
         try:
             grid = TimeGrid.from_seconds(settings["start"], settings["step"], settings["stop"])
-        except (ConfigurationError, TypeError):
+        except (ConfigurationError, TypeError, OverflowError):
             grid = None  # the settings are wrong, and simulation() said so
         if grid is not None:
             self.problems += fixed_step_problems(
@@ -358,6 +489,7 @@ class _Checker:
                 grid, f"{settings['where']['step']} (and {settings['where']['stop']})")
         events = self.events(grid)
         power_bond = self.power_bond(settings)
+        warnings = self.unconnected_inputs(events) if connections_ok else []
         if self.problems:
             raise ScenarioError(self.path, self.problems)
         sc = Scenario(path=self.path, description=description, instances=self.instances,
@@ -371,7 +503,7 @@ class _Checker:
                         tolerance=settings["tolerance"], step_min=settings["step_min"],
                         step_max=settings["step_max"], error_indicator=settings["error_indicator"],
                         power_bond=power_bond, check_every=settings["check_every"],
-                        substeps=self.substeps, **{k: settings[k] for k in ITERATION_KEYS})
+                        substeps=self.substeps, **{k: settings[k] for k in ITERATION_KEYS}, warnings=warnings)
         _check_step_control(sc, settings["where"], self.problems)
         if self.problems:
             raise ScenarioError(self.path, self.problems)
@@ -381,7 +513,7 @@ class _Checker:
         """The [simulation] power_bond as two (instance, output) pairs, checked; None when absent."""
         bond, where = settings["power_bond"], settings["where"]["power_bond"]
         indicator = settings["error_indicator"]
-        if indicator not in ERROR_INDICATORS:
+        if indicator is not None and indicator not in ERROR_INDICATORS:
             self.problems.append(f"{settings['where']['error_indicator']}: expected one of "
                                  f"{', '.join(ERROR_INDICATORS)}, got {indicator!r}")
         if bond is None:
@@ -431,20 +563,17 @@ class _Checker:
         where = {k: ("--" + k.replace("_", "-") if overrides.get(k) is not None else f"[simulation] {k}")
                  for k in settings}
         settings["where"] = where
-        if settings["algorithm"] not in ALGORITHMS:
+        bad = checked_kinds(settings, where, SIMULATION_KINDS, self.problems)
+        if "algorithm" not in bad and settings["algorithm"] not in ALGORITHMS:
             self.problems.append(f"{where['algorithm']}: expected one of {', '.join(ALGORITHMS)}, "
-                                 f"got {settings['algorithm']!r}")
-        if not _is_order(settings["extrapolation"]):
+                                 f"got {shown(settings['algorithm'])}")
+        if "extrapolation" not in bad and not _is_order(settings["extrapolation"]):
             self.problems.append(f"{where['extrapolation']}: expected an extrapolation order "
-                                 f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}, got {settings['extrapolation']!r}")
+                                 f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}, got {shown(settings['extrapolation'])}")
         self.problems += iteration_problems(settings, where)
         for key in ("step", "start", "stop"):
-            v = settings[key]
-            if v is None:
+            if settings[key] is None and key not in bad:
                 self.problems.append(f"{where[key]}: missing; expected a number of seconds")
-            elif not _is_number(v) or not math.isfinite(v):
-                self.problems.append(f"{where[key]}: expected a number of seconds, got {_type_name(v)} {v!r}")
-                settings[key] = None
         step, start, stop = settings["step"], settings["start"], settings["stop"]
         if step is not None and step < 1e-9:
             self.problems.append(f"{where['step']}: expected a positive number of seconds "
@@ -474,22 +603,32 @@ class _Checker:
             ref = spec.get("fmu")
             if not isinstance(ref, str):
                 self.problems.append(f"{where} fmu: expected a path to an .fmu or a built-in model name "
-                                     f"({', '.join(build.BUILTIN)}), got {ref!r}")
+                                     f"({', '.join(build.BUILTIN)}), got {shown(ref)}")
                 continue
-            fmu = resolve_fmu(ref, self.path.parent, self.fmu_dir)
-            if not fmu.is_file():
-                self.problems.append(f"{where} fmu: file not found: {fmu} (expected an .fmu file or a "
-                                     f"built-in model name: {', '.join(build.BUILTIN)})")
+            version = spec.get("fmi_version")
+            if version is not None and version not in build.FMI_VERSIONS:
+                self.problems.append(f"{where} fmi_version: expected 2 or 3, got {shown(version)}")
                 continue
             try:
-                md = fmpy.read_model_description(str(fmu), validate=False)
-            except Exception as err:  # fmpy raises many kinds for broken archives
-                self.problems.append(f"{where} fmu: {fmu} is not a readable FMU: {err}")
+                fmu = resolve_fmu(ref, self.path.parent, self.fmu_dir, version)
+                if not fmu.is_file():
+                    self.problems.append(f"{where} fmu: file not found: {shown_path(fmu)} (expected an .fmu "
+                                         f"file or a built-in model name: {', '.join(build.BUILTIN)})")
+                    continue
+                md = read_checked(fmu)
+            except OSError as err:  # a name the OS refuses, an unreadable file or cache folder
+                if ref in build.BUILTIN:
+                    folder = self.fmu_dir or build.default_cache_dir()
+                    self.problems.append(f"{where} fmu: the built-in {ref} cannot be built into {shown_path(folder)} "
+                                         f"(--fmu-dir, default the user cache folder): {err.strerror or err}")
+                else:
+                    self.problems.append(f"{where} fmu: {shown_path(err.filename or ref)}: {err.strerror or err}")
                 continue
-            if md.fmiVersion != "2.0" or md.coSimulation is None:
-                self.problems.append(f"{where} fmu: {fmu} is FMI {md.fmiVersion}"
-                                     f"{'' if md.coSimulation else ' without co-simulation'}; "
-                                     f"expected FMI 2.0 co-simulation")
+            except FmuFileError as err:
+                self.problems.append(f"{where} fmu: {fmu} cannot run here: {err}")
+                continue
+            if (p := fmi_problem(md, version)) is not None:
+                self.problems.append(f"{where} fmu: {fmu} {p}")
                 continue
             inst = self.instances[name] = Instance(name, fmu, md)
             if "substeps" in spec:
@@ -498,7 +637,7 @@ class _Checker:
                     self.substeps[name] = k
                 else:
                     self.problems.append(f"{where} substeps: expected a whole number of sub-steps per "
-                                         f"communication step >= 1, got {k!r}")
+                                         f"communication step >= 1, got {shown(k)}")
             self.values(inst, spec, "parameters", lambda v: v.causality == "parameter",
                         "a parameter")
             self.values(inst, spec, "start", lambda v: v.causality != "parameter" and
@@ -541,7 +680,7 @@ class _Checker:
     def variable(self, ref, key, causalities=()):
         """(instance, variable) for 'instance.variable', or None after recording a problem."""
         if not isinstance(ref, str) or "." not in ref:
-            self.problems.append(f"{key}: expected '<instance>.<variable>', got {ref!r}")
+            self.problems.append(f"{key}: expected '<instance>.<variable>', got {shown(ref)}")
             return None
         inst_name, var_name = ref.split(".", 1)
         if inst_name not in self.instances:
@@ -594,7 +733,7 @@ class _Checker:
                     else:
                         self.problems.append(f"{where} extrapolation: expected an order "
                                              f"{', '.join(map(str, EXTRAPOLATION_ORDERS))}, "
-                                             f"got {c['extrapolation']!r}")
+                                             f"got {shown(c['extrapolation'])}")
         return connections
 
     def record(self):
@@ -604,15 +743,20 @@ class _Checker:
         patterns = rec.get("variables")
         if patterns is None:
             return [(n, v.name) for n, inst in self.instances.items()
-                    for v in inst.model_description.modelVariables if v.causality == "output"]
+                    for v in inst.model_description.modelVariables
+                    if v.causality == "output" and v.type not in INACCESSIBLE_TYPES]
         if not isinstance(patterns, list) or not all(isinstance(p, str) for p in patterns):
             self.problems.append(f"[record] variables: expected a list of '<instance>.<variable>' "
-                                 f"(wildcards allowed), got {patterns!r}")
+                                 f"(wildcards allowed), got {shown(patterns)}")
             return []
         record = []
         all_names = [f"{n}.{v}" for n, inst in self.instances.items() for v in inst.variables]
         for pat in patterns:
-            matches = fnmatch.filter(all_names, pat) if any(ch in pat for ch in "*?[") else [pat]
+            # A name as it stands wins over a pattern: array elements (FMI 3.0) are named y[1].
+            matches = fnmatch.filter(all_names, pat) if any(ch in pat for ch in "*?[") \
+                and pat not in all_names else [pat]
+            if not matches and pat.split(".", 1)[0] in set(self.declared) - set(self.instances):
+                continue  # its FMU was reported already
             if not matches:
                 self.problems.append(f"[record] variables: '{pat}' matches no variable")
             for m in matches:
@@ -626,8 +770,8 @@ class _Checker:
         events = []
         for where, ev in self.array_of_tables("events", _EVENT_KEYS):
             t = ev.get("time")
-            if not _is_number(t) or not math.isfinite(t):
-                self.problems.append(f"{where} time: expected a number of seconds, got {t!r}")
+            if (p := kind_problem(SECONDS, t)) is not None:
+                self.problems.append(f"{where} time: {p}")
                 t = None
             elif grid is not None:
                 n = grid.index_at_or_after(t)
@@ -657,6 +801,37 @@ class _Checker:
                 events.append((t, ref[0], ref[1], ev["value"]))
         return events
 
+    def unconnected_inputs(self, events):
+        """Inputs no connection drives: a problem for a built-in model (it needs them all driven,
+        as the reference does) unless [fmus.<instance>.start] or an event sets them; a warning,
+        naming the value held, for any other FMU."""
+        from ..fmus import build
+        from .slave import typed_start
+
+        evented = {(e[1], e[2]) for e in events}
+        warnings = []
+        for name, inst in self.instances.items():
+            for var in inst.model_description.modelVariables:
+                ref = (name, var.name)
+                if var.causality != "input" or ref in self.connected_inputs:
+                    continue
+                if var.name in inst.start or ref in evented:
+                    continue
+                if inst.model_description.modelName in build.BUILTIN:
+                    self.problems.append(
+                        f"[fmus.{name}] input '{var.name}': not connected; the {inst.model_description.modelName} "
+                        f"model needs it driven: add a [[connections]] entry to '{name}.{var.name}', or set "
+                        f"a constant in [fmus.{name}.start]")
+                elif var.start is None:
+                    warnings.append(f"input {name}.{var.name} is not connected and declares no start value: "
+                                    f"it holds whatever the FMU starts it with for the whole run")
+                else:
+                    unit = var.unit or (var.declaredType.unit if var.declaredType is not None else None)
+                    warnings.append(f"input {name}.{var.name} is not connected: it holds its start value "
+                                    f"{shown(typed_start(var.type, var.start))}{' ' + unit if unit else ''} "
+                                    f"for the whole run")
+        return warnings
+
     def algebraic_loops(self, connections):
         """Report a cycle of direct-feedthrough connections, which no stepping order can resolve."""
         if any(c[0] not in self.instances or c[2] not in self.instances for c in connections):
@@ -669,22 +844,25 @@ class _Checker:
             self.problems.extend(f"[[connections]]: {p}" for p in err.problems)
 
     def builtin_parameters(self):
-        """Parameter values a built-in model would refuse when initialization ends (a bad Q1_table ...)."""
-        from ..hydraulics.models import MODELS
+        """Parameter values a built-in model would refuse when initialization ends (a bad Q1_table,
+        a mass of zero, a negative tolerance ...): the FMUs' own check, `fmus.checks`."""
+        from ..fmus import build
+        from ..fmus.checks import check_parameters
         from .slave import typed_start
 
         for name, inst in self.instances.items():
-            model = MODELS.get(inst.model_description.modelName)
-            check = model.check if model is not None else None
-            if check is None:
+            model = inst.model_description.modelName
+            if model not in build.BUILTIN:
                 continue
             p = {v.name: typed_start(v.type, v.start) for v in inst.model_description.modelVariables
                  if v.causality == "parameter"}
             p.update(inst.parameters)
             try:
-                check(p)
+                check_parameters(model, p)
+            except KeyError:
+                continue  # another FMU of the same model name, without our parameters
             except ValueError as err:
-                self.problems.append(f"[fmus.{name}.parameters] {err}")
+                self.problems += [f"[fmus.{name}.parameters] {p}" for p in getattr(err, "problems", [str(err)])]
 
     def shared_parameters(self, connections):
         """Connected built-in models must agree on the parameters they share (geometry, psi_0)."""

@@ -16,7 +16,6 @@ from __future__ import annotations
 import ctypes
 import difflib
 import itertools
-import shutil
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +34,8 @@ from fmpy.fmi2 import (
     fmi2LastSuccessfulTime,
     fmi2Terminated,
 )
+
+from . import extraction
 
 STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
 _DISCARD, _ERROR, _FATAL = 2, 3, 4
@@ -234,6 +235,14 @@ class FmuSlave:
     the step loop. Call `free()` (or use it as a context manager) when done.
     """
 
+    #: The FMI functions that the life-cycle and state methods call: FMI 2.0's here,
+    #: FMI 3.0's in slave3.Fmu3Slave, which shares those methods.
+    FMI_CALLS = {"exit": "fmi2ExitInitializationMode", "terminate": "fmi2Terminate",
+                 "get_state": "fmi2GetFMUstate", "set_state": "fmi2SetFMUstate",
+                 "free_state": "fmi2FreeFMUstate"}
+    #: The error a failed call raises (slave3.Fmu3Error names FMI 3.0's statuses).
+    ERROR = FmuError
+
     def __init__(self, path: str | Path, instance_name: str):
         self.name = instance_name
         self.path = Path(path)
@@ -250,8 +259,29 @@ class FmuSlave:
             raise ValueError(f"{self.path}: FMI version {md.fmiVersion}, only FMI 2.0 is supported")
         if md.coSimulation is None:
             raise ValueError(f"{self.path}: does not support CoSimulation (Model Exchange only)")
+        self._describe(md, {v.name: _variable(v) for v in md.modelVariables})
+
+        # Extracted once per instance; removed again by free().
+        self._unzipdir = extraction.extract(self.path)
+        try:
+            self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir,
+                                  modelIdentifier=md.coSimulation.modelIdentifier,
+                                  instanceName=instance_name)
+            self._instantiate()
+        except BaseException:
+            extraction.remove(self._unzipdir)
+            raise
+        dll = self._fmu.dll
+        self._c_component = ctypes.c_void_p(self._component)
+        self._c_do_step = _c_function(dll, "fmi2DoStep", ctypes.c_void_p, ctypes.c_double,
+                                      ctypes.c_double, ctypes.c_int)
+        self._c_get_real = _c_function(dll, "fmi2GetReal")
+        self._c_set_real = _c_function(dll, "fmi2SetReal")
+
+    def _describe(self, md, variables: dict) -> None:
+        """What the master reads of model description `md`, its `variables` by name (FMI 2.0 and 3.0)."""
         self.model_description = md
-        self.variables = {v.name: _variable(v) for v in md.modelVariables}
+        self.variables = variables
         by_causality = lambda c: [n for n, v in self.variables.items() if v.causality == c]
         self.inputs, self.outputs = by_causality("input"), by_causality("output")
         self.parameters = by_causality("parameter")
@@ -261,24 +291,7 @@ class FmuSlave:
         self.fixed_step = not md.coSimulation.canHandleVariableCommunicationStepSize
         """True if the FMU needs one constant communication step (canHandleVariableCommunicationStepSize false)."""
         self.rolls_back = False
-        """True while a master may restore an earlier state (fmi2DoStep's noSetFMUStatePriorToCurrentPoint false)."""
-
-        # Extracted once per instance; removed again by free().
-        self._unzipdir = fmpy.extract(str(self.path))
-        try:
-            self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir,
-                                  modelIdentifier=md.coSimulation.modelIdentifier,
-                                  instanceName=instance_name)
-            self._instantiate()
-        except BaseException:
-            shutil.rmtree(self._unzipdir, ignore_errors=True)
-            raise
-        dll = self._fmu.dll
-        self._c_component = ctypes.c_void_p(self._component)
-        self._c_do_step = _c_function(dll, "fmi2DoStep", ctypes.c_void_p, ctypes.c_double,
-                                      ctypes.c_double, ctypes.c_int)
-        self._c_get_real = _c_function(dll, "fmi2GetReal")
-        self._c_set_real = _c_function(dll, "fmi2SetReal")
+        """True while a master may restore an earlier state (DoStep's noSetFMUStatePriorToCurrentPoint false)."""
 
     # -- life cycle -------------------------------------------------------
 
@@ -309,10 +322,10 @@ class FmuSlave:
 
     def _fail(self, call: str, status: int, time: float | None = None) -> FmuError:
         if status >= _ERROR:
-            # FMI 2.0: after fmi2Error only fmi2FreeInstance (or a reset) is
-            # allowed, after fmi2Fatal nothing at all.
+            # FMI 2.0 and 3.0: after an Error status only FreeInstance (or a reset) is
+            # allowed, after Fatal nothing at all.
             self._phase = "fatal" if status >= _FATAL else "error"
-        error = FmuError(self.name, call, self.time if time is None else time, status, self._log)
+        error = self.ERROR(self.name, call, self.time if time is None else time, status, self._log)
         self._log.clear()
         return error
 
@@ -337,14 +350,14 @@ class FmuSlave:
 
     def exit_initialization_mode(self) -> None:
         """fmi2ExitInitializationMode: after it the instance is ready to step."""
-        self._call("fmi2ExitInitializationMode")
+        self._call(self.FMI_CALLS["exit"])
         self._phase = "initialized"
 
     def terminate(self) -> None:
         """fmi2Terminate, only if the instance is initialized and has not failed."""
         if self._phase == "initialized":
             self._phase = "terminated"
-            self._call("fmi2Terminate")
+            self._call(self.FMI_CALLS["terminate"])
 
     def free(self) -> None:
         """fmi2FreeInstance, unload the library and delete the extracted files (idempotent)."""
@@ -355,7 +368,7 @@ class FmuSlave:
         self._fmu.freeLibrary()
         self._phase = "freed"
         _LOG_SINKS.pop(self._log_key, None)
-        shutil.rmtree(self._unzipdir, ignore_errors=True)
+        extraction.remove(self._unzipdir)
 
     def __enter__(self) -> FmuSlave:
         return self
@@ -502,14 +515,14 @@ class FmuSlave:
 
     def get_state(self) -> fmi2FMUstate:
         """fmi2GetFMUstate: a new opaque state; release it with `free_state`."""
-        state = fmi2FMUstate()
-        self._call("fmi2GetFMUstate", ctypes.byref(state))
+        state = fmi2FMUstate()  # a void pointer, as fmi3FMUState
+        self._call(self.FMI_CALLS["get_state"], ctypes.byref(state))
         return state
 
     def set_state(self, state: fmi2FMUstate) -> None:
         """fmi2SetFMUstate: roll the instance back (or forward) to `state`."""
-        self._call("fmi2SetFMUstate", state)
+        self._call(self.FMI_CALLS["set_state"], state)
 
     def free_state(self, state: fmi2FMUstate) -> None:
         """fmi2FreeFMUstate."""
-        self._call("fmi2FreeFMUstate", ctypes.byref(state))
+        self._call(self.FMI_CALLS["free_state"], ctypes.byref(state))
