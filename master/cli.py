@@ -148,7 +148,7 @@ def _report(result, out, title):
 
 def cmd_run(args):
     """Run a scenario and write results.csv, summary.json and the figures into args.out."""
-    from . import runner
+    from .. import api
 
     with Interrupts() as interrupts:
         try:
@@ -166,7 +166,7 @@ def cmd_run(args):
             if sc.algorithm_options():
                 print(f"  {', '.join(f'{k} {v}' for k, v in sc.algorithm_options().items())}", file=sys.stderr)
             progress = Progress()
-            result = runner.run_scenario(sc, out, progress=progress, interrupts=interrupts)
+            result = api.simulate(sc, out=out, progress=progress, interrupts=interrupts).run_result
             progress.done()
         except KeyboardInterrupt:
             if interrupts.ran:  # a second signal while the run was ending
@@ -181,7 +181,7 @@ def cmd_run(args):
 
 def cmd_reference(args):
     """Solve a scenario monolithically and write results.csv, summary.json and the figures."""
-    from . import monolithic
+    from .. import api
 
     with Interrupts() as interrupts:
         try:
@@ -192,7 +192,7 @@ def cmd_reference(args):
             print(f"  monolithic reference (scipy DOP853, rtol {args.rtol:g}), output every {sc.step:g} s, "
                   f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
             try:
-                result = monolithic.run_reference(sc, out, rtol=args.rtol)
+                result = api.reference(sc, out=out, rtol=args.rtol).run_result
             except scenario_mod.ScenarioError as err:
                 folder.discard()
                 print(f"error: {err}", file=sys.stderr)
@@ -240,6 +240,9 @@ def _list(kind, allowed=None):
 def cmd_study(args):
     """Run a coupling-error study of a scenario against its monolithic reference."""
     from . import study
+    from .engine import EngineError
+
+    _quiet_dask()
 
     out = Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}_study"
     bad_tol = [t for t in args.tolerances or () if not 0 < t < 1]
@@ -262,8 +265,8 @@ def cmd_study(args):
         rows, pairs = study.run_study(args.scenario, steps=args.steps, algorithms=args.algorithms,
                                       orders=args.extrapolation, out=out, stop=args.stop, jobs=args.jobs,
                                       fmu_dir=args.fmu_dir, progress=lambda line: print(line, file=sys.stderr),
-                                      tolerances=args.tolerances or ())
-    except scenario_mod.ScenarioError as err:
+                                      scheduler=args.scheduler, tolerances=args.tolerances or ())
+    except (scenario_mod.ScenarioError, EngineError) as err:
         folder.discard()
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
@@ -278,6 +281,46 @@ def cmd_study(args):
     print(f"wrote {out / 'study.csv'}, {out / 'study.json'} and 3 figures", file=sys.stderr)
     interrupted = json.loads((out / "study.json").read_text())["interrupted"]
     return EXIT_OK if not interrupted and all(r["status"] != "error" for r in rows) else EXIT_FAILED
+
+
+def _quiet_dask():
+    """Keep Dask's INFO lines (each step of a cluster's start and shut-down) off the terminal,
+    where main's logging shows INFO; set after the import, which sets Dask's own levels."""
+    import importlib
+
+    importlib.import_module("distributed")
+    logging.getLogger("distributed").setLevel(logging.WARNING)
+
+
+def cmd_sweep(args):
+    """Run a parameter sweep of a scenario on Dask and write sweep.csv, sweep.json and the figures."""
+    from . import sweep
+    from .engine import EngineError
+
+    _quiet_dask()
+    out = Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}_sweep"
+    if args.workers is not None and args.scheduler is not None:
+        print("error: --workers: the cluster at --scheduler has its own workers; give one of the two",
+              file=sys.stderr)
+        return EXIT_USAGE
+    if args.workers is not None and args.workers < 0:
+        print(f"error: --workers: expected 0 (serially here) or more processes, got {args.workers}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        rows = sweep.sweep(args.scenario, args.vary, sample=args.sample, n=args.n, seed=args.seed,
+                           metrics=args.metrics, scheduler=args.scheduler, workers=args.workers, out=out,
+                           keep_results=args.keep_results, resume=args.resume, fmu_dir=args.fmu_dir,
+                           step=args.step, stop=args.stop, algorithm=args.algorithm)
+    except (sweep.SweepError, scenario_mod.ScenarioError, EngineError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"interrupted: the rows so far are in {out / 'sweep.csv'}", file=sys.stderr)
+        return EXIT_FAILED
+    failed = sum(r["status"] == "failed" for r in rows)
+    print(f"{len(rows)} runs, {failed} failed: wrote {out / 'sweep.csv'}, {out / 'sweep.json'} and the figures",
+          file=sys.stderr)
+    return EXIT_OK if not failed else EXIT_FAILED
 
 
 def cmd_fidelity(args):
@@ -445,9 +488,38 @@ def build_parser():
                     help="comma-separated tolerances: error-controlled runs of every algorithm and "
                          "extrapolation order as well, from the first of --steps (e.g. 1e-3,1e-4,1e-5)")
     st.add_argument("--jobs", type=int, help="parallel runs (default: the number of CPUs)")
+    st.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786) to run on; "
+                                        "default: a local cluster of --jobs processes")
     st.add_argument("--out", help="output folder (default: out/<scenario name>_study)")
     st.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
     st.set_defaults(func=cmd_study)
+
+    sw = sub.add_parser("sweep", help="run a scenario for many parameter values on Dask and tabulate metrics")
+    sw.add_argument("scenario", help="TOML scenario file (its [sweep] table gives defaults), or an SSP archive")
+    sw.add_argument("--vary", action="append", default=[], metavar="NAME=SPEC",
+                    help="what varies: instance.parameter (or step, stop, algorithm, extrapolation) = A:B:N "
+                         "(N points from A to B), V1,V2,... or V; repeat for each name")
+    sw.add_argument("--sample", choices=("grid", "random", "lhs"),
+                    help="grid (every combination, default), random or lhs (Latin hypercube) with --n runs")
+    sw.add_argument("--n", type=int, help="number of runs of random and lhs sampling")
+    sw.add_argument("--seed", type=int, help="seed of random and lhs sampling")
+    sw.add_argument("--metrics", type=_list(str), help="metrics, comma-separated: built-in names "
+                    "(p1_peak, lift_time[=DEG], psi_end, phi_max[=A:B], q_dot_settling, y_dot_settling, "
+                    "phi_dot_settling, damping_time, energy_residual; psi_error, p1_error against the reference) "
+                    "or module:function / file.py:function (default: the built-in ones but the errors)")
+    sw.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786); "
+                                        "default: a local cluster")
+    sw.add_argument("--workers", type=int, help="worker processes of the local cluster (default: the CPUs; "
+                                                "0: serially in this process)")
+    sw.add_argument("--step", type=_seconds, help="communication step [s] (overrides the scenario)")
+    sw.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
+    sw.add_argument("--algorithm", choices=sorted(ALGORITHMS), help="coupling algorithm (overrides the scenario)")
+    sw.add_argument("--out", help="output folder (default: out/<scenario name>_sweep)")
+    sw.add_argument("--keep-results", action="store_true", help="keep every run's results.csv and summary.json "
+                                                                "in OUT/runs/<run>/")
+    sw.add_argument("--resume", action="store_true", help="keep OUT/sweep.csv and run only what has no row yet")
+    sw.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
+    sw.set_defaults(func=cmd_sweep)
 
     fid = sub.add_parser("fidelity", help="regenerate docs/fidelity.md (the paper's claims against our runs)")
     fid.add_argument("--root", default=".", help="the bridgelift checkout: scenarios/ are read, "

@@ -57,18 +57,32 @@ def _interrupted(result, interrupts):
     result.reason = f"interrupted by the user ({interrupts.name}) {at}{landed}"
 
 
-def run_scenario(sc, out_dir, progress=None, interrupts=None) -> RunResult:
+def run_scenario(sc, out_dir, progress=None, interrupts=None, observers=()) -> RunResult:
     """Run scenario `sc` (from scenario.load) and write its results into out_dir; returns the RunResult.
 
     With `interrupts` (master/interrupts.py) a first SIGINT or SIGTERM during the run ends it
     at the next communication point, with status 'interrupted'; one before the run starts
-    raises KeyboardInterrupt, after freeing whatever was instantiated.
+    raises KeyboardInterrupt, after freeing whatever was instantiated. `observers` see the
+    run as well (`bridgelift.simulate` adds an in-memory recorder).
     """
+    return run_into(sc, out_dir, progress, interrupts, observers)[0]
+
+
+def run_into(sc, out_dir, progress=None, interrupts=None, observers=()) -> tuple[RunResult, dict]:
+    """`run_scenario`, returning (RunResult, the summary's other keys)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     # Files of an earlier run in the same folder must not pass for this run's results.
     for stale in ["results.csv", "summary.json", *(f"{stem}.png" for stem in FIGURES)]:
         (out / stale).unlink(missing_ok=True)
+    result, extra = execute(sc, [CsvRecorder(out / "results.csv", sc.record), *observers], progress, interrupts)
+    _write_summary(out, result, extra)
+    return result, extra
+
+
+def execute(sc, observers, progress=None, interrupts=None) -> tuple[RunResult, dict]:
+    """Run scenario `sc` with `observers` (recorders), writing nothing: (RunResult, the summary's
+    other keys). `interrupts` as for run_scenario."""
     slaves = {}
     snapshot = ParameterSnapshot(slaves)
     extra = {
@@ -96,7 +110,7 @@ def run_scenario(sc, out_dir, progress=None, interrupts=None) -> RunResult:
             parameters={n: i.parameters for n, i in sc.instances.items()},
             start_values={n: i.start for n, i in sc.instances.items()},
             events=[Event(*e) for e in sc.events],
-            observers=[*stop, snapshot, CsvRecorder(out / "results.csv", sc.record), *monitors],
+            observers=[*stop, snapshot, *observers, *monitors],
             progress=progress,
             algorithm_options=sc.algorithm_options(),
             step_control=sc.step_control(),
@@ -111,8 +125,7 @@ def run_scenario(sc, out_dir, progress=None, interrupts=None) -> RunResult:
         where = f"instantiating {name}" if name not in slaves else "setting up the execution"
         result = RunResult(status="failed", reason=f"{where}: {err}", start=sc.start, stop=sc.stop,
                            t_end=sc.start, step=sc.step, algorithm=sc.algorithm, n_steps=0, wall_time=0.0)
-        _write_summary(out, result, extra)
-        return result
+        return result, extra
     if interrupts is not None:
         with interrupts.deferred():
             result = execution.run()
@@ -124,5 +137,4 @@ def run_scenario(sc, out_dir, progress=None, interrupts=None) -> RunResult:
         extra["instances"][name]["parameters"] = values
     extra["events"] = _events(sc, result)
     extra["regions"] = [r for m in monitors for r in getattr(m, "regions", [])]
-    _write_summary(out, result, extra)
-    return result
+    return result, extra

@@ -1,8 +1,10 @@
 """Coupling-error studies: every (algorithm, extrapolation order, step) of a scenario against its reference.
 
-`run_study` runs the combinations in parallel worker processes (each a plain `bridgelift
-run` into its own folder), compares every run with the monolithic reference at the run's
-own communication points, and writes:
+`run_study` runs the combinations on the Dask engine of `bridgelift sweep` (master/engine.py:
+a local cluster of worker processes, or an existing cluster's scheduler; each run a plain
+`bridgelift.simulate` whose results.csv and summary.json come back into its own folder),
+compares every run with the monolithic reference at the run's own communication points,
+and writes:
 
 - `study.csv`: one row per run (see COLUMNS), written as runs finish, so a study that is
   stopped keeps what it measured;
@@ -25,17 +27,17 @@ import csv
 import json
 import math
 import os
+import tempfile
 import time as wallclock
 import traceback
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 
 from .. import reference
-from . import monolithic, runner, scenario as scenario_mod
+from . import monolithic, scenario as scenario_mod
+from .engine import Engine, materialize, pack
 from .plots import read_results
 
 #: Compared variables: (column suffix, which instance role).
@@ -64,14 +66,17 @@ class Combination:
         return f"{self.algorithm}_x{self.extrapolation}_h{self.step!r}{tol}"
 
 
-def _run_one(path, combination, out, stop, fmu_dir):
-    """Worker: run one combination; (summary dict or None, error text or None)."""
+def _run_one(shipped, combination):
+    """Task: run one combination of the shipped scenario; (summary dict, {file name: bytes}) or (None, error text)."""
+    from ..api import simulate
+
     try:
-        sc = scenario_mod.load(path, step=combination.step, algorithm=combination.algorithm,
-                               extrapolation=combination.extrapolation, stop=stop, fmu_dir=fmu_dir,
-                               tolerance=combination.tolerance)
-        runner.run_scenario(sc, out)
-        return json.loads((Path(out) / "summary.json").read_text()), None
+        sc = materialize(shipped)
+        with tempfile.TemporaryDirectory(prefix="bridgelift-study-") as tmp:
+            simulate(sc, step=combination.step, algorithm=combination.algorithm,
+                     extrapolation=combination.extrapolation, tolerance=combination.tolerance, out=tmp)
+            files = {p.name: p.read_bytes() for p in Path(tmp).iterdir() if p.is_file()}
+        return json.loads(files["summary.json"]), files
     except Exception:  # reported in the table, with its traceback's last line
         return None, traceback.format_exc(limit=3).strip().splitlines()[-1]
 
@@ -180,13 +185,22 @@ def _cell(value):
     return repr(value) if isinstance(value, float) else value
 
 
-def _row(c, future, out, reference_for, instances):
-    """The study.csv row of combination c from its worker's future; never raises for a bad run."""
+def _keep_files(outcome, folder):
+    """Write the files a task returned with its summary into `folder`."""
+    if isinstance(outcome, BaseException) or outcome[0] is None:
+        return
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, blob in outcome[1].items():
+        (folder / name).write_bytes(blob)
+
+
+def _row(c, outcome, out, reference_for, instances):
+    """The study.csv row of combination c from its task's outcome; never raises for a bad run."""
     row = {"algorithm": c.algorithm, "extrapolation": c.extrapolation, "step": c.step, "tolerance": c.tolerance}
-    try:
-        summary, error = future.result()
-    except Exception as err:  # the worker process itself died (BrokenProcessPool, ...)
-        summary, error = None, f"{type(err).__name__}: {err}"
+    if isinstance(outcome, BaseException):  # the worker process itself died (KilledWorker, ...)
+        summary, error = None, f"{type(outcome).__name__}: {outcome}"
+    else:
+        summary, error = outcome
     if summary is None:
         row.update(status="error", stable=False, reason=error)
         return row
@@ -219,19 +233,22 @@ def _reference(path, step, stop, fmu_dir, rtol, progress, times=None):
 
 
 def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu_dir=None, rtol=1e-10,
-              progress=print, tolerances=()):
+              progress=print, scheduler=None, tolerances=()):
     """Run every combination of `algorithms` x `orders` x `steps` [s] of scenario `path` into `out`,
     and, for each tolerance in `tolerances`, every `algorithms` x `orders` error-controlled
     from the first of `steps`.
 
     `stop` [s] overrides the scenario's stop time; `jobs` is the number of worker processes
-    (default: the CPUs); `rtol` is the reference's tolerance.
+    of the local cluster (default: the CPUs), `scheduler` the address of an existing Dask
+    cluster to run on instead; `rtol` is the reference's tolerance.
     Returns (rows, summary). The scenario is checked first (ScenarioError, nothing run) and
     must be a bridge of built-in models, which the reference can solve.
     """
     out = Path(out)
     base = scenario_mod.load(path, stop=stop, fmu_dir=fmu_dir)  # also builds the built-in FMUs, once
     rp = monolithic.problem(base)
+    # Started first: a scheduler that does not answer leaves the folder as it was.
+    engine = Engine(scheduler, jobs or os.cpu_count() or 1).start()
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("study.csv", "study.json", "error_vs_step.png", "error_vs_wall.png", "energy_residual.png"):
         (out / stale).unlink(missing_ok=True)
@@ -239,7 +256,6 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
     combinations = list(dict.fromkeys(
         [Combination(a, k, h) for a in algorithms for k in orders for h in steps]
         + [Combination(a, k, steps[0], tol) for a in algorithms for k in orders for tol in tolerances]))
-    jobs = jobs or os.cpu_count() or 1
     table = _Table(out / "study.csv")
     references = {}
 
@@ -251,17 +267,15 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
         return references[c.step]
 
     t0 = wallclock.perf_counter()
-    progress(f"study of {base.path}: {len(combinations)} runs on {jobs} processes -> {out}")
-    ctx = get_context("spawn")  # a clean interpreter per worker: no inherited FMU or plotting state
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
-    # Workers load `path` itself: a TOML that points to an SSP keeps its own [simulation] settings.
-    futures = {pool.submit(_run_one, str(path), c, str(out / "runs" / c.folder), stop,
-                           None if fmu_dir is None else str(fmu_dir)): c for c in combinations}
+    progress(f"study of {base.path}: {len(combinations)} runs {engine.describe()} -> {out}")
+    # Workers get the FMUs with the scenario; each run's files come back into its folder.
+    outcomes = engine.map(_run_one, engine.share(pack(base)), combinations)
     interrupted = False
     try:
-        for done, future in enumerate(as_completed(futures), 1):
-            c = futures[future]
-            row = _row(c, future, out, reference_for, rp.instances)
+        for done, (index, outcome) in enumerate(outcomes, 1):
+            c = combinations[index]
+            _keep_files(outcome, out / "runs" / c.folder)
+            row = _row(c, outcome, out, reference_for, rp.instances)
             table.add(row)
             err = row.get("max_psi")
             how = f"h={c.step:<8g}" if c.tolerance is None else f"tol={c.tolerance:<6g}"
@@ -273,7 +287,8 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
         interrupted = True
         progress(f"  interrupted: {len(table.rows)} of {len(combinations)} runs in the table; the rest cancelled")
     finally:
-        pool.shutdown(wait=not interrupted, cancel_futures=True)
+        outcomes.close()
+        engine.close()
     table.rewrite_sorted()
     summary = summarize(table.rows)
     (out / "study.json").write_text(json.dumps(
