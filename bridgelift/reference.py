@@ -8,7 +8,6 @@ import sys
 import types
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from .hydraulics import chamber, models
 from .mechanics import multibody
@@ -23,15 +22,38 @@ STATES = ("q", "y", "phi", "psi", "q_dot", "y_dot", "phi_dot", "psi_dot", "p1", 
 PRESSURE_RATES = {name: model.p1_dot for name, model in models.MODELS.items()}
 
 
-def rhs(t, s, p, p1_dot=chamber.p1_rate):
+def rhs(t, s, p, p1_dot=chamber.p1_rate, held=None):
     """Time derivative of the coupled state s (see STATES) at t [s] for parameters p [SI].
 
-    `p1_dot(t, p1, psi, psi_dot, p)` is the chamber-pressure law (default: eq. 12).
+    `p1_dot(t, p1, psi, psi_dot, p)` is the chamber-pressure law (default: eq. 12). `held`
+    is `multibody.bind(p)`, the Mechanics FMU's own code for eqs. (17)-(20) (bound here when
+    not given; pass it to bind once per solve).
     """
-    x, v, p1 = s[:4], s[4:8], s[8]
-    F_n = chamber.F_n(p1, x[3], v[3], p)
-    return [*v, *multibody.accelerations(x, v, F_n, p), p1_dot(t, p1, x[3], v[3], p),
-            multibody.Q_psi(F_n, x[3], p) * v[3]]
+    held = multibody.bind(p) if held is None else held
+    s = [float(v) for v in s]  # Python floats: numpy's scalars are slow in scalar arithmetic
+    psi, psi_dot, p1 = s[3], s[7], s[8]
+    F_n = chamber.F_n(p1, psi, psi_dot, p)
+    # The Mechanics state is s[0:8] and W_psi, which its rate does not read (s[8] stands in).
+    mechanics = held(F_n)(t, s[:9])
+    return [*mechanics[:8], p1_dot(t, p1, psi, psi_dot, p), mechanics[8]]
+
+
+def _solve_ivp():
+    # scipy.integrate.solve_ivp, imported at the first solve rather than with this module:
+    # the import takes about 0.4 s, which a co-simulation run (it imports this module
+    # through master.monolithic) never needs. Kept as the module's `solve_ivp`.
+    if "solve_ivp" not in globals():
+        from scipy.integrate import solve_ivp
+
+        globals()["solve_ivp"] = solve_ivp
+    return globals()["solve_ivp"]
+
+
+def __getattr__(name):
+    """`reference.solve_ivp` is scipy's, imported when first asked for (see `_solve_ivp`)."""
+    if name == "solve_ivp":
+        return _solve_ivp()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class ReferenceFailure(RuntimeError):
@@ -53,6 +75,7 @@ def solve(p, t_eval, rtol=1e-10, atol=1e-10, model="Hydraulics", changes=(), sta
     evaluations (`nfev`). Raises ReferenceFailure, with the states computed so far,
     if the integrator gives up.
     """
+    solve_ivp = _solve_ivp()
     t_eval = np.asarray(t_eval, float)
     p = dict(p)
     p1_dot = PRESSURE_RATES[model]
@@ -73,7 +96,7 @@ def solve(p, t_eval, rtol=1e-10, atol=1e-10, model="Hydraulics", changes=(), sta
         done = np.count_nonzero(t_eval < a)
         try:
             sol = solve_ivp(rhs, (a, b), s, method="DOP853", rtol=rtol, atol=atols,
-                            t_eval=t_local, args=(p, p1_dot))
+                            t_eval=t_local, args=(p, p1_dot, multibody.bind(p)))
         except (ArithmeticError, ValueError) as err:  # the equations themselves failed (NaN angle ...)
             reached = t_eval[done - 1] if done else t0
             raise ReferenceFailure(f"monolithic reference (DOP853, rtol {rtol:g}): the equations failed "

@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import signal
 import sys
 import time
@@ -110,14 +111,15 @@ def _summary_marks(path):
     return {"events": data.get("events") or [], "regions": data.get("regions") or []}
 
 
-def _report(result, out, title):
-    """Draw the figures of out/results.csv, print how the run ended, its warnings and what it wrote; the exit code."""
+def _report(result, out, title, plot=True):
+    """Draw the figures of out/results.csv (unless not `plot`), print how the run ended, its
+    warnings and what it wrote; the exit code."""
     from . import plots
 
     csv_path = out / "results.csv"
     figures, unfinished = [], None
     try:
-        if csv_path.is_file() and not result.output_errors:
+        if plot and csv_path.is_file() and not result.output_errors:
             marks = _summary_marks(out / "summary.json")
             figures = plots.plot_results(csv_path, out, title=title, **marks)
     except KeyboardInterrupt:
@@ -166,7 +168,8 @@ def cmd_run(args):
             if sc.algorithm_options():
                 print(f"  {', '.join(f'{k} {v}' for k, v in sc.algorithm_options().items())}", file=sys.stderr)
             progress = Progress()
-            result = api.simulate(sc, out=out, progress=progress, interrupts=interrupts).run_result
+            result = api.simulate(sc, out=out, progress=progress, interrupts=interrupts,
+                                  record_interval=args.record_interval).run_result
             progress.done()
         except KeyboardInterrupt:
             if interrupts.ran:  # a second signal while the run was ending
@@ -176,7 +179,7 @@ def cmd_run(args):
             print(f"\ninterrupted ({interrupts.name or 'SIGINT (Ctrl-C)'}) before the run started: nothing ran",
                   file=sys.stderr)
             return interrupts.exit_code
-        return _report(result, out, sc.path.stem)
+        return _report(result, out, sc.path.stem, plot=not args.no_plots)
 
 
 def cmd_reference(args):
@@ -201,7 +204,7 @@ def cmd_reference(args):
             print(f"\ninterrupted ({interrupts.name or 'SIGINT (Ctrl-C)'}): the reference was not "
                   f"completed", file=sys.stderr)
             return interrupts.exit_code
-        return _report(result, out, f"{sc.path.stem} (reference)")
+        return _report(result, out, f"{sc.path.stem} (reference)", plot=not args.no_plots)
 
 
 def cmd_compare(args):
@@ -352,6 +355,14 @@ def _positive(text):
     return value
 
 
+def _interval(text):
+    """A record interval: a finite number of seconds > 0."""
+    value = _positive(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds, got {text!r}")
+    return value
+
+
 def _load_scenario(args):
     """The checked scenario of args.scenario (TOML, or SSP by suffix) with the command-line overrides."""
     return scenario_mod.load(args.scenario, step=args.step, algorithm=getattr(args, "algorithm", None),
@@ -456,6 +467,11 @@ def build_parser():
                      help="estimate the error (step doubling) on every N-th step only (default 1)")
     run.add_argument("--out", help="output folder (default: out/<scenario name>)")
     run.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
+    run.add_argument("--record-interval", type=_interval, metavar="T",
+                     help="write a row of results.csv every T seconds of simulated time (the first "
+                          "communication point at or after each multiple of T, and the last one) "
+                          "instead of at every communication point [s]")
+    run.add_argument("--no-plots", action="store_true", help="write no figures (for sweeps and scripts)")
     run.set_defaults(func=cmd_run)
 
     ref = sub.add_parser("reference", help="solve a scenario's coupled equations as one system (scipy)")
@@ -466,6 +482,7 @@ def build_parser():
     ref.add_argument("--out", help="output folder (default: out/<scenario name>/reference, "
                                    "beside the run's out/<scenario name>)")
     ref.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
+    ref.add_argument("--no-plots", action="store_true", help="write no figures (for sweeps and scripts)")
     ref.set_defaults(func=cmd_reference)
 
     cmp = sub.add_parser("compare", help="difference between a run and its reference (or any two runs), "

@@ -140,7 +140,8 @@ class IterativeCoupling(CouplingAlgorithm):
         if node.out_handle is not None:
             self._read(node)
             k0 = self._offset[node.name]
-            self._end[k0:k0 + len(node.values)] = node.values
+            n = len(node.out_names)  # the values read along (read_along) follow these
+            self._end[k0:k0 + n] = node.values[:n]
 
     def _sweep(self, t: float, h: float) -> None:
         """Step every slave once from t over h with the current end values; read them at t + h."""

@@ -9,7 +9,7 @@ from .interrupts import StopOnSignal
 from .monitors import DivergenceMonitor, RegionMonitor
 from .monolithic import roles
 from .plots import FIGURES
-from .results import CsvRecorder, Observer, OutputError, RunResult, write_summary
+from .results import CsvRecorder, EveryInterval, Observer, OutputError, RunResult, write_summary
 from .slave import format_time
 from .slave3 import open_slave
 
@@ -57,25 +57,31 @@ def _interrupted(result, interrupts):
     result.reason = f"interrupted by the user ({interrupts.name}) {at}{landed}"
 
 
-def run_scenario(sc, out_dir, progress=None, interrupts=None, observers=()) -> RunResult:
+def run_scenario(sc, out_dir, progress=None, interrupts=None, observers=(), record_interval=None) -> RunResult:
     """Run scenario `sc` (from scenario.load) and write its results into out_dir; returns the RunResult.
 
     With `interrupts` (master/interrupts.py) a first SIGINT or SIGTERM during the run ends it
     at the next communication point, with status 'interrupted'; one before the run starts
     raises KeyboardInterrupt, after freeing whatever was instantiated. `observers` see the
-    run as well (`bridgelift.simulate` adds an in-memory recorder).
+    run as well (`bridgelift.simulate` adds an in-memory recorder). `record_interval` [s]:
+    results.csv gets a row per interval instead of one per communication point (see
+    `results.EveryInterval`).
     """
-    return run_into(sc, out_dir, progress, interrupts, observers)[0]
+    return run_into(sc, out_dir, progress, interrupts, observers, record_interval)[0]
 
 
-def run_into(sc, out_dir, progress=None, interrupts=None, observers=()) -> tuple[RunResult, dict]:
+def run_into(sc, out_dir, progress=None, interrupts=None, observers=(),
+             record_interval=None) -> tuple[RunResult, dict]:
     """`run_scenario`, returning (RunResult, the summary's other keys)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     # Files of an earlier run in the same folder must not pass for this run's results.
     for stale in ["results.csv", "summary.json", *(f"{stem}.png" for stem in FIGURES)]:
         (out / stale).unlink(missing_ok=True)
-    result, extra = execute(sc, [CsvRecorder(out / "results.csv", sc.record), *observers], progress, interrupts)
+    recorder = CsvRecorder(out / "results.csv", sc.record)
+    if record_interval is not None:
+        recorder = EveryInterval(recorder, record_interval)
+    result, extra = execute(sc, [recorder, *observers], progress, interrupts)
     _write_summary(out, result, extra)
     return result, extra
 
