@@ -206,10 +206,11 @@ class StepDoubling:
 
     def accept(self, t: float) -> None:
         """The step to `t` [s] is accepted."""
-        for peaks, (_, _, values) in zip(self.peaks, self.outputs):
-            for i, v in enumerate(values):
-                if abs(v) > peaks[i]:
-                    peaks[i] = abs(v)
+        # The value lists may go on past the connected outputs (values read along): not those.
+        for peaks, (_, names, values) in zip(self.peaks, self.outputs):
+            for i in range(len(names)):
+                if abs(values[i]) > peaks[i]:
+                    peaks[i] = abs(values[i])
 
     def attempt(self, t: float, h: float, snapshot) -> float:
         """Step from `t` over `h` [s] as one step and as two halves; the indicator."""
@@ -228,7 +229,8 @@ class StepDoubling:
         per = max(h, self.h_ref) / self.span
         factor = (2 ** self.p if self.whole and full else 1.0) / ((2 ** self.p - 1) * per)
         for (inst, names, values), big, nominals, peaks in zip(self.outputs, whole, self.nominals, self.peaks):
-            for i, y in enumerate(values):
+            for i in range(len(names)):
+                y = values[i]
                 nominal = nominals[i] if nominals[i] is not None else max(peaks[i], abs(y))
                 e = abs(y - big[i]) * factor / (nominal + abs(y))
                 if not e <= largest:
