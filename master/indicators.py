@@ -91,6 +91,7 @@ class ConnectionDefect:
                        for (name, k), terms in groups.items()]
         self.worst = None
         """The connection with the largest defect in the latest `measure`."""
+        self._weights: dict[tuple, list[float]] = {}  # mean weights by the older points' positions
 
     def start(self, t: float) -> None:
         """Remember the sources' values at the start time `t` [s]."""
@@ -113,9 +114,25 @@ class ConnectionDefect:
         for src, k, past, fewer, terms in self.groups:
             if fewer:
                 past = list(past)[-k:]
-            w = _unit_mean_weights(tuple([round((tp - t) / h, 12) for tp, _ in past]) + (1.0,))
-            w_end = w[-1]
             values = src.values
+            if len(past) == 1 and past[0][0] == t:
+                # The line through (t, u(t)) and (t + h, y): its mean is the midpoint, at any step.
+                (_, v0), = past
+                for c, i, held, position, nominal, peak in terms:
+                    y = values[i]
+                    scale = (nominal if nominal is not None else max(peak, abs(y))) + abs(y)
+                    d = abs(held[position] - 0.5 * (v0[i] + y)) / scale
+                    if not d <= largest:  # NaN counts as the largest
+                        worst, largest = c, d
+                continue
+            if past[-1][0] == t:  # positions relative to the step: only the older points vary
+                key = tuple([round((past[j][0] - t) / h, 12) for j in range(len(past) - 1)])
+                w = self._weights.get(key)
+                if w is None:
+                    w = self._weights[key] = _unit_mean_weights(key + (0.0, 1.0))
+            else:
+                w = _unit_mean_weights(tuple([round((tp - t) / h, 12) for tp, _ in past]) + (1.0,))
+            w_end = w[-1]
             for c, i, held, position, nominal, peak in terms:
                 y = values[i]
                 corrected = w_end * y
@@ -123,7 +140,7 @@ class ConnectionDefect:
                     corrected += wj * v[i]
                 scale = (nominal if nominal is not None else max(peak, abs(y))) + abs(y)
                 d = abs(held[position] - corrected) / scale
-                if not d <= largest:  # NaN counts as the largest
+                if not d <= largest:
                     worst, largest = c, d
         self.worst = worst
         return largest
