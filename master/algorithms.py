@@ -33,6 +33,15 @@ A coupling algorithm is a strategy object. The contract, for a subclass of
    ride along in the same batches' `discrete` part (`FmuSlave.value_refs`):
    exchanged at communication points in the same early/late order, never
    extrapolated (`order_of` is 0), outside the Real hot path.
+6. What each connected Real input held during its slave's latest `_do_step` is kept
+   in `node.held` (one value per incoming Real connection, in `node.incoming` order;
+   for a destination that follows the polynomial, its mean over the step; with
+   sub-steps, the mean over them). Inputs set through `_set_inputs` and
+   `_set_step_inputs` are tracked; a subclass that sets inputs another way calls
+   `_given(inputs, values)` as well. The error indicators (master/indicators.py)
+   compare it with the sources' outputs. A subclass whose global order in the step
+   is not what its extrapolation says (1 with zero-order hold, else 2) sets the class
+   attribute `coupling_order`; step doubling uses it.
 
 Register a subclass by name in `ALGORITHMS`.
 """
@@ -59,6 +68,8 @@ class Connection:
     dst_variable: str
     extrapolation: int | None = None
     """Order 0, 1 or 2 of the input extrapolation; None: the algorithm's global order."""
+    nominal: float | None = None
+    """Scale [unit of the variable] of the error indicator on this connection; None: the source's."""
 
     def __str__(self) -> str:
         return (f"{self.src_instance}.{self.src_variable} -> "
@@ -237,12 +248,14 @@ def _variable_loop(slaves: Mapping, connections: Sequence[Connection]) -> list[C
 class _Inputs:
     """A batch of one slave's connected inputs, where their values come from, and their orders."""
 
-    __slots__ = ("slave", "handle", "sources", "orders", "derivatives", "discrete")
+    __slots__ = ("slave", "handle", "sources", "orders", "derivatives", "discrete", "given", "positions")
 
-    def __init__(self, slave, handle, sources, orders, discrete=None):
+    def __init__(self, slave, handle, sources, orders, discrete=None, given=None, positions=()):
         self.slave, self.handle, self.sources, self.orders = slave, handle, sources, orders
         self.derivatives = bool(getattr(slave, "can_interpolate_inputs", False))
         self.discrete = discrete
+        # The destination node's `given` list and where these (Real) inputs sit in it.
+        self.given, self.positions = given, tuple(positions)
         """(ValueRefs, sources) of the non-Real inputs, set at communication points only; or None."""
 
 
@@ -258,7 +271,8 @@ class _Node:
 
     __slots__ = ("name", "slave", "out_names", "read_names", "out_handle", "values", "time", "history",
                  "early", "late", "early_x", "late_x", "early_0", "late_feeds_through", "early_x_feeds_through",
-                 "early_feeds_through", "substeps", "d_out_names", "d_handle", "d_values")
+                 "early_feeds_through", "substeps", "d_out_names", "d_handle", "d_values",
+                 "incoming", "given", "held")
 
     def __init__(self, name: str, slave):
         self.name, self.slave = name, slave
@@ -281,6 +295,9 @@ class _Node:
         self.d_out_names: list[str] = []
         self.d_handle = None
         self.d_values: list = []
+        self.incoming: list[Connection] = []  # the Real connections into this node
+        self.given: list[float] = []  # latest value set on each of them
+        self.held: list[float] = []   # what they held during the latest do_step
 
 
 class CouplingAlgorithm:
@@ -339,6 +356,8 @@ class CouplingAlgorithm:
                 node.d_values = [None] * len(node.d_out_names)
         for node in nodes.values():
             incoming = [c for c in self.connections if c.dst_instance == node.name]
+            node.incoming = [c for c in incoming if c not in self.discrete]
+            node.given, node.held = [math.nan] * len(node.incoming), [math.nan] * len(node.incoming)
             early = [c for c in incoming if position[c.src_instance] < position[node.name]]
             late = [c for c in incoming if c not in early]
             node.early, node.late = (self._inputs(node, cs, nodes) for cs in (early, late))
@@ -370,8 +389,9 @@ class CouplingAlgorithm:
             discrete = (node.slave.value_refs([c.dst_variable for c in discrete]),
                         [(nodes[c.src_instance], nodes[c.src_instance].d_out_names.index(c.src_variable))
                          for c in discrete])
+        real_in = [d.dst_variable for d in node.incoming]
         return _Inputs(node.slave, handle, sources, [self.order_of(c) for c in connections],
-                       discrete or None)
+                       discrete or None, node.given, [real_in.index(c.dst_variable) for c in connections])
 
     # -- building blocks ----------------------------------------------------
 
@@ -396,10 +416,19 @@ class CouplingAlgorithm:
             values.append(sum(wj * v[i] for wj, (_, v) in zip(w, past)) + w[-1] * src.values[i])
         return values
 
+    @staticmethod
+    def _given(inputs: _Inputs, values) -> None:
+        """Note that the Real `inputs` were set to `values` (see the module docstring, 6)."""
+        given = inputs.given
+        for p, v in zip(inputs.positions, values):
+            given[p] = v
+
     def _set_inputs(self, inputs: _Inputs | None) -> None:
         if inputs is not None:
             if inputs.handle is not None:
-                inputs.slave.set_reals(inputs.handle, self._input_values(inputs))
+                values = self._input_values(inputs)
+                inputs.slave.set_reals(inputs.handle, values)
+                self._given(inputs, values)
             if inputs.discrete is not None:
                 handle, sources = inputs.discrete
                 inputs.slave.set_values(handle, [src.d_values[i] for src, i in sources])
@@ -410,13 +439,17 @@ class CouplingAlgorithm:
         if inputs is None:
             return
         if not inputs.derivatives:
-            inputs.slave.set_reals(inputs.handle, self._step_values(inputs, t, h))
+            values = self._step_values(inputs, t, h)
+            inputs.slave.set_reals(inputs.handle, values)
+            self._given(inputs, values)
             self.n_set += 1
             return
-        weights = []
+        weights, means = [], []
         for (src, i), k in zip(inputs.sources, inputs.orders):
             times, u = self._points(src, i, k)
             weights.append([[w * x for w, x in zip(ws, u)] for ws in derivative_weights(times, t)])
+            means.append(sum(w * x for w, x in zip(mean_weights(times, t, h), u)))
+        self._given(inputs, means)
         inputs.slave.set_reals(inputs.handle, [sum(d[0]) for d in weights])
         for order in range(1, max(inputs.orders) + 1):
             inputs.slave.set_real_input_derivatives(
@@ -437,14 +470,19 @@ class CouplingAlgorithm:
     def _do_step(self, node: _Node, t: float, h: float) -> None:
         k = node.substeps
         if k == 1:
+            node.held[:] = node.given
             node.slave.do_step(t, h)
             self.n_do_step_calls += 1
             return
         # Sub-step ends computed from the communication step's own ends, so that
         # the last one lands on t + h exactly.
+        held = node.held
+        held[:] = [0.0] * len(held)
         for j in range(k):
             a, b = j / k, (j + 1) / k
             self._set_substep_inputs(node, t, h, a, b)
+            for p, v in enumerate(node.given):  # equal sub-steps: the mean is the average
+                held[p] += v / k
             tj = t + a * h
             node.slave.do_step(tj, (t + h if j == k - 1 else t + b * h) - tj)
             self.n_do_step_calls += 1
@@ -515,14 +553,15 @@ class CouplingAlgorithm:
     def checkpoint(self) -> tuple:
         """The algorithm's own state at this communication point (outputs read, their history), for `rollback`."""
         return self._now, [(n.values[:], n.time, None if n.history is None else tuple(n.history),
-                            n.d_values[:]) for n in self.nodes]
+                            n.d_values[:], n.given[:]) for n in self.nodes]
 
     def rollback(self, checkpoint: tuple) -> None:
         """Return to a `checkpoint()`; the slaves' own states are restored by master.rollback.Snapshot."""
         self._now, nodes = checkpoint
-        for node, (values, time, history, d_values) in zip(self.nodes, nodes):
+        for node, (values, time, history, d_values, given) in zip(self.nodes, nodes):
             node.values[:] = values
             node.d_values[:] = d_values
+            node.given[:] = given
             node.time = time
             if history is not None:
                 node.history.clear()

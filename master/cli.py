@@ -129,7 +129,10 @@ def _report(result, out, title, plot=True):
     for warning in result.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     if result.status == "completed":
-        print(f"completed: {result.n_steps} steps in {result.wall_time:.2f} s wall", file=sys.stderr)
+        st = result.stepping
+        rejected = (f" ({st['steps_rejected']} rejected, {st['step_min_used']:.3g} to {st['step_max_used']:.3g} s)"
+                    if "tolerance" in st and st.get("steps_accepted") else "")
+        print(f"completed: {result.n_steps} steps{rejected} in {result.wall_time:.2f} s wall", file=sys.stderr)
     elif result.status == "interrupted":
         print(f"INTERRUPTED at t = {result.t_end:g} s: {result.reason}", file=sys.stderr)
     elif result.status == "terminated":
@@ -157,7 +160,10 @@ def cmd_run(args):
             sc, out, _ = loaded
             for warning in sc.warnings:
                 print(f"warning: {warning}", file=sys.stderr)
-            print(f"  {sc.algorithm}, step {sc.step:g} s, extrapolation order {sc.extrapolation}, "
+            step = (f"step {sc.step:g} s" if sc.tolerance is None else
+                    f"error-controlled step (tolerance {sc.tolerance:g}, {sc.error_indicator} indicator, "
+                    f"first step {sc.step:g} s)")
+            print(f"  {sc.algorithm}, {step}, extrapolation order {sc.extrapolation}, "
                   f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
             if sc.algorithm_options():
                 print(f"  {', '.join(f'{k} {v}' for k, v in sc.algorithm_options().items())}", file=sys.stderr)
@@ -242,6 +248,10 @@ def cmd_study(args):
     _quiet_dask()
 
     out = Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}_study"
+    bad_tol = [t for t in args.tolerances or () if not 0 < t < 1]
+    if bad_tol:
+        print(f"error: --tolerances: every tolerance must be between 0 and 1, got {bad_tol}", file=sys.stderr)
+        return EXIT_USAGE
     bad = [h for h in args.steps if not 1e-9 <= h <= scenario_mod.MAX_SECONDS]
     if bad:
         print(f"error: --steps: every step must be at least 1e-9 s and at most {scenario_mod.MAX_SECONDS:.4g} s "
@@ -258,7 +268,7 @@ def cmd_study(args):
         rows, pairs = study.run_study(args.scenario, steps=args.steps, algorithms=args.algorithms,
                                       orders=args.extrapolation, out=out, stop=args.stop, jobs=args.jobs,
                                       fmu_dir=args.fmu_dir, progress=lambda line: print(line, file=sys.stderr),
-                                      scheduler=args.scheduler)
+                                      scheduler=args.scheduler, tolerances=args.tolerances or ())
     except (scenario_mod.ScenarioError, EngineError) as err:
         folder.discard()
         print(f"error: {err}", file=sys.stderr)
@@ -358,7 +368,10 @@ def _load_scenario(args):
     return scenario_mod.load(args.scenario, step=args.step, algorithm=getattr(args, "algorithm", None),
                              stop=args.stop, extrapolation=getattr(args, "extrapolation", None),
                              fmu_dir=args.fmu_dir,
-                             **{k: getattr(args, k, None) for k in scenario_mod.ITERATION_KEYS})
+                             **{k: getattr(args, k, None) for k in scenario_mod.ITERATION_KEYS},
+                             tolerance=getattr(args, "tolerance", None),
+                             step_min=getattr(args, "step_min", None), step_max=getattr(args, "step_max", None),
+                             check_every=getattr(args, "check_every", None))
 
 
 def cmd_export_ssp(args):
@@ -445,6 +458,13 @@ def build_parser():
                      help="global input-extrapolation order (overrides the scenario)")
     run.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
     _iteration_arguments(run)
+    run.add_argument("--tolerance", type=_positive,
+                     help="error-controlled communication step with this tolerance of the coupling error "
+                          "indicator (docs/scenarios.md); --step is then the first step")
+    run.add_argument("--step-min", type=_seconds, help="smallest error-controlled step [s] (default 1e-6)")
+    run.add_argument("--step-max", type=_seconds, help="largest error-controlled step [s] (default: the run)")
+    run.add_argument("--check-every", type=int,
+                     help="estimate the error (step doubling) on every N-th step only (default 1)")
     run.add_argument("--out", help="output folder (default: out/<scenario name>)")
     run.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
     run.add_argument("--record-interval", type=_interval, metavar="T",
@@ -481,6 +501,9 @@ def build_parser():
     st.add_argument("--extrapolation", type=_list(int, EXTRAPOLATION_ORDERS), default=list(EXTRAPOLATION_ORDERS),
                     help="extrapolation orders, comma-separated (default 0,1,2)")
     st.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
+    st.add_argument("--tolerances", type=_list(float),
+                    help="comma-separated tolerances: error-controlled runs of every algorithm and "
+                         "extrapolation order as well, from the first of --steps (e.g. 1e-3,1e-4,1e-5)")
     st.add_argument("--jobs", type=int, help="parallel runs (default: the number of CPUs)")
     st.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786) to run on; "
                                         "default: a local cluster of --jobs processes")
