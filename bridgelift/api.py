@@ -70,12 +70,14 @@ def _as_json(result, extra):
 
 def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=None, parameters=None,
              out=None, fmu_dir=None, progress=None, iteration_tolerance=None, max_iterations=None,
-             acceleration=None, interrupts=None, record_interval=None) -> Result:
+             acceleration=None, interrupts=None, record_interval=None, tolerance=None, step_min=None,
+             step_max=None, check_every=None) -> Result:
     """Co-simulate `scenario` (a TOML or SSP path, or a Scenario from `bridgelift.master.scenario.load`).
 
     `step` [s], `stop` [s], `algorithm` ('jacobi', 'gauss-seidel', 'iterative-jacobi',
     'iterative-gauss-seidel'), `extrapolation` (0, 1, 2) and the iterative algorithms'
-    `iteration_tolerance`, `max_iterations` and `acceleration` override the scenario's; `parameters` ({"hydraulics.Q1": 5e-4, ...}, SI) are set on
+    `iteration_tolerance`, `max_iterations` and `acceleration`, and the error-controlled
+    step's `tolerance`, `step_min`, `step_max` [s] and `check_every` override the scenario's; `parameters` ({"hydraulics.Q1": 5e-4, ...}, SI) are set on
     the instances before initialization. `out` is a folder for results.csv and summary.json
     (None: nothing written); `fmu_dir` is where built-in FMUs are built; `progress(t, start,
     stop)` is called about twice a second; with `interrupts` (an entered
@@ -87,7 +89,8 @@ def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=No
     """
     sc = prepare(scenario, fmu_dir, parameters, step=step, stop=stop, algorithm=algorithm,
                  extrapolation=extrapolation, iteration_tolerance=iteration_tolerance,
-                 max_iterations=max_iterations, acceleration=acceleration)
+                 max_iterations=max_iterations, acceleration=acceleration, tolerance=tolerance,
+                 step_min=step_min, step_max=step_max, check_every=check_every)
     memory = ArrayRecorder(sc.record)
     kept = memory if record_interval is None else EveryInterval(memory, record_interval)
     if out is None:
@@ -100,7 +103,7 @@ def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=No
 
 def reference(scenario, *, step=None, stop=None, parameters=None, rtol=1e-10, atol=1e-10, out=None,
               fmu_dir=None) -> Result:
-    """Solve `scenario`'s coupled equations as one system (scipy DOP853): the same rows as `simulate`.
+    """Solve `scenario`'s coupled equations as one system (scipy DOP853, Radau for a stiff model): the same rows as `simulate`.
 
     `step` [s] is the output interval (default: the scenario's communication step), `rtol`
     and `atol` the solver's tolerances; the rest as for `simulate`. The scenario must be a

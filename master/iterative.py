@@ -116,8 +116,10 @@ class IterativeCoupling(CouplingAlgorithm):
     def _set_line(self, inputs: _Inputs | None, t: float, h: float, a: float, b: float) -> None:
         if inputs is None:
             return
+        mean = self._line(inputs, a, b)
+        self._given(inputs, mean)  # what the error indicators compare (algorithms, docstring 6)
         if not inputs.derivatives:
-            inputs.slave.set_reals(inputs.handle, self._line(inputs, a, b))
+            inputs.slave.set_reals(inputs.handle, mean)
         else:  # the line itself: its value at t + a h and its slope
             ks = self._where[id(inputs)]
             inputs.slave.set_reals(inputs.handle, self._line(inputs, a, a))

@@ -119,6 +119,7 @@ def execute(sc, observers, progress=None, interrupts=None) -> tuple[RunResult, d
             observers=[*stop, snapshot, *observers, *monitors],
             progress=progress,
             algorithm_options=sc.algorithm_options(),
+            step_control=sc.step_control(),
         )
     except BaseException as err:  # an FMU that cannot be loaded or set up: fmpy raises many kinds
         for s in slaves.values():

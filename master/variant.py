@@ -11,10 +11,13 @@ import math
 
 from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS
 from .execution import TimeGrid
-from .scenario import ITERATION_KEYS, ScenarioError, _Checker, _value_problem, did_you_mean, iteration_problems
+from .scenario import (ITERATION_KEYS, ScenarioError, _Checker, _check_step_control, _value_problem,
+                       did_you_mean, iteration_problems)
 
+#: The error-controlled step's settings a variant may change (master/stepcontrol.py).
+STEP_CONTROL_SETTINGS = ("tolerance", "step_min", "step_max", "check_every")
 #: Settings a variant may change, as `simulate` takes them.
-SETTINGS = ("step", "stop", "algorithm", "extrapolation", *ITERATION_KEYS)
+SETTINGS = ("step", "stop", "algorithm", "extrapolation", *ITERATION_KEYS, *STEP_CONTROL_SETTINGS)
 
 
 def _plain(value):
@@ -118,6 +121,7 @@ def variant(sc, *, parameters=None, **settings):
     checker.builtin_parameters()
     checker.state_support({"algorithm": new.algorithm, "where": {"algorithm": "algorithm"}})
     problems = checker.problems + _event_problems(new)
+    _check_step_control(new, {k: k for k in STEP_CONTROL_SETTINGS}, problems)
     if problems:
         raise ScenarioError(sc.path, problems)
     return new
