@@ -103,7 +103,8 @@ def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=No
 
 def reference(scenario, *, step=None, stop=None, parameters=None, rtol=1e-10, atol=1e-10, out=None,
               fmu_dir=None) -> Result:
-    """Solve `scenario`'s coupled equations as one system (scipy DOP853, Radau for a stiff model): the same rows as `simulate`.
+    """Solve `scenario`'s coupled equations as one system (scipy DOP853; Radau for
+    HydraulicsCounterbalance): the same rows as `simulate`.
 
     `step` [s] is the output interval (default: the scenario's communication step), `rtol`
     and `atol` the solver's tolerances; the rest as for `simulate`. The scenario must be a

@@ -237,3 +237,18 @@ def test_bad_valve_parameters_in_a_scenario_are_bad_input(built_fmus, tmp_path):
     assert cli.main(["run", str(path), "--out", str(tmp_path / "out"),
                      "--fmu-dir", str(built_fmus["Mechanics"].parent)]) == 2
     assert not (tmp_path / "out").exists()
+
+
+def test_region_check_uses_the_models_floor_and_knows_it_holds_the_block_past_upright():
+    from bridgelift.validity import RegionCheck
+
+    p = parameters.values()
+    upright = 1.0  # rad: well past upright (72.5 deg) at phi = 0
+    plain, two = RegionCheck(p), RegionCheck(p, floor=P["p_vap"], holds_overrun=True)
+    for check in (plain, two):
+        check.update(0.0, 5e3, upright, 0.0)   # below the floor, above vacuum
+        check.update(0.001, 2e6, upright, 0.0)
+    assert [m.split(" ")[0] for m in plain.messages()] == ["mechanics.psi"]  # 5 kPa is no warning there
+    (message,) = two.messages()
+    assert message.startswith("hydraulics.p1 < p_vap = 0.01 MPa (below the vapour floor)"), message
+    assert {s["what"] for s in two.spans()} == {"p1 < p_vap", "past upright"}  # still shaded in figures
