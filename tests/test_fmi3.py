@@ -120,19 +120,25 @@ def test_fmi3_fmu_runs_in_a_python_without_bridgelift_pythonfmu_or_pythonfmu3(fm
                   Path(importlib.util.find_spec("numpy").origin).parents[1] / name)
         if folder.exists():
             (isolated / name).symlink_to(folder)
-    script = (f"import sys; sys.path.append({str(isolated)!r}); import fmpy\n"
-              f"r = fmpy.simulate_fmu({str(fmi3_fmus['Mechanics'])!r}, stop_time=0.1, "
-              f"output_interval=0.05, start_values={{'k3': 1e6}}, output=['psi'])\n"
-              f"print(repr(float(r['psi'][-1])), sys.modules['pythonfmu3'].__file__, "
-              f"sys.modules['pythonfmu'].__file__)")
-    done = subprocess.run([sys.executable, "-S", "-c", script], capture_output=True, text=True,
-                          cwd=tmp_path)
-    assert done.returncode == 0, done.stderr
-    psi, pythonfmu3_file, pythonfmu_file = done.stdout.split()[-3:]
+
+    def run(python_args, path_line):
+        script = (f"import sys; {path_line}import fmpy\n"
+                  f"r = fmpy.simulate_fmu({str(fmi3_fmus['Mechanics'])!r}, stop_time=0.1, "
+                  f"output_interval=0.05, start_values={{'k3': 1e6}}, output=['psi'])\n"
+                  f"print(repr(float(r['psi'][-1])), sys.modules['pythonfmu3'].__file__, "
+                  f"sys.modules['pythonfmu'].__file__)")
+        done = subprocess.run([sys.executable, *python_args, "-c", script], capture_output=True,
+                              text=True, cwd=tmp_path)
+        assert done.returncode == 0, done.stderr
+        return done.stdout.split()[-3:]
+
+    psi, pythonfmu3_file, pythonfmu_file = run(["-S"], f"sys.path.append({str(isolated)!r}); ")
     assert "resources" in pythonfmu3_file and "resources" in pythonfmu_file
-    here = fmpy.simulate_fmu(str(fmi3_fmus["Mechanics"]), stop_time=0.1, output_interval=0.05,
-                             start_values={"k3": 1e6}, output=["psi"])
-    assert float(psi) == here["psi"][-1] != 2.512  # the block has moved, as in this process
+    # The same run in a Python with everything installed, also in a process of its own:
+    # unloading pythonfmu3's library after simulate_fmu has been seen to corrupt the heap of
+    # a process that had loaded other FMUs before, an abort that takes the whole test run down.
+    here = run([], "")[0]
+    assert float(psi) == float(here) != 2.512  # the block has moved, in both
 
 
 # --------------------------------------------------------------------------- the lift
