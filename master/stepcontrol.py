@@ -153,6 +153,12 @@ class AdaptiveLoop:
             ex.warn(f"error control without rollback: {', '.join(self.no_states)} cannot save its FMU "
                     f"state (canGetAndSetFMUstate false), so steps above the tolerance are accepted "
                     f"and counted (steps_over_tolerance)")
+        if indicator.order == 1:
+            # Measured on the default lift at tolerance 1e-4: 689k steps (48 s) with
+            # zero-order hold against 5580 (0.7 s) with extrapolation 2.
+            ex.warn(f"error control with zero-order hold (extrapolation 0): the coupling is first "
+                    f"order in the step, so tolerance {tol:g} may need very small steps; "
+                    f"extrapolation 1 or 2 makes it second order and the steps far longer")
         tick, stop = to_ticks(ex.start), to_ticks(ex.stop)
         indicator.start(tick / self.tps)
         h = self.h0

@@ -42,6 +42,14 @@ def test_the_two_nonsense_runs_warn_and_the_default_stays_silent(built_fmus, tmp
     assert default["steps_accepted"] == 2000 and default["steps_rejected"] == 0
 
 
+def test_error_control_with_zero_order_hold_says_it_is_first_order(built_fmus, tmp_path):
+    zoh, _, _ = lift(tmp_path, "zoh", built_fmus, stop=0.05, tolerance=1e-3)
+    x2, _, _ = lift(tmp_path, "x2", built_fmus, stop=0.05, tolerance=1e-3, extrapolation=2)
+    first_order = lambda s: [w for w in s["warnings"] if "first order" in w]
+    assert len(first_order(zoh)) == 1 and "extrapolation 0" in first_order(zoh)[0]
+    assert first_order(x2) == []
+
+
 @pytest.fixture(scope="module")
 def tolerances(built_fmus, tmp_path_factory):
     """Gauss-Seidel, extrapolation 2, step doubling over 2 s at three tolerances, and fixed steps."""
