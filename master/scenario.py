@@ -325,18 +325,28 @@ def load(path, *, step=None, algorithm=None, stop=None, extrapolation=None, fmu_
         raise ScenarioError(path, ["arrays or tables nested too deeply to read; a scenario needs "
                                    "at most a few levels"]) from None
     if "ssp" in data:
-        return _step_control(path, _from_ssp(path, data, overrides), overrides)
+        sim = data.get("simulation")
+        return _step_control(path, _from_ssp(path, data, overrides), overrides,
+                             sim if isinstance(sim, dict) else {})
     return check(path, data, overrides=overrides, fmu_dir=fmu_dir)
 
 
-def _step_control(path, sc, overrides):
-    """Scenario `sc` of an SSP with the command line's error-control settings, checked."""
-    problems = []
-    for key in ("tolerance", "step_min", "step_max", "check_every"):
+_SSP_STEP_CONTROL_KEYS = ("tolerance", "step_min", "step_max", "check_every")
+
+
+def _step_control(path, sc, overrides, sim=None):
+    """Scenario `sc` of an SSP with the error-control settings of the command line (which win)
+    or of the pointing TOML file's [simulation] table `sim`, checked."""
+    problems, where = [], {}
+    for key in _SSP_STEP_CONTROL_KEYS:
         if overrides.get(key) is not None:
             setattr(sc, key, overrides[key])
-    _check_step_control(sc, {k: f"--{k.replace('_', '-')}"
-                             for k in ("tolerance", "step_min", "step_max", "check_every")}, problems)
+            where[key] = f"--{key.replace('_', '-')}"
+        else:
+            if (sim or {}).get(key) is not None:
+                setattr(sc, key, sim[key])
+            where[key] = f"[simulation] {key}"
+    _check_step_control(sc, where, problems)
     if problems:
         raise ScenarioError(path, problems)
     return sc
@@ -389,7 +399,7 @@ def _from_ssp(path, data, overrides):
         problems.append("[simulation]: expected a table of master settings")
         sim = {}
     _unknown_keys("[simulation] (with 'ssp')", sim, {"algorithm", "step", "stop", "extrapolation",
-                                                     *ITERATION_KEYS}, problems)
+                                                     *ITERATION_KEYS, *_SSP_STEP_CONTROL_KEYS}, problems)
     ssp_path = None
     if not isinstance(data["ssp"], str):
         problems.append(f"ssp: expected the path of an .ssp archive, got {shown(data['ssp'])}")

@@ -152,3 +152,17 @@ def test_study_with_tolerances_compares_at_the_runs_own_times(built_fmus, tmp_pa
                          "max_psi": [by[1e-3]["max_psi"], by[1e-4]["max_psi"]],
                          "steps": [by[1e-3]["steps"], by[1e-4]["steps"]], "monotone": True}]
     assert (tmp_path / "error_vs_wall.png").stat().st_size > 10_000
+
+
+def test_a_toml_pointing_to_an_ssp_takes_the_step_control_keys(built_fmus, tmp_path):
+    from bridgelift.master.ssp import export_ssp
+
+    export_ssp(load(SCENARIO, fmu_dir=built_fmus["Mechanics"].parent, stop=0.05), tmp_path / "lift.ssp")
+    via = tmp_path / "via.toml"
+    via.write_text('ssp = "lift.ssp"\n[simulation]\ntolerance = 1e-3\nstep_max = 0.01\nextrapolation = 2\n')
+    sc = load(via)
+    assert (sc.tolerance, sc.step_max) == (1e-3, 0.01)
+    assert load(via, tolerance=1e-4).tolerance == 1e-4  # the command line wins
+    via.write_text('ssp = "lift.ssp"\n[simulation]\ntolerance = 2.0\n')
+    with pytest.raises(ScenarioError, match=r"\[simulation\] tolerance: expected a number between 0 and 1"):
+        load(via)
