@@ -310,7 +310,48 @@ def study_section(out, root, fmu_dir=None, progress=None):
               "error constant. Jacobi with zero-order hold is close to its stability limit at 8 ms (anti-"
               "damping of the 1.3 Hz oil-column mode), which steepens its fitted slope; extrapolation keeps "
               "it stable to 16 ms.", "", "![error against step](img/study_error_vs_step.png)", ""]
-    return "\n".join(lines)
+    return "\n".join(lines + race_lines(Path(out).parent / "race", root, fmu_dir, progress))
+
+
+#: The configurations of the accuracy-per-cost comparison: fixed steps [s] and tolerances.
+RACE_STEPS, RACE_TOLERANCES = (4e-3, 8e-3), (1e-3, 1e-4)
+
+
+def race_lines(out, root, fmu_dir=None, progress=None):
+    """Markdown lines comparing fixed-step, error-controlled and iterative runs of the default scenario
+    (Gauss-Seidel family, extrapolation 2) by max psi error [rad] and wall time [s], measured here."""
+    from . import study
+
+    path = Path(root) / "scenarios" / "tmm3m_lift.toml"
+    rows, _ = study.run_study(path, steps=list(RACE_STEPS), algorithms=["gauss-seidel", "iterative-gauss-seidel"],
+                              orders=[2], tolerances=list(RACE_TOLERANCES), out=out, fmu_dir=fmu_dir,
+                              progress=progress or (lambda line: None))
+    steps = ", ".join(f"{h:g}" for h in RACE_STEPS)
+    tols = ", ".join(f"{t:g}" for t in RACE_TOLERANCES)
+    lines = ["### Accuracy per cost", "",
+             f"`bridgelift study scenarios/tmm3m_lift.toml --algorithms gauss-seidel,iterative-gauss-seidel "
+             f"--extrapolation 2 --steps {steps.replace(' ', '')} --tolerances {tols.replace(' ', '')}`: "
+             f"fixed steps and error-controlled runs (step doubling, from the first step) against the "
+             f"reference. Wall times are those of the study's runs, two at a time on this 2-CPU machine "
+             f"when this file was generated, so compare them with each other; the wall-time ratios to the "
+             f"reference, measured one run at a time, are `benchmarks/bench_accuracy.py`'s (README, Accuracy).", "",
+             "| algorithm | step | tolerance | max psi error [rad] | steps (rejected) | iterations | wall time [s] |",
+             "|---|---|---|---|---|---|---|"]
+    for r in sorted(rows, key=lambda r: (r["algorithm"], r.get("tolerance") or 0.0, r["step"])):
+        if "max_psi" not in r:
+            lines.append(f"| {r['algorithm']} | {r['step'] * 1e3:g} ms | {r.get('tolerance') or '-'} | "
+                         f"{r['status']} | | | |")
+            continue
+        tol = "-" if r.get("tolerance") is None else f"{r['tolerance']:g}"
+        step = f"{r['step'] * 1e3:g} ms" + (" (first)" if r.get("tolerance") is not None else "")
+        rejected = f" ({r['steps_rejected']})" if r.get("steps_rejected") else ""
+        lines.append(f"| {r['algorithm']} | {step} | {tol} | {r['max_psi']:.1e} | {r['steps']}{rejected} | "
+                     f"{r.get('iterations') or '-'} | {r['wall_time']:.2f} |")
+    lines += ["", "Error control does not pay on this model: the error it bounds (the inputs each FMU "
+              "holds over a step) needs about the same step along the whole lift, and step doubling "
+              "takes three steps per accepted one; iteration buys stability at long steps rather than "
+              "accuracy per cost (docs/scenarios.md).", ""]
+    return lines
 
 
 def existing_study(root):
