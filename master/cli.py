@@ -217,10 +217,11 @@ def cmd_compare(args):
     try:
         compare.check_folders(args.run_dir, args.reference_dir)
         OutputFolder(out, "--out")
-        stats = compare.compare(args.run_dir, args.reference_dir, out)
+        stats, grid = compare.compare(args.run_dir, args.reference_dir, out)
     except compare.CompareError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
+    print(f"compared {grid}")
     print("| variable | max abs error | at t [s] | RMS error | end error |\n|---|---|---|---|---|")
     for name, s in stats.items():
         print(f"| {name} | {s['max']:.3e} | {s['t_max']:g} | {s['rms']:.3e} | {s['end']:.3e} |")
