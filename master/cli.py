@@ -461,12 +461,12 @@ def build_parser():
                      help="global input-extrapolation order (overrides the scenario)")
     run.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
     _iteration_arguments(run)
-    run.add_argument("--tolerance", type=_positive,
+    run.add_argument("--tolerance", type=_positive, metavar="TOL",
                      help="error-controlled communication step with this tolerance of the coupling error "
                           "indicator (docs/scenarios.md); --step is then the first step")
-    run.add_argument("--step-min", type=_seconds, help="smallest error-controlled step [s] (default 1e-6)")
-    run.add_argument("--step-max", type=_seconds, help="largest error-controlled step [s] (default: the run)")
-    run.add_argument("--check-every", type=int,
+    run.add_argument("--step-min", type=_seconds, metavar="H", help="smallest error-controlled step [s] (default 1e-6)")
+    run.add_argument("--step-max", type=_seconds, metavar="H", help="largest error-controlled step [s] (default: the run)")
+    run.add_argument("--check-every", type=int, metavar="N",
                      help="estimate the error (step doubling) on every N-th step only (default 1)")
     run.add_argument("--out", help="output folder (default: out/<scenario name>)")
     run.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
@@ -489,7 +489,7 @@ def build_parser():
     ref.set_defaults(func=cmd_reference)
 
     cmp = sub.add_parser("compare", help="difference between a run and its reference (or any two runs), "
-                                         "per variable, and a figure of it")
+                                         "per variable, on the coarser file's times, and a figure of it")
     cmp.add_argument("run_dir", help="output folder of `bridgelift run` (with results.csv)")
     cmp.add_argument("reference_dir", help="output folder of `bridgelift reference` (default out/<name>/reference)")
     cmp.add_argument("--out", help="where compare.csv, compare.json and differences.png go (default: RUN_DIR/compare)")
@@ -517,8 +517,9 @@ def build_parser():
     sw = sub.add_parser("sweep", help="run a scenario for many parameter values on Dask and tabulate metrics")
     sw.add_argument("scenario", help="TOML scenario file (its [sweep] table gives defaults), or an SSP archive")
     sw.add_argument("--vary", action="append", default=[], metavar="NAME=SPEC",
-                    help="what varies: instance.parameter (or step, stop, algorithm, extrapolation) = A:B:N "
-                         "(N points from A to B), V1,V2,... or V; repeat for each name")
+                    help="what varies: instance.parameter (or a setting: step, stop, algorithm, extrapolation, "
+                         "iteration_tolerance, max_iterations, acceleration, tolerance, step_min, step_max, "
+                         "check_every) = A:B:N (N points from A to B), V1,V2,... or V; repeat for each name")
     sw.add_argument("--sample", choices=("grid", "random", "lhs"),
                     help="grid (every combination, default), random or lhs (Latin hypercube) with --n runs")
     sw.add_argument("--n", type=int, help="number of runs of random and lhs sampling")

@@ -1,0 +1,49 @@
+"""The README's command-line synopsis names every option each subcommand's --help has, and no
+other; `sweep --help` names every setting --vary takes."""
+import argparse
+import re
+from pathlib import Path
+
+from bridgelift.master import cli
+from bridgelift.master.variant import SETTINGS
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def _synopsis():
+    """{subcommand: set of --options} from the README's ``` block after '## The command line'."""
+    text = README.read_text().split("## The command line", 1)[1].split("```", 2)[1]
+    options, command = {}, None
+    for line in text.splitlines():
+        m = re.match(r"bridgelift (\S+)", line)
+        if m:
+            command = m.group(1)
+            options.setdefault(command, set())
+        if command:
+            options[command] |= set(re.findall(r"(?<![\w-])(--?[a-z][a-z0-9-]*)", line[len("bridgelift ") + len(command):]
+                                                if m else line))
+    return options
+
+
+def _subparsers():
+    parser = cli.build_parser()
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return action.choices
+
+
+def test_readme_synopsis_lists_every_option_of_every_subcommand():
+    synopsis = _synopsis()
+    for name, sub in _subparsers().items():
+        options = {s for a in sub._actions for s in a.option_strings if s not in ("-h", "--help")}
+        # an option with a short and a long spelling is listed once, by either
+        listed = {frozenset(a.option_strings) for a in sub._actions if a.option_strings and "-h" not in a.option_strings}
+        shown = synopsis.get(name)
+        assert shown is not None, f"README synopsis has no line for {name}"
+        missing = [sorted(o) for o in listed if not o & shown]
+        extra = shown - options
+        assert not missing and not extra, f"{name}: README lacks {missing}, names {sorted(extra)} it does not take"
+
+
+def test_sweep_vary_help_names_every_setting():
+    vary = next(a for a in _subparsers()["sweep"]._actions if "--vary" in a.option_strings)
+    assert [s for s in SETTINGS if s not in vary.help] == []
