@@ -1,4 +1,5 @@
-"""The `bridgelift` command line: `run` a scenario, solve its monolithic `reference`, build the `fmus`."""
+"""The `bridgelift` command line: `run` a scenario, solve its monolithic `reference`, `compare` two runs,
+`study` the coupling error, `sweep` parameters, regenerate `fidelity`, build the `fmus`, `export-ssp`."""
 from __future__ import annotations
 
 import argparse

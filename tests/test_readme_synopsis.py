@@ -47,3 +47,9 @@ def test_readme_synopsis_lists_every_option_of_every_subcommand():
 def test_sweep_vary_help_names_every_setting():
     vary = next(a for a in _subparsers()["sweep"]._actions if "--vary" in a.option_strings)
     assert [s for s in SETTINGS if s not in vary.help] == []
+
+
+def test_readme_names_every_master_module():
+    section = README.read_text().split("## The master", 1)[1].split("\n## ", 1)[0]
+    modules = sorted(f.name for f in (README.parent / "master").glob("*.py") if f.name != "__init__.py")
+    assert [m for m in modules if f"`{m}`" not in section] == []
