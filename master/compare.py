@@ -90,10 +90,10 @@ def differences(run, ref):
     t_run, t_ref = run["time"], ref["time"]
     lo, hi = max(t_run[0], t_ref[0]), min(t_run[-1], t_ref[-1])
     in_run, in_ref = t_run[(t_run >= lo) & (t_run <= hi)], t_ref[(t_ref >= lo) & (t_ref <= hi)]
-    if lo > hi or len(in_run) == 0:
+    if lo > hi:
         raise CompareError(f"no common time: the run covers {t_run[0]:g}-{t_run[-1]:g} s, the reference "
                            f"{t_ref[0]:g}-{t_ref[-1]:g} s")
-    if len(in_ref) < len(in_run):
+    if len(in_run) == 0 or 0 < len(in_ref) < len(in_run):
         t = in_ref
         grid = (f"on the reference's {len(t)} times in {t[0]:g}-{t[-1]:g} s (the coarser); the run's "
                 f"{len(in_run)} there interpolated linearly onto them")

@@ -65,3 +65,12 @@ def test_a_coarse_run_is_compared_on_its_own_times_either_way_round(tmp_path, ca
         # At the coarse times both files hold t^2 exactly: interpolating the coarse one onto the
         # fine times would report up to 0.25.
         assert float(stats.split(",")[1]) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_a_file_with_no_time_inside_the_others_span_is_interpolated_onto_it(tmp_path, capsys):
+    wide = _folder(tmp_path, "wide", "time,m.x\n0.0,0.0\n10.0,10.0\n")
+    narrow = _folder(tmp_path, "narrow", "time,m.x\n1.0,1.0\n2.0,2.0\n")
+    for a, b in ((wide, narrow), (narrow, wide)):
+        code, out = _compare(capsys, a, b)
+        assert code == 0, out.err
+        assert "2 times in 1-2 s" in out.out
