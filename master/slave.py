@@ -48,11 +48,21 @@ def format_time(t: float) -> str:
     return f"{t:.10g}"
 
 
+def status_name(names: tuple[str, ...], status: int, unknown: str) -> str:
+    """The name of FMI status code `status` in `names` (FMI 2.0's or 3.0's), else `unknown`."""
+    return names[status] if 0 <= status < len(names) else unknown
+
+
+def log_entry(names: tuple[str, ...], status: int, message: bytes | None) -> str:
+    """One FMU log message as kept for error messages: its status name, then its text."""
+    label = status_name(names, status, str(status))
+    return f"[{label}] {message.decode('utf-8', 'replace') if message else ''}"
+
+
 def _dispatch_log(env, _instance, status, category, message) -> None:
     sink = _LOG_SINKS.get(env or 0)
     if sink is not None:
-        label = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
-        sink.append(f"[{label}] {message.decode('utf-8', 'replace') if message else ''}")
+        sink.append(log_entry(STATUS_NAMES, status, message))
 
 
 # One set of callbacks for the whole process: fmpy's C logger proxy keeps a single
@@ -73,11 +83,14 @@ class FmuError(Exception):
     code), `log` (the FMU's last log messages, oldest first).
     """
 
+    #: The names of the status codes (slave3.Fmu3Error has FMI 3.0's).
+    STATUS_NAMES = STATUS_NAMES
+
     def __init__(self, instance: str, call: str, time: float, status: int,
                  log: Iterable[str] = ()):
         self.instance, self.call, self.time, self.status = instance, call, time, status
         self.log = list(log)
-        label = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else f"status {status}"
+        label = status_name(self.STATUS_NAMES, status, f"status {status}")
         message = f"{instance}: {call} returned {label} at t={format_time(time)} s"
         if self.log:
             message += "; FMU log: " + " | ".join(self.log)
@@ -158,12 +171,14 @@ class ValueRefs:
     """
 
     __slots__ = ("names", "groups")
+    #: The Variable field that groups the batch (slave3.ValueRefs3 groups by the FMI 3.0 type).
+    TYPE_FIELD = "type"
 
     def __init__(self, names: list[str], variables: list[Variable]):
         self.names = names
         by_type: dict[str, list[int]] = {}
         for i, v in enumerate(variables):
-            by_type.setdefault(v.type, []).append(i)
+            by_type.setdefault(getattr(v, self.TYPE_FIELD), []).append(i)
         self.groups = [(t, positions, (ctypes.c_uint * len(positions))(
             *[variables[i].value_reference for i in positions])) for t, positions in by_type.items()]
 
@@ -172,10 +187,12 @@ class TerminateRequest(Exception):
     """A slave asked to end the simulation: fmi2DoStep returned fmi2Discard and
     fmi2GetBooleanStatus(fmi2Terminated) is true. `time` [s] is its fmi2LastSuccessfulTime."""
 
+    #: How the slave asked (slave3.Terminate3Request: FMI 3.0's way).
+    HOW = "fmi2DoStep returned fmi2Discard with fmi2Terminated"
+
     def __init__(self, instance: str, time: float):
         self.instance, self.time = instance, time
-        super().__init__(f"{instance} requested termination at t={format_time(time)} s "
-                         f"(fmi2DoStep returned fmi2Discard with fmi2Terminated)")
+        super().__init__(f"{instance} requested termination at t={format_time(time)} s ({self.HOW})")
 
 
 def typed_start(type_: str, text: str | None) -> Any:
@@ -191,11 +208,15 @@ def typed_start(type_: str, text: str | None) -> Any:
     return text
 
 
+def declared_unit(v) -> str | None:
+    """The unit of fmpy model variable `v`: its own, else its declared type's (None if neither)."""
+    return v.unit or (v.declaredType.unit if v.declaredType is not None else None)
+
+
 def _variable(v) -> Variable:
-    unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
     nominal = getattr(v, "nominal", None)
     return Variable(v.name, v.valueReference, v.type, v.causality, v.variability,
-                    v.initial, unit, typed_start(v.type, v.start), v.description,
+                    v.initial, declared_unit(v), typed_start(v.type, v.start), v.description,
                     float(nominal) if nominal is not None else None)
 
 
@@ -237,11 +258,18 @@ class FmuSlave:
 
     #: The FMI functions that the life-cycle and state methods call: FMI 2.0's here,
     #: FMI 3.0's in slave3.Fmu3Slave, which shares those methods.
-    FMI_CALLS = {"exit": "fmi2ExitInitializationMode", "terminate": "fmi2Terminate",
+    FMI_CALLS = {"instantiate": "fmi2Instantiate", "exit": "fmi2ExitInitializationMode",
+                 "terminate": "fmi2Terminate", "free": "fmi2FreeInstance",
                  "get_state": "fmi2GetFMUstate", "set_state": "fmi2SetFMUstate",
                  "free_state": "fmi2FreeFMUstate"}
     #: The error a failed call raises (slave3.Fmu3Error names FMI 3.0's statuses).
     ERROR = FmuError
+    #: The fmpy class of one instance (slave3.Fmu3Slave: FMU3Slave).
+    FMPY_CLASS = FMU2Slave
+    #: Whether `free` unloads the library after a Fatal status too (slave3.Fmu3Slave: no).
+    UNLOAD_AFTER_FATAL = True
+    #: The Variable field and value of what `real_refs` batches, and its name in errors.
+    REAL_TYPE = ("type", "Real", "Real")
 
     def __init__(self, path: str | Path, instance_name: str):
         self.name = instance_name
@@ -250,29 +278,41 @@ class FmuSlave:
         """Simulation time [s] the instance has reached, used in error messages."""
         self._phase = "new"
         self._log: deque[str] = deque(maxlen=_LOG_KEPT)
+        self._log_key = None
         self._unzipdir = None
         try:
             md = fmpy.read_model_description(str(self.path))
         except Exception as e:
             raise ValueError(f"{self.path}: cannot read modelDescription.xml: {e}") from e
-        if md.fmiVersion != "2.0":
-            raise ValueError(f"{self.path}: FMI version {md.fmiVersion}, only FMI 2.0 is supported")
-        if md.coSimulation is None:
-            raise ValueError(f"{self.path}: does not support CoSimulation (Model Exchange only)")
-        self._describe(md, {v.name: _variable(v) for v in md.modelVariables})
+        self._check(md)
+        self._describe(md, self._read_variables(md))
 
         # Extracted once per instance; removed again by free().
         self._unzipdir = extraction.extract(self.path)
         try:
-            self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir,
-                                  modelIdentifier=md.coSimulation.modelIdentifier,
-                                  instanceName=instance_name)
+            self._fmu = self.FMPY_CLASS(guid=md.guid, unzipDirectory=self._unzipdir,
+                                        modelIdentifier=md.coSimulation.modelIdentifier,
+                                        instanceName=instance_name)
             self._instantiate()
         except BaseException:
             extraction.remove(self._unzipdir)
             raise
-        dll = self._fmu.dll
         self._c_component = ctypes.c_void_p(self._component)
+        self._bind(self._fmu.dll)
+
+    def _check(self, md) -> None:
+        """Raise ValueError naming the file if model description `md` is not one this class runs."""
+        if md.fmiVersion != "2.0":
+            raise ValueError(f"{self.path}: FMI version {md.fmiVersion}, only FMI 2.0 is supported")
+        if md.coSimulation is None:
+            raise ValueError(f"{self.path}: does not support CoSimulation (Model Exchange only)")
+
+    def _read_variables(self, md) -> dict[str, Variable]:
+        """The variables of model description `md` that the master addresses, by name."""
+        return {v.name: _variable(v) for v in md.modelVariables}
+
+    def _bind(self, dll) -> None:
+        """The ctypes function pointers of the hot path, from the loaded library `dll`."""
         self._c_do_step = _c_function(dll, "fmi2DoStep", ctypes.c_void_p, ctypes.c_double,
                                       ctypes.c_double, ctypes.c_int)
         self._c_get_real = _c_function(dll, "fmi2GetReal")
@@ -296,6 +336,18 @@ class FmuSlave:
     # -- life cycle -------------------------------------------------------
 
     def _instantiate(self) -> None:
+        try:
+            self._fmu.instantiate(**self._instantiate_arguments())
+        except Exception:
+            self._fmu.freeLibrary()
+            _LOG_SINKS.pop(self._log_key, None)
+            raise self.ERROR(self.name, self.FMI_CALLS["instantiate"], self.time, _ERROR,
+                             self._log) from None
+        self._component = self._fmu.component
+        self._phase = "instantiated"
+
+    def _instantiate_arguments(self) -> dict:
+        """The keyword arguments of fmpy's `instantiate` for this instance."""
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = _LOGGER
         callbacks.allocateMemory = _CALLOC
@@ -310,15 +362,8 @@ class FmuSlave:
             addLoggerProxy(ctypes.byref(callbacks))
         except (ImportError, OSError):
             pass
-        try:
-            # loggingOn lets FMUs such as pythonfmu's report their errors.
-            self._fmu.instantiate(callbacks=callbacks, loggingOn=True)
-        except Exception:
-            self._fmu.freeLibrary()
-            _LOG_SINKS.pop(self._log_key, None)
-            raise FmuError(self.name, "fmi2Instantiate", self.time, _ERROR, self._log) from None
-        self._component = self._fmu.component
-        self._phase = "instantiated"
+        # loggingOn lets FMUs such as pythonfmu's report their errors.
+        return {"callbacks": callbacks, "loggingOn": True}
 
     def _fail(self, call: str, status: int, time: float | None = None) -> FmuError:
         if status >= _ERROR:
@@ -363,9 +408,11 @@ class FmuSlave:
         """fmi2FreeInstance, unload the library and delete the extracted files (idempotent)."""
         if self._phase in ("new", "freed"):
             return
-        if self._phase != "fatal":
-            self._fmu.fmi2FreeInstance(self._component)
-        self._fmu.freeLibrary()
+        fatal = self._phase == "fatal"
+        if not fatal:  # FMI 2.0 and 3.0 allow no call at all after a Fatal status
+            getattr(self._fmu, self.FMI_CALLS["free"])(self._component)
+        if not fatal or self.UNLOAD_AFTER_FATAL:
+            self._fmu.freeLibrary()
         self._phase = "freed"
         _LOG_SINKS.pop(self._log_key, None)
         extraction.remove(self._unzipdir)
@@ -377,7 +424,7 @@ class FmuSlave:
         self.free()
 
     def __repr__(self) -> str:
-        return f"FmuSlave({str(self.path)!r}, {self.name!r})"
+        return f"{type(self).__name__}({str(self.path)!r}, {self.name!r})"
 
     # -- variables by name ------------------------------------------------
 
@@ -422,16 +469,21 @@ class FmuSlave:
 
     # -- hot path -----------------------------------------------------------
 
+    def _real_variables(self, names: list[str]) -> list[Variable]:
+        """The variables `names`; TypeError for the first one that `real_refs` cannot batch."""
+        field, type_, wording = self.REAL_TYPE
+        variables = []
+        for name in names:
+            v = self.variable(name)
+            if getattr(v, field) != type_:
+                raise TypeError(f"{self.name}.{name} is {getattr(v, field)}, not {wording}")
+            variables.append(v)
+        return variables
+
     def real_refs(self, names: Iterable[str]) -> RealRefs:
         """A reusable handle for `get_reals` / `set_reals` on the Real variables `names`."""
         names = list(names)
-        refs = []
-        for name in names:
-            v = self.variable(name)
-            if v.type != "Real":
-                raise TypeError(f"{self.name}.{name} is {v.type}, not Real")
-            refs.append(v.value_reference)
-        return RealRefs(names, refs)
+        return RealRefs(names, [v.value_reference for v in self._real_variables(names)])
 
     def get_reals(self, handle: RealRefs) -> list[float]:
         """Values of the batch `handle`, in its order (one fmi2GetReal call)."""

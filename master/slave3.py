@@ -28,24 +28,22 @@ import copy
 import ctypes
 import itertools
 import math
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
 
 import fmpy
-from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave
 
-from . import extraction
 from .slave import (
-    _LOG_KEPT,
     FmuError,
     FmuSlave,
     TerminateRequest,
+    ValueRefs,
     Variable,
     _c_function,
-    format_time,
+    declared_unit,
+    log_entry,
 )
 
 STATUS_NAMES = ("fmi3OK", "fmi3Warning", "fmi3Discard", "fmi3Error", "fmi3Fatal")
@@ -209,34 +207,24 @@ def typed_start3(fmi3_type: str, text: str | None) -> Any:
 
 
 def _variable(v, element: ArrayElement | None) -> Variable3:
-    unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
     offset, size = (element.offset, element.size) if element is not None else (0, 1)
     # By keyword: Variable may gain fields.
     return Variable3(name=v.name, value_reference=v.valueReference, type=master_type(v.type),
                      causality=v.causality, variability=v.variability, initial=v.initial,
-                     unit=unit, start=typed_start3(v.type, v.start), description=v.description,
+                     unit=declared_unit(v), start=typed_start3(v.type, v.start), description=v.description,
                      fmi_type=v.type, offset=offset, size=size)
 
 
 class Fmu3Error(FmuError):
     """An FMI 3.0 call returned a status other than fmi3OK (attributes as FmuError)."""
 
-    def __init__(self, instance: str, call: str, time: float, status: int, log: Iterable[str] = ()):
-        super().__init__(instance, call, time, status, log)
-        label = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else f"status {status}"
-        message = f"{instance}: {call} returned {label} at t={format_time(time)} s"
-        if self.log:
-            message += "; FMU log: " + " | ".join(self.log)
-        self.args = (message,)
+    STATUS_NAMES = STATUS_NAMES
 
 
 class Terminate3Request(TerminateRequest):
     """An FMI 3.0 slave set terminateSimulation in fmi3DoStep; `time` [s] is its lastSuccessfulTime."""
 
-    def __init__(self, instance: str, time: float):
-        super().__init__(instance, time)
-        self.args = (f"{instance} requested termination at t={format_time(time)} s "
-                     f"(fmi3DoStep returned terminateSimulation = true)",)
+    HOW = "fmi3DoStep returned terminateSimulation = true"
 
 
 class Float64Refs:
@@ -268,21 +256,14 @@ class Float64Refs:
         self.buffer = (ctypes.c_double * total)()
 
 
-class ValueRefs3:
+class ValueRefs3(ValueRefs):
     """A precomputed batch of FMI 3.0 variables of any type: one get or set call per type.
 
     `groups` holds, per FMI 3.0 type present, (type, positions in `names`, value references).
     """
 
-    __slots__ = ("names", "groups")
-
-    def __init__(self, names: list[str], variables: list[Variable3]):
-        self.names = names
-        by_type: dict[str, list[int]] = {}
-        for i, v in enumerate(variables):
-            by_type.setdefault(v.fmi_type, []).append(i)
-        self.groups = [(t, positions, (ctypes.c_uint * len(positions))(
-            *[variables[i].value_reference for i in positions])) for t, positions in by_type.items()]
+    __slots__ = ()
+    TYPE_FIELD = "fmi_type"
 
 
 class Fmu3Slave(FmuSlave):
@@ -294,33 +275,39 @@ class Fmu3Slave(FmuSlave):
     initialization, terminating and the FMU state are FmuSlave's methods on FMI 3.0's calls.
     """
 
-    FMI_CALLS = {"exit": "fmi3ExitInitializationMode", "terminate": "fmi3Terminate",
-                 "get_state": "fmi3GetFMUState", "set_state": "fmi3SetFMUState",
-                 "free_state": "fmi3FreeFMUState"}
+    FMI_CALLS = {"instantiate": "fmi3InstantiateCoSimulation",
+                 "exit": "fmi3ExitInitializationMode", "terminate": "fmi3Terminate",
+                 "free": "fmi3FreeInstance", "get_state": "fmi3GetFMUState",
+                 "set_state": "fmi3SetFMUState", "free_state": "fmi3FreeFMUState"}
     ERROR = Fmu3Error
+    FMPY_CLASS = FMU3Slave
+    # After fmi3Fatal the instance still lives inside the library (FMI 3.0 allows no
+    # fmi3FreeInstance then), so the library stays loaded: unloading pythonfmu3's under
+    # its live instance crashed the process.
+    UNLOAD_AFTER_FATAL = False
+    REAL_TYPE = ("fmi_type", "Float64", "Float64 (Real)")
 
     def __init__(self, path: str | Path, instance_name: str):
-        # Not FmuSlave.__init__: that instantiates an FMI 2.0 FMU.
-        self.name = instance_name
-        self.path = Path(path)
-        self.time = 0.0
-        """Simulation time [s] the instance has reached, used in error messages."""
-        self._phase = "new"
-        self._log: deque[str] = deque(maxlen=_LOG_KEPT)
-        self._unzipdir = None
         self._experiment = (0.0, None, None)
-        try:
-            md = fmpy.read_model_description(str(self.path))
-        except Exception as e:
-            raise ValueError(f"{self.path}: cannot read modelDescription.xml: {e}") from e
+        super().__init__(path, instance_name)
+
+    def _check(self, md) -> None:
+        """Raise ValueError naming the file unless `md` is FMI 3.0 without `unsupported_features`."""
         if fmi_version(md) != 3:
             raise ValueError(f"{self.path}: FMI version {md.fmiVersion}, expected FMI 3.0")
         problems = unsupported_features(md)
         if problems:
             raise ValueError(f"{self.path}: " + "; ".join(problems))
+
+    def _read_variables(self, md) -> dict[str, Variable3]:
+        """The readable variables of `md` by name, its arrays expanded in place (`expand_arrays`)."""
         elements = expand_arrays(md)
-        self._describe(md, {v.name: _variable(v, elements.get(v.name)) for v in md.modelVariables
-                            if v.name not in inaccessible(md)})
+        hidden = inaccessible(md)
+        return {v.name: _variable(v, elements.get(v.name)) for v in md.modelVariables
+                if v.name not in hidden}
+
+    def _describe(self, md, variables: dict) -> None:
+        super()._describe(md, variables)
         self.can_interpolate_inputs = False  # FMI 3.0 has no fmi3SetInputDerivatives
         # Array value reference -> the values the master set last, initially the start values.
         self._arrays: dict[int, list] = {}
@@ -328,17 +315,7 @@ class Fmu3Slave(FmuSlave):
             if v.size > 1:
                 self._arrays.setdefault(v.value_reference, [None] * v.size)[v.offset] = v.start
 
-        self._unzipdir = extraction.extract(self.path)
-        try:
-            self._fmu = FMU3Slave(guid=md.guid, unzipDirectory=self._unzipdir,
-                                  modelIdentifier=md.coSimulation.modelIdentifier,
-                                  instanceName=instance_name)
-            self._instantiate()
-        except BaseException:
-            extraction.remove(self._unzipdir)
-            raise
-        dll = self._fmu.dll
-        self._c_component = ctypes.c_void_p(self._component)
+    def _bind(self, dll) -> None:
         self._c_do_step = _c_function(
             dll, "fmi3DoStep", ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_bool,
             ctypes.POINTER(ctypes.c_bool), ctypes.POINTER(ctypes.c_bool),
@@ -354,21 +331,13 @@ class Fmu3Slave(FmuSlave):
 
     # -- life cycle -------------------------------------------------------
 
-    def _instantiate(self) -> None:
+    def _instantiate_arguments(self) -> dict:
         def log_message(_env, status, _category, message):
-            label = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
-            self._log.append(f"[{label}] {message.decode('utf-8', 'replace') if message else ''}")
+            self._log.append(log_entry(STATUS_NAMES, status, message))
 
-        try:
-            # loggingOn lets FMUs such as pythonfmu3's report their errors.
-            self._fmu.instantiate(loggingOn=True, eventModeUsed=False, earlyReturnAllowed=False,
-                                  logMessage=log_message)
-        except Exception:
-            self._fmu.freeLibrary()
-            raise Fmu3Error(self.name, "fmi3InstantiateCoSimulation", self.time, _ERROR,
-                            self._log) from None
-        self._component = self._fmu.component
-        self._phase = "instantiated"
+        # loggingOn lets FMUs such as pythonfmu3's report their errors.
+        return {"loggingOn": True, "eventModeUsed": False, "earlyReturnAllowed": False,
+                "logMessage": log_message}
 
     def setup(self, start_time: float, stop_time: float | None = None,
               tolerance: float | None = None) -> None:
@@ -382,22 +351,6 @@ class Fmu3Slave(FmuSlave):
         start, stop, tolerance = self._experiment
         self._call("fmi3EnterInitializationMode", tolerance is not None, tolerance or 0.0,
                    start, stop is not None, stop or 0.0)
-
-    def free(self) -> None:
-        """fmi3FreeInstance, unload the library and delete the extracted files (idempotent)."""
-        if self._phase in ("new", "freed"):
-            return
-        if self._phase != "fatal":
-            self._fmu.fmi3FreeInstance(self._component)
-            self._fmu.freeLibrary()
-        # After fmi3Fatal the instance still lives inside the library (FMI 3.0 allows no
-        # fmi3FreeInstance then), so the library stays loaded: unloading pythonfmu3's under
-        # its live instance crashed the process.
-        self._phase = "freed"
-        extraction.remove(self._unzipdir)
-
-    def __repr__(self) -> str:
-        return f"Fmu3Slave({str(self.path)!r}, {self.name!r})"
 
     # -- variables by name ------------------------------------------------
 
@@ -470,13 +423,7 @@ class Fmu3Slave(FmuSlave):
         """A reusable handle for `get_reals` / `set_reals` on the Float64 variables (and array
         elements) `names`."""
         names = list(names)
-        variables = []
-        for name in names:
-            v = self.variable(name)
-            if v.fmi_type != "Float64":
-                raise TypeError(f"{self.name}.{name} is {v.fmi_type}, not Float64 (Real)")
-            variables.append(v)
-        return Float64Refs(names, variables)
+        return Float64Refs(names, self._real_variables(names))
 
     def get_reals(self, handle: Float64Refs) -> list[float]:
         """Values of the batch `handle`, in its order (one fmi3GetFloat64 call)."""
