@@ -110,6 +110,11 @@ def fmi3_model_description(fmi2, generation_tool):
     return root
 
 
+#: The two results of `Fmi3Shell.do_step`, made once: a NamedTuple cannot change.
+_STEP_OK = Fmi3StepResult()
+_STEP_ERROR = Fmi3StepResult(status=Fmi3Status.error)
+
+
 class _Time:
     """The independent variable: the end of the model's last communication step [s], read-only."""
 
@@ -140,8 +145,9 @@ class Fmi3Shell(Fmi3Slave):
         self._variables = dict(self.model.vars)  # value reference -> pythonfmu variable
         self._types = {vr: VARIABLE_TYPES[type(v).__name__] for vr, v in self._variables.items()}
         # The independent variable `time` that fmi3_model_description adds.
-        self._variables[len(self._types)] = _Time(self.model)
-        self._types[len(self._types)] = "Float64"
+        self._time_vr = len(self._types)
+        self._variables[self._time_vr] = _Time(self.model)
+        self._types[self._time_vr] = "Float64"
 
     # ------------------------------------------------------------ modelDescription.xml
     def to_xml(self, model_options=dict()):
@@ -162,9 +168,7 @@ class Fmi3Shell(Fmi3Slave):
 
     def do_step(self, current_time, step_size):
         """The model's do_step from current_time over step_size [s]; fmi3Error when it fails."""
-        if self.model.do_step(current_time, step_size):
-            return Fmi3StepResult()
-        return Fmi3StepResult(status=Fmi3Status.error)
+        return _STEP_OK if self.model.do_step(current_time, step_size) else _STEP_ERROR
 
     def terminate(self):
         """The model's terminate."""
@@ -193,12 +197,19 @@ class Fmi3Shell(Fmi3Slave):
             self._variables[vr].setter(value)
 
     def get_float64(self, vrs):
-        """fmi3GetFloat64 of the model's Real variables."""
-        return self._get(vrs, "Float64", float)
+        """fmi3GetFloat64 of the model's Real variables and the time [s]."""
+        # The model's get_real is the fast batch of the FMI 2.0 FMU, the same values; it
+        # raises for a value reference that is not one of its Reals.
+        if self._time_vr in vrs:
+            return self._get(vrs, "Float64", float)
+        return self.model.get_real(vrs)
 
     def set_float64(self, vrs, values):
-        """fmi3SetFloat64 of the model's Real variables."""
-        self._set(vrs, values, "Float64")
+        """fmi3SetFloat64 of the model's Real variables (the time cannot be set)."""
+        if self._time_vr in vrs:
+            self._set(vrs, values, "Float64")
+        else:
+            self.model.set_real(vrs, values)
 
     def get_int32(self, vrs):
         """fmi3GetInt32 of the model's Integer variables."""
