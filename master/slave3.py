@@ -271,8 +271,9 @@ class Fmu3Slave(FmuSlave):
 
     `Fmu3Slave(path, instance_name)` extracts the FMU, reads its model description, checks that
     it is FMI 3.0 with Co-Simulation and nothing `unsupported_features` names, and
-    instantiates it (event mode and early return off). Call `free()` when done. Exiting
-    initialization, terminating and the FMU state are FmuSlave's methods on FMI 3.0's calls.
+    instantiates it (event mode and early return off). Call `free()` when done. Construction,
+    exiting initialization, terminating, freeing and the FMU state are FmuSlave's methods on
+    FMI 3.0's calls (`FMI_CALLS`) and hooks (`_check`, `_read_variables`, `_bind`, ...).
     """
 
     FMI_CALLS = {"instantiate": "fmi3InstantiateCoSimulation",
