@@ -72,14 +72,21 @@ class IQNILS(NoAcceleration):
     From the differences V of residuals r = G(x) - x and W of images G(x) between iterates,
     of this step and of the last `reused_steps` accepted steps, it takes
     x_{k+1} = G(x_k) + W alpha with alpha the least-squares solution of V alpha = -r_k
-    (Degroote et al. 2009; preCICE's IQN-ILS). Columns are taken newest first and one that is
-    nearly a combination of those already taken (its part orthogonal to them below
-    `FILTER` of the largest column's norm) is left out, as preCICE's QR filter does. Without any column the
-    iterate is under-relaxed by `initial_relaxation`.
+    (Degroote et al. 2009; preCICE's IQN-ILS). The values are scaled (module docstring), so
+    that no unit dominates V. Columns are taken newest first, and one whose part orthogonal
+    to those already taken (its R diagonal in a QR decomposition of V) is below `FILTER` of
+    its own norm is nearly a combination of them: it is deleted, together with its column of
+    W, also from the reused steps (the QR2 filter of Haelterman et al. 2016, as in preCICE).
+    Relative to its own norm, so that the small differences of a step's last iterates are
+    kept next to the large ones of earlier steps; columns below `NOISE` are rounding noise
+    and deleted too. Without any column the iterate is under-relaxed by `initial_relaxation`.
     """
 
     name = "iqn-ils"
-    FILTER = 1e-8
+    FILTER = 1e-4
+    """Least part of a column orthogonal to the newer ones, relative to its norm, kept [1]."""
+    NOISE = 1e-13
+    """Norm of a column of scaled values below which it is rounding noise [1]."""
 
     def __init__(self, reused_steps: int = 2, initial_relaxation: float = INITIAL_RELAXATION):
         self.initial_relaxation = initial_relaxation
@@ -98,31 +105,44 @@ class IQNILS(NoAcceleration):
             self.V.insert(0, r - self._r)
             self.W.insert(0, g - self._g)
         self._r, self._g = r, g
+        self._filter()
         V = self.V + [v for vs, _ in self.past for v in vs]
         W = self.W + [w for _, ws in self.past for w in ws]
-        kept = _independent(V, self.FILTER)
-        if not kept:
+        if not V:
             return x + self.initial_relaxation * r
-        alpha = np.linalg.lstsq(np.column_stack([V[i] for i in kept]), -r, rcond=None)[0]
-        return g + np.column_stack([W[i] for i in kept]) @ alpha
+        alpha = np.linalg.lstsq(np.column_stack(V), -r, rcond=None)[0]
+        return g + np.column_stack(W) @ alpha
+
+    def _filter(self) -> None:
+        """Delete, newest first, the columns the QR2 filter leaves out, from this step and the reused ones."""
+        groups = [(self.V, self.W)] + list(self.past)
+        kept = set(_independent([v for vs, _ in groups for v in vs], self.FILTER, self.NOISE))
+        k = 0
+        for vs, ws in groups:
+            keep = [j for j in range(len(vs)) if k + j in kept]
+            k += len(vs)
+            vs[:] = [vs[j] for j in keep]
+            ws[:] = [ws[j] for j in keep]
+        self.past = deque((p for p in self.past if p[0]), maxlen=self.past.maxlen)
 
     def converged(self) -> None:
         if self.V:
             self.past.appendleft((self.V, self.W))
 
 
-def _independent(columns: list[np.ndarray], tolerance: float) -> list[int]:
-    """Indices of the columns kept by Gram-Schmidt: each with a part orthogonal to the kept
-    ones of more than `tolerance` of the largest column's norm (so that the differences of
-    nearly converged iterates, which are rounding noise, are left out)."""
+def _independent(columns: list[np.ndarray], tolerance: float, noise: float) -> list[int]:
+    """Indices of the columns kept by modified Gram-Schmidt in their order: each of norm above
+    `noise` whose part orthogonal to the kept ones is more than `tolerance` of its own norm."""
     basis, kept = [], []
-    largest = max((float(np.linalg.norm(c)) for c in columns), default=0.0)
     for i, c in enumerate(columns):
+        norm = float(np.linalg.norm(c))
+        if norm <= noise:
+            continue
         v = c.copy()
         for q in basis:
             v -= (q @ v) * q
         rest = float(np.linalg.norm(v))
-        if rest > tolerance * largest:
+        if rest > tolerance * norm:
             basis.append(v / rest)
             kept.append(i)
     return kept

@@ -113,6 +113,26 @@ def test_iqn_ils_reuses_the_columns_of_past_steps():
     np.testing.assert_allclose(first, fixed, rtol=1e-10)  # second step, first update
 
 
+def test_iqn_ils_keeps_the_small_columns_of_a_step_next_to_the_large_reused_ones():
+    # A first step from far off leaves O(1) columns; the next step has another map and starts
+    # 1e-9 from its fixed point. Its own columns, 1e-9 small, are the only right secants: a
+    # filter relative to the largest column dropped them and stalled on the stale ones.
+    A1 = np.array([[0.0, -0.9], [0.9, 0.0]])
+    A2 = np.array([[0.0, 0.9], [0.8, 0.0]])
+    iqn = IQNILS(reused_steps=2)
+    for A, b, start in ((A1, np.array([1.0, 2.0]), None), (A2, np.array([1.5, 1.0]), 1e-9)):
+        fixed = np.linalg.solve(np.eye(2) - A, b)
+        x = np.zeros(2) if start is None else fixed + start
+        iqn.start_step()
+        for k in range(1, 21):
+            g = A @ x + b
+            if np.max(np.abs(g - x)) <= 1e-14:
+                break
+            x = iqn.next(x, g)
+        iqn.converged()
+        assert k <= 5, (k, x - fixed)
+
+
 class Gain(LinearSlave):
     """y = k u with k = 1 before `t_switch` [s] and `k_late` after: a feedthrough that can make
     the iteration's map expand."""
@@ -302,3 +322,16 @@ def test_an_fmu_that_interpolates_inputs_gets_the_line_and_its_slope(substeps):
     # The last iteration of each step (and sub-step) had the line's value at its start and slope 2.
     np.testing.assert_allclose(received[-substeps:, 1], 1 + 2 * received[-substeps:, 0], atol=1e-12)
     np.testing.assert_allclose(received[-substeps:, 2], 2.0, atol=1e-9)
+
+
+def test_iterative_jacobi_with_iqn_ils_converges_at_1_ms_on_the_lift(built_fmus, tmp_path):
+    # At 1 ms the reused columns of earlier steps are far larger than a step's own: the run
+    # failed at t = 0.467 s while the filter was relative to the largest column.
+    fmu_dir = str(built_fmus["Mechanics"].parent)
+    counters = {}
+    for acceleration in ("none", "iqn-ils"):
+        out = tmp_path / acceleration
+        assert cli.main(["run", str(SCENARIO), "--algorithm", "iterative-jacobi", "--acceleration", acceleration,
+                         "--stop", "0.6", "--no-plots", "--fmu-dir", fmu_dir, "--out", str(out)]) == cli.EXIT_OK
+        counters[acceleration] = json.loads((out / "summary.json").read_text())["counters"]
+    assert counters["iqn-ils"]["iterations_total"] < 0.8 * counters["none"]["iterations_total"], counters
