@@ -130,6 +130,10 @@ class Scenario:
 
 
 _TOP_KEYS = {"description", "simulation", "fmus", "connections", "record", "events", "sweep"}  # sweep: master/sweep.py
+MAX_SUBSTEPS = 100_000
+"""Most sub-steps of one instance per communication step: more would make one step run for
+hours between the communication points, where a run can be stopped."""
+
 ITERATION_KEYS = ("iteration_tolerance", "max_iterations", "acceleration")
 """[simulation] settings of the iterative algorithms (master/iterative.py); others ignore them."""
 STEP_CONTROL_KEYS = ("tolerance", "step_min", "step_max", "error_indicator", "power_bond", "check_every")
@@ -487,6 +491,7 @@ class _Checker:
                 [n for n, i in self.instances.items()
                  if not i.model_description.coSimulation.canHandleVariableCommunicationStepSize],
                 grid, f"{settings['where']['step']} (and {settings['where']['stop']})")
+        self.substep_length(settings)
         events = self.events(grid)
         power_bond = self.power_bond(settings)
         warnings = self.unconnected_inputs(events) if connections_ok else []
@@ -633,16 +638,33 @@ class _Checker:
             inst = self.instances[name] = Instance(name, fmu, md)
             if "substeps" in spec:
                 k = spec["substeps"]
-                if isinstance(k, int) and not isinstance(k, bool) and k >= 1:
+                if isinstance(k, int) and not isinstance(k, bool) and 1 <= k <= MAX_SUBSTEPS:
                     self.substeps[name] = k
                 else:
                     self.problems.append(f"{where} substeps: expected a whole number of sub-steps per "
-                                         f"communication step >= 1, got {shown(k)}")
+                                         f"communication step from 1 to {MAX_SUBSTEPS}, got {shown(k)}")
             self.values(inst, spec, "parameters", lambda v: v.causality == "parameter",
                         "a parameter")
             self.values(inst, spec, "start", lambda v: v.causality != "parameter" and
                         (v.causality == "input" or v.initial in ("exact", "approx")),
                         "an input or a variable with an exact/approx start value")
+
+    def substep_length(self, settings):
+        """Every sub-step of the smallest communication step must span the 1 ns time grid."""
+        from .stepcontrol import DEFAULT_STEP_MIN
+
+        where = settings["where"]
+        step, key = settings["step"], "step"
+        if settings["tolerance"] is not None:  # error control may shorten the step to step_min
+            step, key = settings["step_min"] if settings["step_min"] is not None else DEFAULT_STEP_MIN, "step_min"
+        if not _is_number(step) or not math.isfinite(step) or step < 1e-9:
+            return  # reported with the step
+        shortest = f"{where[key]} {step:g} s" if settings[key] is not None else f"the default step_min {step:g} s"
+        ticks = round(step * TICKS_PER_SECOND)
+        for name, k in self.substeps.items():
+            if k > ticks:
+                self.problems.append(f"[fmus.{name}] substeps: {k} sub-steps of {shortest} are shorter than "
+                                     f"the master's 1 ns time grid; expected at most {ticks}")
 
     def state_support(self, settings):
         """An iterative algorithm repeats steps from saved FMU states: every FMU must offer them."""

@@ -117,3 +117,22 @@ def test_on_the_lift_hydraulics_sub_steps_buy_no_accuracy_and_mechanics_ones_lit
         errors[instance] = _psi_error(path.parent / "out", path, h, stop, fmu_dir)
     assert math.isclose(errors["hydraulics"], errors[None], rel_tol=0.01), errors
     assert 0.7 * errors[None] < errors["mechanics"] < 0.95 * errors[None], errors
+
+
+def test_too_many_substeps_exit_2_at_the_scenario_check(built_fmus, tmp_path, capsys):
+    # A sub-step below the 1 ns time grid, or so many that one step would run for hours where
+    # no signal can stop it, is bad input: refused before anything runs or is written.
+    from bridgelift.master import cli
+
+    fmu_dir = str(built_fmus["Mechanics"].parent)
+    for k, expected in ((10**20, "expected a whole number of sub-steps per communication step from 1 to 100000"),
+                        (100_000, "100000 sub-steps of --step 1e-05 s are shorter than the master's 1 ns time grid; "
+                                  "expected at most 10000")):
+        path = _lift(tmp_path / str(k), "hydraulics", k)
+        out = path.parent / "out"
+        assert cli.main(["run", str(path), "--step", "1e-5", "--fmu-dir", fmu_dir, "--out", str(out)]) == cli.EXIT_USAGE
+        err = capsys.readouterr().err
+        assert str(path) in err and "[fmus.hydraulics] substeps: " + expected in err, err
+        assert not out.exists()
+    sc = load(_lift(tmp_path / "grid", "hydraulics", 10_000), step=1e-5, fmu_dir=built_fmus["Mechanics"].parent)
+    assert sc.algorithm_options() == {"substeps": {"hydraulics": 10_000}}  # exactly 1 ns sub-steps
