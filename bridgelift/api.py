@@ -10,6 +10,7 @@ these two functions.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 
 from .master import monolithic, runner, scenario as scenario_mod
@@ -28,7 +29,8 @@ class Result:
 
     @property
     def status(self) -> str:
-        """'completed' or 'failed'."""
+        """'completed', 'failed', 'terminated' (an FMU asked to end the run) or 'interrupted'
+        (SIGINT or SIGTERM, with `interrupts`)."""
         return self.run_result.status
 
     @property
@@ -91,10 +93,16 @@ def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=No
                  extrapolation=extrapolation, iteration_tolerance=iteration_tolerance,
                  max_iterations=max_iterations, acceleration=acceleration, tolerance=tolerance,
                  step_min=step_min, step_max=step_max, check_every=check_every)
+    if record_interval is not None and not (isinstance(record_interval, (int, float))
+                                            and not isinstance(record_interval, bool)
+                                            and math.isfinite(record_interval) and record_interval > 0):
+        raise scenario_mod.ScenarioError(sc.path, [f"record_interval: expected a positive number of seconds, "
+                                                   f"got {record_interval!r}"])
     memory = ArrayRecorder(sc.record)
     kept = memory if record_interval is None else EveryInterval(memory, record_interval)
     if out is None:
         result, extra = runner.execute(sc, [kept], progress, interrupts)
+        extra["record_interval"] = record_interval
     else:
         result, extra = runner.run_into(sc, out, progress, interrupts, observers=[kept],
                                         record_interval=record_interval)

@@ -82,6 +82,7 @@ def run_into(sc, out_dir, progress=None, interrupts=None, observers=(),
     if record_interval is not None:
         recorder = EveryInterval(recorder, record_interval)
     result, extra = execute(sc, [recorder, *observers], progress, interrupts)
+    extra["record_interval"] = record_interval  # None: a row per communication point
     _write_summary(out, result, extra)
     return result, extra
 

@@ -18,6 +18,8 @@ from .scenario import (ITERATION_KEYS, ScenarioError, _Checker, _check_step_cont
 STEP_CONTROL_SETTINGS = ("tolerance", "step_min", "step_max", "check_every")
 #: Settings a variant may change, as `simulate` takes them.
 SETTINGS = ("step", "stop", "algorithm", "extrapolation", *ITERATION_KEYS, *STEP_CONTROL_SETTINGS)
+#: The settings that take whole numbers only (a sweep's range of them gives ints).
+INTEGER_SETTINGS = ("extrapolation", "max_iterations", "check_every")
 
 
 def _plain(value):
@@ -38,7 +40,8 @@ def _setting_problems(settings):
     if algorithm is not None and algorithm not in ALGORITHMS:
         problems.append(f"algorithm: expected one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
     order = settings.get("extrapolation")
-    if order is not None and (isinstance(order, bool) or order not in EXTRAPOLATION_ORDERS):
+    if order is not None and (isinstance(order, bool) or not isinstance(order, int)
+                              or order not in EXTRAPOLATION_ORDERS):
         problems.append(f"extrapolation: expected one of {', '.join(map(str, EXTRAPOLATION_ORDERS))}, "
                         f"got {order!r}")
     return problems + iteration_problems(settings, {k: k for k in ITERATION_KEYS})

@@ -127,3 +127,24 @@ def test_readme_python_example(fmu_dir, tmp_path, monkeypatch):
     namespace = {}
     exec(compile(block.replace("stop=20.0", "stop=0.5"), "README.md", "exec"), namespace)
     assert namespace["result"].ok
+
+
+def test_a_whole_number_setting_given_as_a_float_is_bad_input(fmu_dir):
+    sc = scenario.load(LIFT, fmu_dir=fmu_dir)
+    with pytest.raises(scenario.ScenarioError, match=r"extrapolation: expected one of 0, 1, 2, got 1.0"):
+        bridgelift.simulate(sc, stop=0.01, extrapolation=1.0)
+    assert bridgelift.simulate(sc, stop=0.01, extrapolation=1).ok
+
+
+@pytest.mark.parametrize("interval", [0, -1.0, "x", True, float("nan")])
+def test_a_bad_record_interval_is_bad_input(interval, fmu_dir, tmp_path):
+    with pytest.raises(scenario.ScenarioError, match="record_interval: expected a positive number of seconds"):
+        bridgelift.simulate(LIFT, stop=0.01, record_interval=interval, fmu_dir=fmu_dir, out=tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_summary_records_the_record_interval(fmu_dir, tmp_path):
+    thinned = bridgelift.simulate(LIFT, stop=0.01, record_interval=0.005, fmu_dir=fmu_dir, out=tmp_path)
+    assert json.loads((tmp_path / "summary.json").read_text())["record_interval"] == 0.005
+    assert thinned.summary["record_interval"] == 0.005 and len(thinned.data) == 3
+    assert bridgelift.simulate(LIFT, stop=0.01, fmu_dir=fmu_dir).summary["record_interval"] is None
