@@ -21,6 +21,7 @@ import os
 import signal
 import sys
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,6 +77,9 @@ def materialize(shipped: Shipped):
     return dataclasses.replace(sc, instances=instances)
 
 
+#: How often [s] `Engine.map` checks its `stop` while no task is finished.
+POLL = 0.02
+
 #: How long [s] a scheduler given by address may take to answer.
 CONNECT_TIMEOUT = 30
 
@@ -113,7 +117,8 @@ class Engine:
         if self.scheduler is None:
             # Ctrl-C at a terminal reaches the whole process group: the worker processes start
             # with SIGINT ignored (a disposition a new process inherits), so that this process
-            # alone stops the sweep, keeps its rows and shuts them down.
+            # alone stops the sweep, keeps its rows and shuts them down. (So a SIGINT while the
+            # cluster starts is lost; a signal mask is not enough: the workers unblock it.)
             handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
             try:
                 self.cluster = LocalCluster(n_workers=self.workers or os.cpu_count() or 1, threads_per_worker=1,
@@ -163,16 +168,20 @@ class Engine:
             return
         self.client.upload_file(str(path))
 
-    def map(self, function, shared, jobs):
+    def map(self, function, shared, jobs, stop=None):
         """Yield (index, result or exception) of `function(shared, job)` for every job, as they finish.
 
         At most IN_FLIGHT_PER_THREAD tasks per worker thread are submitted at a time; a task
         whose worker died yields the exception instead of a result. Closing the generator
-        (Ctrl-C in the caller) cancels the tasks still queued.
+        (Ctrl-C in the caller) cancels the tasks still queued; so does `stop()` becoming true
+        (checked between jobs, and every POLL seconds while waiting), which ends the generator.
         """
         jobs = list(jobs)
+        stop = stop or (lambda: False)
         if self.serial:
             for index, job in enumerate(jobs):
+                if stop():
+                    return
                 try:
                     yield index, function(shared, job)
                 except Exception as err:  # as a dead worker is reported on Dask
@@ -195,7 +204,11 @@ class Engine:
         for _ in range(window):
             submit()
         try:
-            for future in completed:
+            while not completed.is_empty() and not stop():
+                if not completed.has_ready():
+                    time.sleep(POLL)  # not blocked in next(): a deferred signal is seen
+                    continue
+                future = next(completed)
                 index = running.pop(future.key)
                 try:
                     outcome = future.result()

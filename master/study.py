@@ -38,6 +38,7 @@ import numpy as np
 from .. import reference
 from . import monolithic, scenario as scenario_mod
 from .engine import Engine, materialize, pack
+from .interrupts import Interrupts
 from .plots import read_results
 
 #: Compared variables: (column suffix, which instance role).
@@ -242,11 +243,23 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
     of the local cluster (default: the CPUs), `scheduler` the address of an existing Dask
     cluster to run on instead; `rtol` is the reference's tolerance.
     Returns (rows, summary). The scenario is checked first (ScenarioError, nothing run) and
-    must be a bridge of built-in models, which the reference can solve.
+    must be a bridge of built-in models, which the reference can solve. SIGINT (Ctrl-C) or
+    SIGTERM once the scenario is checked stops it: no new run starts, the rows so far are
+    kept and study.json says `interrupted`.
     """
     out = Path(out)
     base = scenario_mod.load(path, stop=stop, fmu_dir=fmu_dir)  # also builds the built-in FMUs, once
     rp = monolithic.problem(base)
+    # SIGINT and SIGTERM from here on only set `received` (nothing is cut half-way, the
+    # cluster's start included); the loop then stops and the rows so far are kept.
+    with Interrupts() as interrupts, interrupts.deferred():
+        return _run_combinations(path, base, rp, steps, algorithms, orders, out, stop, jobs, fmu_dir, rtol,
+                                 progress, scheduler, tolerances, interrupts)
+
+
+def _run_combinations(path, base, rp, steps, algorithms, orders, out, stop, jobs, fmu_dir, rtol, progress,
+                      scheduler, tolerances, interrupts):
+    """run_study's runs, table, summary and figures once the scenario is checked."""
     # Started first: a scheduler that does not answer leaves the folder as it was.
     engine = Engine(scheduler, jobs or os.cpu_count() or 1).start()
     out.mkdir(parents=True, exist_ok=True)
@@ -269,7 +282,8 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
     t0 = wallclock.perf_counter()
     progress(f"study of {base.path}: {len(combinations)} runs {engine.describe()} -> {out}")
     # Workers get the FMUs with the scenario; each run's files come back into its folder.
-    outcomes = engine.map(_run_one, engine.share(pack(base)), combinations)
+    outcomes = engine.map(_run_one, engine.share(pack(base)), combinations,
+                          stop=lambda: interrupts.received is not None)
     interrupted = False
     try:
         for done, (index, outcome) in enumerate(outcomes, 1):
@@ -283,19 +297,23 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
                      f"{row['status']:9s} {'stable' if row['stable'] else 'UNSTABLE':8s} "
                      f"max psi err {'-' if err is None else f'{err:.2e}'} rad, "
                      f"{row.get('wall_time') or 0:.2f} s")
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # a second signal
         interrupted = True
-        progress(f"  interrupted: {len(table.rows)} of {len(combinations)} runs in the table; the rest cancelled")
     finally:
         outcomes.close()
         engine.close()
     table.rewrite_sorted()
     summary = summarize(table.rows)
+    plot_study(table.rows, out, title=base.path.stem)
+    # A signal up to here (the figures included) is this study's interruption, never lost.
+    if interrupted or interrupts.received is not None:
+        interrupted = True
+        progress(f"  interrupted ({interrupts.name or 'SIGINT (Ctrl-C)'}): {len(table.rows)} of "
+                 f"{len(combinations)} runs in the table; the rest cancelled")
     (out / "study.json").write_text(json.dumps(
         {"scenario": str(path), "reference_rtol": rtol, "wall_time": wallclock.perf_counter() - t0,
          "interrupted": interrupted, "pairs": summary, "adaptive": summarize_adaptive(table.rows)},
         indent=2) + "\n")
-    plot_study(table.rows, out, title=base.path.stem)
     return table.rows, summary
 
 

@@ -18,6 +18,7 @@ row with the same values.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import itertools
 import json
 import math
@@ -34,7 +35,8 @@ import numpy as np
 
 from . import metrics as metrics_mod, scenario as scenario_mod
 from .engine import Engine, materialize, pack
-from .variant import SETTINGS, unknown_parameter
+from .interrupts import Interrupts
+from .variant import INTEGER_SETTINGS, SETTINGS, unknown_parameter
 
 SAMPLES = ("grid", "random", "lhs")
 #: The default metrics: every built-in one that needs no reference solution, with its default argument.
@@ -68,25 +70,42 @@ def value(text: str):
 
 @dataclass(frozen=True)
 class Vary:
-    """One varied name: `values` (a list), or a `low`..`high` range with `points` for the grid."""
+    """One varied name: `values` (a list), or a `low`..`high` range with `points` for the grid;
+    `whole`: the range holds whole numbers only (an integer setting), given as ints."""
 
     name: str
     values: tuple | None = None
     low: float | None = None
     high: float | None = None
     points: int | None = None
+    whole: bool = False
 
     def grid(self) -> list:
         """The grid's values: the list, or `points` evenly spaced from low to high."""
         if self.values is not None:
             return list(self.values)
-        return [float(x) for x in np.linspace(self.low, self.high, self.points)]
+        points = np.linspace(self.low, self.high, self.points)
+        return [round(x) for x in points] if self.whole else [float(x) for x in points]
 
     def scale(self, u) -> list:
-        """Values for unit-interval numbers `u` in [0, 1): a point of the range, or the list entry of its stratum."""
+        """Values for unit-interval numbers `u` in [0, 1): a point of the range (each whole number
+        from low to high equally likely when `whole`), or the list entry of its stratum."""
         if self.values is not None:
             return [self.values[min(int(x * len(self.values)), len(self.values) - 1)] for x in u]
+        if self.whole:
+            count = round(self.high - self.low) + 1
+            return [round(self.low) + min(int(x * count), count - 1) for x in u]
         return [float(self.low + x * (self.high - self.low)) for x in u]
+
+    def whole_problem(self, sample) -> str | None:
+        """Why this range of a whole-number setting gives values that are not whole (None: it does not)."""
+        ends_whole = float(self.low).is_integer() and float(self.high).is_integer()
+        spacing = (self.high - self.low) / (self.points - 1) if sample == "grid" and (self.points or 0) > 1 else 1.0
+        if ends_whole and float(spacing).is_integer():
+            return None
+        return (f"--vary {self.name}: {self.name} takes whole numbers; expected whole A and B"
+                f"{' and N points a whole number apart (such as 0:2:3)' if sample == 'grid' else ''}, "
+                f"got {self.low:g}:{self.high:g}{f':{self.points}' if self.points is not None else ''}")
 
 
 _RANGE = re.compile(r"^([^:,]+):([^:,]+)(?::([^:,]+))?$")
@@ -127,11 +146,20 @@ def vary_from_toml(name, spec) -> Vary:
     raise SweepError([f"[sweep.vary] {name}: expected \"A:B:N\", a list of values or a value, got {spec!r}"])
 
 
-def samples(vary, sample="grid", n=None, seed=None) -> list[dict]:
-    """The runs' values, {name: value} each, in a fixed order (see the module's docstring)."""
+def _whole(x) -> bool:
+    return isinstance(x, (int, np.integer)) and not isinstance(x, bool)
+
+
+def samples(vary, sample="grid", n=None, seed=None, where=None) -> list[dict]:
+    """The runs' values, {name: value} each, in a fixed order (see the module's docstring).
+
+    `where` names the keys "sample", "n" and "seed" in messages (default: their options)."""
+    where = {"sample": "--sample", "n": "--n", "seed": "--seed", **(where or {})}
     problems = []
     if sample not in SAMPLES:
-        problems.append(f"--sample: expected one of {', '.join(SAMPLES)}, got {sample!r}")
+        problems.append(f"{where['sample']}: expected one of {', '.join(SAMPLES)}, got {sample!r}")
+    if seed is not None and not (_whole(seed) and seed >= 0):
+        problems.append(f"{where['seed']}: expected a whole number, 0 or more, got {seed!r}")
     names = [v.name for v in vary]
     twice = sorted({x for x in names if names.count(x) > 1})
     if twice:
@@ -142,9 +170,10 @@ def samples(vary, sample="grid", n=None, seed=None) -> list[dict]:
         problems += [f"--vary {v.name}: the grid needs a number of points (A:B:N)" for v in vary
                      if v.values is None and v.points is None]
         if n is not None:
-            problems.append("--n: the grid's size comes from --vary; --n is for random and lhs")
-    elif sample in SAMPLES and not (isinstance(n, int) and n >= 1):
-        problems.append(f"--n: {sample} sampling needs the number of runs (a positive integer), got {n!r}")
+            problems.append(f"{where['n']}: the grid's size comes from --vary; n is for random and lhs")
+    elif sample in SAMPLES and not (_whole(n) and n >= 1):
+        problems.append(f"{where['n']}: {sample} sampling needs the number of runs (a positive integer), got {n!r}")
+    problems += [p for v in vary if v.whole and (p := v.whole_problem(sample))]
     if problems:
         raise SweepError(problems)
     if sample == "grid":
@@ -346,6 +375,30 @@ class Plan:
         """The columns of sweep.csv."""
         return [*COLUMNS, *(v.name for v in self.vary), *OUTCOME, *self.metrics]
 
+    def settings(self) -> dict:
+        """The settings every run shares (those not varied; times in s), as sweep.json records them."""
+        varied = {v.name for v in self.vary}
+        return {k: getattr(self.scenario, k) for k in ("start", *SETTINGS) if k not in varied}
+
+
+def _check_resume(out, settings) -> None:
+    """SweepError unless the rows of out/sweep.csv were computed with `settings` (sweep.json says so)."""
+    table, record = out / "sweep.csv", out / "sweep.json"
+    if not table.is_file():
+        return
+    try:
+        kept = json.loads(record.read_text()).get("settings")
+    except (OSError, ValueError, AttributeError):
+        kept = None
+    if not isinstance(kept, dict):
+        raise SweepError([f"--resume: {record} does not say which settings the rows of {table} were computed "
+                          f"with; start in another --out"])
+    changed = [f"{k} {kept.get(k)!r} -> {v!r}" for k, v in json.loads(json.dumps(settings)).items()
+               if kept.get(k) != v]
+    if changed:
+        raise SweepError([f"--resume: the rows in {table} were computed with other settings "
+                          f"({', '.join(changed)}); give the same settings, or start in another --out"])
+
 
 def plan(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, fmu_dir=None, step=None,
          stop=None, algorithm=None) -> Plan:
@@ -356,6 +409,11 @@ def plan(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, fmu
     if not vary:
         vary = [vary_from_toml(k, v) for k, v in table.get("vary", {}).items()]
     vary = [v if isinstance(v, Vary) else parse_vary(v) for v in vary]
+    # A range of a whole-number setting gives ints (a float fails every run).
+    vary = [dataclasses.replace(v, whole=True) if v.name in INTEGER_SETTINGS and v.values is None else v
+            for v in vary]
+    where = {key: f"{scenario}: [sweep] {key}" for key, given in (("sample", sample), ("n", n), ("seed", seed))
+             if given is None and key in table}
     sample = sample or table.get("sample", "grid")
     n = n if n is not None else table.get("n")
     seed = seed if seed is not None else table.get("seed")
@@ -363,7 +421,7 @@ def plan(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, fmu
     problems = [p for p in map(metrics_mod.check, specs) if p]
     runs = []
     try:
-        runs = samples(vary, sample, n, seed)
+        runs = samples(vary, sample, n, seed, where)
     except SweepError as err:
         problems += err.problems
     sc = prepare(scenario, fmu_dir, None, step=step, stop=stop, algorithm=algorithm)
@@ -420,8 +478,10 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
     in out/runs/<run>/; `resume` keeps the rows of an earlier sweep.csv there and runs only
     the others. `step`, `stop`, `algorithm` override the scenario's; `progress(line)` gets
     the lines about the sweep, `stream` the progress of the runs. Raises SweepError or
-    ScenarioError (nothing run, nothing written) for bad input; Ctrl-C (KeyboardInterrupt)
-    is raised again once the rows so far are written.
+    ScenarioError (nothing run, nothing written) for bad input. SIGINT (Ctrl-C) or SIGTERM
+    stops it: no new run starts, the rows so far and sweep.json (`interrupted`) are written,
+    then KeyboardInterrupt is raised. sweep.json records the shared settings; `resume`
+    refuses an earlier sweep.csv computed with other ones.
     """
     p = plan(scenario, vary, sample=sample, n=n, seed=seed, metrics=metrics, fmu_dir=fmu_dir, step=step,
              stop=stop, algorithm=algorithm)
@@ -431,13 +491,24 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
         raise SweepError(["keep_results: needs an output folder"])
     if out is not None and out.exists() and not out.is_dir():
         raise SweepError([f"--out: {out} exists and is not a folder"])
+    if resume and out is not None:
+        _check_resume(out, p.settings())
     t0 = wallclock.perf_counter()
     interrupted = False
-    with Engine(scheduler, workers) as engine:  # first: a scheduler that does not answer changes no file
+    record = {"scenario": str(p.scenario.path), "settings": p.settings(), "sample": p.sample, "n": p.n,
+              "seed": p.seed, "vary": [v.__dict__ for v in p.vary], "metrics": p.metrics,
+              "units": {s: metrics_mod.METRICS[s.partition("=")[0]].unit for s in p.metrics
+                        if s.partition("=")[0] in metrics_mod.METRICS}, "runs": len(p.runs)}
+    # SIGINT and SIGTERM only set `received` (the engine's start, the runs and FMU code are not
+    # cut anywhere); the loop below then stops, and the rows so far are kept. A second one raises.
+    with Interrupts() as interrupts, interrupts.deferred(), Engine(scheduler, workers) as engine:
+        # The engine first: a scheduler that does not answer changes no file.
         if out is not None and not resume:
             for stale in ("sweep.csv", "sweep.json", *(f.name for f in out.glob("sweep_*.png"))):
                 (out / stale).unlink(missing_ok=True)
         rows = Table(None if out is None else out / "sweep.csv", p.columns(), resume)
+        if out is not None:  # what the rows are computed with, for --resume, also if the sweep is killed
+            _write_json(out / "sweep.json", {**record, "interrupted": None})
         todo = _numbered(p.runs, rows.rows)
         skipped = len(p.runs) - len(todo)
         show = Progress(len(todo), stream)
@@ -448,38 +519,45 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
         shipped = engine.share(pack(p.scenario))
         t_ready = wallclock.perf_counter()
         jobs = [{"run": k, "values": r, "metrics": specs_here, "keep": keep_results} for k, r in todo]
-        outcomes = engine.map(run_one, shipped, jobs)
+        outcomes = engine.map(run_one, shipped, jobs, stop=lambda: interrupts.received is not None)
         try:
             for index, outcome in outcomes:
                 row = _row(*todo[index], outcome, p.metrics, specs_here, out)
                 rows.add(row)
                 show.update(row)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt:  # a second signal
             interrupted = True
         finally:
             outcomes.close()
             show.finish()
         where = engine.describe()
         run_wall = wallclock.perf_counter() - t_ready
+        engine.close()
+        rows.rewrite_sorted()
+        if out is not None:
+            from .sweep_plots import plot_sweep
+
+            plot_sweep(rows.rows, [v.name for v in p.vary], p.metrics, out, p.sample,
+                       title=Path(p.scenario.path).stem)
+        # A signal up to here (the figures included) is this sweep's interruption, never lost.
+        interrupted = interrupted or interrupts.received is not None
+        signal_name = interrupts.name or "SIGINT (Ctrl-C)"
     if interrupted:
-        say(f"  interrupted: {show.done} of {len(todo)} runs in sweep.csv; run again with --resume for the rest")
-    rows.rewrite_sorted()
+        say(f"  interrupted ({signal_name}): {show.done} of {len(todo)} runs in sweep.csv; "
+            f"run again with --resume for the rest")
     if out is not None:
         wall = wallclock.perf_counter() - t0
-        (out / "sweep.json").write_text(json.dumps({
-            "scenario": str(p.scenario.path), "sample": p.sample, "n": p.n, "seed": p.seed,
-            "vary": [v.__dict__ for v in p.vary], "metrics": p.metrics,
-            "units": {s: metrics_mod.METRICS[s.partition("=")[0]].unit for s in p.metrics
-                      if s.partition("=")[0] in metrics_mod.METRICS},
-            "engine": where, "runs": len(p.runs), "done": show.done, "failed": show.failed,
+        _write_json(out / "sweep.json", {
+            **record, "engine": where, "done": show.done, "failed": show.failed,
             "skipped": skipped, "interrupted": interrupted, "wall_time": wall,
             "runs_wall_time": run_wall,  # from the engine being ready to the last row
             "runs_per_minute": 60 * show.done / run_wall if run_wall > 0 else None,
             "client_max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-        }, indent=2, default=str) + "\n")
-        from .sweep_plots import plot_sweep
-
-        plot_sweep(rows.rows, [v.name for v in p.vary], p.metrics, out, p.sample, title=Path(p.scenario.path).stem)
+        })
     if interrupted:
         raise KeyboardInterrupt
     return rows.rows
+
+
+def _write_json(path, data) -> None:
+    path.write_text(json.dumps(data, indent=2, default=str) + "\n")

@@ -324,3 +324,110 @@ def test_a_scheduler_that_does_not_answer_is_bad_input(fmu_dir, tmp_path, monkey
                          "--fmu-dir", str(fmu_dir)]) == 2
         assert f"--scheduler {address}: no Dask scheduler" in capsys.readouterr().err
         assert not out.exists()
+
+
+# -- defects found in review ----------------------------------------------------------------------
+
+LIFT = ROOT / "scenarios" / "tmm3m_lift.toml"
+
+
+def test_a_bad_seed_or_n_is_bad_input(fmu_dir, tmp_path, capsys):
+    out = tmp_path / "out"
+    code = cli.main(["sweep", str(LIFT), "--sample", "random", "--n", "2", "--seed", "-1", "--vary",
+                     "hydraulics.Q1=3e-4:5e-4", "--stop", "0.01", "--workers", "0", "--out", str(out),
+                     "--fmu-dir", str(fmu_dir)])
+    assert code == 2 and not out.exists()
+    assert "--seed: expected a whole number, 0 or more, got -1" in capsys.readouterr().err
+    for key, text, expected in [("seed", '"x"', "expected a whole number"), ("seed", "1.5", "expected a whole number"),
+                                ("seed", "true", "expected a whole number"), ("n", "true", "a positive integer")]:
+        path = tmp_path / f"{key}.toml"
+        other = 'seed = 1' if key == "n" else 'n = 2'
+        path.write_text(LIFT.read_text() + f'\n[sweep]\nsample = "lhs"\n{other}\n{key} = {text}\n'
+                        '[sweep.vary]\n"hydraulics.Q1" = "3e-4:5e-4"\n')
+        with pytest.raises(sweep.SweepError) as err:
+            sweep.plan(path, fmu_dir=fmu_dir)
+        assert err.value.problems == [f"{path}: [sweep] {key}: " + err.value.problems[0].split(": ", 2)[2]]
+        assert expected in err.value.problems[0] and text.strip('"') in err.value.problems[0].lower()
+
+
+def test_ranges_of_integer_settings_give_ints(fmu_dir, tmp_path, capsys):
+    rows = bridgelift.sweep(LIFT, ["max_iterations=1:3:3"], algorithm="iterative-gauss-seidel", stop=0.01,
+                            workers=0, fmu_dir=fmu_dir, metrics=["p1_peak"])
+    assert [r["max_iterations"] for r in rows] == [1, 2, 3]
+    assert all(type(r["max_iterations"]) is int for r in rows)
+    assert "got 1.0" not in str([r["reason"] for r in rows]) and rows[-1]["status"] == "completed"
+    rows = bridgelift.sweep(LIFT, ["extrapolation=0:2:3"], stop=0.01, workers=0, fmu_dir=fmu_dir,
+                            metrics=["p1_peak"])
+    assert [r["extrapolation"] for r in rows] == [0, 1, 2] and all(r["status"] == "completed" for r in rows)
+    drawn = sweep.plan(LIFT, ["max_iterations=1:4"], sample="lhs", n=8, seed=1, fmu_dir=fmu_dir).runs
+    assert sorted(r["max_iterations"] for r in drawn) == [1, 1, 2, 2, 3, 3, 4, 4]  # every stratum once
+    # Points between whole numbers: refused before anything runs.
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(LIFT), "--vary", "extrapolation=0:2:4", "--workers", "0", "--out", str(out),
+                     "--fmu-dir", str(fmu_dir)]) == 2 and not out.exists()
+    assert "extrapolation takes whole numbers" in capsys.readouterr().err
+
+
+def test_resume_refuses_other_settings(fmu_dir, tmp_path, capsys):
+    args = ["sweep", str(LIFT), "--vary", "hydraulics.Q1=3e-4,4e-4", "--metrics", "p1_peak", "--workers", "0",
+            "--stop", "0.01", "--out", str(tmp_path), "--fmu-dir", str(fmu_dir)]
+    assert cli.main(args) == 0
+    settings = json.loads((tmp_path / "sweep.json").read_text())["settings"]
+    assert (settings["stop"], settings["step"], settings["algorithm"]) == (0.01, 0.001, "gauss-seidel")
+    before = (tmp_path / "sweep.csv").read_text()
+    capsys.readouterr()
+    for change in (["--stop", "0.02"], ["--step", "0.002"], ["--algorithm", "jacobi"]):
+        assert cli.main([*args, "--resume", *change]) == 2
+        assert "computed with other settings" in capsys.readouterr().err
+        assert (tmp_path / "sweep.csv").read_text() == before
+    assert cli.main([*args, "--resume"]) == 0  # the same settings: nothing to redo
+    assert json.loads((tmp_path / "sweep.json").read_text())["skipped"] == 2
+
+
+def test_sigterm_stops_a_sweep_like_ctrl_c(fmu_dir, tmp_path):
+    out = tmp_path / "out"
+    process = subprocess.Popen(
+        [str(Path(sys.executable).with_name("bridgelift")), "sweep", str(VALVE), "--vary",
+         "hydraulics.p_set=30e6:60e6:60", "--metrics", "p1_peak", "--workers", "1", "--stop", str(STOP),
+         "--out", str(out), "--fmu-dir", str(fmu_dir)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and process.poll() is None:
+            if (out / "sweep.csv").is_file() and len((out / "sweep.csv").read_text().splitlines()) >= 3:
+                break
+            time.sleep(0.1)
+        process.send_signal(signal.SIGTERM)
+        _, err = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait(timeout=10)
+    assert process.returncode == 1, err[-2000:]
+    assert json.loads((out / "sweep.json").read_text())["interrupted"] is True
+    assert "interrupted (SIGTERM)" in err and "Traceback" not in err and "leaked" not in err
+    assert list(out.glob("sweep_*.png"))
+
+
+def test_a_signal_while_the_cluster_starts_is_not_lost(fmu_dir, tmp_path):
+    """SIGTERM as the study starts its cluster: no run lost half-way, study.json interrupted, exit 1."""
+    out = tmp_path / "study"
+    process = subprocess.Popen(
+        [str(Path(sys.executable).with_name("bridgelift")), "study", str(LIFT), "--steps", "0.002",
+         "--algorithms", "jacobi,gauss-seidel", "--extrapolation", "0,1", "--stop", "0.5", "--jobs", "1",
+         "--out", str(out), "--fmu-dir", str(fmu_dir)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 90
+        children = Path(f"/proc/{process.pid}/task/{process.pid}/children")
+        while time.monotonic() < deadline and process.poll() is None and not children.read_text().strip():
+            time.sleep(0.02)  # its first child process: the cluster is starting
+        process.send_signal(signal.SIGTERM)
+        _, err = process.communicate(timeout=90)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait(timeout=10)
+    assert process.returncode == 1, err[-2000:]
+    assert json.loads((out / "study.json").read_text())["interrupted"] is True
+    assert "interrupted (SIGTERM)" in err and "Traceback" not in err and "ignored" not in err
