@@ -77,6 +77,17 @@ def materialize(shipped: Shipped):
     return dataclasses.replace(sc, instances=instances)
 
 
+def _children() -> set:
+    """The processes this process started with multiprocessing that are alive (any thread's)."""
+    import multiprocessing
+
+    while True:
+        try:
+            return set(multiprocessing.active_children())
+        except RuntimeError:  # another thread started one meanwhile ("set changed size")
+            continue
+
+
 #: How often [s] `Engine.map` checks its `stop` while no task is finished.
 POLL = 0.02
 
@@ -117,15 +128,23 @@ class Engine:
         if self.scheduler is None:
             # Ctrl-C at a terminal reaches the whole process group: the worker processes start
             # with SIGINT ignored (a disposition a new process inherits), so that this process
-            # alone stops the sweep, keeps its rows and shuts them down. (So a SIGINT while the
-            # cluster starts is lost; a signal mask is not enough: the workers unblock it.)
+            # alone stops the sweep, keeps its rows and shuts them down. It is ignored here
+            # only until every worker process exists (not while they start up): a SIGINT to
+            # this process meanwhile is lost, so that window is kept to the spawning itself.
+            n = self.workers or os.cpu_count() or 1
+            self.cluster = LocalCluster(n_workers=0, threads_per_worker=1, processes=True, dashboard_address=None,
+                                        silence_logs=logging.ERROR)
+            before = _children()
             handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
             try:
-                self.cluster = LocalCluster(n_workers=self.workers or os.cpu_count() or 1, threads_per_worker=1,
-                                            processes=True, dashboard_address=None, silence_logs=logging.ERROR)
+                self.cluster.scale(n)
+                deadline = time.monotonic() + CONNECT_TIMEOUT
+                while len(_children() - before) < n and time.monotonic() < deadline:
+                    time.sleep(0.005)
             finally:
                 signal.signal(signal.SIGINT, handler)
             self.client = Client(self.cluster)
+            self.client.wait_for_workers(n, timeout=CONNECT_TIMEOUT)
         else:
             try:
                 self.client = Client(self.scheduler, timeout=f"{CONNECT_TIMEOUT}s")

@@ -409,8 +409,23 @@ def test_sigterm_stops_a_sweep_like_ctrl_c(fmu_dir, tmp_path):
     assert list(out.glob("sweep_*.png"))
 
 
-def test_a_signal_while_the_cluster_starts_is_not_lost(fmu_dir, tmp_path):
-    """SIGTERM as the study starts its cluster: no run lost half-way, study.json interrupted, exit 1."""
+def _worker_processes(pid):
+    """The child processes of `pid` (made by any of its threads) that multiprocessing spawned:
+    a local cluster's workers."""
+    found = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            children = (task / "children").read_text().split()
+            found += [c for c in children if "multiprocessing.spawn" in Path(f"/proc/{c}/cmdline").read_text()]
+        except OSError:  # ended meanwhile
+            pass
+    return found
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_while_the_cluster_starts_is_not_lost(signum, fmu_dir, tmp_path):
+    """A signal as the study's cluster starts (its worker process starting up): study.json
+    interrupted, exit 1, no traceback; not lost, nor killing the study outright."""
     out = tmp_path / "study"
     process = subprocess.Popen(
         [str(Path(sys.executable).with_name("bridgelift")), "study", str(LIFT), "--steps", "0.002",
@@ -419,10 +434,10 @@ def test_a_signal_while_the_cluster_starts_is_not_lost(fmu_dir, tmp_path):
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 90
-        children = Path(f"/proc/{process.pid}/task/{process.pid}/children")
-        while time.monotonic() < deadline and process.poll() is None and not children.read_text().strip():
-            time.sleep(0.02)  # its first child process: the cluster is starting
-        process.send_signal(signal.SIGTERM)
+        while time.monotonic() < deadline and process.poll() is None and not _worker_processes(process.pid):
+            time.sleep(0.02)
+        time.sleep(0.2)  # the worker process is starting up (importing for a second or so)
+        process.send_signal(signum)
         _, err = process.communicate(timeout=90)
     finally:
         if process.poll() is None:
@@ -430,4 +445,5 @@ def test_a_signal_while_the_cluster_starts_is_not_lost(fmu_dir, tmp_path):
             process.wait(timeout=10)
     assert process.returncode == 1, err[-2000:]
     assert json.loads((out / "study.json").read_text())["interrupted"] is True
-    assert "interrupted (SIGTERM)" in err and "Traceback" not in err and "ignored" not in err
+    assert f"interrupted ({'SIGTERM' if signum == signal.SIGTERM else 'SIGINT (Ctrl-C)'})" in err
+    assert "Traceback" not in err and "ignored" not in err
