@@ -339,6 +339,8 @@ def cmd_fidelity(args):
     if missing:
         print(f"error: --root: {root} is not a bridgelift checkout (no {' or '.join(missing)})", file=sys.stderr)
         return EXIT_USAGE
+    if not args.no_study:
+        _quiet_dask()  # the study runs on a local Dask cluster
     if args.no_study and fidelity.existing_study(root) is None:
         print(f"error: --no-study: {root / 'docs' / 'fidelity.md'} has no study section to keep; run without "
               f"--no-study once", file=sys.stderr)
