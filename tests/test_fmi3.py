@@ -469,22 +469,13 @@ def test_stair_requests_termination_and_agrees_with_fmpy_until_then(tmp_path):
 
 @pytest.mark.parametrize("file", ["tmm3m_lift_fmi3.toml", "tmm3m_lift_mixed_fmi.toml"])
 def test_ecos_runs_our_fmi3_lift_like_our_master(built_fmus, fmi3_fmus, file):
-    from test_interop import ecospy, run_ecos, run_ours
+    from test_interop import ecospy, run_ecos_scenario, run_ours
 
     from bridgelift.master.algorithms import JacobiLibcosimOrder
 
     eco = ecospy()
     fmu_dir = built_fmus["Mechanics"].parent
-    sc = scenario.load(ROOT / "scenarios" / file, stop=1.0, fmu_dir=fmu_dir)
-    with eco.EcosSimulationStructure() as structure:
-        for name, inst in sc.instances.items():
-            structure.add_model(name, str(inst.fmu))
-        for src, out, dst, inp in sc.connections:
-            structure.make_real_connection(f"{src}::{out}", f"{dst}::{inp}")
-        structure.add_parameter_set("lift", {f"{n}::{k}": float(v) for n, i in sc.instances.items()
-                                             for k, v in i.parameters.items()})
-        with eco.EcosSimulation(structure=structure, step_size=sc.step) as sim:
-            theirs, _ = run_ecos(sim, sc.stop, "lift")
+    theirs = run_ecos_scenario(eco, scenario.load(ROOT / "scenarios" / file, stop=1.0, fmu_dir=fmu_dir))
     # Ours with the FMI 2.0 FMUs, which give the same numbers as the FMI 3.0 ones.
     _, ours = run_ours(scenario.load(ROOT / "scenarios" / "tmm3m_lift.toml", stop=1.0, fmu_dir=fmu_dir),
                        JacobiLibcosimOrder)

@@ -641,6 +641,20 @@ def ecospy():
     return ecospy
 
 
+def run_ecos_scenario(eco, sc):
+    """psi after every step of scenario `sc` built in Ecos's API (its FMUs, Real connections and
+    parameter values as one set), run at the scenario's step to its stop."""
+    with eco.EcosSimulationStructure() as structure:
+        for name, inst in sc.instances.items():
+            structure.add_model(name, str(inst.fmu))
+        for src, out, dst, inp in sc.connections:
+            structure.make_real_connection(f"{src}::{out}", f"{dst}::{inp}")
+        structure.add_parameter_set("lift", {f"{n}::{k}": float(v) for n, i in sc.instances.items()
+                                             for k, v in i.parameters.items()})
+        with eco.EcosSimulation(structure=structure, step_size=sc.step) as sim:
+            return run_ecos(sim, sc.stop, "lift")[0]
+
+
 def run_ecos(sim, stop, parameter_set=None, read_back=()):
     """psi after every step of an Ecos simulation to `stop` [s], and the `read_back` values at the end."""
     psi = []
@@ -668,15 +682,7 @@ def slow_lift(tmp_path, stop):
 def test_ecos_reproduces_our_jacobi_in_libcosims_order(built_fmus):
     eco = ecospy()
     sc = scenario.load(LIFT, stop=STOP, fmu_dir=fmu_dir(built_fmus))
-    with eco.EcosSimulationStructure() as structure:
-        for name, inst in sc.instances.items():
-            structure.add_model(name, str(inst.fmu))
-        for src, out, dst, inp in sc.connections:
-            structure.make_real_connection(f"{src}::{out}", f"{dst}::{inp}")
-        structure.add_parameter_set("lift", {f"{n}::{k}": float(v) for n, i in sc.instances.items()
-                                             for k, v in i.parameters.items()})
-        with eco.EcosSimulation(structure=structure, step_size=sc.step) as sim:
-            theirs, _ = run_ecos(sim, sc.stop, "lift")
+    theirs = run_ecos_scenario(eco, sc)
     _, ours = run_ours(sc, JacobiLibcosimOrder)
     difference = float(np.max(np.abs(theirs - ours[("mechanics", "psi")][1:])))
     print(f"Ecos {eco.EcosLib.version()} in process vs our Jacobi in libcosim's order, 0-{STOP:g} s: "
