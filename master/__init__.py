@@ -5,7 +5,8 @@
 - `algorithms`: connections and coupling algorithms (`Jacobi`, `GaussSeidel`), with input
   extrapolation of order 0, 1 or 2.
 - `events`: timed events applied between steps.
-- `execution`: the loop from start to stop (`Execution`).
+- `execution`: the loop from start to stop (`Execution`); `timegrid`: time in integer ns ticks;
+  `stepcontrol`, `indicators`: the error-controlled step; `rollback`: saved states.
 - `results`: the `RunResult`, observers (`CsvRecorder`) and the summary file.
 - `monitors`: observers that warn: `DivergenceMonitor` (a coupling going unstable) and
   `RegionMonitor` (the bridge model outside its physics).
@@ -22,13 +23,16 @@
 
 from .algorithms import ALGORITHMS, Connection, CouplingAlgorithm, GaussSeidel, Jacobi
 from .events import Event
-from .execution import Execution, NonFiniteError, TimeGrid
+from .execution import Execution
+from .iterative import IterativeGaussSeidel, IterativeJacobi  # registers them in ALGORITHMS
 from .results import CsvRecorder, Observer, RunResult, write_summary
 from .slave import ConfigurationError, FmuError, FmuSlave, UnknownVariableError, Variable
 from .slave3 import Fmu3Slave, open_slave
+from .timegrid import NonFiniteError, TimeGrid
 
 __all__ = [
     "ALGORITHMS", "Connection", "CouplingAlgorithm", "GaussSeidel", "Jacobi",
+    "IterativeGaussSeidel", "IterativeJacobi",
     "Event", "Execution", "NonFiniteError", "TimeGrid",
     "CsvRecorder", "Observer", "RunResult", "write_summary",
     "ConfigurationError", "FmuError", "FmuSlave", "UnknownVariableError", "Variable",

@@ -664,14 +664,4 @@ class GaussSeidel(CouplingAlgorithm):
 
 
 ALGORITHMS: dict[str, type[CouplingAlgorithm]] = {"jacobi": Jacobi, "gauss-seidel": GaussSeidel}
-
-
-def _register_iterative() -> None:
-    # master/iterative.py builds on this module, so it registers once this one is complete.
-    from .iterative import IterativeGaussSeidel, IterativeJacobi
-
-    for algorithm in (IterativeJacobi, IterativeGaussSeidel):
-        ALGORITHMS[algorithm.name] = algorithm
-
-
-_register_iterative()
+"""Coupling algorithms by name; master/iterative.py adds its two when the package is imported."""

@@ -204,7 +204,7 @@ def counterbalance_section(measured, default, docs):
     """Markdown of the whole lift with HydraulicsCounterbalance next to the default, and its figure
     docs/img/fidelity_<COUNTERBALANCE>.png; `measured` and `default` are `runs` results."""
     cosim, ref, run, ref_run, sc = measured
-    d_cosim, d_ref = default[0], default[1]
+    d_ref = default[1]
     at = lambda r, var, t: float(r[var][np.searchsorted(r["time"], t - 1e-9)])
     rows = [("psi at 16 s [deg]", lambda r: degrees(at(r, "psi", 16.0))),
             ("psi at 20 s [deg]", lambda r: degrees(at(r, "psi", 20.0))),

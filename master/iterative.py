@@ -27,7 +27,7 @@ from typing import Mapping
 import numpy as np
 
 from .acceleration import ACCELERATIONS
-from .algorithms import CouplingAlgorithm, _Inputs, _Node, derivative_weights
+from .algorithms import ALGORITHMS, CouplingAlgorithm, _Inputs, _Node, derivative_weights
 from .rollback import CouplingNotConverged, Snapshot, enable_rollback, missing_state_support
 from .slave import ConfigurationError
 
@@ -226,3 +226,7 @@ class IterativeGaussSeidel(IterativeCoupling):
 
     name = "iterative-gauss-seidel"
     jacobi = False
+
+
+for _algorithm in (IterativeJacobi, IterativeGaussSeidel):
+    ALGORITHMS[_algorithm.name] = _algorithm

@@ -19,7 +19,7 @@ import numpy as np
 from .. import reference
 from ..hydraulics import chamber, cylinder, models
 from ..validity import RegionCheck
-from .execution import TimeGrid
+from .timegrid import TimeGrid
 from .results import RunResult, records, write_summary
 from .scenario import ScenarioError
 from .slave import typed_start

@@ -4,7 +4,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from .events import Event
-from .execution import Execution, TimeGrid
+from .execution import Execution
+from .timegrid import TimeGrid
 from .interrupts import StopOnSignal
 from .monitors import DivergenceMonitor, RegionMonitor
 from .monolithic import roles

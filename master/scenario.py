@@ -17,7 +17,8 @@ from typing import Callable, NamedTuple
 
 from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS, Connection, dependency_order
 from .acceleration import ACCELERATIONS
-from .execution import TICKS_PER_SECOND, TimeGrid, fixed_step_problems
+from .execution import fixed_step_problems
+from .timegrid import TICKS_PER_SECOND, TimeGrid
 from .fmucheck import FmuFileError, read_checked
 from .iterative import IterativeCoupling
 from .slave import ConfigurationError, feedthrough
@@ -289,7 +290,7 @@ def fmi_problem(md, version=None):
     if found == 3:
         problems = unsupported_features(md)
         if problems:
-            return f"is FMI 3.0 and " + "; ".join(problems)
+            return "is FMI 3.0 and " + "; ".join(problems)
         as_master_types(md)
         return None
     return (f"is FMI {md.fmiVersion}{'' if md.coSimulation else ' without co-simulation'}; "

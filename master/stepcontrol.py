@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 from .indicators import single_attempt
 from .rollback import CouplingNotConverged, Snapshot, enable_rollback, missing_state_support
+from .timegrid import PROGRESS_INTERVAL, TICKS_PER_SECOND, NonFiniteError, to_ticks
 
 SAFETY = 0.9
 MAX_GROWTH = 2.0
@@ -117,8 +118,6 @@ class AdaptiveLoop:
     """The error-controlled stepping of one Execution (see the module docstring)."""
 
     def __init__(self, execution, control: StepControl, indicator):
-        from .execution import TICKS_PER_SECOND, to_ticks
-
         self.ex, self.control, self.indicator = execution, control, indicator
         self.tps = TICKS_PER_SECOND
         self.span = to_ticks(execution.stop) - to_ticks(execution.start)
@@ -141,8 +140,6 @@ class AdaptiveLoop:
         """Step from start to stop; raises what the fixed-step loop would (FmuError, ...)."""
         ex, stats, indicator, tol = self.ex, self.stats, self.indicator, self.control.tolerance
         algorithm, sampler = ex.algorithm, ex._sampler
-        from .execution import PROGRESS_INTERVAL, NonFiniteError, to_ticks
-
         rollback = not self.no_states
         attempt = getattr(indicator, "attempt", None)
         if attempt is None:

@@ -10,7 +10,7 @@ import dataclasses
 import math
 
 from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS
-from .execution import TimeGrid
+from .timegrid import TimeGrid
 from .scenario import (ITERATION_KEYS, ScenarioError, _Checker, _check_step_control, _value_problem,
                        did_you_mean, iteration_problems)
 
