@@ -3,6 +3,8 @@ from pathlib import Path
 
 import pytest
 
+from bridgelift.master.slave import FmuSlave
+
 
 @pytest.fixture(scope="session")
 def built_fmus(request, tmp_path_factory):
@@ -20,3 +22,23 @@ def built_fmus(request, tmp_path_factory):
     else:
         directory = tmp_path_factory.mktemp("fmus")
     return {name: build.ensure_built(name, directory) for name in build.BUILTIN}
+
+
+@pytest.fixture
+def open_slave(built_fmus):
+    """open_slave(name, **values): a built-in FMU instance initialized with `values`, freed after the test."""
+    opened = []
+
+    def _open(name, **values):
+        s = FmuSlave(built_fmus[name], f"{name.lower()}{len(opened)}")
+        opened.append(s)
+        s.setup(0.0)
+        for k, v in values.items():
+            s.set(k, v)
+        s.enter_initialization_mode()
+        s.exit_initialization_mode()
+        return s
+
+    yield _open
+    for s in opened:
+        s.free()

@@ -12,7 +12,6 @@ from bridgelift import parameters, reference
 from bridgelift.hydraulics import chamber, counterbalance as cb, cylinder, models
 from bridgelift.master import cli, monolithic, runner, scenario
 from bridgelift.master.plots import read_results
-from bridgelift.master.slave import FmuSlave
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 SCENARIO = SCENARIOS / "tmm3m_lift_counterbalance.toml"
@@ -102,29 +101,16 @@ def test_fmu_validates_and_keeps_the_hydraulics_interface_plus_p2(built_fmus):
     assert own == (inherited - {"p2"}) | set(cb.PARAMETERS)
 
 
-def _open(built_fmus, name, **values):
-    s = FmuSlave(built_fmus[name], name.lower())
-    s.setup(0.0)
-    for k, v in values.items():
-        s.set(k, v)
-    s.enter_initialization_mode()
-    s.exit_initialization_mode()
-    return s
-
-
 @pytest.mark.parametrize("chamber_, motion", [("p1", dict(Q1=0.0, psi_dot=-0.2)),
                                               ("p2", dict(psi_dot=0.2, K_check=0.0))])
-def test_fmu_pressures_stay_at_or_above_the_vapour_floor(built_fmus, chamber_, motion):
+def test_fmu_pressures_stay_at_or_above_the_vapour_floor(open_slave, chamber_, motion):
     # p1: no pump flow while the piston is pulled out at 0.08 m/s (the chamber's volume grows);
     # p2: the piston pushed in with the check valve shut. Eq. (12) alone falls to -70 MPa in 0.1 s.
-    s = _open(built_fmus, "HydraulicsCounterbalance", psi=2.2, **motion)
-    try:
-        seen = []
-        for k in range(300):
-            s.do_step(k * DT, DT)
-            seen.append(s.get(chamber_))
-    finally:
-        s.free()
+    s = open_slave("HydraulicsCounterbalance", psi=2.2, **motion)
+    seen = []
+    for k in range(300):
+        s.do_step(k * DT, DT)
+        seen.append(s.get(chamber_))
     assert min(seen) >= P["p_vap"], min(seen)
     assert seen[-1] < P["p_vap"] + P["dp_vap"]  # it did reach the floor
 

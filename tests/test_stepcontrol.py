@@ -11,26 +11,12 @@ import math
 
 import pytest
 
-from bridgelift.master import ConfigurationError, Connection, Event, Execution, GaussSeidel, Observer
+from bridgelift.master import ConfigurationError, Connection, Event, Execution, GaussSeidel
 from bridgelift.master.rollback import CouplingNotConverged
 from bridgelift.master.stepcontrol import MAX_GROWTH, SAFETY, PIController, StepControl
 
+from test_master import Memory
 from toy_slaves import LinearSlave
-
-
-class Memory(Observer):
-    """Keeps every communication point's time and values."""
-
-    def __init__(self, columns):
-        self.columns, self.times, self.rows = list(columns), [], []
-
-    def on_start(self, execution):
-        self.read = execution.reader(self.columns)
-        self.on_step(execution.time)
-
-    def on_step(self, t):
-        self.times.append(t)
-        self.rows.append(self.read())
 
 
 def integrator(name):

@@ -188,25 +188,6 @@ def test_Q1_table_is_a_string_parameter(built_fmus):
         str(built_fmus["HydraulicsReliefValve"])).unitDefinitions} >= {"Pa", "m3/(s.Pa)"}
 
 
-@pytest.fixture
-def open_slave(built_fmus):
-    opened = []
-
-    def _open(name, **values):
-        s = FmuSlave(built_fmus[name], f"{name.lower()}{len(opened)}")
-        opened.append(s)
-        s.setup(0.0)
-        for k, v in values.items():
-            s.set(k, v)
-        s.enter_initialization_mode()
-        s.exit_initialization_mode()
-        return s
-
-    yield _open
-    for s in opened:
-        s.free()
-
-
 def _steps(slave, n, t0=0.0):
     for k in range(n):
         slave.do_step(t0 + k * DT, DT)
