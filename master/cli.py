@@ -216,9 +216,9 @@ def cmd_compare(args):
 
     out = Path(args.out) if args.out else Path(args.run_dir) / "compare"
     try:
-        compare.check_folders(args.run_dir, args.reference_dir)
+        columns = compare.check_folders(args.run_dir, args.reference_dir)
         OutputFolder(out, "--out")
-        stats, grid = compare.compare(args.run_dir, args.reference_dir, out)
+        stats, grid = compare.compare(args.run_dir, args.reference_dir, out, columns)
     except compare.CompareError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE

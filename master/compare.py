@@ -68,9 +68,9 @@ def _check_time(path):
 
 
 def check_folders(run_dir, reference_dir):
-    """CompareError unless both folders hold a readable results.csv."""
-    _results(run_dir, "RUN_DIR")
-    _results(reference_dir, "REFERENCE_DIR")
+    """The columns of run_dir/results.csv and reference_dir/results.csv; CompareError unless
+    both are readable."""
+    return _results(run_dir, "RUN_DIR"), _results(reference_dir, "REFERENCE_DIR")
 
 
 def _on(t, columns, name):
@@ -141,11 +141,11 @@ def plot_differences(t, diffs, path, title):
     plt.close(fig)
 
 
-def compare(run_dir, reference_dir, out_dir):
+def compare(run_dir, reference_dir, out_dir, columns=None):
     """Compare run_dir/results.csv with reference_dir/results.csv; write out_dir/compare.csv,
     compare.json and differences.png; returns the per-variable statistics and the `grid`
-    sentence of `differences`."""
-    run, ref = _results(run_dir, "RUN_DIR"), _results(reference_dir, "REFERENCE_DIR")
+    sentence of `differences`. `columns` is what `check_folders` returned, if it was called."""
+    run, ref = columns or check_folders(run_dir, reference_dir)
     stats, (t, diffs), grid = differences(run, ref)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -36,19 +36,17 @@ class Shipped:
 
     scenario: object
     fmus: dict       # sha256 hex -> bytes of the .fmu
-    origin: dict     # instance -> the client's path of its FMU (for the summaries)
 
 
 def pack(sc) -> Shipped:
     """The scenario `sc` with its FMU files read into memory, each named by its content's hash."""
-    fmus, instances, origin = {}, {}, {}
+    fmus, instances = {}, {}
     for name, inst in sc.instances.items():
         blob = Path(inst.fmu).read_bytes()
         digest = hashlib.sha256(blob).hexdigest()
         fmus[digest] = blob
         instances[name] = dataclasses.replace(inst, fmu=Path(digest + ".fmu"))
-        origin[name] = str(Path(inst.fmu).resolve())
-    return Shipped(dataclasses.replace(sc, instances=instances), fmus, origin)
+    return Shipped(dataclasses.replace(sc, instances=instances), fmus)
 
 
 def _local_folder() -> Path:

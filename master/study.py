@@ -40,6 +40,7 @@ from . import monolithic, scenario as scenario_mod
 from .engine import Engine, materialize, pack
 from .interrupts import Interrupts
 from .plots import read_results
+from .variant import variant
 
 #: Compared variables: (column suffix, which instance role).
 VARIABLES = (("psi", "mechanics"), ("psi_dot", "mechanics"), ("F_n", "hydraulics"),
@@ -221,10 +222,10 @@ def _row(c, outcome, out, reference_for, instances):
     return row
 
 
-def _reference(path, step, stop, fmu_dir, rtol, progress, times=None):
-    """Reference outputs at the communication points of `step` [s], or at `times` [s] (up to
-    where the solver got)."""
-    p = monolithic.problem(scenario_mod.load(path, step=step, stop=stop, fmu_dir=fmu_dir), times=times)
+def _reference(base, step, rtol, progress, times=None):
+    """Reference outputs of the loaded scenario `base` at the communication points of `step` [s],
+    or at `times` [s] (up to where the solver got)."""
+    p = monolithic.problem(variant(base, step=step), times=times)
     try:
         states = reference.solve(p.parameters, p.t, rtol=rtol, model=p.model, changes=p.changes)
     except reference.ReferenceFailure as err:
@@ -274,9 +275,9 @@ def _run_combinations(path, base, rp, steps, algorithms, orders, out, stop, jobs
 
     def reference_for(c, times):
         if c.tolerance is not None:  # its own communication points
-            return _reference(path, c.step, stop, fmu_dir, rtol, progress, times=times)
+            return _reference(base, c.step, rtol, progress, times=times)
         if c.step not in references:
-            references[c.step] = _reference(path, c.step, stop, fmu_dir, rtol, progress)
+            references[c.step] = _reference(base, c.step, rtol, progress)
         return references[c.step]
 
     t0 = wallclock.perf_counter()

@@ -196,7 +196,7 @@ def run_one(shipped, job) -> dict:
     (return results.csv and summary.json as bytes). Never raises for a bad run: a problem
     of the values (ScenarioError) or of the run is the row's `reason`.
     """
-    from ..api import reference, simulate
+    from ..api import prepare, reference, simulate
 
     t0 = wallclock.perf_counter()
     row = {"run": job["run"], **job["values"]}
@@ -204,10 +204,11 @@ def run_one(shipped, job) -> dict:
     parameters = {k: v for k, v in job["values"].items() if k not in SETTINGS}
     files = {}
     try:
-        sc = materialize(shipped)
+        # Checked once, for the run and for its reference alike.
+        sc = prepare(materialize(shipped), None, parameters, **settings)
         with tempfile.TemporaryDirectory(prefix="bridgelift-run-") as tmp:
             out = Path(tmp) if job["keep"] else None
-            result = simulate(sc, parameters=parameters, out=out, **settings)
+            result = simulate(sc, out=out)
             if out is not None:
                 files = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
     except scenario_mod.ScenarioError as err:
@@ -222,7 +223,7 @@ def run_one(shipped, job) -> dict:
     ref, problems = None, []
     if data is not None and metrics_mod.needs_reference(job["metrics"]):
         try:
-            ref = reference(sc, parameters=parameters, step=settings.get("step"), stop=settings.get("stop")).data
+            ref = reference(sc).data
         except scenario_mod.ScenarioError as err:
             problems.append(f"no reference for the coupling errors: {'; '.join(err.problems)}")
     values, measured = metrics_mod.measure(job["metrics"], data, ref) if data is not None else (
