@@ -99,10 +99,11 @@ class ParameterErrors(ValueError):
         super().__init__("; ".join(self.problems))
 
 
-def check_limits(p, positive=(), non_negative=(), finite=()) -> None:
+def check_limits(p, positive=(), non_negative=(), finite=(), units=None) -> None:
     """Raise ParameterErrors naming every parameter of `p` [SI] outside what the model can use:
     the `positive` ones must be finite and > 0, the `non_negative` ones finite and >= 0, the
-    `finite` ones finite (a mass of zero divides by zero, a negative stiffness pushes)."""
+    `finite` ones finite (a mass of zero divides by zero, a negative stiffness pushes).
+    `units` (name -> unit) names the units of parameters that are not in `ALL`."""
     from math import isfinite
 
     problems = []
@@ -112,7 +113,7 @@ def check_limits(p, positive=(), non_negative=(), finite=()) -> None:
         for name in names:
             value = p[name]
             if not (isfinite(value) and test(value)):
-                unit = ALL[name].unit if name in ALL else "1"
+                unit = (units or {}).get(name) or (ALL[name].unit if name in ALL else "1")
                 problems.append(f"{name}: expected {expected} [{unit}], got {value!r}")
     if problems:
         raise ParameterErrors(problems)

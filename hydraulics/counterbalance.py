@@ -36,7 +36,6 @@ reference uses Radau, an implicit method that does not overshoot the floor.
 
 Pressures are absolute (p < 0 is below vacuum). Standard library only: runs inside the FMUs.
 """
-from math import isfinite
 
 from . import chamber, cylinder
 from .relief_valve import opening
@@ -147,13 +146,12 @@ def check(p):
         chamber.check({"p2": 0.0, **p})  # p2 is a state here, not one of the parameters
     except ValueError as err:
         problems += getattr(err, "problems", [str(err)])
-    for names, test, expected in (
-            (("stroke", "V02", "dp_cb", "K_cb", "K_vap", "dp_vap"), lambda x: x > 0.0, "a finite value > 0"),
-            (("r_pilot", "K_check", "dp_check"), lambda x: x >= 0.0, "a finite value >= 0"),
-            (("p_cb", "p_T", "p_vap", "p2_0"), lambda x: True, "a finite value")):
-        for name in names:
-            if not (isfinite(p[name]) and test(p[name])):
-                problems.append(f"{name}: expected {expected} [{DEFAULTS[name][1]}], got {p[name]!r}")
+    try:
+        _parameters.check_limits(p, ("stroke", "V02", "dp_cb", "K_cb", "K_vap", "dp_vap"),
+                                 ("r_pilot", "K_check", "dp_check"), ("p_cb", "p_T", "p_vap", "p2_0"),
+                                 units={name: default[1] for name, default in DEFAULTS.items()})
+    except ValueError as err:
+        problems += err.problems
     if not problems:
         if not p["p_vap"] < p["p_T"]:
             problems.append(f"p_vap: expected a vapour pressure below the tank pressure p_T = "

@@ -51,6 +51,7 @@ from collections import deque
 from typing import Sequence
 
 from .algorithms import CouplingAlgorithm, _unit_mean_weights
+from .timegrid import TICKS_PER_SECOND, to_ticks
 
 
 class ConnectionDefect:
@@ -236,9 +237,10 @@ class StepDoubling:
         whole = [list(values) for _, _, values in self.outputs]
         snapshot.restore()
         # In whole ticks of 1 ns, as the execution keeps time.
-        tick, half = round(t * 1e9), round(h * 1e9) // 2
-        algorithm.step(t, half / 1e9)
-        algorithm.step((tick + half) / 1e9, (round(h * 1e9) - half) / 1e9)
+        tick, ticks = to_ticks(t), to_ticks(h)
+        half = ticks // 2
+        algorithm.step(t, half / TICKS_PER_SECOND)
+        algorithm.step((tick + half) / TICKS_PER_SECOND, (ticks - half) / TICKS_PER_SECOND)
         largest, worst = 0.0, None
         # Until every extrapolation has its points (the first steps) the scheme is not yet of
         # order p, the whole step's error does not scale as assumed: judge the halves taken.

@@ -162,6 +162,10 @@ class RealRefs:
 _FMI_TYPES = {"Real": ("Real", ctypes.c_double), "Integer": ("Integer", ctypes.c_int),
               "Enumeration": ("Integer", ctypes.c_int), "Boolean": ("Boolean", ctypes.c_int),
               "String": ("String", ctypes.c_char_p)}
+#: How a value of each FMI type leaves a C buffer (`get_values`) and goes into one (`set_values`;
+#: Integer and Enumeration take int). Built once: the non-Real exchange runs at every step.
+_FROM_C = {"Boolean": bool, "String": lambda x: (x or b"").decode("utf-8")}
+_TO_C = {"Real": float, "Boolean": lambda x: 1 if x else 0, "String": lambda x: str(x).encode("utf-8")}
 
 
 class ValueRefs:
@@ -511,17 +515,16 @@ class FmuSlave:
             suffix, c_type = _FMI_TYPES[type_]
             buffer = (c_type * len(positions))()
             self._call("fmi2Get" + suffix, refs, len(positions), buffer)
+            convert = _FROM_C.get(type_)
             for i, x in zip(positions, buffer):
-                values[i] = (bool(x) if type_ == "Boolean" else
-                             (x or b"").decode("utf-8") if type_ == "String" else x)
+                values[i] = x if convert is None else convert(x)
         return values
 
     def set_values(self, handle: ValueRefs, values: list) -> None:
         """Set the batch `handle` to `values` (in its order), converted to their FMI types."""
         for type_, positions, refs in handle.groups:
             suffix, c_type = _FMI_TYPES[type_]
-            convert = {"Real": float, "Boolean": lambda x: 1 if x else 0,
-                       "String": lambda x: str(x).encode("utf-8")}.get(type_, int)
+            convert = _TO_C.get(type_, int)
             buffer = (c_type * len(positions))(*[convert(values[i]) for i in positions])
             self._call("fmi2Set" + suffix, refs, len(positions), buffer)
 
