@@ -109,8 +109,8 @@ class RegionCheck:
                 continue
             elif key == "p1_negative":
                 out.append(f"{hydraulics}.p1 < 0 (below vacuum) {_when(r)}, lowest {f['extreme'] / 1e6:.3g} MPa "
-                           f"at t={f['t_extreme']:g} s: outside the model's physics (no hydraulic model here "
-                           f"has cavitation)")
+                           f"at t={f['t_extreme']:g} s: outside the model's physics (this hydraulic model has no "
+                           f"cavitation limit; HydraulicsCounterbalance has one)")
             else:
                 limit = degrees(f["psi"] + f["extreme"])  # the upright angle on psi's own turn
                 out.append(f"{mechanics}.psi past upright (the block's centre of mass beyond hinge E: psi below "
