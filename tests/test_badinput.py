@@ -7,6 +7,7 @@ ending on a whole row at the summary's t_end.
 import copy
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -407,6 +408,8 @@ def test_ctrl_c_before_the_run_says_nothing_ran(tmp_path):
 
 def test_ctrl_c_while_the_figures_are_drawn_keeps_the_results(built_fmus, tmp_path):
     for _ in range(3):  # the window is about a second long; try again if the signal missed it
+        # A summary.json left by the attempt before would let the signal go before this run starts.
+        shutil.rmtree(tmp_path / "out", ignore_errors=True)
         proc = _start_run(built_fmus, tmp_path, "--stop", "0.2")
         summary = tmp_path / "out" / "summary.json"
         assert _wait_for(summary.is_file, proc), proc.communicate()
