@@ -7,7 +7,18 @@ FMUs' resources. The Python API (`simulate`, `reference`, `sweep`, `Result`, in
 `bridgelift.reference` is the module of the monolithic solver, which calling runs the API's.
 """
 
+import os as _os
+
 __version__ = "0.1.0"
+
+# Installed, the sub-packages sit inside this folder (pyproject.toml's package-dir mapping).
+# In a checkout they are its top-level folders beside this one: a `python` started in the
+# checkout's root imports this folder, not the installed package, and must find them there.
+_checkout = _os.path.dirname(_os.path.dirname(_os.path.abspath(__file__)))
+if (_os.path.isfile(_os.path.join(_checkout, "pyproject.toml"))
+        and _os.path.isdir(_os.path.join(_checkout, "master"))
+        and not _os.path.isdir(_os.path.join(__path__[0], "master"))):
+    __path__.append(_checkout)
 
 _API = {"simulate": "api", "Result": "api", "sweep": "master.sweep"}
 __all__ = ["simulate", "reference", "sweep", "Result"]
