@@ -1,9 +1,20 @@
-"""Shared fixtures: the built-in FMUs, built once per test session."""
+"""Shared fixtures: the built-in FMUs, built once per test session, and the vendored Reference FMUs."""
 from pathlib import Path
 
 import pytest
 
 from bridgelift.master.slave import FmuSlave
+
+#: The Modelica Association's Reference FMUs, vendored in the checkout (README and LICENSE.txt there).
+REFERENCE_FMUS = Path(__file__).resolve().parent / "data" / "reference-fmus"
+
+
+def reference_fmu(version: int, name: str) -> Path:
+    """Path of the vendored FMI `version` (2 or 3) Reference FMU `name`; fails the test if it is missing."""
+    path = REFERENCE_FMUS / f"fmi{version}" / f"{name}.fmu"
+    if not path.is_file():
+        pytest.fail(f"{path} is missing: the Reference FMUs are vendored in {REFERENCE_FMUS} (README there)")
+    return path
 
 
 @pytest.fixture(scope="session")

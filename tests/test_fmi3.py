@@ -17,11 +17,9 @@ from bridgelift.master import runner, scenario
 from bridgelift.master.algorithms import ALGORITHMS
 from bridgelift.master.rollback import Snapshot, enable_rollback, missing_state_support
 from bridgelift.master.slave3 import Fmu3Slave, expand_arrays, open_slave
+from conftest import reference_fmu
 
 ROOT = Path(__file__).resolve().parents[1]
-# ../shared beside the checkout (CI, the main checkout) or beside a worktree's parent folder.
-REFERENCE = next((p / "shared" / "reference-fmus" for p in (ROOT.parent, ROOT.parent.parent)
-                  if (p / "shared" / "reference-fmus").is_dir()), ROOT.parent / "shared" / "reference-fmus")
 DYADIC_STEP = 2.0 ** -7  # on the integer-nanosecond grid and in binary: both masters step identically
 LIFT = {"mechanics": {"k3": 1.0e6, "b3": 2.0e4}, "hydraulics": {"Q1": 4.6e-4}}
 
@@ -35,13 +33,6 @@ def fmi3_fmus(request, tmp_path_factory):
     else:
         directory = tmp_path_factory.mktemp("fmus")
     return {name: build.ensure_built(name, directory, 3) for name in build.BUILTIN}
-
-
-def reference_fmu(version, name):
-    path = REFERENCE / f"fmi{version}" / f"{name}.fmu"
-    if not path.is_file():
-        pytest.fail(f"{path} is missing: the Reference FMUs are a fixture of ../shared (README there)")
-    return path
 
 
 def read_csv(path):

@@ -1,7 +1,7 @@
 """The Modelica Association's FMI 2.0 Reference FMUs through our master, against FMPy's simulate_fmu.
 
-The FMUs are read-only fixtures in ../shared/reference-fmus/fmi2 (README there); the tests
-skip, saying so, where that folder is missing. Each runs as a scenario written to a temporary
+The FMUs are read-only fixtures vendored in tests/data/reference-fmus/fmi2 (README there),
+found through conftest.reference_fmu. Each runs as a scenario written to a temporary
 TOML file, through `scenario.load` and `runner.run_scenario`, so that the scenario check, the
 recording (String quoted by the csv module) and the summary are exercised as a user meets them.
 """
@@ -9,18 +9,12 @@ from __future__ import annotations
 
 import csv
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from bridgelift.master import runner, scenario
-
-REFERENCE_FMUS = Path(__file__).resolve().parents[1].parent / "shared" / "reference-fmus" / "fmi2"
-if not REFERENCE_FMUS.is_dir():  # a worktree under /work/wt: look beside the main checkout
-    REFERENCE_FMUS = Path("/work/shared/reference-fmus/fmi2")
-pytestmark = pytest.mark.skipif(not REFERENCE_FMUS.is_dir(),
-                                reason=f"Reference FMUs not found in {REFERENCE_FMUS}")
+from conftest import reference_fmu
 
 #: FMU -> (stop [s], step [s]): each one's DefaultExperiment, or 1 s with steps of 0.01 where it has none.
 CASES = {"BouncingBall": (3.0, 1e-2), "Dahlquist": (10.0, 0.1), "VanDerPol": (20.0, 1e-2),
@@ -28,8 +22,8 @@ CASES = {"BouncingBall": (3.0, 1e-2), "Dahlquist": (10.0, 0.1), "VanDerPol": (20
 
 
 def fmu(name: str) -> str:
-    """Path of Reference FMU `name`."""
-    return str(REFERENCE_FMUS / f"{name}.fmu")
+    """Path of FMI 2.0 Reference FMU `name`."""
+    return str(reference_fmu(2, name))
 
 
 def run(tmp_path, text: str, name: str = "scenario"):
