@@ -29,21 +29,21 @@ def states(model):
 PRESSURE_RATES = {name: model.p1_dot for name, model in models.MODELS.items()}
 
 
-def rhs(t, s, p, p1_dot=chamber.p1_rate, held=None, p2_dot=None):
+def rhs(t, s, p, p1_dot=chamber.p1_rate, held=None, p2_dot=None, F_n=chamber.F_n):
     """Time derivative of the coupled state s (see STATES) at t [s] for parameters p [SI].
 
     `p1_dot(t, p1, psi, psi_dot, p)` is the chamber-pressure law (default: eq. 12). `held`
     is `multibody.bind(p)`, the Mechanics FMU's own code for eqs. (17)-(20) (bound here when
     not given; pass it to bind once per solve). `p2_dot(t, p1, p2, psi, psi_dot, p)`, if
     given, is the rod-chamber law: s is then STATES_P2, and eq. (11) reads p2 = s[10].
+    `F_n(p1, psi, psi_dot, p, p2)` is the model's cylinder force (`Model.F_n`; default eq. 11).
     """
     held = multibody.bind(p) if held is None else held
     s = [float(v) for v in s]  # Python floats: numpy's scalars are slow in scalar arithmetic
     psi, psi_dot, p1 = s[3], s[7], s[8]
     p2 = None if p2_dot is None else s[10]
-    F_n = chamber.F_n(p1, psi, psi_dot, p, p2)
     # The Mechanics state is s[0:8] and W_psi, which its rate does not read (s[8] stands in).
-    mechanics = held(F_n)(t, s[:9])
+    mechanics = held(F_n(p1, psi, psi_dot, p, p2))(t, s[:9])
     rates = [*mechanics[:8], p1_dot(t, p1, psi, psi_dot, p), mechanics[8]]
     if p2_dot is not None:
         rates.append(p2_dot(t, p1, p2, psi, psi_dot, p))
@@ -113,7 +113,7 @@ def solve(p, t_eval, rtol=1e-10, atol=1e-10, model="Hydraulics", changes=(), sta
         done = np.count_nonzero(t_eval < a)
         try:
             sol = solve_ivp(rhs, (a, b), s, method=method, rtol=rtol, atol=atols,
-                            t_eval=t_local, args=(p, p1_dot, multibody.bind(p), p2_dot))
+                            t_eval=t_local, args=(p, p1_dot, multibody.bind(p), p2_dot, models.MODELS[model].F_n))
         except (ArithmeticError, ValueError) as err:  # the equations themselves failed (NaN angle ...)
             reached = t_eval[done - 1] if done else t0
             raise ReferenceFailure(f"monolithic reference ({method}, rtol {rtol:g}): the equations failed "

@@ -7,10 +7,20 @@ towards and below vacuum. Results in either region are the equations' answer, no
 machine's. The two-chamber model (HydraulicsCounterbalance) holds the block past upright with
 its rod pressure p2 and has a vapour-pressure floor p_vap: for it, the check is p1 below that
 floor, and past upright is within its physics (the region is still tracked, for the figures).
+
+The single-chamber models have no end stops either: nothing keeps the piston position x_cy
+within the cylinder's stroke [0, stroke], and the paper's equations go on past it (a piston
+beyond the end of its cylinder). HydraulicsCounterbalance has end stops (`hydraulics.end_stop`),
+so for it the piston on a stop is within its physics (tracked, not warned of).
 """
 from math import degrees, pi
 
+from .hydraulics import counterbalance
 from .mechanics import multibody
+
+#: Stroke [m] of the lifting cylinder for the models that have no `stroke` parameter (the
+#: paper gives none): HydraulicsCounterbalance's default, the same TMM-3M cylinder.
+STROKE = counterbalance.DEFAULTS["stroke"][0]
 
 
 class _Region:
@@ -19,7 +29,7 @@ class _Region:
     __slots__ = ("first", "last", "spells", "duration", "extreme", "inside", "spans")
 
     def __init__(self):
-        self.first = self.last = self.extreme = None  # [s], [s], (measure, t, details...)
+        self.first = self.last = self.extreme = None  # [s], [s], (measure, t, p1, psi, phi, x_cy)
         self.spells = 0
         self.duration = 0.0  # [s]: each output point inside counts the output interval ending at it
         self.inside = False
@@ -38,27 +48,32 @@ def _when(r):
 
 
 class RegionCheck:
-    """Fed (t, p1, psi, phi) [s, Pa, rad, rad] at every output point; says when and how long
-    the run was outside the model's physics.
+    """Fed (t, p1, psi, phi, x_cy) [s, Pa, rad, rad, m] at every output point; says when and how
+    long the run was outside the model's physics.
 
     `floor` [Pa] is the lowest pressure the running model is valid at (None: 0, vacuum, for
     the models without one); `holds_overrun` says that the model holds the block past upright
-    (a pressurized rod chamber), so that being there is no warning."""
+    (a pressurized rod chamber), so that being there is no warning. `stroke` [m] is the
+    cylinder's (None: STROKE); `end_stops` says that the model stops the piston at 0 and
+    stroke, so that being on a stop is no warning."""
 
-    def __init__(self, p, floor=None, holds_overrun=False):
+    def __init__(self, p, floor=None, holds_overrun=False, stroke=None, end_stops=False):
         self.p = p
         self.floor, self.holds_overrun = floor, holds_overrun
-        self.regions = {"p1_negative": _Region(), "past_upright": _Region()}
+        self.stroke, self.end_stops = STROKE if stroke is None else stroke, end_stops
+        self.regions = {"p1_negative": _Region(), "past_upright": _Region(), "past_stroke": _Region()}
         self.t_previous = None
 
-    def update(self, t, p1, psi, phi):
-        """Account for the output point at time t [s]."""
+    def update(self, t, p1, psi, phi, x_cy=None):
+        """Account for the output point at time t [s] (x_cy None: the stroke is not checked)."""
         interval = 0.0 if self.t_previous is None else t - self.t_previous
         self.t_previous = t
         beyond = _beyond_upright(phi, psi, self.p)
         floor = 0.0 if self.floor is None else self.floor
+        out = 0.0 if x_cy is None else max(-x_cy, x_cy - self.stroke)  # [m] past an end
         for key, measure, inside in (("p1_negative", -p1, p1 < floor),
-                                     ("past_upright", beyond, multibody.past_upright(phi, psi, self.p))):
+                                     ("past_upright", beyond, multibody.past_upright(phi, psi, self.p)),
+                                     ("past_stroke", out, out > 0.0)):
             r = self.regions[key]
             if not inside:
                 r.inside = False
@@ -73,25 +88,26 @@ class RegionCheck:
             r.last = t
             r.duration += interval
             if r.extreme is None or measure > r.extreme[0]:
-                r.extreme = (measure, t, p1, psi, phi)
+                r.extreme = (measure, t, p1, psi, phi, x_cy)
 
     def findings(self):
         """{key: {"first": s, "last": s, "spells": n, "duration": s, "extreme": value, "t_extreme": s}}
-        for each region the run entered; the extreme is the lowest p1 [Pa] or the largest angle
-        past upright [rad]."""
+        for each region the run entered; the extreme is the lowest p1 [Pa], the largest angle
+        past upright [rad] or the piston position x_cy farthest out of the stroke [m]."""
         out = {}
         for key, r in self.regions.items():
             if r.first is None:
                 continue
-            measure, t, p1, psi, phi = r.extreme
+            measure, t, p1, psi, phi, x_cy = r.extreme
+            extreme = {"p1_negative": p1, "past_upright": measure, "past_stroke": x_cy}[key]
             out[key] = {"first": r.first, "last": r.last, "spells": r.spells, "duration": r.duration,
-                        "extreme": p1 if key == "p1_negative" else measure, "t_extreme": t,
-                        "psi": psi, "phi": phi}
+                        "extreme": extreme, "t_extreme": t, "psi": psi, "phi": phi}
         return out
 
     def spans(self):
         """[{"what": region, "from": s, "to": s}] for every spell inside a region (for figures)."""
-        words = {"p1_negative": "p1 < 0" if self.floor is None else "p1 < p_vap", "past_upright": "past upright"}
+        words = {"p1_negative": "p1 < 0" if self.floor is None else "p1 < p_vap", "past_upright": "past upright",
+                 "past_stroke": "on an end stop" if self.end_stops else "past the stroke"}
         return [{"what": words[key], "from": a, "to": b} for key, r in self.regions.items() for a, b in r.spans]
 
     def messages(self, hydraulics="hydraulics", mechanics="mechanics"):
@@ -105,8 +121,14 @@ class RegionCheck:
                            f"{_when(r)}, lowest {f['extreme'] / 1e6:.3g} MPa at t={f['t_extreme']:g} s: the "
                            f"integration undershot the model's anti-cavitation flow (a tighter tolerance "
                            f"or a smaller step)")
-            elif key == "past_upright" and self.holds_overrun:
+            elif key == "past_upright" and self.holds_overrun or key == "past_stroke" and self.end_stops:
                 continue
+            elif key == "past_stroke":
+                end = "its tail end" if f["extreme"] < 0.0 else "full extension"
+                out.append(f"{hydraulics}.x_cy outside the stroke [0, {self.stroke:g} m] {_when(r)}, farthest "
+                           f"out {f['extreme']:.4g} m at t={f['t_extreme']:g} s: the piston runs on past "
+                           f"{end}, outside the model's physics (this hydraulic model has no end stops; "
+                           f"HydraulicsCounterbalance has them)")
             elif key == "p1_negative":
                 out.append(f"{hydraulics}.p1 < 0 (below vacuum) {_when(r)}, lowest {f['extreme'] / 1e6:.3g} MPa "
                            f"at t={f['t_extreme']:g} s: outside the model's physics (this hydraulic model has no "

@@ -5,7 +5,7 @@ Same inputs and outputs as `Hydraulics`, plus the output p2; the parameters are 
 without the constant p2, plus the rod chamber's and the valves'. A thin shell; travels
 inside the FMU.
 """
-from ..hydraulics import chamber, counterbalance
+from ..hydraulics import chamber, counterbalance, end_stop
 from .hydraulics_slave import P1_NOMINAL, Hydraulics
 from .base import W_NOMINAL
 
@@ -20,10 +20,10 @@ class HydraulicsCounterbalance(Hydraulics):
     """
 
     description = ("TMM-3M heavy mechanized bridge: lifting cylinder with both chamber pressures, "
-                   "a counterbalance valve on the rod side and a vapour-pressure floor")
+                   "a counterbalance valve on the rod side, a vapour-pressure floor, end stops and a relief valve")
     PARAMETER_DESCRIPTIONS = {"Q1": "pump flow into the piston chamber"}
     CHAMBER_PARAMETERS = tuple(n for n in chamber.PARAMETERS if n != "p2")
-    F_N_INITIAL = ("p1_0", "p2_0", "A1", "A2", "f_v")
+    F_N_INITIAL = ("p1_0", "p2_0", "A1", "A2", "f_v", "psi_0", "x0", "stroke") + end_stop.PARAMETERS
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -44,9 +44,12 @@ class HydraulicsCounterbalance(Hydraulics):
         return [self.params["p1_0"], p2_0, 0.0]
 
     def _F_n(self):
-        """F_n [N] of eq. (11) from the states p1, p2 and the current inputs psi, psi_dot."""
-        return chamber.force(self.states[0], self._geometry(self.psi)[1] * self.psi_dot, self.params,
-                             self.states[1])
+        """F_n [N] of eq. (11) from the states p1, p2 and the current inputs psi, psi_dot, plus
+        the end stops' force (`counterbalance.F_n`)."""
+        S, dS_dpsi = self._geometry(self.psi)
+        S_dot, p = dS_dpsi * self.psi_dot, self.params
+        return (chamber.force(self.states[0], S_dot, p, self.states[1])
+                + end_stop.force(S - self._S0 + p["x0"], S_dot, p))
 
     def step_rhs(self):
         """[dp1/dt, dp2/dt [Pa/s], F_n dS/dt [W]] with psi, psi_dot held: both chamber volumes and

@@ -34,16 +34,25 @@ already handle. The flow is stiff while it acts (time constant V / (E_o K_vap), 
 full piston chamber): the adaptive Dormand-Prince of the FMU shortens its steps there and the
 reference uses Radau, an implicit method that does not overshoot the floor.
 
+The ends of the stroke: end stops at x_cy = 0 and x_cy = stroke (`end_stop`, a stiff, damped
+one-sided spring-damper) add their force to F_n, so the piston stops there instead of running
+on until a chamber volume reaches zero. A pump relief valve (`relief_valve.Q_relief` with its
+p_set, K_v, dp_open) returns the pump's flow to tank above p_set, so that with the piston on a
+stop and the pump running p1 levels off instead of growing by E_o Q1 / V1 (60 MPa/s):
+
+    dp1/dt = E_o / V1 * (Q1 - Q_relief(p1) + Q_vap(p1) - A1 dS/dt)
+    F_n = p1 A1 - p2 A2 - f_v dS/dt + F_stop(x_cy, dS/dt)
+
 Pressures are absolute (p < 0 is below vacuum). Standard library only: runs inside the FMUs.
 """
 
-from . import chamber, cylinder
-from .relief_valve import opening
+from . import chamber, cylinder, end_stop
+from .relief_valve import Q_relief, opening
 
 #: Parameters of the rod chamber and its valves, in addition to chamber.PARAMETERS (whose
 #: constant p2 this model does not use: p2 is a state, started from p2_0).
 PARAMETERS = ("stroke", "V02", "p2_0", "p_cb", "r_pilot", "dp_cb", "K_cb", "p_T", "K_check",
-              "dp_check", "p_vap", "K_vap", "dp_vap")
+              "dp_check", "p_vap", "K_vap", "dp_vap", "p_set", "K_v", "dp_open") + end_stop.PARAMETERS
 
 #: Defaults: (value [SI], unit, description); docs/model.md says why each value.
 DEFAULTS = {
@@ -64,6 +73,14 @@ DEFAULTS = {
     "p_vap": (1.0e4, "Pa", "vapour-pressure floor of the oil, absolute"),
     "K_vap": (1.0e-6, "m3/(s.Pa)", "gain of the anti-cavitation flow below p_vap + dp_vap"),
     "dp_vap": (2.0e4, "Pa", "pressure band above p_vap over which the anti-cavitation flow sets in"),
+    # Above the 89 MPa of the block's first drop onto the oil column (from the paper's p1_0),
+    # so that the lift is the one without the valve; it bounds p1 once the piston rests on a
+    # stop with the pump running. K_v and dp_open are HydraulicsReliefValve's.
+    "p_set": (100.0e6, "Pa", "cracking pressure of the pump's relief valve on the piston chamber"),
+    "K_v": (4.6e-10, "m3/(s.Pa)", "flow gain of the open relief valve, "
+            "Q_relief = K_v (p1 - p_set - dp_open/2)"),
+    "dp_open": (0.1e6, "Pa", "pressure band above p_set over which the relief valve opens"),
+    **end_stop.DEFAULTS,
 }
 
 
@@ -97,14 +114,21 @@ def V2(x_cy, p):
 
 
 def inflow(t, p1, p):
-    """Net oil flow into the piston chamber [m^3/s]: the pump's Q1 and the anti-cavitation flow
-    Q_vap(p1); p1 [Pa] (t [s] unused)."""
-    return p["Q1"] + Q_vap(p1, p)
+    """Net oil flow into the piston chamber [m^3/s]: the pump's Q1 less what the relief valve
+    returns, Q_relief(p1), plus the anti-cavitation flow Q_vap(p1); p1 [Pa] (t [s] unused)."""
+    return p["Q1"] - Q_relief(p1, p) + Q_vap(p1, p)
 
 
 def p1_dot(t, p1, psi, psi_dot, p):
-    """dp1/dt [Pa/s]: eq. (12) with the inflow Q1 + Q_vap(p1); p1 does not depend on p2."""
+    """dp1/dt [Pa/s]: eq. (12) with the net inflow `inflow`; p1 does not depend on p2."""
     return chamber.p1_dot(p1, psi, psi_dot, p, Q1=inflow(t, p1, p))
+
+
+def F_n(p1, psi, psi_dot, p, p2):
+    """Cylinder pushing force [N]: eq. (11) with the rod pressure p2 [Pa], plus the end stops'
+    force at the piston position and speed of psi [rad], psi_dot [rad/s]; p1 [Pa]."""
+    S_dot = cylinder.S_dot(psi, psi_dot, p)
+    return chamber.force(p1, S_dot, p, p2) + end_stop.force(cylinder.x_cy(psi, p), S_dot, p)
 
 
 def rod_pressure_rate(V, S_dot, p1, p2, p):
@@ -122,22 +146,24 @@ def p2_dot(t, p1, p2, psi, psi_dot, p):
 def held_rates(V1, V2_, S_dot, p):
     """The states' rates with the piston-chamber volume V1, the rod-chamber volume V2_ [m^3] and
     the piston speed S_dot [m/s] held (one communication step): rates(t, s) for
-    s = (p1 [Pa], p2 [Pa], W_n [J]) -> [dp1/dt, dp2/dt [Pa/s], F_n S_dot [W]]."""
-    Q1 = p["Q1"]
+    s = (p1 [Pa], p2 [Pa], W_n [J]) -> [dp1/dt, dp2/dt [Pa/s], F_n S_dot [W]]; F_n includes
+    the end stops' force at the piston position x_cy = (V1 - V01) / A1, held too."""
+    F_stop = end_stop.force((V1 - p["V01"]) / p["A1"], S_dot, p)
 
     def rates(t, s):
         p1, p2 = s[0], s[1]
-        return [chamber.pressure_rate(V1, S_dot, Q1 + Q_vap(p1, p), p),
+        return [chamber.pressure_rate(V1, S_dot, inflow(t, p1, p), p),
                 rod_pressure_rate(V2_, S_dot, p1, p2, p),
-                chamber.force(p1, S_dot, p, p2) * S_dot]
+                (chamber.force(p1, S_dot, p, p2) + F_stop) * S_dot]
 
     return rates
 
 
 def check(p):
     """Raise ValueError (parameters.ParameterErrors) naming every parameter the model cannot use:
-    the chamber's (chamber.check), and stroke, V02, dp_cb, K_cb, K_vap, dp_vap > 0;
-    r_pilot, K_check, dp_check >= 0; p_cb, p_T, p_vap, p2_0 finite, with p_vap < p_T,
+    the chamber's (chamber.check), and stroke, V02, dp_cb, K_cb, K_vap, dp_vap, dx_stop > 0;
+    r_pilot, K_check, dp_check, K_v, dp_open, k_stop, c_stop >= 0; p_cb, p_T, p_vap, p2_0,
+    p_set finite, with p_vap < p_T,
     p_vap <= p2_0 and a stroke longer than x0 [SI]."""
     from .. import parameters as _parameters
 
@@ -147,8 +173,9 @@ def check(p):
     except ValueError as err:
         problems += getattr(err, "problems", [str(err)])
     try:
-        _parameters.check_limits(p, ("stroke", "V02", "dp_cb", "K_cb", "K_vap", "dp_vap"),
-                                 ("r_pilot", "K_check", "dp_check"), ("p_cb", "p_T", "p_vap", "p2_0"),
+        _parameters.check_limits(p, ("stroke", "V02", "dp_cb", "K_cb", "K_vap", "dp_vap", "dx_stop"),
+                                 ("r_pilot", "K_check", "dp_check", "K_v", "dp_open", "k_stop", "c_stop"),
+                                 ("p_cb", "p_T", "p_vap", "p2_0", "p_set"),
                                  units={name: default[1] for name, default in DEFAULTS.items()})
     except ValueError as err:
         problems += err.problems

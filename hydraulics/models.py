@@ -18,7 +18,9 @@ class Model(NamedTuple):
     such a step has a closed-form solution (`chamber.held_solution`).
     `p2_dot(t, p1, p2, psi, psi_dot, p)` [Pa/s] is the rate of the rod-chamber pressure when it
     is a state (None: p2 is the constant p["p2"] of eq. 11). `method` is the scipy solve_ivp
-    method of the monolithic reference: DOP853, or a stiff one where the model's valves are."""
+    method of the monolithic reference: DOP853, or a stiff one where the model's valves are.
+    `F_n(p1, psi, psi_dot, p, p2)` [N] is the cylinder force (eq. 11, `chamber.F_n`, unless
+    the model adds to it, as the end stops of `counterbalance` do)."""
 
     inflow: Callable
     p1_dot: Callable
@@ -26,6 +28,7 @@ class Model(NamedTuple):
     constant_inflow: Optional[Callable] = None
     p2_dot: Optional[Callable] = None
     method: str = "DOP853"
+    F_n: Callable = chamber.F_n
 
 
 #: FMU model name -> its Model. A new built-in hydraulic FMU registers here.
@@ -34,5 +37,6 @@ MODELS = {
     "HydraulicsVariableFlow": Model(flow.inflow, flow.p1_dot, flow.check, flow.constant_inflow),
     "HydraulicsReliefValve": Model(relief_valve.inflow, relief_valve.p1_dot, relief_valve.check),
     "HydraulicsCounterbalance": Model(counterbalance.inflow, counterbalance.p1_dot, counterbalance.check,
-                                      p2_dot=counterbalance.p2_dot, method="Radau"),
+                                      p2_dot=counterbalance.p2_dot, method="Radau",
+                                      F_n=counterbalance.F_n),
 }

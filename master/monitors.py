@@ -101,12 +101,14 @@ class DivergenceMonitor(Observer):
 
 
 class RegionMonitor(Observer):
-    """Warns when the bridge model leaves its physics (p1 < 0, block past upright); see bridgelift.validity.
+    """Warns when the bridge model leaves its physics (p1 < 0, block past upright, piston past
+    its stroke); see bridgelift.validity.
 
     `mechanics` and `hydraulics` name the instances; parameters are read from the mechanics
     slave after initialization. `hydraulic_slave`, if given, is the hydraulic instance: when it
     has a vapour floor p_vap (HydraulicsCounterbalance), the warnings use that floor and past
-    upright is no warning (its rod chamber holds the block).
+    upright is no warning (its rod chamber holds the block); when it has a `stroke` it is the
+    cylinder's, and a model with end stops (k_stop) may rest on them.
     """
 
     def __init__(self, mechanics: str, hydraulics: str, slave, hydraulic_slave=None):
@@ -116,7 +118,7 @@ class RegionMonitor(Observer):
         self._hydraulic = hydraulic_slave
         self.regions: list[dict] = []
         """{"what", "from", "to"} [s] of every spell outside the model's physics (for the figures)."""
-        self.columns = [(hydraulics, "p1"), (mechanics, "psi"), (mechanics, "phi")]
+        self.columns = [(hydraulics, "p1"), (mechanics, "psi"), (mechanics, "phi"), (hydraulics, "x_cy")]
         self._slave, self._check_class = slave, RegionCheck
 
     def on_start(self, execution) -> None:
@@ -125,7 +127,9 @@ class RegionMonitor(Observer):
         two_chamber = h is not None and "p_vap" in h.parameters and "p2" in h.outputs
         self.check = self._check_class({"alpha3": self._slave.get("alpha3")},
                                        floor=h.get("p_vap") if two_chamber else None,
-                                       holds_overrun=two_chamber)
+                                       holds_overrun=two_chamber,
+                                       stroke=h.get("stroke") if h is not None and "stroke" in h.parameters else None,
+                                       end_stops=h is not None and "k_stop" in h.parameters)
         self.read = execution.reader(self.columns)
         self.on_step(execution.time)
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import reference
-from ..hydraulics import chamber, cylinder, models
+from ..hydraulics import cylinder, models
 from ..validity import RegionCheck
 from .timegrid import TimeGrid
 from .results import RunResult, records, write_summary
@@ -116,14 +116,16 @@ def problem(sc, times=None) -> ReferenceProblem:
     return ReferenceProblem(p, model, [(t_, var, value) for t_, _, var, value in events], found, t, events)
 
 
-def outputs(states, p):
-    """Every output of the built-in models from the reference states: name -> array [SI]."""
+def outputs(states, p, model="Hydraulics"):
+    """Every output of the built-in models from the reference states of hydraulic model
+    `model`: name -> array [SI]."""
     psi, psi_dot, p1 = states["psi"], states["psi_dot"], states["p1"]
     out = {name: states[name] for name in reference.STATES[:8]}
     out["p1"] = p1
     # p2: a state of the model (HydraulicsCounterbalance), else eq. (11)'s constant.
     p2 = states.get("p2", [None] * len(p1))
-    out["F_n"] = np.array([chamber.F_n(a, b, c, p, d) for a, b, c, d in zip(p1, psi, psi_dot, p2)])
+    F_n = models.MODELS[model].F_n
+    out["F_n"] = np.array([F_n(a, b, c, p, d) for a, b, c, d in zip(p1, psi, psi_dot, p2)])
     if "p2" in states:
         out["p2"] = states["p2"]
     out["x_cy"] = np.array([cylinder.x_cy(a, p) for a in psi])
@@ -184,7 +186,7 @@ def solve_scenario(sc, rtol=1e-10, atol=1e-10, out_dir=None) -> tuple[RunResult,
     except reference.ReferenceFailure as err:
         states, reason = err.partial, str(err)
     n = len(states["psi"])
-    values = outputs(states, rp.parameters)
+    values = outputs(states, rp.parameters, rp.model)
     columns = []
     for inst, var in sc.record:
         if var in known:
@@ -199,9 +201,10 @@ def solve_scenario(sc, rtol=1e-10, atol=1e-10, out_dir=None) -> tuple[RunResult,
     data = records(["time"] + [f"{i}.{v}" for i, v in sc.record], zip(rp.t[:n], *(c[:n] for c in columns)))
     two_chamber = models.MODELS[rp.model].p2_dot is not None
     check = RegionCheck(rp.parameters, floor=rp.parameters["p_vap"] if two_chamber else None,
-                        holds_overrun=two_chamber)
+                        holds_overrun=two_chamber, stroke=rp.parameters.get("stroke"),
+                        end_stops="k_stop" in rp.parameters)
     for k in range(n):
-        check.update(rp.t[k], states["p1"][k], states["psi"][k], states["phi"][k])
+        check.update(rp.t[k], states["p1"][k], states["psi"][k], states["phi"][k], values["x_cy"][k])
     result = RunResult(status="completed" if reason is None else "failed", reason=reason,
                        start=sc.start, stop=sc.stop, t_end=float(rp.t[n - 1]) if n else sc.start,
                        step=sc.step, algorithm="monolithic", n_steps=max(n - 1, 0),

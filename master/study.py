@@ -231,7 +231,7 @@ def _reference(base, step, rtol, progress, times=None):
     except reference.ReferenceFailure as err:
         progress(f"  reference for step {step:g} s: {err}; runs are compared up to t={err.t_end:g} s")
         states = err.partial
-    return monolithic.outputs(states, p.parameters)
+    return monolithic.outputs(states, p.parameters, p.model)
 
 
 def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu_dir=None, rtol=1e-10,

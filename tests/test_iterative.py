@@ -234,7 +234,7 @@ def test_command_line_overrides_and_bad_values_exit_2(built_fmus, tmp_path, caps
 
 def _psi_error(run_dir, path, step, stop, fmu_dir):
     p = monolithic.problem(load(path, step=step, stop=stop, fmu_dir=fmu_dir))
-    ref = monolithic.outputs(reference.solve(p.parameters, p.t, model=p.model, changes=p.changes), p.parameters)
+    ref = monolithic.outputs(reference.solve(p.parameters, p.t, model=p.model, changes=p.changes), p.parameters, p.model)
     row = compare(read_results(run_dir / "results.csv"), ref, {"mechanics": "mechanics", "hydraulics": "hydraulics"})
     return row["max_psi"]
 
