@@ -6,6 +6,7 @@ Not embedded in the FMUs (it needs numpy and scipy).
 """
 import sys
 import types
+import warnings
 
 import numpy as np
 
@@ -112,8 +113,14 @@ def solve(p, t_eval, rtol=1e-10, atol=1e-10, model="Hydraulics", changes=(), sta
         t_local = np.append(t_eval[inside], b)
         done = np.count_nonzero(t_eval < a)
         try:
-            sol = solve_ivp(rhs, (a, b), s, method=method, rtol=rtol, atol=atols,
-                            t_eval=t_local, args=(p, p1_dot, multibody.bind(p), p2_dot, models.MODELS[model].F_n))
+            with warnings.catch_warnings():
+                # Radau's finite-difference Jacobian grows the step factor of a column that no
+                # rate depends on (W's) tenfold at each evaluation, without bound: on a long
+                # run it overflows to inf, harmlessly (that column's derivatives are 0).
+                warnings.filterwarnings("ignore", "overflow encountered in multiply", RuntimeWarning,
+                                        r"scipy\.integrate\._ivp\.common")
+                sol = solve_ivp(rhs, (a, b), s, method=method, rtol=rtol, atol=atols,
+                                t_eval=t_local, args=(p, p1_dot, multibody.bind(p), p2_dot, models.MODELS[model].F_n))
         except (ArithmeticError, ValueError) as err:  # the equations themselves failed (NaN angle ...)
             reached = t_eval[done - 1] if done else t0
             raise ReferenceFailure(f"monolithic reference ({method}, rtol {rtol:g}): the equations failed "
