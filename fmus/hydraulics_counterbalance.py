@@ -1,8 +1,9 @@
 """The HydraulicsCounterbalance FMU: both cylinder chambers as states, a counterbalance valve
-on the rod side, a check valve and a vapour-pressure floor (`bridgelift.hydraulics.counterbalance`).
+on the rod side, a check valve, a vapour-pressure floor, a pump relief valve and end stops at
+both ends of the stroke (`bridgelift.hydraulics.counterbalance`, `end_stop`).
 
 Same inputs and outputs as `Hydraulics`, plus the output p2; the parameters are Hydraulics'
-without the constant p2, plus the rod chamber's and the valves'. A thin shell; travels
+without the constant p2, plus the rod chamber's, the valves' and the end stops'. A thin shell; travels
 inside the FMU.
 """
 from ..hydraulics import chamber, counterbalance, end_stop
@@ -15,7 +16,8 @@ class HydraulicsCounterbalance(Hydraulics):
 
     States p1 (from p1_0), p2 (from p2_0) and W_n; psi, psi_dot held over each communication
     step, integrated by the embedded Dormand-Prince method (the valve laws depend on the
-    states, so there is no closed form). Invalid valve parameters fail
+    states, so there is no closed form). F_n includes the end stops' force, a function of the
+    inputs (computed on every read, like eq. 11's). Invalid valve parameters fail
     fmi2ExitInitializationMode with a message naming the parameter.
     """
 
