@@ -116,12 +116,15 @@ def test_long_run_agrees_with_the_reference(long_run):
     p, r, ref, _ = long_run
     x_ref = np.array([cylinder.x_cy(a, p) for a in ref["psi"]])
     # Gauss-Seidel at 1 ms; measured over 0-25 s: 1.8e-4 rad (at the impact, 21.58 s), x_cy
-    # 3.9e-5 m, and within 5e-7 m on the stop after 23 s.
+    # 3.9e-5 m; on the stop after 23 s 4.1e-7 m in x_cy and 26 kPa in p1.
     assert np.max(np.abs(r["mechanics.psi"] - ref["psi"])) < 5e-4
     assert np.max(np.abs(r["hydraulics.x_cy"] - x_ref)) < 1e-4
     on = r["time"] > 23.0
-    assert np.max(np.abs(r["hydraulics.x_cy"][on] - x_ref[on])) < 1e-5
-    assert np.max(np.abs(r["hydraulics.p1"][on] - ref["p1"][on])) < 0.5e6
+    assert np.max(np.abs(r["hydraulics.x_cy"][on] - x_ref[on])) < 2e-6
+    assert np.max(np.abs(r["hydraulics.p1"][on] - ref["p1"][on])) < 0.1e6
+    # The reference's F_n has the stop's force too (measured: within 265 N of 0.5-0.8 MN).
+    F_ref = monolithic.outputs(ref, p, "HydraulicsCounterbalance")["F_n"]
+    assert np.max(np.abs(r["hydraulics.F_n"][on] - F_ref[on])) < 2e3
 
 
 # ------------------------------------------------------------------ the paper's models: a warning
