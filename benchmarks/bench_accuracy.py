@@ -37,11 +37,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bridgelift import reference  # noqa: E402
-from bridgelift.master import monolithic, runner, scenario as scenario_mod  # noqa: E402
+from bridgelift import coupled  # noqa: E402
+from bridgelift import monolithic  # noqa: E402
+from bridgelift.master import runner, scenario as scenario_mod  # noqa: E402
 from bridgelift.master.algorithms import ALGORITHMS  # noqa: E402
-from bridgelift.master.plots import read_results  # noqa: E402
-from bridgelift.master.study import iterations  # noqa: E402
+from bridgelift.master.resultsfile import read_results  # noqa: E402
+from bridgelift.study import iterations  # noqa: E402
 
 TARGET = 1e-4
 """Max abs psi error [rad] a configuration must reach."""
@@ -99,7 +100,7 @@ def run_configuration(path, config, stop, work, repeat):
 def psi_error(sc, results, rtol=1e-10):
     """Max abs psi error [rad] of a run's results against the reference at the run's own times."""
     p = monolithic.problem(sc, times=results["time"])
-    states = reference.solve(p.parameters, p.t, rtol=rtol, model=p.model, changes=p.changes)
+    states = coupled.solve(p.parameters, p.t, rtol=rtol, model=p.model, changes=p.changes)
     return float(np.max(np.abs(results[f"{p.instances['mechanics']}.psi"] - states["psi"])))
 
 

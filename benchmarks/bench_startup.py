@@ -38,14 +38,14 @@ SCENARIO = REPO / "scenarios" / "tmm3m_lift.toml"
 TARGET_S = 0.5
 """Wall time [s] that `bridgelift run --stop 0.001` may spend beyond its loop, figures included."""
 VARIANTS = {"figures": [], "no plots": ["--no-plots"]}
-COMMAND = [sys.executable, "-m", "bridgelift.master.cli", "run", str(SCENARIO), "--stop", "0.001"]
+COMMAND = [sys.executable, "-m", "bridgelift.cli", "run", str(SCENARIO), "--stop", "0.001"]
 
 #: Parts measured in a fresh interpreter each: name -> Python code whose run time is printed.
 PARTS = {
-    "imports of `bridgelift run`": "import bridgelift.master.cli, bridgelift.master.runner",
+    "imports of `bridgelift run`": "import bridgelift.cli, bridgelift.master.runner",
     "matplotlib (Figure, Agg canvas)": "from matplotlib.figure import Figure\n"
                                         "from matplotlib.backends.backend_agg import FigureCanvasAgg",
-    "five figures, imports included": "from bridgelift.master import plots\n"
+    "five figures, imports included": "from bridgelift import plots\n"
                                       "plots.plot_results({csv!r}, {out!r}, title='tmm3m_lift')",
 }
 

@@ -25,10 +25,10 @@ LIFT = ROOT / "scenarios" / "tmm3m_lift.toml"
 
 
 def _sweep(runs, stop, workers, out, stream=None):
-    from bridgelift.master import sweep
+    from bridgelift import sweeps
 
     t0 = time.perf_counter()
-    rows = sweep.sweep(LIFT, [f"hydraulics.Q1=3e-4:6e-4:{runs}"], metrics=["p1_peak", "psi_end"], workers=workers,
+    rows = sweeps.sweep(LIFT, [f"hydraulics.Q1=3e-4:6e-4:{runs}"], metrics=["p1_peak", "psi_end"], workers=workers,
                        stop=stop, out=out, progress=lambda line: None, stream=stream or open(os.devnull, "w"))
     total = time.perf_counter() - t0
     assert all(r["status"] == "completed" for r in rows), [r["reason"] for r in rows]

@@ -13,9 +13,11 @@ import json
 import math
 from dataclasses import dataclass
 
-from .master import monolithic, runner, scenario as scenario_mod
-from .master.results import ArrayRecorder, EveryInterval, RunResult, summary as summary_of
-from .master.variant import variant
+from bridgelift import monolithic
+from bridgelift.master import runner, scenario as scenario_mod
+from bridgelift.master.results import ArrayRecorder, EveryInterval, RunResult, summary as summary_of
+from bridgelift.master.variant import variant
+from bridgelift.monitors import region_monitors
 
 
 @dataclass
@@ -101,11 +103,11 @@ def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=No
     memory = ArrayRecorder(sc.record)
     kept = memory if record_interval is None else EveryInterval(memory, record_interval)
     if out is None:
-        result, extra = runner.execute(sc, [kept], progress, interrupts)
+        result, extra = runner.execute(sc, [kept], progress, interrupts, monitors=[region_monitors])
         extra["record_interval"] = record_interval
     else:
         result, extra = runner.run_into(sc, out, progress, interrupts, observers=[kept],
-                                        record_interval=record_interval)
+                                        record_interval=record_interval, monitors=[region_monitors])
     return Result(memory.data(), _as_json(result, extra), result)
 
 

@@ -5,6 +5,7 @@ the FMUs declare as their start values, read three of them with their lost expon
 (`READINGS`), as `scenarios/tmm3m_lift.toml` does, so that a tool running the FMUs as
 they are gets the lift the paper describes (docs/model.md says why each reading).
 """
+from math import isfinite
 from typing import Dict, NamedTuple
 
 
@@ -104,8 +105,6 @@ def check_limits(p, positive=(), non_negative=(), finite=(), units=None) -> None
     the `positive` ones must be finite and > 0, the `non_negative` ones finite and >= 0, the
     `finite` ones finite (a mass of zero divides by zero, a negative stiffness pushes).
     `units` (name -> unit) names the units of parameters that are not in `ALL`."""
-    from math import isfinite
-
     problems = []
     for names, test, expected in ((positive, lambda x: x > 0.0, "a finite value > 0"),
                                   (non_negative, lambda x: x >= 0.0, "a finite value >= 0"),

@@ -10,7 +10,7 @@ floor, and past upright is within its physics (the region is still tracked, for 
 """
 from math import degrees, pi
 
-from .mechanics import multibody
+from bridgelift.mechanics import multibody
 
 
 class _Region:

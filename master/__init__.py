@@ -1,24 +1,26 @@
-"""A general FMI 2.0 and 3.0 co-simulation master, one concept per module.
+"""A generic FMI 2.0 and 3.0 co-simulation master, one concept per module.
+
+It imports nothing of the application on top of it (`bridgelift`, its models and FMUs):
+built-in model names reach it through a catalogue the application passes in, and the
+application adds its own observers (`runner`'s `monitors=`).
 
 - `slave`: one FMU instance (`FmuSlave`), its variables and errors; `slave3`: the same for
-  FMI 3.0 (`Fmu3Slave`), and `open_slave` choosing by the FMU's version.
+  FMI 3.0 (`Fmu3Slave`), and `open_slave` choosing by the FMU's version; `extraction`,
+  `fmucheck`: unpacking and checking an FMU file.
 - `algorithms`: connections and coupling algorithms (`Jacobi`, `GaussSeidel`), with input
-  extrapolation of order 0, 1 or 2.
+  extrapolation of order 0, 1 or 2; `iterative`, `acceleration`: the iterative algorithms.
 - `events`: timed events applied between steps.
 - `execution`: the loop from start to stop (`Execution`); `timegrid`: time in integer ns ticks;
   `stepcontrol`, `indicators`: the error-controlled step; `rollback`: saved states.
-- `results`: the `RunResult`, observers (`CsvRecorder`) and the summary file.
-- `monitors`: observers that warn: `DivergenceMonitor` (a coupling going unstable) and
-  `RegionMonitor` (the bridge model outside its physics).
-- `scenario`: loading and checking TOML scenario files; `runner`: running one into a folder;
-  `plots`: the figures; `cli`: the `bridgelift` command.
-- `monolithic`: a bridge scenario as one ODE system (`bridgelift reference`); `study`:
-  coupling-error studies against it (`bridgelift study`); `fidelity`: docs/fidelity.md.
+- `results`: the `RunResult`, observers (`CsvRecorder`) and the summary file; `resultsfile`:
+  reading a results.csv back; `compare`: the difference between two of them.
+- `monitors`: `DivergenceMonitor`, an observer that warns of a coupling going unstable.
+- `scenario`: loading and checking TOML scenario files; `variant`: a loaded scenario with
+  other settings and parameter values; `runner`: running one into a folder.
 - `ssp`: SSP 1.0 archives: `export_ssp` writes a scenario as one, `load_ssp` reads one (ours
   or another tool's) into the same `Scenario`.
-- `variant`: a loaded scenario with other settings and parameter values (`bridgelift.simulate`);
-  `engine`: many runs on Dask (local cluster, scheduler, or serial); `sweep`, `metrics`,
-  `sweep_plots`: `bridgelift sweep`.
+- `engine`: many runs on Dask (local cluster, scheduler, or serial); `interrupts`: SIGINT and
+  SIGTERM ending a run at a communication point; `outputs`: output folders.
 """
 
 from .algorithms import ALGORITHMS, Connection, CouplingAlgorithm, GaussSeidel, Jacobi

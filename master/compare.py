@@ -1,5 +1,5 @@
-"""`bridgelift compare RUN_DIR REFERENCE_DIR`: the difference between two results.csv files
-(a co-simulation and its monolithic reference, or any two runs), per variable.
+"""The difference between two results.csv files (a co-simulation and a reference solution
+of the same system, or any two runs), per variable; the `compare` command's work.
 
 Both files have a `time` column (increasing) and one column `<instance>.<variable>` per
 recorded variable. Over the time both cover, the comparison is on the run's times, or on the
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .plots import read_results
+from .resultsfile import read_results
 
 #: Panels of the difference figure: at most this many variables, in the file's order.
 MAX_PANELS = 12
@@ -120,7 +120,7 @@ def differences(run, ref):
 
 def plot_differences(t, diffs, path, title):
     """One panel per variable (at most MAX_PANELS) of run - reference against time."""
-    import matplotlib
+    import matplotlib  # here, not with the module: a slow import that only figures need
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -1,16 +1,18 @@
-"""The engine under `bridgelift sweep` and `bridgelift study`: many runs on Dask distributed.
+"""Many runs on Dask distributed (the engine under parameter sweeps and coupling-error studies).
 
 `Engine(scheduler=None, workers=None)` starts a `distributed.LocalCluster` of worker
 processes (one thread each, `workers` of them, default: the CPUs), or connects to the
 scheduler at `scheduler` ("tcp://host:8786"), or, with `workers=0`, runs everything
 serially in this process (the same task functions, for comparison and debugging).
 
-Workers need bridgelift installed, not the client's files: `ship(sc)` sends the FMUs of a
+Workers need the package installed, not the client's files: `ship(sc)` sends the FMUs of a
 scenario once to every worker (`Client.scatter(..., broadcast=True)`, the bytes of each
 .fmu), and `materialize` writes them into the worker's local folder where the task opens
 them. `map` keeps at most a bounded number of tasks in flight and releases each future as
 soon as its result is handed over, so the client's memory does not grow with the number of
 runs. Plug-in modules go to the workers with `Client.upload_file` (`upload`).
+`distributed` is imported only where a cluster is used: a serial engine does not pay for
+its slow import.
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
-"""Observers that watch a run and warn: a coupling that goes unstable, a model outside its physics.
+"""An observer that watches a run and warns when a coupling goes unstable (`DivergenceMonitor`).
 
-They never stop a run (a heuristic must not throw away a result); their warnings go into the
+Monitors never stop a run (a heuristic must not throw away a result); their warnings go into the
 RunResult, summary.json and the terminal, each with the time it refers to.
 """
 from __future__ import annotations
@@ -98,44 +98,3 @@ class DivergenceMonitor(Observer):
                 self.execution.warn(f"coupling looks unstable: {name} oscillates with a growing "
                                     f"amplitude ({found}); use a smaller step, gauss-seidel or input "
                                     f"extrapolation")
-
-
-class RegionMonitor(Observer):
-    """Warns when the bridge model leaves its physics (p1 < 0, block past upright); see bridgelift.validity.
-
-    `mechanics` and `hydraulics` name the instances; parameters are read from the mechanics
-    slave after initialization. `hydraulic_slave`, if given, is the hydraulic instance: when it
-    has a vapour floor p_vap (HydraulicsCounterbalance), the warnings use that floor and past
-    upright is no warning (its rod chamber holds the block).
-    """
-
-    def __init__(self, mechanics: str, hydraulics: str, slave, hydraulic_slave=None):
-        from ..validity import RegionCheck
-
-        self.names = (mechanics, hydraulics)
-        self._hydraulic = hydraulic_slave
-        self.regions: list[dict] = []
-        """{"what", "from", "to"} [s] of every spell outside the model's physics (for the figures)."""
-        self.columns = [(hydraulics, "p1"), (mechanics, "psi"), (mechanics, "phi")]
-        self._slave, self._check_class = slave, RegionCheck
-
-    def on_start(self, execution) -> None:
-        self.execution = execution
-        h = self._hydraulic
-        two_chamber = h is not None and "p_vap" in h.parameters and "p2" in h.outputs
-        self.check = self._check_class({"alpha3": self._slave.get("alpha3")},
-                                       floor=h.get("p_vap") if two_chamber else None,
-                                       holds_overrun=two_chamber)
-        self.read = execution.reader(self.columns)
-        self.on_step(execution.time)
-
-    def on_step(self, t: float) -> None:
-        self.check.update(t, *self.read())
-
-    def on_end(self, result) -> None:
-        if not hasattr(self, "check"):  # the run failed before its start
-            return
-        mechanics, hydraulics = self.names
-        for message in self.check.messages(hydraulics=hydraulics, mechanics=mechanics):
-            self.execution.warn(message)
-        self.regions = self.check.spans()

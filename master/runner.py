@@ -7,9 +7,7 @@ from .events import Event
 from .execution import Execution
 from .timegrid import TimeGrid
 from .interrupts import StopOnSignal
-from .monitors import DivergenceMonitor, RegionMonitor
-from .monolithic import roles
-from .plots import FIGURES
+from .monitors import DivergenceMonitor
 from .results import CsvRecorder, EveryInterval, Observer, OutputError, RunResult, write_summary
 from .slave import format_time
 from .slave3 import open_slave
@@ -58,39 +56,42 @@ def _interrupted(result, interrupts):
     result.reason = f"interrupted by the user ({interrupts.name}) {at}{landed}"
 
 
-def run_scenario(sc, out_dir, progress=None, interrupts=None, observers=(), record_interval=None) -> RunResult:
+def run_scenario(sc, out_dir, progress=None, interrupts=None, observers=(), record_interval=None,
+                 monitors=()) -> RunResult:
     """Run scenario `sc` (from scenario.load) and write its results into out_dir; returns the RunResult.
 
     With `interrupts` (master/interrupts.py) a first SIGINT or SIGTERM during the run ends it
     at the next communication point, with status 'interrupted'; one before the run starts
     raises KeyboardInterrupt, after freeing whatever was instantiated. `observers` see the
-    run as well (`bridgelift.simulate` adds an in-memory recorder). `record_interval` [s]:
+    run as well (an in-memory recorder, say). `record_interval` [s]:
     results.csv gets a row per interval instead of one per communication point (see
-    `results.EveryInterval`).
+    `results.EveryInterval`). `monitors` are factories `factory(sc, slaves) -> [Observer]`,
+    called once the slaves are open (an application's own warnings, such as a model's region).
     """
-    return run_into(sc, out_dir, progress, interrupts, observers, record_interval)[0]
+    return run_into(sc, out_dir, progress, interrupts, observers, record_interval, monitors)[0]
 
 
 def run_into(sc, out_dir, progress=None, interrupts=None, observers=(),
-             record_interval=None) -> tuple[RunResult, dict]:
+             record_interval=None, monitors=()) -> tuple[RunResult, dict]:
     """`run_scenario`, returning (RunResult, the summary's other keys)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    # Files of an earlier run in the same folder must not pass for this run's results.
-    for stale in ["results.csv", "summary.json", *(f"{stem}.png" for stem in FIGURES)]:
+    # Files of an earlier run in the same folder must not pass for this run's results (the
+    # caller that draws figures removes its own).
+    for stale in ["results.csv", "summary.json"]:
         (out / stale).unlink(missing_ok=True)
     recorder = CsvRecorder(out / "results.csv", sc.record)
     if record_interval is not None:
         recorder = EveryInterval(recorder, record_interval)
-    result, extra = execute(sc, [recorder, *observers], progress, interrupts)
+    result, extra = execute(sc, [recorder, *observers], progress, interrupts, monitors)
     extra["record_interval"] = record_interval  # None: a row per communication point
     _write_summary(out, result, extra)
     return result, extra
 
 
-def execute(sc, observers, progress=None, interrupts=None) -> tuple[RunResult, dict]:
+def execute(sc, observers, progress=None, interrupts=None, monitors=()) -> tuple[RunResult, dict]:
     """Run scenario `sc` with `observers` (recorders), writing nothing: (RunResult, the summary's
-    other keys). `interrupts` as for run_scenario."""
+    other keys). `interrupts` and `monitors` as for run_scenario."""
     slaves = {}
     snapshot = ParameterSnapshot(slaves)
     extra = {
@@ -100,16 +101,13 @@ def execute(sc, observers, progress=None, interrupts=None) -> tuple[RunResult, d
         "algorithm_options": sc.algorithm_options(),
         "instances": {n: {"fmu": str(i.fmu.resolve())} for n, i in sc.instances.items()},
     }
-    bridge, not_a_bridge = roles(sc)
+    factories, monitors = monitors, []
     try:
         for name, inst in sc.instances.items():
             slaves[name] = open_slave(inst.fmu, name)
-        monitors = [DivergenceMonitor()]
+        monitors = [DivergenceMonitor(), *(m for factory in factories for m in factory(sc, slaves))]
         # First: no other observer sees a point the run then does not complete.
         stop = [StopOnSignal(interrupts)] if interrupts is not None else []
-        if not not_a_bridge:  # the model-region warnings are the bridge's
-            monitors.append(RegionMonitor(bridge["mechanics"], bridge["hydraulics"],
-                                          slaves[bridge["mechanics"]], slaves[bridge["hydraulics"]]))
         execution = Execution(
             slaves,
             sc.master_connections(),

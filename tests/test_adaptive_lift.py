@@ -5,9 +5,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bridgelift import reference
-from bridgelift.master import cli, monolithic, runner, study
-from bridgelift.master.plots import read_results
+from bridgelift import coupled
+from bridgelift import cli, monolithic, study
+from bridgelift.master import runner
+from bridgelift.master.resultsfile import read_results
 from bridgelift.master.scenario import ScenarioError, _check_step_control, load
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "tmm3m_lift.toml"
@@ -22,7 +23,7 @@ def lift(tmp_path, name, built_fmus, **overrides):
 
 def psi_error(sc, results):
     p = monolithic.problem(sc, times=results["time"])
-    states = reference.solve(p.parameters, p.t, rtol=1e-10, model=p.model, changes=p.changes)
+    states = coupled.solve(p.parameters, p.t, rtol=1e-10, model=p.model, changes=p.changes)
     return float(np.max(np.abs(results["mechanics.psi"] - states["psi"])))
 
 

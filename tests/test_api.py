@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import bridgelift
-from bridgelift.master import cli, scenario
+from bridgelift import cli
+from bridgelift.master import scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 LIFT = ROOT / "scenarios" / "tmm3m_lift.toml"

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from bridgelift.master import cli, scenario
+from bridgelift import cli
+from bridgelift.master import scenario
 from bridgelift.master.execution import Execution
 from bridgelift.master.results import CsvRecorder, Observer
 from test_scenario import GOOD as SCENARIO_GOOD
@@ -63,7 +64,7 @@ def _cli(args, tmp_path, **kw):
     """Run the bridgelift CLI in a subprocess; returns the CompletedProcess."""
     env = {**os.environ, "XDG_CACHE_HOME": os.environ.get("XDG_CACHE_HOME", str(tmp_path / "cache"))}
     env.update(kw.pop("env", {}))
-    return subprocess.run([sys.executable, "-m", "bridgelift.master.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "bridgelift.cli", *args], capture_output=True,
                           text=True, env=env, timeout=kw.pop("timeout", 300), **kw)
 
 
@@ -166,7 +167,7 @@ def test_a_read_only_output_folder_is_bad_input(write, tmp_path, built_fmus):
     mnt = tmp_path / "ro"
     mnt.mkdir()
     path = write(GOOD)
-    r = _unshare(f"mount -t tmpfs -o ro,size=16k none {mnt} && {sys.executable} -m bridgelift.master.cli run "
+    r = _unshare(f"mount -t tmpfs -o ro,size=16k none {mnt} && {sys.executable} -m bridgelift.cli run "
                  f"{path} --out {mnt}/out", mnt)
     assert r.returncode == 2, r.stderr
     assert "error: --out: cannot write into" in r.stderr and "Read-only file system" in r.stderr, r.stderr
@@ -185,7 +186,7 @@ def test_a_full_disk_during_a_run_keeps_whole_rows_and_says_so(write, tmp_path, 
     mnt.mkdir()
     kept.mkdir()
     path = write(GOOD.replace("stop = 0.01", "stop = 2.0").replace('"mechanics.psi", ', '"mechanics.*", '))
-    r = _unshare(f"mount -t tmpfs -o size=64k none {mnt} && {sys.executable} -m bridgelift.master.cli run {path} "
+    r = _unshare(f"mount -t tmpfs -o size=64k none {mnt} && {sys.executable} -m bridgelift.cli run {path} "
                  f"--out {mnt}/out; echo rc=$?; cp {mnt}/out/* {kept}/ 2>/dev/null; true", mnt)
     assert "rc=1" in r.stdout, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr, r.stderr
@@ -211,7 +212,7 @@ def test_a_file_size_limit_during_a_run_keeps_whole_rows_and_the_summary(write, 
 
     path = write(GOOD.replace("stop = 0.01", "stop = 5.0"))  # about 500 B a row, 2.5 MB in all
     out = tmp_path / "out"
-    r = subprocess.run([sys.executable, "-m", "bridgelift.master.cli", "run", str(path), "--out", str(out)],
+    r = subprocess.run([sys.executable, "-m", "bridgelift.cli", "run", str(path), "--out", str(out)],
                        capture_output=True, text=True, preexec_fn=limit, timeout=300,
                        env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1", "MPLBACKEND": "Agg"})
     assert r.returncode == 1, r.stderr
@@ -367,7 +368,7 @@ def _wait_for(predicate, proc, seconds=120):
 def _start_run(built_fmus, tmp_path, *extra):
     env = {**os.environ, "TMPDIR": str(tmp_path / "tmp")}
     (tmp_path / "tmp").mkdir(exist_ok=True)
-    return subprocess.Popen([sys.executable, "-m", "bridgelift.master.cli", "run", str(LIFT), "--out",
+    return subprocess.Popen([sys.executable, "-m", "bridgelift.cli", "run", str(LIFT), "--out",
                              str(tmp_path / "out"), "--fmu-dir", str(built_fmus["Mechanics"].parent), *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
 
@@ -395,7 +396,7 @@ def test_a_signal_during_a_run_ends_it_as_interrupted_with_its_rows(signum, name
 def test_ctrl_c_before_the_run_says_nothing_ran(tmp_path):
     # A fresh FMU cache: the run first builds the FMUs, which gives time to interrupt it.
     env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")}
-    proc = subprocess.Popen([sys.executable, "-m", "bridgelift.master.cli", "run", str(LIFT), "--out",
+    proc = subprocess.Popen([sys.executable, "-m", "bridgelift.cli", "run", str(LIFT), "--out",
                              str(tmp_path / "out")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=env)
     assert _wait_for(lambda: (tmp_path / "cache" / "bridgelift" / "fmus").is_dir(), proc), proc.communicate()

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from bridgelift.master import cli
+from bridgelift import cli
 
 
 def _folder(tmp_path, name, text):

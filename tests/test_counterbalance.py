@@ -8,10 +8,11 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from bridgelift import parameters, reference
+from bridgelift import parameters, coupled
 from bridgelift.hydraulics import chamber, counterbalance as cb, cylinder, models
-from bridgelift.master import cli, monolithic, runner, scenario
-from bridgelift.master.plots import read_results
+from bridgelift import cli, monolithic
+from bridgelift.master import runner, scenario
+from bridgelift.master.resultsfile import read_results
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 SCENARIO = SCENARIOS / "tmm3m_lift_counterbalance.toml"
@@ -127,8 +128,8 @@ def test_reference_of_the_wide_open_valve_converges_to_the_papers_model(K_cb):
     # (measured: 6.6e-8 rad and 3.0e-6 of p1 at 1e-6; ten times less at 1e-5).
     t = np.linspace(0.0, 0.3, 301)
     plain = {**parameters.defaults(), "k3": 1e6, "b3": 2e4}
-    a = reference.solve(plain, t, model="Hydraulics")
-    b = reference.solve({**plain, **{k: v[0] for k, v in cb.DEFAULTS.items()}, **WIDE_OPEN, "K_cb": K_cb},
+    a = coupled.solve(plain, t, model="Hydraulics")
+    b = coupled.solve({**plain, **{k: v[0] for k, v in cb.DEFAULTS.items()}, **WIDE_OPEN, "K_cb": K_cb},
                         t, model="HydraulicsCounterbalance")
     scale = 1e-6 / K_cb
     assert np.max(np.abs(b["p2"] - 3e6)) < 300.0 * scale
@@ -168,7 +169,7 @@ def lift(built_fmus, tmp_path_factory):
     assert result.status == "completed", result.reason
     rp = monolithic.problem(sc)
     assert rp.model == "HydraulicsCounterbalance"
-    ref = reference.solve(rp.parameters, rp.t, model=rp.model, changes=rp.changes)
+    ref = coupled.solve(rp.parameters, rp.t, model=rp.model, changes=rp.changes)
     return sc, read_results(folder / "results.csv"), ref, result
 
 
@@ -196,7 +197,7 @@ def test_whole_lift_agrees_with_the_reference(lift):
 
 def test_lift_keeps_the_default_pace_and_the_valve_carries_the_load_past_upright(lift):
     sc, r, _, _ = lift
-    default = reference.solve({**monolithic.problem(sc).parameters, "p2": 3e6}, np.array([0.0, 16.0]))
+    default = coupled.solve({**monolithic.problem(sc).parameters, "p2": 3e6}, np.array([0.0, 16.0]))
     psi = r["mechanics.psi"]
     k16 = int(round(16.0 / DT))
     # Measured: 74.75 deg against the default's 74.24 deg at 16 s; 51.8 deg at 20 s.

@@ -5,10 +5,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bridgelift import parameters, reference
+from bridgelift import parameters, coupled
 from bridgelift.hydraulics import chamber
-from bridgelift.master import cli, runner, scenario
-from bridgelift.master.plots import read_results
+from bridgelift import cli
+from bridgelift.master import runner, scenario
+from bridgelift.master.resultsfile import read_results
 from bridgelift.mechanics import multibody
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
@@ -46,7 +47,7 @@ def test_default_scenario_matches_the_monolithic_solution(lift):
     _, out = lift
     r = read_results(out / "results.csv")
     p = {**parameters.values(), "k3": 1e6, "Q1": 4.6e-4, "b3": 2e4}
-    ref = reference.solve(p, r["time"][::100])
+    ref = coupled.solve(p, r["time"][::100])
     err_psi = np.max(np.abs(r["mechanics.psi"][::100] - ref["psi"]))
     err_p1 = np.max(np.abs(r["hydraulics.p1"][::100] - ref["p1"]))
     # Gauss-Seidel at 1 ms: measured 7.3e-5 rad and 0.28 MPa (Jacobi: 4.4e-4 rad, 1.3 MPa).

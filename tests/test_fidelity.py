@@ -1,7 +1,7 @@
 """docs/fidelity.md stays true: its claims section is what the code measures today."""
 from pathlib import Path
 
-from bridgelift.master import fidelity
+from bridgelift import fidelity
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "fidelity.md"

@@ -10,8 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bridgelift.master import cli, fidelity, scenario
-from bridgelift.master.plots import read_results
+from bridgelift import cli, fidelity
+from bridgelift.master import scenario
+from bridgelift.master.resultsfile import read_results
 
 ROOT = Path(__file__).resolve().parents[1]
 LIFT = ROOT / "scenarios" / "tmm3m_lift.toml"

@@ -99,7 +99,7 @@ def test_two_fmi3_builds_are_byte_identical_with_a_token_from_the_content(built_
 
 def test_bridgelift_fmus_builds_fmi3_fmus(tmp_path):
     out = tmp_path / "fmus"
-    done = subprocess.run([sys.executable, "-m", "bridgelift.master.cli", "fmus", "--fmi-version", "3",
+    done = subprocess.run([sys.executable, "-m", "bridgelift.cli", "fmus", "--fmi-version", "3",
                            "--out", str(out)], capture_output=True, text=True, cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert sorted(p.stem for p in out.glob("*.fmu")) == sorted(build.BUILTIN)
@@ -178,7 +178,7 @@ def test_shipped_fmi3_scenarios_load_with_their_versions(built_fmus, fmi3_fmus):
 
 
 def test_mixed_lift_travels_as_ssp_and_runs_the_same(built_fmus, fmi3_fmus, tmp_path):
-    from bridgelift.master import cli
+    from bridgelift import cli
 
     mixed = ROOT / "scenarios" / "tmm3m_lift_mixed_fmi.toml"
     fmu_dir = built_fmus["Mechanics"].parent
@@ -195,7 +195,7 @@ def test_mixed_lift_travels_as_ssp_and_runs_the_same(built_fmus, fmi3_fmus, tmp_
 
 
 def test_fmi3_only_types_travel_in_ssp_as_real_and_integer_values(tmp_path, capsys):
-    from bridgelift.master import cli
+    from bridgelift import cli
 
     feedthrough = reference_fmu(3, "Feedthrough")
     start = {"Float32_continuous_input": 1.5, "Int8_input": -3, "UInt64_input": 7,

@@ -18,10 +18,11 @@ import numpy as np
 import pytest
 
 from bridgelift import parameters
-from bridgelift.master import cli, runner, scenario, ssp
+from bridgelift import cli
+from bridgelift.master import runner, scenario, ssp
 from bridgelift.master.algorithms import Connection, JacobiLibcosimOrder
 from bridgelift.master.execution import Execution
-from bridgelift.master.plots import read_results
+from bridgelift.master.resultsfile import read_results
 from bridgelift.master.slave import FmuSlave
 
 from test_master import Memory

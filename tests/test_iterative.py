@@ -8,17 +8,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bridgelift import reference
-from bridgelift.master import cli, monolithic
+from bridgelift import coupled
+from bridgelift import cli, monolithic
 from bridgelift.master.acceleration import IQNILS, Aitken, NoAcceleration
 from bridgelift.master.algorithms import Connection
 from bridgelift.master.execution import Execution
 from bridgelift.master.iterative import IterativeGaussSeidel
-from bridgelift.master.plots import read_results
+from bridgelift.master.resultsfile import read_results
 from bridgelift.master.runner import run_scenario
 from bridgelift.master.scenario import ScenarioError, load
 from bridgelift.master.slave import ConfigurationError
-from bridgelift.master.study import compare
+from bridgelift.study import compare
 
 from test_master import HYD, MECH, START, X0, V0, P0, Memory, bridge_like, discrete, monolithic as exact, run
 from toy_slaves import LinearSlave
@@ -234,7 +234,7 @@ def test_command_line_overrides_and_bad_values_exit_2(built_fmus, tmp_path, caps
 
 def _psi_error(run_dir, path, step, stop, fmu_dir):
     p = monolithic.problem(load(path, step=step, stop=stop, fmu_dir=fmu_dir))
-    ref = monolithic.outputs(reference.solve(p.parameters, p.t, model=p.model, changes=p.changes), p.parameters)
+    ref = monolithic.outputs(coupled.solve(p.parameters, p.t, model=p.model, changes=p.changes), p.parameters)
     row = compare(read_results(run_dir / "results.csv"), ref, {"mechanics": "mechanics", "hydraulics": "hydraulics"})
     return row["max_psi"]
 

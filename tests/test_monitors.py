@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bridgelift import parameters
-from bridgelift.master import cli
+from bridgelift import cli
 from bridgelift.master.monitors import SwingTracker
 from bridgelift.validity import RegionCheck
 

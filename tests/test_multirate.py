@@ -122,7 +122,7 @@ def test_on_the_lift_hydraulics_sub_steps_buy_no_accuracy_and_mechanics_ones_lit
 def test_too_many_substeps_exit_2_at_the_scenario_check(built_fmus, tmp_path, capsys):
     # A sub-step below the 1 ns time grid, or so many that one step would run for hours where
     # no signal can stop it, is bad input: refused before anything runs or is written.
-    from bridgelift.master import cli
+    from bridgelift import cli
 
     fmu_dir = str(built_fmus["Mechanics"].parent)
     for k, expected in ((10**20, "expected a whole number of sub-steps per communication step from 1 to 100000"),

@@ -4,7 +4,7 @@ import argparse
 import re
 from pathlib import Path
 
-from bridgelift.master import cli
+from bridgelift import cli
 from bridgelift.master.variant import SETTINGS
 
 README = Path(__file__).resolve().parents[1] / "README.md"
@@ -49,7 +49,9 @@ def test_sweep_vary_help_names_every_setting():
     assert [s for s in SETTINGS if s not in vary.help] == []
 
 
-def test_readme_names_every_master_module():
+def test_readme_names_every_module_of_the_master_and_of_the_bridge():
     section = README.read_text().split("## The master", 1)[1].split("\n## ", 1)[0]
-    modules = sorted(f.name for f in (README.parent / "master").glob("*.py") if f.name != "__init__.py")
-    assert [m for m in modules if f"`{m}`" not in section] == []
+    master, bridge = section.split("in `bridgelift/`", 1)
+    for folder, text in (("master", master), ("bridgelift", bridge)):
+        modules = sorted(f.name for f in (README.parent / folder).glob("*.py") if f.name != "__init__.py")
+        assert [m for m in modules if f"`{m}`" not in text] == [], folder

@@ -4,7 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from bridgelift.master import CsvRecorder, cli
+from bridgelift import cli
+from bridgelift.master import CsvRecorder
 from bridgelift.master.results import EveryInterval
 
 from test_master import RECORDED, bridge_like, run

@@ -5,9 +5,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bridgelift import parameters, reference
-from bridgelift.master import cli, monolithic, scenario
-from bridgelift.master.plots import read_results
+from bridgelift import parameters, coupled
+from bridgelift import cli, monolithic
+from bridgelift.master import scenario
+from bridgelift.master.resultsfile import read_results
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 LIFT = {**parameters.values(), "k3": 1e6, "Q1": 4.6e-4, "b3": 2e4}
@@ -15,21 +16,21 @@ LIFT = {**parameters.values(), "k3": 1e6, "Q1": 4.6e-4, "b3": 2e4}
 
 def test_reference_converges_as_rtol_tightens():
     t = np.linspace(0.0, 20.0, 2001)
-    default = reference.solve(LIFT, t)  # rtol 1e-10
-    tight = reference.solve(LIFT, t, rtol=1e-12, atol=1e-12)
+    default = coupled.solve(LIFT, t)  # rtol 1e-10
+    tight = coupled.solve(LIFT, t, rtol=1e-12, atol=1e-12)
     # Measured: 3.5e-11 rad against rtol 1e-13 (p1: 0.064 Pa).
     assert np.max(np.abs(default["psi"] - tight["psi"])) < 1e-9
     assert np.max(np.abs(default["p1"] - tight["p1"])) < 1.0
-    loose = reference.solve(LIFT, t, rtol=1e-8, atol=1e-8)
+    loose = coupled.solve(LIFT, t, rtol=1e-8, atol=1e-8)
     assert np.max(np.abs(loose["psi"] - tight["psi"])) > 1e-10  # the comparison can tell rtols apart
 
 
 def test_parameter_change_restarts_the_integration():
     t = np.linspace(0.0, 8.0, 801)
-    same = reference.solve(LIFT, t, changes=[(4.0, "Q1", LIFT["Q1"])])
-    plain = reference.solve(LIFT, t)
+    same = coupled.solve(LIFT, t, changes=[(4.0, "Q1", LIFT["Q1"])])
+    plain = coupled.solve(LIFT, t)
     assert np.max(np.abs(same["psi"] - plain["psi"])) < 1e-9
-    stop = reference.solve(LIFT, t, changes=[(4.0, "Q1", 0.0)])
+    stop = coupled.solve(LIFT, t, changes=[(4.0, "Q1", 0.0)])
     before, after = t <= 4.0, t > 6.0
     np.testing.assert_array_equal(stop["psi"][before], same["psi"][before])
     # Pump stopped: the block only rings on the oil column about where it was at 4 s.
@@ -69,7 +70,7 @@ def test_scenario_events_become_parameter_changes(tmp_path, built_fmus):
 
 
 def test_solver_failure_keeps_the_rows_computed_before_it(tmp_path, built_fmus, monkeypatch):
-    real = reference.solve_ivp
+    real = coupled.solve_ivp
 
     def gives_up_after_one_second(fun, span, y0, **kw):
         sol = real(fun, span, y0, **kw)
@@ -77,7 +78,7 @@ def test_solver_failure_keeps_the_rows_computed_before_it(tmp_path, built_fmus, 
         sol.t, sol.y, sol.success, sol.message = sol.t[keep], sol.y[:, keep], False, "step size too small"
         return sol
 
-    monkeypatch.setattr(reference, "solve_ivp", gives_up_after_one_second)
+    monkeypatch.setattr(coupled, "solve_ivp", gives_up_after_one_second)
     sc = scenario.load(_scenario(tmp_path, built_fmus), fmu_dir=built_fmus["Mechanics"].parent)
     result = monolithic.run_reference(sc, tmp_path / "out")
     assert result.status == "failed" and "step size too small" in result.reason
@@ -134,6 +135,6 @@ def test_recorded_parameters_follow_events_and_each_instance_its_own_values(tmp_
 def test_an_unknown_recorded_variable_is_refused_before_solving(tmp_path, built_fmus, monkeypatch):
     sc = scenario.load(_scenario(tmp_path, built_fmus), fmu_dir=built_fmus["Mechanics"].parent)
     sc.record.append(("hydraulics", "solver.n_accepted"))
-    monkeypatch.setattr(reference, "solve", lambda *a, **k: pytest.fail("solved before checking"))
+    monkeypatch.setattr(coupled, "solve", lambda *a, **k: pytest.fail("solved before checking"))
     with pytest.raises(scenario.ScenarioError, match="hydraulics.solver.n_accepted: not a state"):
         monolithic.run_reference(sc, tmp_path / "out")

@@ -92,7 +92,7 @@ def test_stair_terminates_cleanly(tmp_path):
 
 
 def test_stair_run_exits_0_from_the_command_line(tmp_path, capsys):
-    from bridgelift.master import cli
+    from bridgelift import cli
 
     path = tmp_path / "stair.toml"
     path.write_text(single("Stair", 10.0, 0.2))

@@ -3,7 +3,8 @@ from pathlib import Path
 
 import pytest
 
-from bridgelift.master import cli, scenario
+from bridgelift import cli
+from bridgelift.master import scenario
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from bridgelift.master import cli, study
+from bridgelift import cli, study
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 
@@ -92,9 +92,9 @@ def test_a_run_that_fails_before_its_first_row_is_a_row(built_fmus, tmp_path):
 
 
 def test_runs_compared_to_a_reference_that_stopped_early_are_not_fitted(built_fmus, tmp_path, monkeypatch):
-    from bridgelift import reference
+    from bridgelift import coupled
 
-    real = reference.solve_ivp
+    real = coupled.solve_ivp
 
     def gives_up_at_a_tenth(fun, span, y0, **kw):
         sol = real(fun, span, y0, **kw)
@@ -102,7 +102,7 @@ def test_runs_compared_to_a_reference_that_stopped_early_are_not_fitted(built_fm
         sol.t, sol.y, sol.success, sol.message = sol.t[keep], sol.y[:, keep], False, "gave up"
         return sol
 
-    monkeypatch.setattr(reference, "solve_ivp", gives_up_at_a_tenth)
+    monkeypatch.setattr(coupled, "solve_ivp", gives_up_at_a_tenth)
     rows, pairs = study.run_study(_scenario(tmp_path, stop=0.2), steps=[1e-3, 2e-3], algorithms=["gauss-seidel"],
                                   orders=[0], out=tmp_path / "out", fmu_dir=built_fmus["Mechanics"].parent,
                                   progress=lambda line: None)

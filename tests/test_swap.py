@@ -8,10 +8,11 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from bridgelift import parameters, reference
+from bridgelift import parameters, coupled
 from bridgelift.hydraulics import chamber, cylinder, flow, relief_valve
-from bridgelift.master import cli, monolithic, runner, scenario
-from bridgelift.master.plots import read_results
+from bridgelift import cli, monolithic
+from bridgelift.master import runner, scenario
+from bridgelift.master.resultsfile import read_results
 from bridgelift.master.slave import FmuError, FmuSlave
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
@@ -104,7 +105,7 @@ def test_variable_flow_pressure_law_is_eq12_with_Q1_of_t():
     for t, psi, psi_dot in [(0.5, 2.5, -0.01), (1.7, 2.2, -0.07), (3.0, 1.5, 0.02)]:
         expected = chamber.p1_dot(3e7, psi, psi_dot, p, Q1=flow.evaluate(((0, 0), (2, 5e-4)), t))
         assert flow.p1_dot(t, 3e7, psi, psi_dot, p) == expected
-    assert reference.PRESSURE_RATES["HydraulicsVariableFlow"] is flow.p1_dot
+    assert coupled.PRESSURE_RATES["HydraulicsVariableFlow"] is flow.p1_dot
 
 
 # ------------------------------------------------------------------ the relief valve
@@ -145,7 +146,7 @@ def test_relief_valve_pressure_law_is_eq12_with_the_relieved_flow_taken_off():
         expected = chamber.p1_dot(p1, 2.4, -0.05, p, Q1=p["Q1"] - relief_valve.Q_relief(p1, p))
         assert relief_valve.p1_dot(0.3, p1, 2.4, -0.05, p) == expected
     assert relief_valve.p1_dot(0.3, 12.5e6, 2.4, -0.05, p) == chamber.p1_dot(12.5e6, 2.4, -0.05, p)
-    assert reference.PRESSURE_RATES["HydraulicsReliefValve"] is relief_valve.p1_dot
+    assert coupled.PRESSURE_RATES["HydraulicsReliefValve"] is relief_valve.p1_dot
 
 
 @pytest.mark.parametrize("name, value", [("p_set", math.inf), ("K_v", -1e-10), ("dp_open", -1.0),
@@ -275,7 +276,7 @@ def _reference(sc, r):
     rp = monolithic.problem(sc)
     assert rp.model == sc.instances["hydraulics"].model_description.modelName
     assert np.array_equal(rp.t, r["time"])
-    return reference.solve(rp.parameters, rp.t, model=rp.model, changes=rp.changes)
+    return coupled.solve(rp.parameters, rp.t, model=rp.model, changes=rp.changes)
 
 
 def _at(r, t):

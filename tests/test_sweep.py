@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 import bridgelift
-from bridgelift.master import cli, metrics, scenario, study, sweep
+from bridgelift import cli, metrics, study, sweeps
+from bridgelift.master import scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 VALVE = ROOT / "scenarios" / "tmm3m_lift_relief_valve.toml"
@@ -56,18 +57,18 @@ def _comparable(rows):
 # -- samplers -------------------------------------------------------------------------------------
 
 def test_grid_is_every_combination_in_order():
-    vary = [sweep.parse_vary("a.x=1:2:3"), sweep.parse_vary("b.y=10,20")]
-    runs = sweep.samples(vary, "grid")
+    vary = [sweeps.parse_vary("a.x=1:2:3"), sweeps.parse_vary("b.y=10,20")]
+    runs = sweeps.samples(vary, "grid")
     assert runs == [{"a.x": x, "b.y": y} for x in (1.0, 1.5, 2.0) for y in (10, 20)]
 
 
 @pytest.mark.parametrize("sample", ["random", "lhs"])
 def test_random_and_lhs_are_reproducible_and_in_range(sample):
-    vary = [sweep.parse_vary("a.x=3e-4:6e-4"), sweep.parse_vary("b.y=30e6:60e6:7"),
-            sweep.parse_vary("algorithm=jacobi,gauss-seidel")]
-    runs = sweep.samples(vary, sample, n=40, seed=7)
-    assert runs == sweep.samples(vary, sample, n=40, seed=7)
-    assert runs != sweep.samples(vary, sample, n=40, seed=8)
+    vary = [sweeps.parse_vary("a.x=3e-4:6e-4"), sweeps.parse_vary("b.y=30e6:60e6:7"),
+            sweeps.parse_vary("algorithm=jacobi,gauss-seidel")]
+    runs = sweeps.samples(vary, sample, n=40, seed=7)
+    assert runs == sweeps.samples(vary, sample, n=40, seed=7)
+    assert runs != sweeps.samples(vary, sample, n=40, seed=8)
     assert len(runs) == 40
     assert all(3e-4 <= r["a.x"] < 6e-4 and 30e6 <= r["b.y"] < 60e6 for r in runs)
     assert {r["algorithm"] for r in runs} == {"jacobi", "gauss-seidel"}
@@ -85,15 +86,15 @@ def test_random_and_lhs_are_reproducible_and_in_range(sample):
 
 
 def test_bad_specs_are_all_reported():
-    with pytest.raises(sweep.SweepError) as err:
-        sweep.samples([sweep.parse_vary("a.x=1:2"), sweep.parse_vary("a.x=3")], "grid", n=5)
+    with pytest.raises(sweeps.SweepError) as err:
+        sweeps.samples([sweeps.parse_vary("a.x=1:2"), sweeps.parse_vary("a.x=3")], "grid", n=5)
     text = str(err.value)
     assert "a.x varied more than once" in text and "needs a number of points" in text and "--n" in text
     for bad in ("a.x", "a.x=2:1:3", "a.x=1:2:0", "a.x=1:b:3"):
-        with pytest.raises(sweep.SweepError, match="--vary"):
-            sweep.parse_vary(bad)
-    with pytest.raises(sweep.SweepError, match="lhs sampling needs the number of runs"):
-        sweep.samples([sweep.parse_vary("a.x=1:2")], "lhs")
+        with pytest.raises(sweeps.SweepError, match="--vary"):
+            sweeps.parse_vary(bad)
+    with pytest.raises(sweeps.SweepError, match="lhs sampling needs the number of runs"):
+        sweeps.samples([sweeps.parse_vary("a.x=1:2")], "lhs")
 
 
 # -- the engine -----------------------------------------------------------------------------------
@@ -101,7 +102,7 @@ def test_bad_specs_are_all_reported():
 def test_local_cluster_gives_the_rows_of_serial_simulate(fmu_dir, tmp_path):
     rows = bridgelift.sweep(VALVE, VARY, metrics=METRICS, workers=2, stop=STOP, fmu_dir=fmu_dir,
                             out=tmp_path, keep_results=True)
-    runs = sweep.samples([sweep.parse_vary(v) for v in VARY])
+    runs = sweeps.samples([sweeps.parse_vary(v) for v in VARY])
     assert _comparable(rows) == _comparable(_serial_rows(fmu_dir, runs))
     failed = [r for r in rows if r["status"] == "failed"]
     assert len(failed) == 2 and all("dp_open: expected a finite value >= 0" in r["reason"] for r in failed)
@@ -177,7 +178,7 @@ def test_separate_scheduler_and_worker_give_the_same_rows(fmu_dir, tmp_path):
         _stop(scheduler)
     sys.path.insert(0, str(tmp_path))
     try:
-        runs = sweep.samples([sweep.parse_vary(v) for v in VARY])
+        runs = sweeps.samples([sweeps.parse_vary(v) for v in VARY])
         expected = _serial_rows(fmu_dir, runs, [*METRICS, "lift_metrics:p1_end"])
     finally:
         sys.path.remove(str(tmp_path))
@@ -251,7 +252,7 @@ def test_sweep_table_in_the_scenario_file(fmu_dir, tmp_path):
     path.write_text(text)
     assert scenario.load(path, fmu_dir=fmu_dir).instances  # load() accepts the table
     rows = bridgelift.sweep(path, workers=0, stop=0.05, fmu_dir=fmu_dir)
-    expected = sweep.samples([sweep.parse_vary("hydraulics.p_set=30e6:60e6")], "lhs", n=3, seed=1)
+    expected = sweeps.samples([sweeps.parse_vary("hydraulics.p_set=30e6:60e6")], "lhs", n=3, seed=1)
     assert [r["hydraulics.p_set"] for r in rows] == [e["hydraulics.p_set"] for e in expected]
     assert list(rows[0])[-1] == "p1_peak" and all(r["status"] == "completed" for r in rows)
 
@@ -290,9 +291,9 @@ def test_the_documented_sweep_table_is_valid(tmp_path):
     block = text.split("## A sweep in the file", 1)[1].split("```toml\n", 1)[1].split("```", 1)[0]
     path = tmp_path / "documented.toml"
     path.write_text(block)
-    table = sweep.sweep_table(path)
-    vary = [sweep.vary_from_toml(k, v) for k, v in table["vary"].items()]
-    runs = sweep.samples(vary, table["sample"], table["n"], table["seed"])
+    table = sweeps.sweep_table(path)
+    vary = [sweeps.vary_from_toml(k, v) for k, v in table["vary"].items()]
+    runs = sweeps.samples(vary, table["sample"], table["n"], table["seed"])
     assert len(runs) == 20 and {r["algorithm"] for r in runs} == {"jacobi", "gauss-seidel"}
     assert not [p for p in map(metrics.check, table["metrics"]) if p]
 
@@ -344,8 +345,8 @@ def test_a_bad_seed_or_n_is_bad_input(fmu_dir, tmp_path, capsys):
         other = 'seed = 1' if key == "n" else 'n = 2'
         path.write_text(LIFT.read_text() + f'\n[sweep]\nsample = "lhs"\n{other}\n{key} = {text}\n'
                         '[sweep.vary]\n"hydraulics.Q1" = "3e-4:5e-4"\n')
-        with pytest.raises(sweep.SweepError) as err:
-            sweep.plan(path, fmu_dir=fmu_dir)
+        with pytest.raises(sweeps.SweepError) as err:
+            sweeps.plan(path, fmu_dir=fmu_dir)
         assert err.value.problems == [f"{path}: [sweep] {key}: " + err.value.problems[0].split(": ", 2)[2]]
         assert expected in err.value.problems[0] and text.strip('"') in err.value.problems[0].lower()
 
@@ -359,7 +360,7 @@ def test_ranges_of_integer_settings_give_ints(fmu_dir, tmp_path, capsys):
     rows = bridgelift.sweep(LIFT, ["extrapolation=0:2:3"], stop=0.01, workers=0, fmu_dir=fmu_dir,
                             metrics=["p1_peak"])
     assert [r["extrapolation"] for r in rows] == [0, 1, 2] and all(r["status"] == "completed" for r in rows)
-    drawn = sweep.plan(LIFT, ["max_iterations=1:4"], sample="lhs", n=8, seed=1, fmu_dir=fmu_dir).runs
+    drawn = sweeps.plan(LIFT, ["max_iterations=1:4"], sample="lhs", n=8, seed=1, fmu_dir=fmu_dir).runs
     assert sorted(r["max_iterations"] for r in drawn) == [1, 1, 2, 2, 3, 3, 4, 4]  # every stratum once
     # Points between whole numbers: refused before anything runs.
     out = tmp_path / "out"

@@ -2,11 +2,10 @@
 when recorded) and F_n."""
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
 
-import numpy as np
+from bridgelift.master.resultsfile import column, read_results
 
 #: file stem -> title, and two panels of (variable, label, scale from SI to the plotted unit).
 FIGURES = {
@@ -52,36 +51,6 @@ def _mark(ax, events, regions, legend):
         ax.legend(fontsize=7, loc="best")
 
 
-def read_results(path):
-    """Columns of a results.csv as a dict name -> numpy array (SI units); String columns are left out."""
-    with open(path, newline="") as fh:
-        header = next(csv.reader(fh))
-    try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    except ValueError:  # a String column: read the cells, keep the numeric columns
-        with open(path, newline="") as fh:
-            rows = list(csv.reader(fh))[1:]
-        return {name: np.array(column, dtype=float) for name, *column in zip(header, *rows)
-                if all(_is_float(x) for x in column)}
-    return {name: data[:, i] for i, name in enumerate(header)}
-
-
-def _is_float(text):
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
-
-
-def _column(columns, variable):
-    """The first recorded column '<instance>.<variable>', or None."""
-    for name in columns:
-        if name.split(".", 1)[-1] == variable and name != "time":
-            return name
-    return None
-
-
 #: Height of a figure and width of one panel [in], resolution [dpi], and the fixed margins
 #: [in] around the panels. Fixed rather than computed: matplotlib's constrained layout
 #: measures every text of a figure, which made the five figures cost about 1.5 s.
@@ -97,7 +66,8 @@ def plot_results(results_csv, out_dir, title="", events=(), regions=()):
     marked by dashed lines, `regions` ({"what", "from" [s], "to" [s]}, the spans a run warned
     about) shaded. A figure shows only the panels whose variable was recorded.
     """
-    # matplotlib's object API with the Agg canvas, not pyplot: no figure manager, no backend
+    # matplotlib is imported here, not with the module: runs without figures do not pay for
+    # its import. Its object API with the Agg canvas, not pyplot: no figure manager, no backend
     # selection, no global state. One figure per number of panels, redrawn for every file:
     # making the axes and their ticks is a good part of a figure's cost.
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -128,7 +98,7 @@ def plot_results(results_csv, out_dir, title="", events=(), regions=()):
         return made[n]
 
     for stem, (fig_title, panels) in FIGURES.items():
-        found = [(_column(columns, v), v, label, scale) for v, label, scale in panels]
+        found = [(column(columns, v), v, label, scale) for v, label, scale in panels]
         found = [f for f in found if f[0] is not None]
         if not found:
             continue
@@ -137,7 +107,7 @@ def plot_results(results_csv, out_dir, title="", events=(), regions=()):
                 zip(axes, curves, found, "ab")):
             curve.set_data(t, columns[name] * scale)
             overlay, overlay_label = OVERLAYS.get(variable, (None, None))
-            overlay = overlay and _column(columns, overlay)
+            overlay = overlay and column(columns, overlay)
             curve.set_label(variable if overlay else "_nolegend_")
             panel_title = PANEL_TITLES.get(variable, variable)
             if overlay:

@@ -4,13 +4,10 @@ It calls the same `mechanics` and `hydraulics` functions as the FMUs, so its dif
 from a co-simulation of the same parameters is coupling error and nothing else.
 Not embedded in the FMUs (it needs numpy and scipy).
 """
-import sys
-import types
-
 import numpy as np
 
-from .hydraulics import chamber, models
-from .mechanics import multibody
+from bridgelift.hydraulics import chamber, models
+from bridgelift.mechanics import multibody
 
 #: State vector of the coupled system, in SI units [m, m, rad, rad, m/s, m/s, rad/s, rad/s, Pa, J]:
 #: the last, W, is the work of the cylinder, which both FMUs integrate on their side.
@@ -52,8 +49,8 @@ def rhs(t, s, p, p1_dot=chamber.p1_rate, held=None, p2_dot=None):
 
 def _solve_ivp():
     # scipy.integrate.solve_ivp, imported at the first solve rather than with this module:
-    # the import takes about 0.4 s, which a co-simulation run (it imports this module
-    # through master.monolithic) never needs. Kept as the module's `solve_ivp`.
+    # the import takes about 0.4 s, which a co-simulation run (`bridgelift.simulate` imports
+    # this module through bridgelift.monolithic) never needs. Kept as the module's `solve_ivp`.
     if "solve_ivp" not in globals():
         from scipy.integrate import solve_ivp
 
@@ -62,7 +59,7 @@ def _solve_ivp():
 
 
 def __getattr__(name):
-    """`reference.solve_ivp` is scipy's, imported when first asked for (see `_solve_ivp`)."""
+    """`coupled.solve_ivp` is scipy's, imported when first asked for (see `_solve_ivp`)."""
     if name == "solve_ivp":
         return _solve_ivp()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
@@ -133,19 +130,3 @@ def solve(p, t_eval, rtol=1e-10, atol=1e-10, model="Hydraulics", changes=(), sta
     if stats is not None:
         stats["nfev"] = nfev
     return dict(zip(names, out))
-
-
-class _Module(types.ModuleType):
-    """This module, callable: `bridgelift.reference(scenario, ...)` is the API's `bridgelift.api.reference`.
-
-    The package attribute `reference` is this module (the import system sets it), so the API
-    function of the same name is reached by calling the module; `reference.solve` stays.
-    """
-
-    def __call__(self, scenario, **options):
-        from .api import reference as solve_scenario
-
-        return solve_scenario(scenario, **options)
-
-
-sys.modules[__name__].__class__ = _Module

@@ -1,8 +1,8 @@
 """The monolithic reference of a scenario: the same system as one ODE, solved by scipy.
 
 `problem(sc)` maps a scenario of the built-in bridge models (one `Mechanics` instance and one
-hydraulic instance whose model is in `reference.PRESSURE_RATES`, connected by psi, psi_dot
-and F_n) onto `bridgelift.reference.solve`: every parameter as the instances use it (the
+hydraulic instance whose model is in `coupled.PRESSURE_RATES`, connected by psi, psi_dot
+and F_n) onto `bridgelift.coupled.solve`: every parameter as the instances use it (the
 FMUs' start values, overridden by the scenario), and scenario events on tunable parameters
 as changes at the communication point where the master applies them. `run_reference`
 writes `results.csv` with the same columns as `bridgelift run`, so that the difference
@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import reference
-from ..hydraulics import chamber, cylinder, models
-from ..validity import RegionCheck
-from .timegrid import TimeGrid
-from .results import RunResult, records, write_summary
-from .scenario import ScenarioError
-from .slave import typed_start
+from bridgelift import coupled
+from bridgelift.hydraulics import chamber, cylinder, models
+from bridgelift.validity import RegionCheck
+from bridgelift.master.timegrid import TimeGrid
+from bridgelift.master.results import RunResult, records, write_summary
+from bridgelift.master.scenario import ScenarioError
+from bridgelift.master.slave import typed_start
 
 MECHANICS = "Mechanics"
 #: The connections a bridge scenario must have: (from Mechanics, to hydraulics) and back.
@@ -33,10 +33,10 @@ BRIDGE_CONNECTIONS = (("mechanics", "psi", "hydraulics", "psi"),
 
 @dataclass
 class ReferenceProblem:
-    """What `reference.solve` needs for a scenario, and which instance plays which part."""
+    """What `coupled.solve` needs for a scenario, and which instance plays which part."""
 
     parameters: dict  # name -> value [SI] (strings for string parameters)
-    model: str        # hydraulic law, a key of reference.PRESSURE_RATES
+    model: str        # hydraulic law, a key of coupled.PRESSURE_RATES
     changes: list     # (time [s], parameter name, value)
     instances: dict   # "mechanics"/"hydraulics" -> instance name
     t: np.ndarray     # the scenario's communication points [s]
@@ -55,10 +55,10 @@ def roles(sc) -> tuple[dict, list[str]]:
     for name, inst in sc.instances.items():
         model = inst.model_description.modelName
         role = ("mechanics" if model == MECHANICS else
-                "hydraulics" if model in reference.PRESSURE_RATES else None)
+                "hydraulics" if model in coupled.PRESSURE_RATES else None)
         if role is None:
             problems.append(f"[fmus.{name}]: model {model!r} has no monolithic form; the reference "
-                            f"solves {MECHANICS} with one of {', '.join(reference.PRESSURE_RATES)}")
+                            f"solves {MECHANICS} with one of {', '.join(coupled.PRESSURE_RATES)}")
         elif role in found:
             problems.append(f"[fmus.{name}]: a second {role} instance ({found[role]} is the first); "
                             f"the reference solves one bridge")
@@ -67,7 +67,7 @@ def roles(sc) -> tuple[dict, list[str]]:
     for role in ("mechanics", "hydraulics"):
         if role not in found and not problems:
             problems.append(f"[fmus]: no {role} instance; the reference needs {MECHANICS} and a "
-                            f"hydraulic model ({', '.join(reference.PRESSURE_RATES)})")
+                            f"hydraulic model ({', '.join(coupled.PRESSURE_RATES)})")
     if not problems:
         wanted = {(found[a], b, found[c], d) for a, b, c, d in BRIDGE_CONNECTIONS}
         have = set(map(tuple, sc.connections))
@@ -119,7 +119,7 @@ def problem(sc, times=None) -> ReferenceProblem:
 def outputs(states, p):
     """Every output of the built-in models from the reference states: name -> array [SI]."""
     psi, psi_dot, p1 = states["psi"], states["psi_dot"], states["p1"]
-    out = {name: states[name] for name in reference.STATES[:8]}
+    out = {name: states[name] for name in coupled.STATES[:8]}
     out["p1"] = p1
     # p2: a state of the model (HydraulicsCounterbalance), else eq. (11)'s constant.
     p2 = states.get("p2", [None] * len(p1))
@@ -162,7 +162,7 @@ def solve_scenario(sc, rtol=1e-10, atol=1e-10, out_dir=None) -> tuple[RunResult,
     given, is left as it was, else it is created and emptied of an earlier run's files.
     """
     rp = problem(sc)
-    known = set(outputs({k: np.zeros(1) for k in reference.states(rp.model)}, rp.parameters))
+    known = set(outputs({k: np.zeros(1) for k in coupled.states(rp.model)}, rp.parameters))
     own = {name: {**_start_values(sc.instances[name].model_description), **sc.instances[name].parameters}
            for name in rp.instances.values()}
     role_of = {name: role for role, name in rp.instances.items()}
@@ -179,9 +179,9 @@ def solve_scenario(sc, rtol=1e-10, atol=1e-10, out_dir=None) -> tuple[RunResult,
     wall = wallclock.perf_counter()
     stats, reason = {}, None
     try:
-        states = reference.solve(rp.parameters, rp.t, rtol=rtol, atol=atol, model=rp.model,
+        states = coupled.solve(rp.parameters, rp.t, rtol=rtol, atol=atol, model=rp.model,
                                  changes=rp.changes, stats=stats)
-    except reference.ReferenceFailure as err:
+    except coupled.ReferenceFailure as err:
         states, reason = err.partial, str(err)
     n = len(states["psi"])
     values = outputs(states, rp.parameters)

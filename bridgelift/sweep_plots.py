@@ -26,7 +26,7 @@ def _number(x):
 
 def plot_sweep(rows, names, metrics, out, sample, title=""):
     """Write sweep_<name>.png per varied name (and sweep_heatmap.png for two) into `out`; their paths."""
-    import matplotlib
+    import matplotlib  # here, not with the module: a slow import that only figures need
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -35,12 +35,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import reference
-from . import monolithic, scenario as scenario_mod
-from .engine import Engine, materialize, pack
-from .interrupts import Interrupts
-from .plots import read_results
-from .variant import variant
+from bridgelift import coupled, monolithic
+from bridgelift.api import simulate
+from bridgelift.master import scenario as scenario_mod
+from bridgelift.master.engine import Engine, materialize, pack
+from bridgelift.master.interrupts import Interrupts
+from bridgelift.master.resultsfile import read_results
+from bridgelift.master.variant import variant
 
 #: Compared variables: (column suffix, which instance role).
 VARIABLES = (("psi", "mechanics"), ("psi_dot", "mechanics"), ("F_n", "hydraulics"),
@@ -70,8 +71,6 @@ class Combination:
 
 def _run_one(shipped, combination):
     """Task: run one combination of the shipped scenario; (summary dict, {file name: bytes}) or (None, error text)."""
-    from ..api import simulate
-
     try:
         sc = materialize(shipped)
         with tempfile.TemporaryDirectory(prefix="bridgelift-study-") as tmp:
@@ -227,8 +226,8 @@ def _reference(base, step, rtol, progress, times=None):
     or at `times` [s] (up to where the solver got)."""
     p = monolithic.problem(variant(base, step=step), times=times)
     try:
-        states = reference.solve(p.parameters, p.t, rtol=rtol, model=p.model, changes=p.changes)
-    except reference.ReferenceFailure as err:
+        states = coupled.solve(p.parameters, p.t, rtol=rtol, model=p.model, changes=p.changes)
+    except coupled.ReferenceFailure as err:
         progress(f"  reference for step {step:g} s: {err}; runs are compared up to t={err.t_end:g} s")
         states = err.partial
     return monolithic.outputs(states, p.parameters)
@@ -330,7 +329,7 @@ def pareto_front(rows):
 
 def plot_study(rows, out, title=""):
     """Log-log figures of a study: max psi error against step and against wall time, energy residual."""
-    import matplotlib
+    import matplotlib  # here, not with the module: a slow import that only figures need
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -33,10 +33,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import metrics as metrics_mod, scenario as scenario_mod
-from .engine import Engine, materialize, pack
-from .interrupts import Interrupts
-from .variant import INTEGER_SETTINGS, SETTINGS, unknown_parameter
+from bridgelift import metrics as metrics_mod
+from bridgelift.api import prepare, reference, simulate
+from bridgelift.master import scenario as scenario_mod
+from bridgelift.master.engine import Engine, materialize, pack
+from bridgelift.master.interrupts import Interrupts
+from bridgelift.master.variant import INTEGER_SETTINGS, SETTINGS, unknown_parameter
 
 SAMPLES = ("grid", "random", "lhs")
 #: The default metrics: every built-in one that needs no reference solution, with its default argument.
@@ -182,7 +184,7 @@ def samples(vary, sample="grid", n=None, seed=None, where=None) -> list[dict]:
         rng = np.random.default_rng(seed)
         units = rng.random((n, len(vary)))
     else:
-        from scipy.stats import qmc
+        from scipy.stats import qmc  # here: a slow import that only LHS sampling needs
 
         units = qmc.LatinHypercube(d=len(vary), rng=np.random.default_rng(seed)).random(n)
     columns = [v.scale(units[:, k]) for k, v in enumerate(vary)]
@@ -196,8 +198,6 @@ def run_one(shipped, job) -> dict:
     (return results.csv and summary.json as bytes). Never raises for a bad run: a problem
     of the values (ScenarioError) or of the run is the row's `reason`.
     """
-    from ..api import prepare, reference, simulate
-
     t0 = wallclock.perf_counter()
     row = {"run": job["run"], **job["values"]}
     settings = {k: v for k, v in job["values"].items() if k in SETTINGS}
@@ -404,8 +404,6 @@ def _check_resume(out, settings) -> None:
 def plan(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, fmu_dir=None, step=None,
          stop=None, algorithm=None) -> Plan:
     """The checked Plan of a sweep (see `sweep`); SweepError or ScenarioError listing the problems."""
-    from ..api import prepare
-
     table = sweep_table(scenario) if not isinstance(scenario, scenario_mod.Scenario) else {}
     if not vary:
         vary = [vary_from_toml(k, v) for k, v in table.get("vary", {}).items()]
@@ -536,7 +534,7 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
         engine.close()
         rows.rewrite_sorted()
         if out is not None:
-            from .sweep_plots import plot_sweep
+            from bridgelift.sweep_plots import plot_sweep
 
             plot_sweep(rows.rows, [v.name for v in p.vary], p.metrics, out, p.sample,
                        title=Path(p.scenario.path).stem)

@@ -10,14 +10,17 @@ Only the generated file says what the numbers are, so it cannot drift from the c
 """
 from __future__ import annotations
 
+import shutil
 import tempfile
 from math import degrees
 from pathlib import Path
 
 import numpy as np
 
-from . import monolithic, runner, scenario as scenario_mod
-from .plots import read_results
+from bridgelift import monolithic, study
+from bridgelift.master import runner, scenario as scenario_mod
+from bridgelift.master.resultsfile import read_results
+from bridgelift.monitors import region_monitors
 
 SCENARIOS = ("paper_table1", "tmm3m_lift")
 #: Settling tolerance: a rate has settled once it stays below this fraction of its first-second peak.
@@ -146,7 +149,7 @@ def runs(name, work, root, fmu_dir=None):
     scenario) of the scenario root/scenarios/<name>.toml, run in folder `work`."""
     sc = scenario_mod.load(Path(root) / "scenarios" / f"{name}.toml", fmu_dir=fmu_dir)
     roles = monolithic.problem(sc).instances
-    cosim = runner.run_scenario(sc, Path(work) / name / "cosim")
+    cosim = runner.run_scenario(sc, Path(work) / name / "cosim", monitors=[region_monitors])
     ref = monolithic.run_reference(sc, Path(work) / name / "reference")
     read = lambda kind: _by_variable(read_results(Path(work) / name / kind / "results.csv"), roles)
     return read("cosim"), read("reference"), cosim, ref, sc
@@ -177,7 +180,7 @@ def claims_section(measured):
 
 def plot_overlay(cosim, ref, path, title):
     """Figs. 4-7 of the paper (value and rate of q, y, phi, psi), reference solid, co-simulation dashed."""
-    import matplotlib
+    import matplotlib  # here, not with the module: a slow import that only figures need
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -245,7 +248,7 @@ def counterbalance_section(measured, default, docs):
 def plot_counterbalance(cosim, ref, default, path):
     """Figs. 4-7 and the cylinder (p1 with p2, F_n): the default's reference, the counterbalance
     reference (solid) and co-simulation (dashed)."""
-    import matplotlib
+    import matplotlib  # here, not with the module: a slow import that only figures need
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -282,8 +285,6 @@ from the paper is the model reading, explained per claim (docs/model.md has the 
 
 def study_section(out, root, fmu_dir=None, progress=None):
     """Markdown of a coupling-error study of root/scenarios/tmm3m_lift.toml (steps 0.5-16 ms)."""
-    from . import study
-
     rows, pairs = study.run_study(Path(root) / "scenarios" / "tmm3m_lift.toml",
                                   steps=[0.5e-3, 1e-3, 2e-3, 4e-3, 8e-3, 16e-3],
                                   algorithms=["jacobi", "gauss-seidel"], orders=[0, 1, 2], out=out,
@@ -320,8 +321,6 @@ RACE_STEPS, RACE_TOLERANCES = (4e-3, 8e-3), (1e-3, 1e-4)
 def race_lines(out, root, fmu_dir=None, progress=None):
     """Markdown lines comparing fixed-step, error-controlled and iterative runs of the default scenario
     (Gauss-Seidel family, extrapolation 2) by max psi error [rad] and wall time [s], measured here."""
-    from . import study
-
     path = Path(root) / "scenarios" / "tmm3m_lift.toml"
     rows, _ = study.run_study(path, steps=list(RACE_STEPS), algorithms=["gauss-seidel", "iterative-gauss-seidel"],
                               orders=[2], tolerances=list(RACE_TOLERANCES), out=out, fmu_dir=fmu_dir,
@@ -368,8 +367,6 @@ def generate(root, fmu_dir=None, with_study=True, progress=None):
     """Write root/docs/fidelity.md and its figures (docs/img/fidelity_*.png, study_*.png) from the
     scenarios of the checkout `root`; returns the path. Without the study the existing study
     section is kept (ValueError if there is none)."""
-    import shutil
-
     kept = None if with_study else existing_study(root)
     if not with_study and kept is None:
         raise ValueError(f"{Path(root) / 'docs' / 'fidelity.md'} has no study section ('{STUDY_HEADING}') "

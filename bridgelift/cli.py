@@ -11,11 +11,17 @@ import sys
 import time
 from pathlib import Path
 
-from . import scenario as scenario_mod
-from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS
-from .interrupts import Interrupts
-from .results import describe_os_error
-from .outputs import OutputFolder, OutputPathError, check_output_file
+from bridgelift import __version__, api, plots
+from bridgelift.monolithic import method_of
+from bridgelift.master import scenario as scenario_mod
+from bridgelift.master.acceleration import ACCELERATIONS
+from bridgelift.master.algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS
+from bridgelift.master.interrupts import Interrupts
+from bridgelift.master.results import OutputError, describe_os_error
+from bridgelift.master.outputs import OutputFolder, OutputPathError, check_output_file
+
+# The other subcommands (fmus, compare, study, sweep, fidelity, export-ssp) import their
+# modules when they run, for start-up time: `bridgelift run` does not pay for them.
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -55,7 +61,7 @@ class Progress:
 
 def cmd_fmus(args):
     """Build the built-in FMUs into args.out."""
-    from ..fmus import build
+    from bridgelift.fmus import build
 
     OutputFolder(args.out, "--out")
     for name, path in build.build_all(args.out, args.fmi_version).items():
@@ -96,6 +102,9 @@ def _prepare(args, default_out):
     if earlier:
         print(f"  replacing the results of an earlier run in {out} ({', '.join(earlier)} and its figures)",
               file=sys.stderr)
+    # Figures of an earlier run must not pass for this run's, whether or not it draws any.
+    for stem in plots.FIGURES:
+        (out / f"{stem}.png").unlink(missing_ok=True)
     return sc, out, folder
 
 
@@ -115,8 +124,6 @@ def _summary_marks(path):
 def _report(result, out, title, plot=True):
     """Draw the figures of out/results.csv (unless not `plot`), print how the run ended, its
     warnings and what it wrote; the exit code."""
-    from . import plots
-
     csv_path = out / "results.csv"
     figures, unfinished = [], None
     try:
@@ -151,8 +158,6 @@ def _report(result, out, title, plot=True):
 
 def cmd_run(args):
     """Run a scenario and write results.csv, summary.json and the figures into args.out."""
-    from .. import api
-
     with Interrupts() as interrupts:
         try:
             loaded = _prepare(args, lambda stem: Path("out") / stem)
@@ -185,16 +190,12 @@ def cmd_run(args):
 
 def cmd_reference(args):
     """Solve a scenario monolithically and write results.csv, summary.json and the figures."""
-    from .. import api
-
     with Interrupts() as interrupts:
         try:
             loaded = _prepare(args, lambda stem: Path("out") / stem / "reference")
             if loaded is None:
                 return EXIT_USAGE
             sc, out, folder = loaded
-            from .monolithic import method_of
-
             print(f"  monolithic reference (scipy {method_of(sc)}, rtol {args.rtol:g}), output every {sc.step:g} s, "
                   f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
             try:
@@ -212,7 +213,7 @@ def cmd_reference(args):
 
 def cmd_compare(args):
     """Compare a run's results.csv with a reference's: max, RMS and end error per variable, and a figure."""
-    from . import compare
+    from bridgelift.master import compare
 
     out = Path(args.out) if args.out else Path(args.run_dir) / "compare"
     try:
@@ -246,8 +247,8 @@ def _list(kind, allowed=None):
 
 def cmd_study(args):
     """Run a coupling-error study of a scenario against its monolithic reference."""
-    from . import study
-    from .engine import EngineError
+    from bridgelift import study
+    from bridgelift.master.engine import EngineError
 
     _quiet_dask()
 
@@ -301,8 +302,8 @@ def _quiet_dask():
 
 def cmd_sweep(args):
     """Run a parameter sweep of a scenario on Dask and write sweep.csv, sweep.json and the figures."""
-    from . import sweep
-    from .engine import EngineError
+    from bridgelift import sweeps
+    from bridgelift.master.engine import EngineError
 
     _quiet_dask()
     out = Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}_sweep"
@@ -314,7 +315,7 @@ def cmd_sweep(args):
         print(f"error: --workers: expected 0 (serially here) or more processes, got {args.workers}", file=sys.stderr)
         return EXIT_USAGE
     try:
-        rows = sweep.sweep(args.scenario, args.vary, sample=args.sample, n=args.n, seed=args.seed,
+        rows = sweeps.sweep(args.scenario, args.vary, sample=args.sample, n=args.n, seed=args.seed,
                            metrics=args.metrics, scheduler=args.scheduler, workers=args.workers, out=out,
                            keep_results=args.keep_results, resume=args.resume, fmu_dir=args.fmu_dir,
                            step=args.step, stop=args.stop, algorithm=args.algorithm)
@@ -332,7 +333,7 @@ def cmd_sweep(args):
 
 def cmd_fidelity(args):
     """Regenerate docs/fidelity.md: the paper's claims next to the reference and the co-simulation."""
-    from . import fidelity
+    from bridgelift import fidelity
 
     root = Path(args.root)
     missing = [str(root / d) for d in ("scenarios", "docs") if not (root / d).is_dir()]
@@ -382,7 +383,7 @@ def _load_scenario(args):
 
 def cmd_export_ssp(args):
     """Write a scenario (TOML or SSP) as an SSP 1.0 archive: FMUs, connections, parameter values, settings."""
-    from . import ssp
+    from bridgelift.master import ssp
 
     output = Path(args.output)
     if output.suffix.lower() != ".ssp":
@@ -436,8 +437,6 @@ def _number(kind, what):
 
 def _iteration_arguments(parser):
     """The iterative algorithms' settings (master/iterative.py); the other algorithms ignore them."""
-    from .acceleration import ACCELERATIONS
-
     parser.add_argument("--iteration-tolerance", type=_number(float, "a number"), metavar="TOL",
                         help="iterative algorithms: converged when every interface value changes by at most "
                              "TOL x (nominal + |value|) (default 1e-8)")
@@ -449,8 +448,6 @@ def _iteration_arguments(parser):
 
 def build_parser():
     """The argument parser of the `bridgelift` command."""
-    from .. import __version__
-
     parser = _Parser(prog="bridgelift", description=__doc__)
     parser.add_argument("--version", action="version", version=f"bridgelift {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -573,8 +570,6 @@ def build_parser():
 
 def main(argv=None):
     """Entry point of the `bridgelift` command; returns the exit code."""
-    from .results import OutputError
-
     args = build_parser().parse_args(argv)
     # Our modules report slow steps (such as building an FMU) through logging; other
     # libraries' INFO messages (matplotlib's font cache) are not for the user.

@@ -20,8 +20,9 @@ from typing import Callable
 
 import numpy as np
 
-from .fidelity import LIFT_END_DEG, crossing, settling_time
-from .plots import _column
+from bridgelift.fidelity import LIFT_END_DEG, crossing, settling_time
+from bridgelift.master.resultsfile import column
+from bridgelift.master.scenario import did_you_mean
 
 PHI_WINDOW = (0.0, 5.0)
 """Default window [s] of phi_max: the chassis oscillation, as docs/fidelity.md measures it."""
@@ -29,7 +30,7 @@ PHI_WINDOW = (0.0, 5.0)
 
 def series(data, variable):
     """{'time': ..., variable: ...} of the first recorded `<instance>.<variable>`; KeyError if none."""
-    name = _column(data.dtype.names, variable)
+    name = column(data.dtype.names, variable)
     if name is None:
         raise KeyError(f"no recorded variable '<instance>.{variable}' (recorded: {', '.join(data.dtype.names[1:])})")
     return {"time": data["time"], variable: data[name]}
@@ -110,8 +111,6 @@ def check(spec: str) -> str | None:
             f"metric {spec!r}: expected 'module:function' or 'file.py:function'")
     name, _, arg = spec.partition("=")
     if name not in METRICS:
-        from .scenario import did_you_mean
-
         return (f"metric {spec!r}: no built-in metric {name!r}{did_you_mean(name, METRICS)}; built-in: "
                 f"{', '.join(METRICS)}, or a plug-in 'module:function'")
     if arg and name not in ("lift_time", "phi_max"):
