@@ -319,7 +319,7 @@ def cmd_sweep(args):
                            metrics=args.metrics, scheduler=args.scheduler, workers=args.workers, out=out,
                            keep_results=args.keep_results, resume=args.resume, fmu_dir=args.fmu_dir,
                            step=args.step, stop=args.stop, algorithm=args.algorithm)
-    except (sweep.SweepError, scenario_mod.ScenarioError, EngineError) as err:
+    except (sweeps.SweepError, scenario_mod.ScenarioError, EngineError) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

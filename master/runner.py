@@ -101,11 +101,10 @@ def execute(sc, observers, progress=None, interrupts=None, monitors=()) -> tuple
         "algorithm_options": sc.algorithm_options(),
         "instances": {n: {"fmu": str(i.fmu.resolve())} for n, i in sc.instances.items()},
     }
-    factories, monitors = monitors, []
     try:
         for name, inst in sc.instances.items():
             slaves[name] = open_slave(inst.fmu, name)
-        monitors = [DivergenceMonitor(), *(m for factory in factories for m in factory(sc, slaves))]
+        watching = [DivergenceMonitor(), *(o for factory in monitors for o in factory(sc, slaves))]
         # First: no other observer sees a point the run then does not complete.
         stop = [StopOnSignal(interrupts)] if interrupts is not None else []
         execution = Execution(
@@ -116,7 +115,7 @@ def execute(sc, observers, progress=None, interrupts=None, monitors=()) -> tuple
             parameters={n: i.parameters for n, i in sc.instances.items()},
             start_values={n: i.start for n, i in sc.instances.items()},
             events=[Event(*e) for e in sc.events],
-            observers=[*stop, snapshot, *observers, *monitors],
+            observers=[*stop, snapshot, *observers, *watching],
             progress=progress,
             algorithm_options=sc.algorithm_options(),
             step_control=sc.step_control(),
@@ -142,5 +141,5 @@ def execute(sc, observers, progress=None, interrupts=None, monitors=()) -> tuple
     for name, values in snapshot.values.items():
         extra["instances"][name]["parameters"] = values
     extra["events"] = _events(sc, result)
-    extra["regions"] = [r for m in monitors for r in getattr(m, "regions", [])]
+    extra["regions"] = [r for m in watching for r in getattr(m, "regions", [])]
     return result, extra

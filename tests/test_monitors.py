@@ -1,13 +1,16 @@
 """Warnings of a run: a coupling going unstable, the bridge model outside its physics."""
+import dataclasses
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from bridgelift import parameters
-from bridgelift import cli
+from bridgelift import cli, parameters
+from bridgelift.master import runner, scenario
 from bridgelift.master.monitors import SwingTracker
+from bridgelift.master.results import Observer
+from bridgelift.monitors import RegionMonitor, region_monitors
 from bridgelift.validity import RegionCheck
 
 from test_master import bridge_like, run
@@ -100,3 +103,36 @@ def test_past_upright_does_not_depend_on_which_turn_the_angles_are_on():
         assert multibody.past_upright(0.0, upright - 0.1 + shift, p)
         assert not multibody.past_upright(0.0, upright + 0.1 + shift, p)
         assert multibody.past_upright(shift, upright - 0.1, p)  # the chassis turned over
+
+
+def test_the_runner_calls_each_monitor_factory_once_the_slaves_are_open(built_fmus):
+    sc = scenario.load(SCENARIOS / "tmm3m_lift.toml", stop=0.01, fmu_dir=built_fmus["Mechanics"].parent)
+    calls = []
+
+    class Spans(Observer):
+        regions = [{"what": "watched", "from": 0.0, "to": 0.01}]
+
+        def on_step(self, t):
+            self.last = t
+
+    def factory(sc_given, slaves):
+        calls.append((sc_given, {name: slave.get("psi_0" if name == "mechanics" else "Q1")
+                                 for name, slave in slaves.items()}))
+        return [watcher]
+
+    watcher = Spans()
+    result, extra = runner.execute(sc, [], monitors=[factory])
+    assert result.ok and watcher.last == pytest.approx(0.01)
+    assert len(calls) == 1 and calls[0][0] is sc and set(calls[0][1]) == {"mechanics", "hydraulics"}
+    assert extra["regions"] == Spans.regions  # summary.json's regions: from any monitor that has some
+    # The master alone warns of no model region: that monitor is the application's.
+    assert runner.execute(sc, [])[1]["regions"] == []
+
+
+def test_region_monitors_watch_a_bridge_of_built_in_models_only(built_fmus):
+    sc = scenario.load(SCENARIOS / "tmm3m_lift.toml", stop=0.01, fmu_dir=built_fmus["Mechanics"].parent)
+    slaves = {"mechanics": object(), "hydraulics": object()}
+    [monitor] = region_monitors(sc, slaves)
+    assert isinstance(monitor, RegionMonitor) and monitor.names == ("mechanics", "hydraulics")
+    other = dataclasses.replace(sc, connections=[c for c in sc.connections if c[1] != "psi_dot"])  # not the bridge
+    assert region_monitors(other, slaves) == []

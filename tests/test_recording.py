@@ -71,6 +71,9 @@ def test_run_with_record_interval_and_no_plots(built_fmus, tmp_path):
         assert r == by_time[float(r[0])]
     assert list(full.glob("*.png")) and not list(thin.glob("*.png"))
     assert (thin / "summary.json").is_file()
+    # An earlier run's figures do not pass for this run's, drawn or not (the CLI removes them).
+    assert cli.main(["run", lift, "--stop", "0.02", "--no-plots", "--out", str(full), "--fmu-dir", fmu_dir]) == 0
+    assert not list(full.glob("*.png"))
 
 
 @pytest.mark.parametrize("bad", ["0", "-1e-3", "inf", "nan", "often"])
