@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -99,8 +100,10 @@ def test_two_fmi3_builds_are_byte_identical_with_a_token_from_the_content(built_
 
 def test_bridgelift_fmus_builds_fmi3_fmus(tmp_path):
     out = tmp_path / "fmus"
+    # This checkout's bridgelift, whatever the environment has installed, from another folder.
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
     done = subprocess.run([sys.executable, "-m", "bridgelift.cli", "fmus", "--fmi-version", "3",
-                           "--out", str(out)], capture_output=True, text=True, cwd=tmp_path)
+                           "--out", str(out)], capture_output=True, text=True, cwd=tmp_path, env=env)
     assert done.returncode == 0, done.stderr
     assert sorted(p.stem for p in out.glob("*.fmu")) == sorted(build.BUILTIN)
     assert {build.fmi_version_of(p) for p in out.glob("*.fmu")} == {3}

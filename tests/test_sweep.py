@@ -149,7 +149,9 @@ def test_separate_scheduler_and_worker_give_the_same_rows(fmu_dir, tmp_path):
     (tmp_path / "worker").mkdir()
     plugin = tmp_path / "lift_metrics.py"
     plugin.write_text("def p1_end(data):\n    return float(data['hydraulics.p1'][-1])\n")
-    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "worker-cache")}  # no built FMUs there
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "worker-cache"),  # no built FMUs there
+           # the worker imports this checkout's bridgelift, whatever the environment has installed
+           "PYTHONPATH": os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
     scheduler = subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port),
                                   "--no-dashboard"], cwd=tmp_path / "scheduler", env=env,
                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
