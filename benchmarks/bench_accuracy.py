@@ -37,8 +37,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bridgelift import coupled  # noqa: E402
-from bridgelift import monolithic  # noqa: E402
+from bridgelift import coupled, monolithic  # noqa: E402
 from bridgelift.master import runner, scenario as scenario_mod  # noqa: E402
 from bridgelift.master.algorithms import ALGORITHMS  # noqa: E402
 from bridgelift.master.resultsfile import read_results  # noqa: E402

@@ -1,4 +1,5 @@
-"""Monolithic reference: eqs. (17)-(21) as one ODE system, solved by scipy at tight tolerance.
+"""The coupled equations of the bridge, eqs. (17)-(21), as one ODE system solved by scipy at tight
+tolerance: the solver of the monolithic reference (`bridgelift.monolithic` poses a scenario on it).
 
 It calls the same `mechanics` and `hydraulics` functions as the FMUs, so its difference
 from a co-simulation of the same parameters is coupling error and nothing else.

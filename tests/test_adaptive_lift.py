@@ -5,8 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bridgelift import coupled
-from bridgelift import cli, monolithic, study
+from bridgelift import cli, coupled, monolithic, study
 from bridgelift.master import runner
 from bridgelift.master.resultsfile import read_results
 from bridgelift.master.scenario import ScenarioError, _check_step_control, load

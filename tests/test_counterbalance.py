@@ -8,9 +8,8 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from bridgelift import parameters, coupled
+from bridgelift import cli, coupled, monolithic, parameters
 from bridgelift.hydraulics import chamber, counterbalance as cb, cylinder, models
-from bridgelift import cli, monolithic
 from bridgelift.master import runner, scenario
 from bridgelift.master.resultsfile import read_results
 

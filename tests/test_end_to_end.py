@@ -5,9 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bridgelift import parameters, coupled
+from bridgelift import cli, coupled, parameters
 from bridgelift.hydraulics import chamber
-from bridgelift import cli
 from bridgelift.master import runner, scenario
 from bridgelift.master.resultsfile import read_results
 from bridgelift.mechanics import multibody

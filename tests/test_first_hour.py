@@ -119,7 +119,7 @@ def test_version_and_quiet_third_party_logging(capsys):
         cli.main(["--version"])
     assert exit_.value.code == 0 and capsys.readouterr().out.startswith("bridgelift ")
     # matplotlib's INFO messages ("generated new fontManager") must not reach the user; ours do.
-    code = ("import logging; from bridgelift.master import cli; cli.main(['fidelity', '--root', '/nonexistent']); "
+    code = ("import logging; from bridgelift import cli; cli.main(['fidelity', '--root', '/nonexistent']); "
             "print(logging.getLogger('matplotlib').isEnabledFor(logging.INFO), "
             "logging.getLogger('bridgelift.fmus.build').isEnabledFor(logging.INFO))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout

@@ -17,8 +17,7 @@ import fmpy
 import numpy as np
 import pytest
 
-from bridgelift import parameters
-from bridgelift import cli
+from bridgelift import cli, parameters
 from bridgelift.master import runner, scenario, ssp
 from bridgelift.master.algorithms import Connection, JacobiLibcosimOrder
 from bridgelift.master.execution import Execution

@@ -8,8 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bridgelift import coupled
-from bridgelift import cli, monolithic
+from bridgelift import cli, coupled, monolithic
 from bridgelift.master.acceleration import IQNILS, Aitken, NoAcceleration
 from bridgelift.master.algorithms import Connection
 from bridgelift.master.execution import Execution

@@ -5,8 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bridgelift import parameters, coupled
-from bridgelift import cli, monolithic
+from bridgelift import cli, coupled, monolithic, parameters
 from bridgelift.master import scenario
 from bridgelift.master.resultsfile import read_results
 
