@@ -15,8 +15,8 @@ so for it the piston on a stop is within its physics (tracked, not warned of).
 """
 from math import degrees, pi
 
-from .hydraulics import counterbalance
-from .mechanics import multibody
+from bridgelift.hydraulics import counterbalance
+from bridgelift.mechanics import multibody
 
 #: Stroke [m] of the lifting cylinder for the models that have no `stroke` parameter (the
 #: paper gives none): HydraulicsCounterbalance's default, the same TMM-3M cylinder.

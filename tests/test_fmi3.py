@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -90,8 +91,10 @@ def test_two_fmi3_builds_are_byte_identical_with_a_token_from_the_content(built_
 
 def test_bridgelift_fmus_builds_fmi3_fmus(tmp_path):
     out = tmp_path / "fmus"
-    done = subprocess.run([sys.executable, "-m", "bridgelift.master.cli", "fmus", "--fmi-version", "3",
-                           "--out", str(out)], capture_output=True, text=True, cwd=tmp_path)
+    # This checkout's bridgelift, whatever the environment has installed, from another folder.
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    done = subprocess.run([sys.executable, "-m", "bridgelift.cli", "fmus", "--fmi-version", "3",
+                           "--out", str(out)], capture_output=True, text=True, cwd=tmp_path, env=env)
     assert done.returncode == 0, done.stderr
     assert sorted(p.stem for p in out.glob("*.fmu")) == sorted(build.BUILTIN)
     assert {build.fmi_version_of(p) for p in out.glob("*.fmu")} == {3}
@@ -169,7 +172,7 @@ def test_shipped_fmi3_scenarios_load_with_their_versions(built_fmus, fmi3_fmus):
 
 
 def test_mixed_lift_travels_as_ssp_and_runs_the_same(built_fmus, fmi3_fmus, tmp_path):
-    from bridgelift.master import cli
+    from bridgelift import cli
 
     mixed = ROOT / "scenarios" / "tmm3m_lift_mixed_fmi.toml"
     fmu_dir = built_fmus["Mechanics"].parent
@@ -186,7 +189,7 @@ def test_mixed_lift_travels_as_ssp_and_runs_the_same(built_fmus, fmi3_fmus, tmp_
 
 
 def test_fmi3_only_types_travel_in_ssp_as_real_and_integer_values(tmp_path, capsys):
-    from bridgelift.master import cli
+    from bridgelift import cli
 
     feedthrough = reference_fmu(3, "Feedthrough")
     start = {"Float32_continuous_input": 1.5, "Int8_input": -3, "UInt64_input": 7,
