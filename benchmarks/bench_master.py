@@ -60,6 +60,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from bridgelift.fmus import build
+from bridgelift.master.timegrid import TimeGrid
 from bridgelift.master import scenario as scenario_module
 from bridgelift.master.algorithms import Connection, JacobiLibcosimOrder, dependency_order
 from bridgelift.master.execution import Execution
@@ -127,7 +128,7 @@ def run_ours(sc, algorithm, csv: Path | None = None) -> Sample:
         recorder = MemoryRecorder(sc.record) if csv is None else CsvRecorder(csv, sc.record)
         execution = Execution(
             slaves, [Connection(*c) for c in sc.connections], algorithm=algorithm,
-            step=sc.step, start=sc.start, stop=sc.stop, order=sc.order,
+            grid=TimeGrid.from_seconds(sc.start, sc.step, sc.stop), order=sc.order,
             parameters={n: i.parameters for n, i in sc.instances.items()},
             start_values={n: i.start for n, i in sc.instances.items()},
             observers=[recorder])

@@ -14,8 +14,19 @@ import math
 from dataclasses import dataclass
 
 from .master import monolithic, runner, scenario as scenario_mod
+from .master.monitors import RegionMonitor
 from .master.results import ArrayRecorder, EveryInterval, RunResult, summary as summary_of
 from .master.variant import variant
+
+
+def bridge_monitors(sc, slaves) -> list:
+    """The bridge's monitors of a run of `sc` on the opened `slaves`: a RegionMonitor (p1 < 0,
+    block past upright) when the scenario is one bridge of the built-in models, else none."""
+    bridge, not_a_bridge = monolithic.roles(sc)
+    if not_a_bridge:  # the model-region warnings are the bridge's
+        return []
+    mechanics, hydraulics = bridge["mechanics"], bridge["hydraulics"]
+    return [RegionMonitor(mechanics, hydraulics, slaves[mechanics], slaves[hydraulics])]
 
 
 @dataclass
@@ -101,11 +112,11 @@ def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=No
     memory = ArrayRecorder(sc.record)
     kept = memory if record_interval is None else EveryInterval(memory, record_interval)
     if out is None:
-        result, extra = runner.execute(sc, [kept], progress, interrupts)
+        result, extra = runner.execute(sc, [kept], progress, interrupts, monitors=[bridge_monitors])
         extra["record_interval"] = record_interval
     else:
         result, extra = runner.run_into(sc, out, progress, interrupts, observers=[kept],
-                                        record_interval=record_interval)
+                                        record_interval=record_interval, monitors=[bridge_monitors])
     return Result(memory.data(), _as_json(result, extra), result)
 
 

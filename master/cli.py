@@ -16,6 +16,7 @@ from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS
 from .interrupts import Interrupts
 from .results import describe_os_error
 from .outputs import OutputFolder, OutputPathError, check_output_file
+from .plots import FIGURES
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -159,6 +160,8 @@ def cmd_run(args):
             if loaded is None:
                 return EXIT_USAGE
             sc, out, _ = loaded
+            for stale in FIGURES:  # an earlier run's figures must not pass for this run's
+                (out / f"{stale}.png").unlink(missing_ok=True)
             for warning in sc.warnings:
                 print(f"warning: {warning}", file=sys.stderr)
             step = (f"step {sc.step:g} s" if sc.tolerance is None else

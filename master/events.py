@@ -1,19 +1,22 @@
 """Timed events: set a variable to a value at a given simulation time.
 
-These are libcosim's "manipulators" for the simplest case. An event takes
-effect between steps, at a communication point: the first one at or after its
-time, compared in integer ticks of the time grid, so an event at 0.3 s with
-0.1 s steps lands on the fourth point exactly and an event at 0.25 s waits for
-0.3 s. At that point the values recorded for it are those before the event;
-the step that starts there is the first to see the new value.
+`Events` is a `Manipulator` (libcosim's name for what acts on the slaves between steps,
+where observers only watch), the simplest kind. An event takes effect between steps, at a
+communication point: the first one at or after its time, compared in integer ticks of
+1 ns, so an event at 0.3 s with 0.1 s steps lands on the fourth point exactly and an event
+at 0.25 s waits for 0.3 s (an error-controlled run cuts its step to land on 0.25 s). At
+that point the values recorded for it are those before the event; the step that starts
+there is the first to see the new value.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Iterable, Mapping
 
 from .slave import ConfigurationError, format_time
+from .timegrid import to_ticks
 
 
 @dataclass(frozen=True)
@@ -46,12 +49,33 @@ def _problem(event: Event, slaves: Mapping, grid, connected_inputs) -> str | Non
     return None
 
 
-class EventSchedule:
-    """Events grouped by the index of the communication point where they take effect.
+class Manipulator:
+    """Acts on the slaves between steps, before each one (libcosim's manipulator; observers only watch).
 
-    `grid` is the execution's time grid (`index_at_or_after(t)`, `n_steps`);
-    `connected_inputs` is the set of (instance, variable) fed by connections,
-    on which an event would be overwritten and is therefore refused.
+    `Execution.run` calls `step_commencing(tick)` on every manipulator before every step,
+    with the communication point the step starts from in integer ticks of 1 ns
+    (timegrid.TICKS_PER_SECOND); it may set variables or raise (KeyboardInterrupt ends the run
+    as interrupted). `next_tick(tick)` is the first tick after `tick` at which it will act,
+    None if none: an error-controlled step is cut short to land there.
+    """
+
+    def step_commencing(self, tick: int) -> None:
+        """The step from `tick` [ns] is about to be taken."""
+
+    def next_tick(self, tick: int) -> int | None:
+        """The first tick [ns] after `tick` at which this manipulator acts (None: never)."""
+        return None
+
+
+class Events(Manipulator):
+    """Applies timed events: before the step from a communication point, every event due at or before it.
+
+    An event is due at its time in ticks; a fixed-step run applies it at the first
+    communication point at or after that, an error-controlled one cuts its step to land
+    on it exactly. `grid` is the execution's time grid (`index_at_or_after(t)`,
+    `n_steps`); `connected_inputs` is the set of (instance, variable) fed by connections,
+    on which an event would be overwritten and is therefore refused (ConfigurationError
+    listing every bad event).
     """
 
     def __init__(self, events: Iterable[Event], slaves: Mapping, grid,
@@ -60,12 +84,21 @@ class EventSchedule:
         problems = [p for p in (_problem(e, slaves, grid, connected_inputs) for e in events) if p]
         if problems:
             raise ConfigurationError(problems)
-        self._slaves = slaves
-        self.due: dict[int, list[Event]] = {}
-        for e in events:
-            self.due.setdefault(grid.index_at_or_after(e.time), []).append(e)
+        self._pending = [(to_ticks(e.time), slaves[e.instance], e) for e in events]
+        self._pending.sort(key=lambda p: p[0])  # by tick; events of one tick keep their time order
+        self._pending.reverse()  # the next one last, popped in O(1)
+        self._due = self._pending[-1][0] if self._pending else math.inf
 
-    def apply(self, n: int) -> None:
-        """Apply the events due at communication point `n`, in time order."""
-        for e in self.due.get(n, ()):
-            self._slaves[e.instance].set(e.variable, e.value)
+    def step_commencing(self, tick: int) -> None:
+        """Apply every event not yet applied whose tick is at or before `tick`, in time order."""
+        if tick < self._due:
+            return
+        pending = self._pending
+        while pending and pending[-1][0] <= tick:
+            _, slave, e = pending.pop()
+            slave.set(e.variable, e.value)
+        self._due = pending[-1][0] if pending else math.inf
+
+    def next_tick(self, tick: int) -> int | None:
+        """The tick of the next event not yet applied (None: all applied)."""
+        return self._pending[-1][0] if self._pending else None

@@ -1,28 +1,28 @@
 """The execution loop: initialize the slaves, step them to the stop time, report.
 
-Recording (observers), scenario events and the coupling algorithm plug in
-around this loop; it only keeps time, checks values and handles failure.
-Time is kept as integer ticks of 1 ns, like libcosim, so that n steps of h
-never drift and the last step lands exactly on the stop time.
+One loop for every run. Before each step the manipulators act (events.Manipulator:
+timed events, a stop on a signal); the step policy (stepcontrol: fixed, or
+error-controlled with rollback) takes one accepted step, the coupling algorithm's
+(iterations included) inside it, and samples the observed values; the observers
+(results.Observer: recorders, monitors) then see that point. The loop itself only keeps
+time, reports progress and handles failure. Time is kept as integer ticks of 1 ns, like
+libcosim, so that n steps of h never drift and the last step lands exactly on the stop time.
 """
 
 from __future__ import annotations
 
 import math
 import time as wallclock
+from operator import itemgetter
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from .algorithms import ALGORITHMS, Connection, CouplingAlgorithm
-from .events import Event, EventSchedule
+from .events import Event, Events, Manipulator
 from .results import Observer, OutputError, RunResult
 from .rollback import CouplingNotConverged
 from .slave import ConfigurationError, FmuError, TerminateRequest, UnknownVariableError, format_time
-from .stepcontrol import AdaptiveLoop, StepStatistics
+from .stepcontrol import StepControl, step_policy
 from .timegrid import PROGRESS_INTERVAL, TICKS_PER_SECOND, NonFiniteError, TimeGrid
-
-FIXED_STEP_WARNING = 0.05
-"""A fixed-step run warns once its connection defect (master/indicators.py), relative to
-the values' scale, passes this: the inputs a step used were 5 % off what the sources did."""
 
 
 def _check_finite(instance: str, names: list[str], values: list[float], t: float) -> None:
@@ -71,26 +71,32 @@ class _Sampler:
                 return batch_row[inst], reals[inst].index(name)
             return len(outputs) + len(reals), others.index((inst, name))
 
-        self.where = [locate(inst, name) for inst, name in columns]
+        where = [locate(inst, name) for inst, name in columns]
+        # The rows are concatenated and the columns picked from that by position, in C.
+        lengths = [len(values) for _, _, values in outputs] + [len(names) for names in reals.values()]
+        offsets = [sum(lengths[:k]) for k in range(len(lengths) + 1)]
+        picks = [offsets[k] + i for k, i in where]
+        self.pick = ((lambda flat: []) if not picks else (lambda flat: [flat[picks[0]]]) if len(picks) == 1
+                     else (lambda flat, get=itemgetter(*picks): list(get(flat))))
 
     def sample(self, t: float) -> list:
         """Values of all columns at `t` [s]; NonFiniteError if a checked one is not finite."""
-        rows = []
+        flat = []
         # _check_finite's test inline (once per communication point and batch, a hot path).
         for inst, names, values in self.outputs:
             total = sum(values)
             if total - total != 0.0:
                 _check_finite(inst, names, values, t)
-            rows.append(values)
+            flat += values
         for inst, names, slave, handle in self.batches:
             values = slave.get_reals(handle)
             total = sum(values)
             if total - total != 0.0:
                 _check_finite(inst, names, values, t)
-            rows.append(values)
+            flat += values
         if self.singles:
-            rows.append([_recorded(slave.get(name)) for slave, name in self.singles])
-        return [rows[k][i] for k, i in self.where]
+            flat += [_recorded(slave.get(name)) for slave, name in self.singles]
+        return self.pick(flat)
 
 
 def _recorded(value):
@@ -129,39 +135,42 @@ def _setting_problems(slaves: Mapping, values: Mapping, kind: str) -> list[str]:
 
 
 class Execution:
-    """One co-simulation run of `slaves` (instance name -> FmuSlave-like) from start to stop [s].
+    """One co-simulation run of `slaves` (instance name -> Slave) over `grid` (a TimeGrid, ticks of 1 ns).
 
     `algorithm` is a name in ALGORITHMS, a CouplingAlgorithm subclass, or an
     instance built on the same `slaves` and `connections`; `extrapolation`
     (0, 1, 2) is the global input-extrapolation order of the connections that
-    set none. `parameters` and
-    `start_values` ({instance: {variable: value}}) are set before
-    initialization; `events` are applied between steps (see module `events`);
-    `observers` (see `results.Observer`) see every communication point;
-    `algorithm_options` are keyword arguments for the algorithm's constructor
-    (`substeps`, the iterative algorithms' settings); `progress(t, start, stop)` is
-    called at most every PROGRESS_INTERVAL of wall-clock time and once at
-    the end. With `step_control` (a stepcontrol.StepControl) the step is
-    error-controlled and `step` is the first one; events then act exactly at
-    their time. Set-up errors raise ConfigurationError here, listing all found;
-    `run()` then never raises for a failing FMU, a non-finite value or
-    Ctrl-C, and frees the slaves at its end, so an Execution runs once.
+    set none. `parameters` and `start_values` ({instance: {variable: value}}) are
+    set before initialization; `events` (see module `events`) and `manipulators`
+    (events.Manipulator: they act before every step, `interrupts.StopOnSignal`
+    for one) change the slaves between steps; `observers` (see `results.Observer`)
+    see every accepted communication point; `algorithm_options` are keyword
+    arguments for the algorithm's constructor (`substeps`, the iterative
+    algorithms' settings); `progress(t, start, stop)` is called at most every
+    PROGRESS_INTERVAL of wall-clock time and once at the end. The steps are those of
+    the grid, or, with `step_control` (a stepcontrol.StepControl), error-controlled
+    from the grid's step as the first one (see stepcontrol.step_policy); events then act
+    exactly at their time. Set-up errors raise ConfigurationError here, listing all found;
+    `run()` then never raises for a failing FMU, a non-finite value or Ctrl-C, and
+    frees the slaves at its end, so an Execution runs once.
     """
 
     def __init__(self, slaves: Mapping, connections: Iterable[Connection],
                  algorithm: str | type[CouplingAlgorithm] | CouplingAlgorithm = "jacobi", *,
-                 step: float, start: float, stop: float, order: Sequence[str] | None = None,
+                 grid: TimeGrid, order: Sequence[str] | None = None,
                  extrapolation: int = 0,
                  parameters: Mapping[str, Mapping[str, Any]] | None = None,
                  start_values: Mapping[str, Mapping[str, Any]] | None = None,
                  events: Iterable[Event] = (), observers: Iterable[Observer] = (),
+                 manipulators: Iterable[Manipulator] = (),
                  progress: Callable[[float, float, float], None] | None = None,
                  algorithm_options: Mapping[str, Any] | None = None,
-                 step_control=None):
+                 step_control: StepControl | None = None):
         self.slaves = slaves
         connections = list(connections)
-        self.grid = TimeGrid.from_seconds(start, step, stop)
-        self.start, self.stop, self.step = start, stop, step
+        self.grid = grid
+        self.start, self.stop, self.step = (grid.start / TICKS_PER_SECOND, grid.stop / TICKS_PER_SECOND,
+                                            grid.step / TICKS_PER_SECOND)
         self.parameters = {k: dict(v) for k, v in (parameters or {}).items()}
         self.start_values = {k: dict(v) for k, v in (start_values or {}).items()}
         self.observers = list(observers)
@@ -171,7 +180,7 @@ class Execution:
         problems += _setting_problems(slaves, self.parameters, "parameters")
         problems += _setting_problems(slaves, self.start_values, "start values")
         problems += fixed_step_problems([n for n, s in slaves.items() if getattr(s, "fixed_step", False)],
-                                        self.grid)
+                                        grid)
         self.columns = list(dict.fromkeys(
             tuple(c) for o in self.observers for c in getattr(o, "columns", ())))
         for inst, name in self.columns:
@@ -186,18 +195,19 @@ class Execution:
             raise ConfigurationError(problems)
         self.algorithm = self._algorithm(algorithm, connections, order, extrapolation,
                                          dict(algorithm_options or {}))
-        self.event_list = list(events)
-        self.events = EventSchedule(self.event_list, slaves, self.grid,
-                                    {(c.dst_instance, c.dst_variable) for c in connections})
+        self.manipulators = [Events(events, slaves, grid,
+                                    {(c.dst_instance, c.dst_variable) for c in connections}),
+                             *manipulators]
         self.algorithm.read_along(self.columns)  # one get per slave and step, not two
         self._sampler = _Sampler(slaves, self.algorithm, self.columns)
         self._values: list = []
-        self.time = start
+        self.time = self.start
         """Current communication point [s]: the one the observers are told about."""
         self.warnings: list[str] = []
-        self.step_control = step_control
-        self.indicator = self._indicator()
-        self.stepping = None
+        self.policy = step_policy(step_control, grid, slaves, self.algorithm, self._sampler.sample, self.warn,
+                                  [m.next_tick for m in self.manipulators])
+        """How the run steps (stepcontrol.FixedStep or ErrorControlled)."""
+        self._started = False  # the stepping began: its statistics go into the result
         self._ran = False
 
     def warn(self, message: str) -> None:
@@ -210,7 +220,14 @@ class Execution:
             view = [self.columns.index(tuple(c)) for c in columns]
         except ValueError:
             raise ValueError(f"{list(columns)}: not all declared in an observer's `columns`") from None
-        return lambda: [self._values[i] for i in view]
+        if view == list(range(len(view))):  # the first observer's columns: a slice
+            n = len(view)
+            return lambda: self._values[:n]
+        if len(view) == 1:
+            i, = view
+            return lambda: [self._values[i]]
+        get = itemgetter(*view)
+        return lambda: list(get(self._values))
 
     def _algorithm(self, algorithm, connections, order, extrapolation, options) -> CouplingAlgorithm:
         if isinstance(algorithm, CouplingAlgorithm):
@@ -222,59 +239,6 @@ class Execution:
                 raise ConfigurationError([f"unknown algorithm {algorithm!r}; known: {', '.join(ALGORITHMS)}"])
             algorithm = ALGORITHMS[algorithm]
         return algorithm(self.slaves, connections, order, extrapolation, **options)
-
-    def _indicator(self):
-        from .indicators import ConnectionDefect, EnergyResidual, StepDoubling
-        from .rollback import missing_state_support
-
-        control = self.step_control
-        if control is None:
-            return ConnectionDefect(self.algorithm)
-        problems = []
-        if not (isinstance(control.tolerance, (int, float)) and 0 < control.tolerance < 1):
-            problems.append(f"tolerance {control.tolerance!r}: expected a number between 0 and 1")
-        if (control.step_min is not None and control.step_max is not None
-                and control.step_min > control.step_max):
-            problems.append(f"step_min {control.step_min!r} s is larger than step_max {control.step_max!r} s")
-        fixed = [n for n, s in self.slaves.items() if getattr(s, "fixed_step", False)]
-        if fixed:
-            problems.append(f"{', '.join(fixed)} declares canHandleVariableCommunicationStepSize=\"false\": "
-                            f"its step cannot change, so the step cannot be error-controlled; "
-                            f"run without a tolerance")
-        if control.indicator == "energy":
-            if control.power_bond is None:
-                problems.append("error indicator 'energy' needs a power bond (two work outputs)")
-            else:
-                for inst, var in control.power_bond:
-                    try:
-                        self.slaves[inst].variable(var)
-                    except (KeyError, UnknownVariableError) as e:
-                        problems.append(f"power bond: {e}")
-        elif control.indicator not in ("connections", "doubling"):
-            problems.append(f"error indicator {control.indicator!r}; expected doubling, connections or energy")
-        if problems:
-            raise ConfigurationError(problems)
-        if control.indicator == "energy":
-            return EnergyResidual(self.slaves, control.power_bond, self.stop - self.start,
-                                  ConnectionDefect(self.algorithm).order)
-        if control.indicator == "doubling":
-            if not missing_state_support(self.slaves):
-                return StepDoubling(self.algorithm, self.stop - self.start, whole=control.check_every > 1,
-                                    h_ref=self.step)
-            self.warn(f"step doubling needs every FMU's state ({', '.join(missing_state_support(self.slaves))} "
-                      f"cannot save it): the connection-defect indicator is used instead")
-        return ConnectionDefect(self.algorithm)
-
-    def _watch(self, stats, t: float, h: float, indicator: float) -> None:
-        """Book a fixed step of h [s] to t [s]; warn once when its indicator passes FIXED_STEP_WARNING."""
-        stats.accept(t, h, indicator)
-        if not indicator <= FIXED_STEP_WARNING and not self._warned_indicator:
-            self._warned_indicator = True
-            c = self.indicator.worst
-            self.warn(f"coupling error: at t={format_time(t)} s the value {c.dst_instance}.{c.dst_variable} "
-                      f"was given over the step differs from what {c.src_instance}.{c.src_variable} did by "
-                      f"{indicator:.3g} of its scale (warning above {FIXED_STEP_WARNING:g}); use a "
-                      f"smaller step, input extrapolation or --tolerance")
 
     def _initialize(self) -> None:
         for slave in self.slaves.values():
@@ -299,47 +263,33 @@ class Execution:
             raise RuntimeError("an Execution runs once: its slaves are freed at the end of run()")
         self._ran = True
         wall_start = wallclock.perf_counter()
-        grid, algorithm, events, sampler = self.grid, self.algorithm, self.events, self._sampler
-        observers = self.observers
+        policy, observers, manipulators, progress = self.policy, self.observers, self.manipulators, self.progress
+        step = policy.step
+        # Observers that do nothing per point (a snapshot of the parameters) are not called per point.
+        watching = [o for o in observers if type(o).on_step is not Observer.on_step]
+        tick, stop = self.grid.start, self.grid.stop
         t_end, reason, unexpected, terminated = None, None, None, None
         try:
             self._initialize()
-            t = self.time = grid.time(0)
-            self._values = sampler.sample(t)
+            self._values = self._sampler.sample(self.start)
             for observer in observers:
                 observer.on_start(self)
-            t_end = t
-            if self.step_control is not None:
-                loop = AdaptiveLoop(self, self.step_control, self.indicator)
-                self.stepping = loop.stats
-                try:
-                    loop.run(wall_start)
-                finally:
-                    t_end = self.time
-            else:
-                stats = self.stepping = StepStatistics()
-                self._warned_indicator = False
-                indicator = self.indicator
-                indicator.start(t)
-                next_progress = wall_start + PROGRESS_INTERVAL
-                tick = grid.start
-                for n in range(grid.n_steps):
-                    if n in events.due:
-                        events.apply(n)
-                    next_tick = grid.tick(n + 1)
-                    h = (next_tick - tick) / TICKS_PER_SECOND
-                    algorithm.step(t, h)
-                    t_start, tick, t = t, next_tick, next_tick / TICKS_PER_SECOND
-                    self._values = sampler.sample(t)
-                    self._watch(stats, t, h, indicator.measure(t_start, h))
-                    indicator.accept(t)
-                    self.time = t
-                    for observer in observers:
-                        observer.on_step(t)
-                    t_end = t
-                    if self.progress is not None and wallclock.perf_counter() >= next_progress:
-                        self.progress(t, self.start, self.stop)
-                        next_progress = wallclock.perf_counter() + PROGRESS_INTERVAL
+            t_end = self.start
+            self._started = True
+            policy.start(tick)
+            next_progress = wall_start + PROGRESS_INTERVAL
+            while tick < stop:
+                for manipulator in manipulators:
+                    manipulator.step_commencing(tick)
+                tick, self._values = step(tick)
+                t = self.time = tick / TICKS_PER_SECOND
+                for observer in watching:
+                    observer.on_step(t)
+                t_end = t  # every observer saw it
+                if progress is not None and wallclock.perf_counter() >= next_progress:
+                    progress(t, self.start, self.stop)
+                    next_progress = wallclock.perf_counter() + PROGRESS_INTERVAL
+            policy.finish()
         except TerminateRequest as e:
             terminated = reason = str(e)
         except (FmuError, NonFiniteError, CouplingNotConverged, OutputError) as e:
@@ -362,15 +312,14 @@ class Execution:
                 except FmuError as e:
                     reason = str(e) if reason is None or reason == terminated else reason
             status = "completed" if reason is None else "terminated" if reason == terminated else "failed"
+            stepping = self.policy.stats.summary() if self._started else {}
+            stepping.update(self.policy.summary_keys)
             result = RunResult(
                 status=status, reason=reason,
                 start=self.start, stop=self.stop, t_end=self.start if t_end is None else t_end,
                 step=self.step, algorithm=self.algorithm.name, n_steps=self.algorithm.n_steps,
                 wall_time=wallclock.perf_counter() - wall_start, counters=self.algorithm.counters,
-                stepping=self.stepping.summary() if self.stepping is not None else {})
-            if self.step_control is not None:
-                result.stepping["tolerance"] = self.step_control.tolerance
-                result.stepping["error_indicator"] = self.step_control.indicator
+                stepping=stepping)
             for observer in self.observers:
                 observer.on_end(result)
             result.warnings = list(self.warnings)  # on_end may add the last ones
@@ -382,3 +331,4 @@ class Execution:
         if unexpected is not None:
             raise unexpected
         return result
+

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from . import monolithic, runner, scenario as scenario_mod
+from ..api import bridge_monitors
 from .plots import read_results
 
 SCENARIOS = ("paper_table1", "tmm3m_lift")
@@ -146,7 +147,7 @@ def runs(name, work, root, fmu_dir=None):
     scenario) of the scenario root/scenarios/<name>.toml, run in folder `work`."""
     sc = scenario_mod.load(Path(root) / "scenarios" / f"{name}.toml", fmu_dir=fmu_dir)
     roles = monolithic.problem(sc).instances
-    cosim = runner.run_scenario(sc, Path(work) / name / "cosim")
+    cosim = runner.run_scenario(sc, Path(work) / name / "cosim", monitors=[bridge_monitors])
     ref = monolithic.run_reference(sc, Path(work) / name / "reference")
     read = lambda kind: _by_variable(read_results(Path(work) / name / kind / "results.csv"), roles)
     return read("cosim"), read("reference"), cosim, ref, sc

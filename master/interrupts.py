@@ -4,8 +4,8 @@ point instead of wherever the signal lands.
 Without this, Python raises KeyboardInterrupt in whatever Python code runs when the signal
 arrives; during a run that is usually a PythonFMU's own code, which turns it into fmi2Fatal,
 so the run would end as an FMU failure. While a run is `deferred`, the first signal only
-sets `received`; `StopOnSignal`, the first observer, ends the run at the next communication
-point, between FMU calls, and the runner reports it as interrupted. A second signal raises at
+sets `received`; `StopOnSignal`, a manipulator (called before every step), ends the run at
+the next communication point, between FMU calls, and the runner reports it as interrupted. A second signal raises at
 once (a step that hangs can still be stopped). Outside a run a signal raises
 KeyboardInterrupt at once, SIGTERM included.
 """
@@ -15,7 +15,7 @@ import signal
 import threading
 from contextlib import contextmanager
 
-from .results import Observer
+from .events import Manipulator
 
 #: What each handled signal is called in messages.
 SIGNALS = {signal.SIGINT: "SIGINT (Ctrl-C)", signal.SIGTERM: "SIGTERM"}
@@ -72,16 +72,14 @@ class Interrupts:
         return 128 + int(self.received or signal.SIGINT)
 
 
-class StopOnSignal(Observer):
-    """Ends a run at the first communication point after a signal was received (put it first
-    among the observers, so that no other sees a point the run then does not complete)."""
+class StopOnSignal(Manipulator):
+    """Ends a run before its next step once a signal was received: every observer has then
+    seen the last point reached, which is the run's t_end."""
 
     def __init__(self, interrupts: Interrupts):
         self.interrupts = interrupts
 
-    def on_start(self, execution) -> None:
-        self.on_step(execution.time)
-
-    def on_step(self, t: float) -> None:
+    def step_commencing(self, tick: int) -> None:
+        """Raise KeyboardInterrupt if a signal came in (the execution reports it as interrupted)."""
         if self.interrupts.received is not None:
             raise KeyboardInterrupt

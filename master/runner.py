@@ -3,16 +3,20 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from typing import Callable, Sequence
+
 from .events import Event
 from .execution import Execution
-from .timegrid import TimeGrid
 from .interrupts import StopOnSignal
-from .monitors import DivergenceMonitor, RegionMonitor
-from .monolithic import roles
-from .plots import FIGURES
+from .monitors import DivergenceMonitor
 from .results import CsvRecorder, EveryInterval, Observer, OutputError, RunResult, write_summary
 from .slave import format_time
 from .slave3 import open_slave
+from .timegrid import TimeGrid
+
+MonitorFactory = Callable[..., Sequence[Observer]]
+"""`factory(sc, slaves) -> list of observers`: monitors an application adds to every run,
+built once the slaves are open (the bridge's region monitor comes in this way)."""
 
 
 class ParameterSnapshot(Observer):
@@ -28,9 +32,9 @@ class ParameterSnapshot(Observer):
             self.values[name] = {p: slave.get(p) for p in slave.parameters}
 
 
-def _events(sc, result):
-    """The scenario's events for summary.json: when each is due and acts [s], whether it was applied."""
-    grid = TimeGrid.from_seconds(sc.start, sc.step, sc.stop)
+def _events(sc, grid, result):
+    """The scenario's events for summary.json: when each is due and acts [s] on the run's `grid`,
+    whether it was applied."""
     listed = []
     for t, inst, var, value in sc.events:
         acts = grid.time(grid.index_at_or_after(t))
@@ -58,7 +62,8 @@ def _interrupted(result, interrupts):
     result.reason = f"interrupted by the user ({interrupts.name}) {at}{landed}"
 
 
-def run_scenario(sc, out_dir, progress=None, interrupts=None, observers=(), record_interval=None) -> RunResult:
+def run_scenario(sc, out_dir, progress=None, interrupts=None, observers=(), record_interval=None,
+                 monitors: Sequence[MonitorFactory] = ()) -> RunResult:
     """Run scenario `sc` (from scenario.load) and write its results into out_dir; returns the RunResult.
 
     With `interrupts` (master/interrupts.py) a first SIGINT or SIGTERM during the run ends it
@@ -66,31 +71,35 @@ def run_scenario(sc, out_dir, progress=None, interrupts=None, observers=(), reco
     raises KeyboardInterrupt, after freeing whatever was instantiated. `observers` see the
     run as well (`bridgelift.simulate` adds an in-memory recorder). `record_interval` [s]:
     results.csv gets a row per interval instead of one per communication point (see
-    `results.EveryInterval`).
+    `results.EveryInterval`). `monitors` are MonitorFactory callables whose observers watch
+    the run after the built-in DivergenceMonitor; the "regions" of summary.json are gathered
+    from every observer that has them. Of an earlier run in out_dir, results.csv and
+    summary.json are removed first (a caller that draws figures removes its own).
     """
-    return run_into(sc, out_dir, progress, interrupts, observers, record_interval)[0]
+    return run_into(sc, out_dir, progress, interrupts, observers, record_interval, monitors)[0]
 
 
 def run_into(sc, out_dir, progress=None, interrupts=None, observers=(),
-             record_interval=None) -> tuple[RunResult, dict]:
+             record_interval=None, monitors: Sequence[MonitorFactory] = ()) -> tuple[RunResult, dict]:
     """`run_scenario`, returning (RunResult, the summary's other keys)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     # Files of an earlier run in the same folder must not pass for this run's results.
-    for stale in ["results.csv", "summary.json", *(f"{stem}.png" for stem in FIGURES)]:
+    for stale in ("results.csv", "summary.json"):
         (out / stale).unlink(missing_ok=True)
     recorder = CsvRecorder(out / "results.csv", sc.record)
     if record_interval is not None:
         recorder = EveryInterval(recorder, record_interval)
-    result, extra = execute(sc, [recorder, *observers], progress, interrupts)
+    result, extra = execute(sc, [recorder, *observers], progress, interrupts, monitors)
     extra["record_interval"] = record_interval  # None: a row per communication point
     _write_summary(out, result, extra)
     return result, extra
 
 
-def execute(sc, observers, progress=None, interrupts=None) -> tuple[RunResult, dict]:
+def execute(sc, observers, progress=None, interrupts=None,
+            monitors: Sequence[MonitorFactory] = ()) -> tuple[RunResult, dict]:
     """Run scenario `sc` with `observers` (recorders), writing nothing: (RunResult, the summary's
-    other keys). `interrupts` as for run_scenario."""
+    other keys). `interrupts` and `monitors` as for run_scenario."""
     slaves = {}
     snapshot = ParameterSnapshot(slaves)
     extra = {
@@ -100,25 +109,22 @@ def execute(sc, observers, progress=None, interrupts=None) -> tuple[RunResult, d
         "algorithm_options": sc.algorithm_options(),
         "instances": {n: {"fmu": str(i.fmu.resolve())} for n, i in sc.instances.items()},
     }
-    bridge, not_a_bridge = roles(sc)
+    grid = TimeGrid.from_seconds(sc.start, sc.step, sc.stop)
     try:
         for name, inst in sc.instances.items():
             slaves[name] = open_slave(inst.fmu, name)
-        monitors = [DivergenceMonitor()]
-        # First: no other observer sees a point the run then does not complete.
-        stop = [StopOnSignal(interrupts)] if interrupts is not None else []
-        if not not_a_bridge:  # the model-region warnings are the bridge's
-            monitors.append(RegionMonitor(bridge["mechanics"], bridge["hydraulics"],
-                                          slaves[bridge["mechanics"]], slaves[bridge["hydraulics"]]))
+        watching = [DivergenceMonitor(), *(m for factory in monitors for m in factory(sc, slaves))]
+        everyone = [snapshot, *observers, *watching]
         execution = Execution(
             slaves,
             sc.master_connections(),
-            algorithm=sc.algorithm, step=sc.step, start=sc.start, stop=sc.stop, order=sc.order,
+            algorithm=sc.algorithm, grid=grid, order=sc.order,
             extrapolation=sc.extrapolation,
             parameters={n: i.parameters for n, i in sc.instances.items()},
             start_values={n: i.start for n, i in sc.instances.items()},
             events=[Event(*e) for e in sc.events],
-            observers=[*stop, snapshot, *observers, *monitors],
+            observers=everyone,
+            manipulators=[StopOnSignal(interrupts)] if interrupts is not None else [],
             progress=progress,
             algorithm_options=sc.algorithm_options(),
             step_control=sc.step_control(),
@@ -143,6 +149,6 @@ def execute(sc, observers, progress=None, interrupts=None) -> tuple[RunResult, d
     result.warnings[:0] = sc.warnings
     for name, values in snapshot.values.items():
         extra["instances"][name]["parameters"] = values
-    extra["events"] = _events(sc, result)
-    extra["regions"] = [r for m in monitors for r in getattr(m, "regions", [])]
+    extra["events"] = _events(sc, grid, result)
+    extra["regions"] = [r for o in everyone for r in getattr(o, "regions", [])]
     return result, extra

@@ -1,7 +1,11 @@
-"""Error-controlled communication step: a PI controller, rejected steps rolled back and retried.
+"""Step policies: how `Execution.run` steps, fixed or error-controlled with rollback.
 
-`StepControl` holds the settings (`tolerance`, `step_min`, `step_max`, the error
-indicator); `AdaptiveLoop` is the loop `Execution.run` uses when it has one:
+A step policy (`step_policy` picks one) has `start(tick)`, `step(tick) -> (end tick,
+values)` (one accepted step, ticks of 1 ns), `finish()`, `stats` (a StepStatistics) and
+`summary_keys`. `FixedStep` takes the time grid's steps. `ErrorControlled` is the
+error-controlled communication step, a PI controller with rejected steps rolled back and
+retried; `StepControl` holds its settings (`tolerance`, `step_min`, `step_max`, the error
+indicator):
 
 - each step is taken from a `rollback.Snapshot` of every FMU and of the algorithm;
 - the indicator (master/indicators.py) divided by the tolerance is the error `err`;
@@ -22,12 +26,14 @@ Steps are integer ticks of 1 ns and are cut to land exactly on event times and t
 from __future__ import annotations
 
 import math
-import time as wallclock
 from dataclasses import dataclass
 
-from .indicators import single_attempt
+from typing import Callable, Mapping, Sequence
+
+from .indicators import ConnectionDefect, EnergyResidual, StepDoubling, single_attempt
 from .rollback import CouplingNotConverged, Snapshot, enable_rollback, missing_state_support
-from .timegrid import PROGRESS_INTERVAL, TICKS_PER_SECOND, NonFiniteError, to_ticks
+from .slave import ConfigurationError, UnknownVariableError, format_time
+from .timegrid import TICKS_PER_SECOND, NonFiniteError, TimeGrid, to_ticks
 
 SAFETY = 0.9
 MAX_GROWTH = 2.0
@@ -38,6 +44,9 @@ ERR_FLOOR = 1e-4
 """A previous error below this counts as this in the PI term (Hairer's `facold`)."""
 DEFAULT_STEP_MIN = 1e-6
 """Smallest step [s] the controller takes when the scenario gives no step_min."""
+FIXED_STEP_WARNING = 0.05
+"""A fixed-step run warns once its connection defect (master/indicators.py), relative to
+the values' scale, passes this: the inputs a step used were 5 % off what the sources did."""
 
 
 @dataclass(frozen=True)
@@ -114,108 +123,159 @@ class StepStatistics:
                 "error_indicator_max_time": self.indicator_time}
 
 
-class AdaptiveLoop:
-    """The error-controlled stepping of one Execution (see the module docstring)."""
+class FixedStep:
+    """The step policy of a run without a tolerance: the steps of the time grid, all accepted.
 
-    def __init__(self, execution, control: StepControl, indicator):
-        self.ex, self.control, self.indicator = execution, control, indicator
-        self.tps = TICKS_PER_SECOND
-        self.span = to_ticks(execution.stop) - to_ticks(execution.start)
+    Each step is measured by `indicator` (a ConnectionDefect); the first one above
+    FIXED_STEP_WARNING gives one warning through `warn(message)`. `sample(t)` reads the
+    observed values at `t` [s] (NonFiniteError if one is not finite).
+    """
+
+    summary_keys: dict = {}
+    """What this policy adds to the summary's stepping keys: nothing."""
+
+    def __init__(self, grid: TimeGrid, algorithm, indicator, sample: Callable[[float], list],
+                 warn: Callable[[str], None]):
+        self.step_ticks, self.stop = grid.step, grid.stop
+        self.algorithm, self.indicator, self.sample, self.warn = algorithm, indicator, sample, warn
+        self.stats = StepStatistics()
+        self.warned = False
+
+    def start(self, tick: int) -> None:
+        """Initialization is done; the run starts at `tick` [ns]."""
+        self.indicator.start(tick / TICKS_PER_SECOND)
+
+    def step(self, tick: int) -> tuple[int, list]:
+        """Take the grid's step from `tick` [ns]; (its end tick, the values sampled there)."""
+        end = tick + self.step_ticks
+        if end > self.stop:
+            end = self.stop
+        t, h, t_end = tick / TICKS_PER_SECOND, (end - tick) / TICKS_PER_SECOND, end / TICKS_PER_SECOND
+        self.algorithm.step(t, h)
+        values = self.sample(t_end)
+        indicator = self.indicator
+        d = indicator.measure(t, h)
+        self.stats.accept(t_end, h, d)
+        if not d <= FIXED_STEP_WARNING and not self.warned:
+            self.warned = True
+            c = indicator.worst
+            self.warn(f"coupling error: at t={format_time(t_end)} s the value {c.dst_instance}.{c.dst_variable} "
+                      f"was given over the step differs from what {c.src_instance}.{c.src_variable} did by "
+                      f"{d:.3g} of its scale (warning above {FIXED_STEP_WARNING:g}); use a "
+                      f"smaller step, input extrapolation or --tolerance")
+        indicator.accept(t_end)
+        return end, values
+
+    def finish(self) -> None:
+        """The last step is done (nothing to add)."""
+
+
+class ErrorControlled:
+    """The step policy of an error-controlled run (see the module docstring).
+
+    `control` holds the settings; `grid` gives the start, the first step and the stop;
+    `slaves` and `algorithm` are the execution's (their states are saved and restored);
+    `indicator` measures a step; `sample(t)` reads the observed values at `t` [s]; `warn`
+    records a warning; each of `limits(tick)` gives a later tick [ns] a step must land on
+    (a manipulator's `next_tick`), or None.
+    """
+
+    def __init__(self, control: StepControl, grid: TimeGrid, slaves: Mapping, algorithm, indicator,
+                 sample: Callable[[float], list], warn: Callable[[str], None],
+                 limits: Sequence[Callable[[int], int | None]] = ()):
+        self.control, self.slaves, self.algorithm, self.indicator = control, slaves, algorithm, indicator
+        self.sample, self.warn, self.limits = sample, warn, list(limits)
+        self.stop = grid.stop
         self.h_min = max(to_ticks(control.step_min if control.step_min is not None else DEFAULT_STEP_MIN), 1)
-        self.h_max = to_ticks(control.step_max) if control.step_max is not None else self.span
-        self.h0 = min(max(to_ticks(execution.step), self.h_min), self.h_max)
-        events: dict[int, list] = {}
-        for e in execution.event_list:
-            events.setdefault(to_ticks(e.time), []).append(e)
-        self.events = dict(sorted(events.items()))
+        self.h_max = to_ticks(control.step_max) if control.step_max is not None else grid.stop - grid.start
+        self.h = min(max(grid.step, self.h_min), self.h_max)
         self.stats = StepStatistics()
         self.controller = PIController(indicator.order)
-        self.no_states = missing_state_support(execution.slaves)
+        self.no_states = missing_state_support(slaves)
+        self.rollback = not self.no_states
+        self.attempt = getattr(indicator, "attempt", None) or single_attempt(indicator, algorithm)
+        self.every, self.since_check = max(int(control.check_every), 1), 0
+        self.summary_keys = {"tolerance": control.tolerance, "error_indicator": control.indicator}
+        """What this policy adds to the summary's stepping keys."""
 
-    def _apply_events(self, tick: int) -> None:
-        for e in self.events.pop(tick, ()):
-            self.ex.slaves[e.instance].set(e.variable, e.value)
-
-    def run(self, wall_start: float) -> None:
-        """Step from start to stop; raises what the fixed-step loop would (FmuError, ...)."""
-        ex, stats, indicator, tol = self.ex, self.stats, self.indicator, self.control.tolerance
-        algorithm, sampler = ex.algorithm, ex._sampler
-        rollback = not self.no_states
-        attempt = getattr(indicator, "attempt", None)
-        if attempt is None:
-            attempt = single_attempt(indicator, algorithm)
-        if rollback:
-            enable_rollback(ex.slaves)
+    def start(self, tick: int) -> None:
+        """Initialization is done; the run starts at `tick` [ns]."""
+        tol = self.control.tolerance
+        if self.rollback:
+            enable_rollback(self.slaves)
         else:
-            ex.warn(f"error control without rollback: {', '.join(self.no_states)} cannot save its FMU "
-                    f"state (canGetAndSetFMUstate false), so steps above the tolerance are accepted "
-                    f"and counted (steps_over_tolerance)")
-        if indicator.order == 1:
+            self.warn(f"error control without rollback: {', '.join(self.no_states)} cannot save its FMU "
+                      f"state (canGetAndSetFMUstate false), so steps above the tolerance are accepted "
+                      f"and counted (steps_over_tolerance)")
+        if self.indicator.order == 1:
             # Measured on the default lift at tolerance 1e-4: 689k steps (48 s) with
             # zero-order hold against 5580 (0.7 s) with extrapolation 2.
-            ex.warn(f"error control with zero-order hold (extrapolation 0): the coupling is first "
-                    f"order in the step, so tolerance {tol:g} may need very small steps; "
-                    f"extrapolation 1 or 2 makes it second order and the steps far longer")
-        tick, stop = to_ticks(ex.start), to_ticks(ex.stop)
-        indicator.start(tick / self.tps)
-        h = self.h0
-        every, since_check = max(int(self.control.check_every), 1), 0
-        next_progress = wall_start + PROGRESS_INTERVAL
-        while tick < stop:
-            self._apply_events(tick)
-            limit = min(stop, next(iter(self.events), stop))
-            rejected_here = False
-            checking = since_check == 0
-            while True:
-                h_try = min(h, limit - tick)
-                t, dt = tick / self.tps, h_try / self.tps
-                snapshot = Snapshot(ex.slaves, algorithm) if rollback else None
+            self.warn(f"error control with zero-order hold (extrapolation 0): the coupling is first "
+                      f"order in the step, so tolerance {tol:g} may need very small steps; "
+                      f"extrapolation 1 or 2 makes it second order and the steps far longer")
+        self.indicator.start(tick / TICKS_PER_SECOND)
+
+    def step(self, tick: int) -> tuple[int, list]:
+        """Take one accepted step from `tick` [ns], retried smaller while rejected; (its end tick, the
+        values sampled there). Raises what a fixed step would (FmuError, ...) when it cannot retry."""
+        tps, tol, stats, algorithm = TICKS_PER_SECOND, self.control.tolerance, self.stats, self.algorithm
+        limit = self.stop
+        for next_tick in self.limits:
+            n = next_tick(tick)
+            if n is not None and n < limit:
+                limit = n
+        h = self.h
+        rejected_here = False
+        checking = self.since_check == 0
+        while True:
+            h_try = min(h, limit - tick)
+            t, dt = tick / tps, h_try / tps
+            snapshot = Snapshot(self.slaves, algorithm) if self.rollback else None
+            try:
                 try:
-                    try:
-                        if checking:
-                            err = attempt(t, dt, snapshot) / tol
-                        else:
-                            algorithm.step(t, dt)
-                            err = None
-                        if err is not None and not err <= 1.0 and rollback and h_try > self.h_min:
-                            raise _Retry(err)
-                        values = sampler.sample((tick + h_try) / self.tps)
-                    except (CouplingNotConverged, NonFiniteError, _Retry) as e:
-                        if snapshot is None or h_try <= self.h_min:
-                            raise
-                        err = e.err if isinstance(e, _Retry) else math.inf
-                        snapshot.restore()
-                        stats.rejected += 1
-                        rejected_here = checking = True
-                        h = max(self.h_min, round(h_try * self.controller.factor(err, False, True)))
-                        continue
-                finally:
-                    if snapshot is not None:
-                        snapshot.free()
-                break
-            stats.accept((tick + h_try) / self.tps, dt, 0.0 if err is None else err * tol)
-            indicator.accept((tick + h_try) / self.tps)
-            since_check = 0 if rejected_here else (since_check + 1) % every
-            if err is not None:
-                if not err <= 1.0:
-                    stats.over_tolerance += 1
-                factor = self.controller.factor(err, True, rejected_here)
-                proposal = min(max(round(h_try * factor), self.h_min), self.h_max)
-                # A step cut short to land on an event or the stop says little about the next.
-                h = max(proposal, h) if h_try < h and err <= 1.0 else proposal
-            tick += h_try
-            ex._values = values
-            ex.time = tick / self.tps
-            for observer in ex.observers:
-                observer.on_step(ex.time)
-            if ex.progress is not None and wallclock.perf_counter() >= next_progress:
-                ex.progress(ex.time, ex.start, ex.stop)
-                next_progress = wallclock.perf_counter() + PROGRESS_INTERVAL
+                    if checking:
+                        err = self.attempt(t, dt, snapshot) / tol
+                    else:
+                        algorithm.step(t, dt)
+                        err = None
+                    if err is not None and not err <= 1.0 and self.rollback and h_try > self.h_min:
+                        raise _Retry(err)
+                    values = self.sample((tick + h_try) / tps)
+                except (CouplingNotConverged, NonFiniteError, _Retry) as e:
+                    if snapshot is None or h_try <= self.h_min:
+                        raise
+                    err = e.err if isinstance(e, _Retry) else math.inf
+                    snapshot.restore()
+                    stats.rejected += 1
+                    rejected_here = checking = True
+                    h = max(self.h_min, round(h_try * self.controller.factor(err, False, True)))
+                    continue
+            finally:
+                if snapshot is not None:
+                    snapshot.free()
+            break
+        end = tick + h_try
+        stats.accept(end / tps, dt, 0.0 if err is None else err * tol)
+        self.indicator.accept(end / tps)
+        self.since_check = 0 if rejected_here else (self.since_check + 1) % self.every
+        if err is not None:
+            if not err <= 1.0:
+                stats.over_tolerance += 1
+            factor = self.controller.factor(err, True, rejected_here)
+            proposal = min(max(round(h_try * factor), self.h_min), self.h_max)
+            # A step cut short to land on an event or the stop says little about the next.
+            h = max(proposal, h) if h_try < h and err <= 1.0 else proposal
+        self.h = h
+        return end, values
+
+    def finish(self) -> None:
+        """The last step is done: one warning if steps above the tolerance were accepted."""
+        stats, tol = self.stats, self.control.tolerance
         if stats.over_tolerance:
-            ex.warn(f"{stats.over_tolerance} accepted steps were above the tolerance {tol:g} "
-                    f"(largest indicator {stats.indicator_max:.3g} at t={stats.indicator_time:g} s)"
-                    + ("" if rollback else "; without rollback they could not be retried")
-                    + (f"; the step was at step_min {self.h_min / self.tps:g} s" if rollback else ""))
+            self.warn(f"{stats.over_tolerance} accepted steps were above the tolerance {tol:g} "
+                      f"(largest indicator {stats.indicator_max:.3g} at t={stats.indicator_time:g} s)"
+                      + ("" if self.rollback else "; without rollback they could not be retried")
+                      + (f"; the step was at step_min {self.h_min / TICKS_PER_SECOND:g} s" if self.rollback else ""))
 
 
 class _Retry(Exception):
@@ -223,3 +283,52 @@ class _Retry(Exception):
 
     def __init__(self, err: float):
         self.err = err
+
+
+def step_policy(control: StepControl | None, grid: TimeGrid, slaves: Mapping, algorithm,
+                sample: Callable[[float], list], warn: Callable[[str], None],
+                limits: Sequence[Callable[[int], int | None]] = ()):
+    """The step policy of a run: FixedStep without `control`, else ErrorControlled with its indicator.
+
+    ConfigurationError lists every problem of `control` (tolerance, step bounds, an FMU that
+    cannot change its step, the indicator and its power bond); the step-doubling indicator
+    falls back, with a warning, to the connection defect when an FMU cannot save its state.
+    """
+    if control is None:
+        return FixedStep(grid, algorithm, ConnectionDefect(algorithm), sample, warn)
+    problems = []
+    if not (isinstance(control.tolerance, (int, float)) and 0 < control.tolerance < 1):
+        problems.append(f"tolerance {control.tolerance!r}: expected a number between 0 and 1")
+    if (control.step_min is not None and control.step_max is not None
+            and control.step_min > control.step_max):
+        problems.append(f"step_min {control.step_min!r} s is larger than step_max {control.step_max!r} s")
+    fixed = [n for n, s in slaves.items() if getattr(s, "fixed_step", False)]
+    if fixed:
+        problems.append(f"{', '.join(fixed)} declares canHandleVariableCommunicationStepSize=\"false\": "
+                        f"its step cannot change, so the step cannot be error-controlled; "
+                        f"run without a tolerance")
+    if control.indicator == "energy":
+        if control.power_bond is None:
+            problems.append("error indicator 'energy' needs a power bond (two work outputs)")
+        else:
+            for inst, var in control.power_bond:
+                try:
+                    slaves[inst].variable(var)
+                except (KeyError, UnknownVariableError) as e:
+                    problems.append(f"power bond: {e}")
+    elif control.indicator not in ("connections", "doubling"):
+        problems.append(f"error indicator {control.indicator!r}; expected doubling, connections or energy")
+    if problems:
+        raise ConfigurationError(problems)
+    span = grid.stop / TICKS_PER_SECOND - grid.start / TICKS_PER_SECOND  # stop - start [s], as given
+    indicator = ConnectionDefect(algorithm)
+    if control.indicator == "energy":
+        indicator = EnergyResidual(slaves, control.power_bond, span, indicator.order)
+    elif control.indicator == "doubling":
+        if not missing_state_support(slaves):
+            indicator = StepDoubling(algorithm, span, whole=control.check_every > 1,
+                                     h_ref=grid.step / TICKS_PER_SECOND)
+        else:
+            warn(f"step doubling needs every FMU's state ({', '.join(missing_state_support(slaves))} "
+                 f"cannot save it): the connection-defect indicator is used instead")
+    return ErrorControlled(control, grid, slaves, algorithm, indicator, sample, warn, limits)

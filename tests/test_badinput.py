@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from bridgelift.master.timegrid import TimeGrid
 from bridgelift.master import cli, scenario
 from bridgelift.master.execution import Execution
 from bridgelift.master.results import CsvRecorder, Observer
@@ -347,7 +348,7 @@ def test_the_last_row_and_t_end_agree_whatever_observer_the_interrupt_lands_in(t
     from toy_slaves import Clock
 
     path = tmp_path / "results.csv"
-    result = Execution({"c": Clock("c", 0.0, 1.0)}, [], step=0.1, start=0.0, stop=1.0,
+    result = Execution({"c": Clock("c", 0.0, 1.0)}, [], grid=TimeGrid.from_seconds(0.0, 0.1, 1.0),
                        observers=[CsvRecorder(path, [("c", "y")]), _InterruptAt(0.5)]).run()
     assert "interrupted" in result.reason
     _check_whole_rows(path.read_text(), result.t_end)

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from bridgelift import parameters
+from bridgelift.master.timegrid import TimeGrid
 from bridgelift.master import cli, runner, scenario, ssp
 from bridgelift.master.algorithms import Connection, JacobiLibcosimOrder
 from bridgelift.master.execution import Execution
@@ -51,7 +52,7 @@ def run_ours(sc, algorithm, columns=(("mechanics", "psi"),)):
     slaves = {n: FmuSlave(i.fmu, n) for n, i in sc.instances.items()}
     memory = Memory(columns)
     execution = Execution(slaves, [Connection(*c) for c in sc.connections], algorithm=algorithm,
-                          step=sc.step, start=sc.start, stop=sc.stop, order=sc.order,
+                          grid=TimeGrid.from_seconds(sc.start, sc.step, sc.stop), order=sc.order,
                           parameters={n: i.parameters for n, i in sc.instances.items()},
                           start_values={n: i.start for n, i in sc.instances.items()},
                           events=[], observers=[memory])

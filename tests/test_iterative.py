@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from bridgelift import reference
+from bridgelift.master.timegrid import TimeGrid
 from bridgelift.master import cli, monolithic
 from bridgelift.master.acceleration import IQNILS, Aitken, NoAcceleration
 from bridgelift.master.algorithms import Connection
@@ -158,7 +159,7 @@ def _gain_loop(t_switch=0.5, k_late=-1000.0):
 def test_a_step_that_does_not_converge_fails_the_run_and_keeps_the_rows_before_it():
     slaves, connections = _gain_loop()
     memory = Memory([("i", "y")])
-    result = Execution(slaves, connections, "iterative-gauss-seidel", step=0.01, start=0.0, stop=1.0,
+    result = Execution(slaves, connections, "iterative-gauss-seidel", grid=TimeGrid.from_seconds(0.0, 0.01, 1.0),
                        observers=[memory], algorithm_options={"max_iterations": 8}).run()
     assert result.status == "failed"
     # The gain switches for the outputs at 0.5 s: the step from 0.49 s is the one that fails.
@@ -172,7 +173,7 @@ def test_a_step_that_does_not_converge_fails_the_run_and_keeps_the_rows_before_i
 def test_an_expanding_map_converges_with_acceleration():
     # |dG/dx| = 1000 * 0.005 = 5: plain iteration diverges, the secant solves the linear map.
     slaves, connections = _gain_loop()
-    result = Execution(slaves, connections, "iterative-gauss-seidel", step=0.01, start=0.0, stop=1.0,
+    result = Execution(slaves, connections, "iterative-gauss-seidel", grid=TimeGrid.from_seconds(0.0, 0.01, 1.0),
                        algorithm_options={"acceleration": "aitken"}).run()
     assert result.status == "completed", result.reason
     assert result.counters["iterations_max"] <= 4
@@ -184,7 +185,7 @@ def test_a_slave_without_state_support_is_refused_at_construction():
     for algorithm in ITERATIVE:
         with pytest.raises(ConfigurationError, match="hyd declares no canGetAndSetFMUstate"):
             Execution(slaves, [Connection("mech", "x", "hyd", "x"), Connection("mech", "v", "hyd", "v"),
-                               Connection("hyd", "F", "mech", "F")], algorithm, step=0.01, start=0, stop=1)
+                               Connection("hyd", "F", "mech", "F")], algorithm, grid=TimeGrid.from_seconds(0, 0.01, 1))
 
 
 def test_bad_settings_are_refused_with_their_names():

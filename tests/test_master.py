@@ -16,11 +16,13 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from bridgelift.master.timegrid import TimeGrid
 from bridgelift.master import (
     ConfigurationError, Connection, CsvRecorder, Event, Execution, FmuError, GaussSeidel,
     Jacobi, Observer, write_summary)
 from bridgelift.master.algorithms import dependency_order, derivative_weights, mean_weights
-
+from bridgelift.master.events import Manipulator
+from bridgelift.master.interrupts import Interrupts, StopOnSignal
 from toy_slaves import Clock, EchoSlave, InterpolatingIntegrator, LinearSlave, NanAfter, RaiseAt
 
 M, K1, C1_, A_, B_, C_ = 1.0, 4.0, 0.1, 0.5, 20.0, 0.5
@@ -62,7 +64,7 @@ def run(slaves, algorithm, step, stop, connections=CONNECTIONS, columns=RECORDED
     """Run from 0 to `stop` [s]; returns the RunResult and a Memory of `columns`."""
     memory = Memory(columns)
     kw.setdefault("start_values", START)
-    result = Execution(slaves, connections, algorithm, step=step, start=0.0, stop=stop,
+    result = Execution(slaves, connections, algorithm, grid=TimeGrid.from_seconds(0.0, step, stop),
                        observers=[memory, *kw.pop("observers", [])], **kw).run()
     return result, memory
 
@@ -226,10 +228,10 @@ def test_extrapolation_order_is_checked():
 def test_algorithm_given_as_instance_or_class():
     slaves = bridge_like()
     instance = GaussSeidel(slaves, CONNECTIONS)
-    assert Execution(slaves, CONNECTIONS, instance, step=0.1, start=0, stop=1).algorithm is instance
-    assert isinstance(Execution(slaves, CONNECTIONS, Jacobi, step=0.1, start=0, stop=1).algorithm, Jacobi)
+    assert Execution(slaves, CONNECTIONS, instance, grid=TimeGrid.from_seconds(0, 0.1, 1)).algorithm is instance
+    assert isinstance(Execution(slaves, CONNECTIONS, Jacobi, grid=TimeGrid.from_seconds(0, 0.1, 1)).algorithm, Jacobi)
     with pytest.raises(ConfigurationError, match="other slaves or connections"):
-        Execution(slaves, CONNECTIONS[:2], instance, step=0.1, start=0, stop=1)
+        Execution(slaves, CONNECTIONS[:2], instance, grid=TimeGrid.from_seconds(0, 0.1, 1))
 
 
 def test_order_puts_the_slave_without_feedthrough_first():
@@ -362,10 +364,67 @@ def test_event_applies_at_the_first_communication_point_at_or_after_its_time(t_e
     assert calls[first_step_after - 1] == ("set", "u", 1.0)
 
 
+class Pulse(Manipulator):
+    """Sets i.u to 1 before the step from `on` [ns] and back to 0 before the step from `off`."""
+
+    def __init__(self, slave, on, off):
+        self.slave, self.on, self.off, self.seen = slave, on, off, []
+
+    def step_commencing(self, tick):
+        self.seen.append(tick)
+        if tick in (self.on, self.off):
+            self.slave.set("u", 1.0 if tick == self.on else 0.0)
+
+    def next_tick(self, tick):
+        return next((n for n in (self.on, self.off) if n > tick), None)
+
+
+def test_manipulators_act_before_every_step_and_observers_see_every_point_once():
+    slaves = {"i": integrator()}
+    pulse = Pulse(slaves["i"], 200_000_000, 500_000_000)
+    result, memory = run(slaves, "jacobi", 0.1, 1.0, connections=[], columns=[("i", "y")], start_values={},
+                         manipulators=[pulse])
+    assert result.status == "completed"
+    assert pulse.seen == [n * 100_000_000 for n in range(10)]  # before each step, never at the stop
+    assert memory.times == pytest.approx([n / 10 for n in range(11)]) and len(set(memory.times)) == 11
+    y = [row[0] for row in memory.rows]
+    np.testing.assert_allclose(y, [min(max(t - 0.2, 0.0), 0.3) for t in memory.times], atol=1e-12)
+
+
+def test_an_error_controlled_step_is_cut_to_land_where_a_manipulator_acts():
+    from bridgelift.master.stepcontrol import StepControl
+
+    slaves = {"i": integrator()}
+    pulse = Pulse(slaves["i"], 123_456_789, 654_321_000)
+    result, memory = run(slaves, "jacobi", 0.1, 1.0, connections=[], columns=[("i", "y")], start_values={},
+                         manipulators=[pulse], step_control=StepControl(1e-3, indicator="connections"))
+    assert result.status == "completed", result.reason
+    assert 0.123456789 in memory.times and 0.654321 in memory.times
+    assert set(pulse.seen) == {round(t * 1e9) for t in memory.times[:-1]}
+
+
+def test_a_signal_ends_the_run_before_the_next_step_at_the_last_point_every_observer_saw():
+    class Received(Observer):  # the signal arrives while the point t = 0.3 s is observed
+        def __init__(self, interrupts):
+            self.interrupts = interrupts
+
+        def on_step(self, t):
+            if t >= 0.3:
+                self.interrupts.received = 2
+
+    interrupts = Interrupts()
+    slaves = {"i": integrator()}
+    result, memory = run(slaves, "jacobi", 0.1, 1.0, connections=[], columns=[("i", "y")], start_values={},
+                         observers=[Received(interrupts)], manipulators=[StopOnSignal(interrupts)])
+    assert result.status == "failed" and result.reason == "interrupted by the user after t=0.3 s"
+    assert result.t_end == memory.times[-1] == pytest.approx(0.3)
+    assert sum(1 for c in slaves["i"].calls if c[0] == "do_step") == 3
+
+
 def test_bad_events_are_refused():
     slaves = bridge_like()
     with pytest.raises(ConfigurationError) as info:
-        Execution(slaves, CONNECTIONS, step=0.1, start=0.0, stop=1.0,
+        Execution(slaves, CONNECTIONS, grid=TimeGrid.from_seconds(0.0, 0.1, 1.0),
                   events=[Event(0.5, "mech", "F", 1.0), Event(0.95, "hyd", "x[0]", 1.0),
                           Event(0.5, "mech", "Fn", 1.0)])
     problems = info.value.problems
@@ -373,7 +432,7 @@ def test_bad_events_are_refused():
     assert any("only inputs and tunable parameters" in p for p in problems)
     assert any("close matches: F" in p for p in problems)
     with pytest.raises(ConfigurationError, match="after the last step"):
-        Execution({"i": integrator()}, [], step=0.1, start=0.0, stop=1.0,
+        Execution({"i": integrator()}, [], grid=TimeGrid.from_seconds(0.0, 0.1, 1.0),
                   events=[Event(0.95, "i", "u", 1.0)])
 
 
@@ -417,7 +476,7 @@ def test_a_bug_is_raised_after_cleaning_up():
     slaves = bridge_like(mech_cls=RaiseAt, mech_kw={"t_fail": 0.2, "error": bug})
     memory = Memory(RECORDED)
     with pytest.raises(ZeroDivisionError):
-        Execution(slaves, CONNECTIONS, step=0.1, start=0.0, stop=1.0, observers=[memory]).run()
+        Execution(slaves, CONNECTIONS, grid=TimeGrid.from_seconds(0.0, 0.1, 1.0), observers=[memory]).run()
     assert memory.result.status == "failed" and "ZeroDivisionError" in memory.result.reason
     assert slaves["mech"].calls[-1] == "free"
 
@@ -425,10 +484,10 @@ def test_a_bug_is_raised_after_cleaning_up():
 def test_setup_errors_are_reported_before_running():
     slaves = bridge_like()
     with pytest.raises(ConfigurationError) as info:
-        Execution(slaves, CONNECTIONS, "newton", step=0.1, start=0.0, stop=1.0)
+        Execution(slaves, CONNECTIONS, "newton", grid=TimeGrid.from_seconds(0.0, 0.1, 1.0))
     assert "unknown algorithm 'newton'" in str(info.value)
     with pytest.raises(ConfigurationError) as info:
-        Execution(slaves, CONNECTIONS, step=0.1, start=0.0, stop=1.0,
+        Execution(slaves, CONNECTIONS, grid=TimeGrid.from_seconds(0.0, 0.1, 1.0),
                   parameters={"mech": {"x[0]": 1.0}}, start_values={"mech": {"y": 1.0}},
                   observers=[Memory([("mech", "xx"), ("pump", "q")])])
     problems = info.value.problems
@@ -466,7 +525,7 @@ def master_overhead_us(algorithm: str, n_steps: int = 20000) -> float:
     slaves = {"a": EchoSlave("a", 2), "b": EchoSlave("b", 2)}
     connections = [Connection("a", f"y{i}", "b", f"u{i}") for i in range(2)]
     connections += [Connection("b", f"y{i}", "a", f"u{i}") for i in range(2)]
-    execution = Execution(slaves, connections, algorithm, step=1e-3, start=0.0, stop=n_steps * 1e-3)
+    execution = Execution(slaves, connections, algorithm, grid=TimeGrid.from_seconds(0.0, 1e-3, n_steps * 1e-3))
     t0 = time.perf_counter()
     result = execution.run()
     assert result.status == "completed"
@@ -562,7 +621,7 @@ def test_execution_of_real_fmus_reports_their_failure(gain_fmu, tmp_path):
     slaves = {"a": FmuSlave(gain_fmu, "a"), "b": FmuSlave(gain_fmu, "b")}
     recorder = CsvRecorder(tmp_path / "gain.csv", [("a", "y"), ("b", "y")])
     result = Execution(slaves, [Connection("a", "y", "b", "u")], "gauss-seidel",
-                       step=0.1, start=0.0, stop=1.0, parameters={"b": {"fail_at": 0.5}},
+                       grid=TimeGrid.from_seconds(0.0, 0.1, 1.0), parameters={"b": {"fail_at": 0.5}},
                        start_values={"a": {"u": 1.0}}, observers=[recorder]).run()
     assert result.status == "failed" and result.t_end == 0.5
     assert result.reason.startswith("b: fmi2DoStep returned fmi2") and "at t=0.5 s" in result.reason

@@ -100,3 +100,35 @@ def test_past_upright_does_not_depend_on_which_turn_the_angles_are_on():
         assert multibody.past_upright(0.0, upright - 0.1 + shift, p)
         assert not multibody.past_upright(0.0, upright + 0.1 + shift, p)
         assert multibody.past_upright(shift, upright - 0.1, p)  # the chassis turned over
+
+
+def test_monitor_factories_get_the_scenario_and_open_slaves_and_their_regions_reach_the_summary(built_fmus):
+    from bridgelift.master import runner, scenario
+    from bridgelift.master.results import Observer
+
+    class Spans(Observer):
+        def __init__(self, slaves):
+            self.slaves, self.points = slaves, 0
+            self.regions = []
+
+        def on_step(self, t):
+            self.points += 1
+
+        def on_end(self, result):
+            self.regions = [{"what": "seen", "from": 0.0, "to": result.t_end}]
+
+    made = []
+
+    def factory(sc, slaves):
+        made.append((sc, dict(slaves), Spans(slaves)))
+        return [made[-1][2]]
+
+    sc = scenario.load(SCENARIOS / "tmm3m_lift.toml", stop=0.01, fmu_dir=built_fmus["Mechanics"].parent)
+    result, extra = runner.execute(sc, [], monitors=[factory])
+    assert result.ok, result.reason
+    (got, slaves, spans), = made
+    assert got is sc and sorted(slaves) == ["hydraulics", "mechanics"]
+    assert spans.points == 10  # every step of 1 ms
+    assert extra["regions"] == [{"what": "seen", "from": 0.0, "to": 0.01}]
+    # Without the bridge's factory a run of the master has no region warnings of the bridge.
+    assert not any("p1" in w for w in result.warnings)

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from bridgelift.master.timegrid import TimeGrid
 from bridgelift.master.algorithms import Connection
 from bridgelift.master.execution import Execution
 from bridgelift.master.runner import run_scenario
@@ -76,7 +77,7 @@ def test_sub_steps_follow_the_input_line_within_the_step(algorithm, extrapolatio
 
 def test_bad_substeps_are_refused():
     with pytest.raises(ConfigurationError) as err:
-        Execution(bridge_like(), [Connection("hyd", "F", "mech", "F")], "jacobi", step=0.1, start=0, stop=1,
+        Execution(bridge_like(), [Connection("hyd", "F", "mech", "F")], "jacobi", grid=TimeGrid.from_seconds(0, 0.1, 1),
                   algorithm_options={"substeps": {"hyd": 0, "pump": 2}})
     text = " ".join(err.value.problems)
     assert "substeps of hyd: expected a whole number of sub-steps >= 1, got 0" in text

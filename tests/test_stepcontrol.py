@@ -11,6 +11,7 @@ import math
 
 import pytest
 
+from bridgelift.master.timegrid import TimeGrid
 from bridgelift.master import ConfigurationError, Connection, Event, Execution, GaussSeidel
 from bridgelift.master.rollback import CouplingNotConverged
 from bridgelift.master.stepcontrol import MAX_GROWTH, SAFETY, PIController, StepControl
@@ -39,7 +40,7 @@ def run_ramp(step, stop, control, algorithm="jacobi", slaves=None, events=()):
     else:
         connections = [Connection("src", "y", "sink", "u")]
     memory = Memory([("src", "y"), ("sink", "y")])
-    result = Execution(slaves, connections, algorithm, step=step, start=0.0, stop=stop,
+    result = Execution(slaves, connections, algorithm, grid=TimeGrid.from_seconds(0.0, step, stop),
                        start_values={"src": {"u": 1.0}}, observers=[memory], events=events,
                        step_control=control).run()
     return result, memory
