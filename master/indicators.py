@@ -90,6 +90,9 @@ class ConnectionDefect:
         self.sources = {name: nodes[name] for name in depth}
         self.groups = [(nodes[name], k, self.history[name], k < depth[name], terms)
                        for (name, k), terms in groups.items()]
+        # What accept() walks through once per step, flat.
+        self._kept = [(past.append, self.sources[name]) for name, past in self.history.items()]
+        self._terms = [(src, term) for src, _, _, _, terms in self.groups for term in terms]
         self.worst = None
         """The connection with the largest defect in the latest `measure`."""
         self._weights: dict[tuple, list[float]] = {}  # mean weights by the older points' positions
@@ -100,14 +103,12 @@ class ConnectionDefect:
 
     def accept(self, t: float) -> None:
         """The step to `t` [s] is accepted: its source values become history."""
-        for name, past in self.history.items():
-            past.append((t, tuple(self.sources[name].values)))
-        for src, _, _, _, terms in self.groups:
-            values = src.values
-            for term in terms:
-                y = abs(values[term[1]])
-                if y > term[5]:
-                    term[5] = y
+        for append, src in self._kept:
+            append((t, tuple(src.values)))
+        for src, term in self._terms:
+            y = abs(src.values[term[1]])
+            if y > term[5]:
+                term[5] = y
 
     def measure(self, t: float, h: float) -> float:
         """The largest normalized defect over the step from `t` over `h` [s] just taken."""

@@ -88,10 +88,12 @@ class DivergenceMonitor(Observer):
         self.warned: set[str] = set()
         self.regions: list[dict] = []
         """{"what", "from", "to"} [s]: where each warned output's swings grew (for the figures)."""
+        self._watched = [(tracker.update, values, i, tracker, name)
+                         for tracker, (name, values, i) in zip(self.trackers, self.outputs)]
 
     def on_step(self, t: float) -> None:
-        for tracker, (name, values, i) in zip(self.trackers, self.outputs):
-            found = tracker.update(t, values[i])
+        for update, values, i, tracker, name in self._watched:
+            found = update(t, values[i])
             if found is not None and name not in self.warned:
                 self.warned.add(name)
                 self.regions.append({"what": f"{name} unstable", "from": tracker.run_start[0], "to": t})

@@ -1,0 +1,81 @@
+#!/usr/bin/env python3
+"""Where a run's time per step goes: cProfile of `bridgelift.simulate` on a scenario, per step.
+
+Profiles one run of `bridgelift.simulate(SCENARIO, algorithm=...)` (default: the default
+scenario, Gauss-Seidel, 1 ms, 20 s, every output kept in memory) of the tree this script
+sits in (its root goes first on sys.path) and prints, for the functions of the project
+(master/, bridgelift/) and the FMI calls, their calls per step and their own time (tottime)
+and total time (cumtime) per step in µs. cProfile's overhead inflates every figure (most
+for small functions); compare figures taken by this script, not with wall times.
+`--time N` also runs it N times without the profiler and prints the best wall time per step.
+
+Run: python benchmarks/profile_loop.py [SCENARIO] [--algorithm A] [--stop T] [--top N] [--time N]
+[--repeat N]
+"""
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("scenario", nargs="?", default=str(ROOT / "scenarios" / "tmm3m_lift.toml"))
+    parser.add_argument("--algorithm", default="gauss-seidel")
+    parser.add_argument("--stop", type=float, help="stop time [s] (default: the scenario's)")
+    parser.add_argument("--top", type=int, default=30, help="how many functions to list (default 30)")
+    parser.add_argument("--time", type=int, default=0, metavar="N", help="also time N runs without the profiler")
+    parser.add_argument("--repeat", type=int, default=1, metavar="N",
+                        help="profile N runs and take each function's least time (default 1)")
+    args = parser.parse_args(argv)
+
+    import bridgelift
+
+    def run():
+        return bridgelift.simulate(args.scenario, algorithm=args.algorithm, stop=args.stop)
+
+    run()  # builds or finds the FMUs, warms the caches
+    best = None
+    for _ in range(args.time):
+        r = run()
+        per = r.run_result.wall_time / r.run_result.n_steps * 1e6
+        best = per if best is None else min(best, per)
+    least = {}  # function -> (calls, least tottime, least cumtime) over the profiled runs
+    walls = []
+    for _ in range(max(args.repeat, 1)):
+        profiler = cProfile.Profile()
+        profiler.enable()
+        result = run()
+        profiler.disable()
+        walls.append(result.run_result.wall_time)
+        for key, (cc, nc, tt, ct, _) in pstats.Stats(profiler).stats.items():
+            old = least.get(key)
+            least[key] = (nc, tt, ct) if old is None else (nc, min(old[1], tt), min(old[2], ct))
+    n = result.run_result.n_steps
+    rows = []
+    for (path, line, name), (nc, tt, ct) in least.items():
+        where = Path(path)
+        ours = str(ROOT) in path or "bridgelift" in path
+        if not ours and name not in ("fmi2DoStep", "fmi2GetReal", "fmi2SetReal"):
+            continue
+        label = f"{where.parent.name}/{where.name}:{line} {name}" if ours else name
+        rows.append((tt / n * 1e6, ct / n * 1e6, nc / n, label))
+    rows.sort(reverse=True)
+    print(f"{args.scenario}, {args.algorithm}: {n} steps, run under cProfile in "
+          f"{min(walls):.2f} s ({min(walls) / n * 1e6:.1f} µs/step; least of {len(walls)})")
+    if best is not None:
+        print(f"without the profiler: best of {args.time} {best:.1f} µs/step (Execution.run's wall time)")
+    print(f"{'own µs/step':>12} {'total µs/step':>14} {'calls/step':>10}  function")
+    for tt, ct, calls, label in rows[:args.top]:
+        print(f"{tt:12.2f} {ct:14.2f} {calls:10.2f}  {label}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
