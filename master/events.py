@@ -89,6 +89,10 @@ class Events(Manipulator):
         self._pending.reverse()  # the next one last, popped in O(1)
         self._due = self._pending[-1][0] if self._pending else math.inf
 
+    def __len__(self) -> int:
+        """The number of events not yet applied."""
+        return len(self._pending)
+
     def step_commencing(self, tick: int) -> None:
         """Apply every event not yet applied whose tick is at or before `tick`, in time order."""
         if tick < self._due:

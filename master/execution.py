@@ -195,9 +195,8 @@ class Execution:
             raise ConfigurationError(problems)
         self.algorithm = self._algorithm(algorithm, connections, order, extrapolation,
                                          dict(algorithm_options or {}))
-        self.manipulators = [Events(events, slaves, grid,
-                                    {(c.dst_instance, c.dst_variable) for c in connections}),
-                             *manipulators]
+        events = Events(events, slaves, grid, {(c.dst_instance, c.dst_variable) for c in connections})
+        self.manipulators = [events, *manipulators] if len(events) else list(manipulators)
         self.algorithm.read_along(self.columns)  # one get per slave and step, not two
         self._sampler = _Sampler(slaves, self.algorithm, self.columns)
         self._values: list = []

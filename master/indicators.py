@@ -122,7 +122,9 @@ class ConnectionDefect:
                 (_, v0), = past
                 for c, i, held, position, nominal, peak in terms:
                     y = values[i]
-                    scale = (nominal if nominal is not None else max(peak, abs(y))) + abs(y)
+                    ay = abs(y)
+                    # max(peak, ay) without the call (same value, NaN included)
+                    scale = (nominal if nominal is not None else ay if ay > peak else peak) + ay
                     d = abs(held[position] - 0.5 * (v0[i] + y)) / scale
                     if not d <= largest:  # NaN counts as the largest
                         worst, largest = c, d

@@ -107,7 +107,10 @@ class StepStatistics:
     def accept(self, t_end: float, h: float, indicator: float) -> None:
         """A step of h [s] ending at t_end [s] with this indicator value was accepted."""
         self.accepted += 1
-        self.h_min, self.h_max = min(self.h_min, h), max(self.h_max, h)
+        if h < self.h_min:  # min() and max() without the calls: a per-step path
+            self.h_min = h
+        if h > self.h_max:
+            self.h_max = h
         self.h_sum += h
         if not indicator <= self.indicator_max:
             self.indicator_max, self.indicator_time = indicator, t_end
