@@ -4,10 +4,12 @@
 Profiles one run of `bridgelift.simulate(SCENARIO, algorithm=...)` (default: the default
 scenario, Gauss-Seidel, 1 ms, 20 s, every output kept in memory) of the tree this script
 sits in (its root goes first on sys.path) and prints, for the functions of the project
-(master/, bridgelift/) and the FMI calls, their calls per step and their own time (tottime)
-and total time (cumtime) per step in µs. cProfile's overhead inflates every figure (most
-for small functions); compare figures taken by this script, not with wall times.
-`--time N` also runs it N times without the profiler and prints the best wall time per step.
+(master/, bridgelift/, and the FMUs' Python code, which runs in this process), their calls
+per step and their own time (tottime) and total time (cumtime) per step in µs of CPU time
+(the machine may be shared: waiting for a CPU is not counted). cProfile's overhead inflates
+every figure (most for small functions); compare figures taken by this script, not with
+wall times. `--time N` also runs it N times without the profiler and prints the best wall
+and CPU time per step of Execution.run.
 
 Run: python benchmarks/profile_loop.py [SCENARIO] [--algorithm A] [--stop T] [--top N] [--time N]
 [--repeat N]
@@ -18,6 +20,7 @@ import argparse
 import cProfile
 import pstats
 import sys
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,24 +39,40 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     import bridgelift
+    from bridgelift.master.execution import Execution
+
+    cpu = []  # CPU time [s] of each Execution.run: on a shared machine wall time waits for a CPU
+    plain_run = Execution.run
+
+    def timed_run(execution):
+        t0 = time.thread_time()
+        try:
+            return plain_run(execution)
+        finally:
+            cpu.append(time.thread_time() - t0)
+
+    Execution.run = timed_run
 
     def run():
         return bridgelift.simulate(args.scenario, algorithm=args.algorithm, stop=args.stop)
 
     run()  # builds or finds the FMUs, warms the caches
-    best = None
+    best = best_cpu = None
     for _ in range(args.time):
         r = run()
         per = r.run_result.wall_time / r.run_result.n_steps * 1e6
         best = per if best is None else min(best, per)
+        per_cpu = cpu[-1] / r.run_result.n_steps * 1e6
+        best_cpu = per_cpu if best_cpu is None else min(best_cpu, per_cpu)
     least = {}  # function -> (calls, least tottime, least cumtime) over the profiled runs
     walls = []
     for _ in range(max(args.repeat, 1)):
-        profiler = cProfile.Profile()
+        # Timed in CPU time of this thread, so that waiting for a CPU counts for nothing.
+        profiler = cProfile.Profile(time.thread_time)
         profiler.enable()
         result = run()
         profiler.disable()
-        walls.append(result.run_result.wall_time)
+        walls.append(cpu[-1])
         for key, (cc, nc, tt, ct, _) in pstats.Stats(profiler).stats.items():
             old = least.get(key)
             least[key] = (nc, tt, ct) if old is None else (nc, min(old[1], tt), min(old[2], ct))
@@ -68,9 +87,10 @@ def main(argv=None) -> int:
         rows.append((tt / n * 1e6, ct / n * 1e6, nc / n, label))
     rows.sort(reverse=True)
     print(f"{args.scenario}, {args.algorithm}: {n} steps, run under cProfile in "
-          f"{min(walls):.2f} s ({min(walls) / n * 1e6:.1f} µs/step; least of {len(walls)})")
+          f"{min(walls):.2f} s of CPU ({min(walls) / n * 1e6:.1f} µs/step; least of {len(walls)})")
     if best is not None:
-        print(f"without the profiler: best of {args.time} {best:.1f} µs/step (Execution.run's wall time)")
+        print(f"without the profiler, best of {args.time}: {best:.1f} µs/step wall, {best_cpu:.1f} µs/step CPU "
+              f"(Execution.run)")
     print(f"{'own µs/step':>12} {'total µs/step':>14} {'calls/step':>10}  function")
     for tt, ct, calls, label in rows[:args.top]:
         print(f"{tt:12.2f} {ct:14.2f} {calls:10.2f}  {label}")
