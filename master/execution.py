@@ -134,6 +134,36 @@ def _setting_problems(slaves: Mapping, values: Mapping, kind: str) -> list[str]:
     return problems
 
 
+def _problems(slaves: Mapping, parameters: Mapping, start_values: Mapping, grid: TimeGrid,
+              columns: list[tuple[str, str]]) -> list[str]:
+    problems = [f"instance key {key!r} names slave {s.name!r}"
+                for key, s in slaves.items() if key != s.name]
+    problems += _setting_problems(slaves, parameters, "parameters")
+    problems += _setting_problems(slaves, start_values, "start values")
+    problems += fixed_step_problems([n for n, s in slaves.items() if getattr(s, "fixed_step", False)], grid)
+    for inst, name in columns:
+        try:
+            if inst not in slaves:
+                problems.append(f"recorded {inst}.{name}: unknown instance {inst!r}")
+            else:
+                slaves[inst].variable(name)
+        except UnknownVariableError as e:
+            problems.append(f"recorded: {e}")
+    return problems
+
+
+def _algorithm(slaves, connections, algorithm, order, extrapolation, options) -> CouplingAlgorithm:
+    if isinstance(algorithm, CouplingAlgorithm):
+        if algorithm.slaves is not slaves or algorithm.connections != connections:
+            raise ConfigurationError(["the algorithm instance was built on other slaves or connections"])
+        return algorithm
+    if isinstance(algorithm, str):
+        if algorithm not in ALGORITHMS:
+            raise ConfigurationError([f"unknown algorithm {algorithm!r}; known: {', '.join(ALGORITHMS)}"])
+        algorithm = ALGORITHMS[algorithm]
+    return algorithm(slaves, connections, order, extrapolation, **options)
+
+
 class Execution:
     """One co-simulation run of `slaves` (instance name -> Slave) over `grid` (a TimeGrid, ticks of 1 ns).
 
@@ -175,26 +205,13 @@ class Execution:
         self.start_values = {k: dict(v) for k, v in (start_values or {}).items()}
         self.observers = list(observers)
         self.progress = progress
-        problems = [f"instance key {key!r} names slave {s.name!r}"
-                    for key, s in slaves.items() if key != s.name]
-        problems += _setting_problems(slaves, self.parameters, "parameters")
-        problems += _setting_problems(slaves, self.start_values, "start values")
-        problems += fixed_step_problems([n for n, s in slaves.items() if getattr(s, "fixed_step", False)],
-                                        grid)
         self.columns = list(dict.fromkeys(
             tuple(c) for o in self.observers for c in getattr(o, "columns", ())))
-        for inst, name in self.columns:
-            try:
-                if inst not in slaves:
-                    problems.append(f"recorded {inst}.{name}: unknown instance {inst!r}")
-                else:
-                    slaves[inst].variable(name)
-            except UnknownVariableError as e:
-                problems.append(f"recorded: {e}")
+        problems = _problems(slaves, self.parameters, self.start_values, grid, self.columns)
         if problems:
             raise ConfigurationError(problems)
-        self.algorithm = self._algorithm(algorithm, connections, order, extrapolation,
-                                         dict(algorithm_options or {}))
+        self.algorithm = _algorithm(slaves, connections, algorithm, order, extrapolation,
+                                    dict(algorithm_options or {}))
         events = Events(events, slaves, grid, {(c.dst_instance, c.dst_variable) for c in connections})
         self.manipulators = [events, *manipulators] if len(events) else list(manipulators)
         self.algorithm.read_along(self.columns)  # one get per slave and step, not two
@@ -227,17 +244,6 @@ class Execution:
             return lambda: [self._values[i]]
         get = itemgetter(*view)
         return lambda: list(get(self._values))
-
-    def _algorithm(self, algorithm, connections, order, extrapolation, options) -> CouplingAlgorithm:
-        if isinstance(algorithm, CouplingAlgorithm):
-            if algorithm.slaves is not self.slaves or algorithm.connections != connections:
-                raise ConfigurationError(["the algorithm instance was built on other slaves or connections"])
-            return algorithm
-        if isinstance(algorithm, str):
-            if algorithm not in ALGORITHMS:
-                raise ConfigurationError([f"unknown algorithm {algorithm!r}; known: {', '.join(ALGORITHMS)}"])
-            algorithm = ALGORITHMS[algorithm]
-        return algorithm(self.slaves, connections, order, extrapolation, **options)
 
     def _initialize(self) -> None:
         for slave in self.slaves.values():
