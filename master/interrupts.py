@@ -5,9 +5,9 @@ Without this, Python raises KeyboardInterrupt in whatever Python code runs when 
 arrives; during a run that is usually a PythonFMU's own code, which turns it into fmi2Fatal,
 so the run would end as an FMU failure. While a run is `deferred`, the first signal only
 sets `received`; `StopOnSignal`, a manipulator (called before every step), ends the run at
-the next communication point, between FMU calls, and the runner reports it as interrupted. A second signal raises at
-once (a step that hangs can still be stopped). Outside a run a signal raises
-KeyboardInterrupt at once, SIGTERM included.
+the next communication point, between FMU calls, and the runner reports it as interrupted.
+A second signal raises at once (a step that hangs can still be stopped). Outside a run a
+signal raises KeyboardInterrupt at once, SIGTERM included.
 """
 from __future__ import annotations
 
