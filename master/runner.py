@@ -2,15 +2,20 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Callable, Sequence
 
 from .events import Event
 from .execution import Execution
-from .timegrid import TimeGrid
 from .interrupts import StopOnSignal
 from .monitors import DivergenceMonitor
 from .results import CsvRecorder, EveryInterval, Observer, OutputError, RunResult, write_summary
 from .slave import format_time
 from .slave3 import open_slave
+from .timegrid import TimeGrid
+
+MonitorFactory = Callable[..., Sequence[Observer]]
+"""`factory(sc, slaves) -> list of observers`: monitors an application adds to every run,
+built once the slaves are open (the bridge's region monitor comes in this way)."""
 
 
 class ParameterSnapshot(Observer):
@@ -26,9 +31,9 @@ class ParameterSnapshot(Observer):
             self.values[name] = {p: slave.get(p) for p in slave.parameters}
 
 
-def _events(sc, result):
-    """The scenario's events for summary.json: when each is due and acts [s], whether it was applied."""
-    grid = TimeGrid.from_seconds(sc.start, sc.step, sc.stop)
+def _events(sc, grid, result):
+    """The scenario's events for summary.json: when each is due and acts [s] on the run's `grid`,
+    whether it was applied."""
     listed = []
     for t, inst, var, value in sc.events:
         acts = grid.time(grid.index_at_or_after(t))
@@ -57,7 +62,7 @@ def _interrupted(result, interrupts):
 
 
 def run_scenario(sc, out_dir, progress=None, interrupts=None, observers=(), record_interval=None,
-                 monitors=()) -> RunResult:
+                 monitors: Sequence[MonitorFactory] = ()) -> RunResult:
     """Run scenario `sc` (from scenario.load) and write its results into out_dir; returns the RunResult.
 
     With `interrupts` (master/interrupts.py) a first SIGINT or SIGTERM during the run ends it
@@ -65,20 +70,21 @@ def run_scenario(sc, out_dir, progress=None, interrupts=None, observers=(), reco
     raises KeyboardInterrupt, after freeing whatever was instantiated. `observers` see the
     run as well (an in-memory recorder, say). `record_interval` [s]:
     results.csv gets a row per interval instead of one per communication point (see
-    `results.EveryInterval`). `monitors` are factories `factory(sc, slaves) -> [Observer]`,
-    called once the slaves are open (an application's own warnings, such as a model's region).
+    `results.EveryInterval`). `monitors` are MonitorFactory callables whose observers watch
+    the run after the built-in DivergenceMonitor; the "regions" of summary.json are gathered
+    from every observer that has them. Of an earlier run in out_dir, results.csv and
+    summary.json are removed first (a caller that draws figures removes its own).
     """
     return run_into(sc, out_dir, progress, interrupts, observers, record_interval, monitors)[0]
 
 
 def run_into(sc, out_dir, progress=None, interrupts=None, observers=(),
-             record_interval=None, monitors=()) -> tuple[RunResult, dict]:
+             record_interval=None, monitors: Sequence[MonitorFactory] = ()) -> tuple[RunResult, dict]:
     """`run_scenario`, returning (RunResult, the summary's other keys)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    # Files of an earlier run in the same folder must not pass for this run's results (the
-    # caller that draws figures removes its own).
-    for stale in ["results.csv", "summary.json"]:
+    # Files of an earlier run in the same folder must not pass for this run's results.
+    for stale in ("results.csv", "summary.json"):
         (out / stale).unlink(missing_ok=True)
     recorder = CsvRecorder(out / "results.csv", sc.record)
     if record_interval is not None:
@@ -89,7 +95,8 @@ def run_into(sc, out_dir, progress=None, interrupts=None, observers=(),
     return result, extra
 
 
-def execute(sc, observers, progress=None, interrupts=None, monitors=()) -> tuple[RunResult, dict]:
+def execute(sc, observers, progress=None, interrupts=None,
+            monitors: Sequence[MonitorFactory] = ()) -> tuple[RunResult, dict]:
     """Run scenario `sc` with `observers` (recorders), writing nothing: (RunResult, the summary's
     other keys). `interrupts` and `monitors` as for run_scenario."""
     slaves = {}
@@ -101,21 +108,22 @@ def execute(sc, observers, progress=None, interrupts=None, monitors=()) -> tuple
         "algorithm_options": sc.algorithm_options(),
         "instances": {n: {"fmu": str(i.fmu.resolve())} for n, i in sc.instances.items()},
     }
+    grid = TimeGrid.from_seconds(sc.start, sc.step, sc.stop)
     try:
         for name, inst in sc.instances.items():
             slaves[name] = open_slave(inst.fmu, name)
-        watching = [DivergenceMonitor(), *(o for factory in monitors for o in factory(sc, slaves))]
-        # First: no other observer sees a point the run then does not complete.
-        stop = [StopOnSignal(interrupts)] if interrupts is not None else []
+        watching = [DivergenceMonitor(), *(m for factory in monitors for m in factory(sc, slaves))]
+        everyone = [snapshot, *observers, *watching]
         execution = Execution(
             slaves,
             sc.master_connections(),
-            algorithm=sc.algorithm, step=sc.step, start=sc.start, stop=sc.stop, order=sc.order,
+            algorithm=sc.algorithm, grid=grid, order=sc.order,
             extrapolation=sc.extrapolation,
             parameters={n: i.parameters for n, i in sc.instances.items()},
             start_values={n: i.start for n, i in sc.instances.items()},
             events=[Event(*e) for e in sc.events],
-            observers=[*stop, snapshot, *observers, *watching],
+            observers=everyone,
+            manipulators=[StopOnSignal(interrupts)] if interrupts is not None else [],
             progress=progress,
             algorithm_options=sc.algorithm_options(),
             step_control=sc.step_control(),
@@ -140,6 +148,6 @@ def execute(sc, observers, progress=None, interrupts=None, monitors=()) -> tuple
     result.warnings[:0] = sc.warnings
     for name, values in snapshot.values.items():
         extra["instances"][name]["parameters"] = values
-    extra["events"] = _events(sc, result)
-    extra["regions"] = [r for m in watching for r in getattr(m, "regions", [])]
+    extra["events"] = _events(sc, grid, result)
+    extra["regions"] = [r for o in everyone for r in getattr(o, "regions", [])]
     return result, extra

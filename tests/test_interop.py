@@ -19,6 +19,7 @@ import pytest
 
 from bridgelift import cli, parameters
 from bridgelift.master import runner, scenario, ssp
+from bridgelift.master.timegrid import TimeGrid
 from bridgelift.master.algorithms import Connection, JacobiLibcosimOrder
 from bridgelift.master.execution import Execution
 from bridgelift.master.resultsfile import read_results
@@ -51,7 +52,7 @@ def run_ours(sc, algorithm, columns=(("mechanics", "psi"),)):
     slaves = {n: FmuSlave(i.fmu, n) for n, i in sc.instances.items()}
     memory = Memory(columns)
     execution = Execution(slaves, [Connection(*c) for c in sc.connections], algorithm=algorithm,
-                          step=sc.step, start=sc.start, stop=sc.stop, order=sc.order,
+                          grid=TimeGrid.from_seconds(sc.start, sc.step, sc.stop), order=sc.order,
                           parameters={n: i.parameters for n, i in sc.instances.items()},
                           start_values={n: i.start for n, i in sc.instances.items()},
                           events=[], observers=[memory])
