@@ -39,7 +39,7 @@ sys.path.insert(0, str(ROOT))
 
 from bridgelift import reference  # noqa: E402
 from bridgelift.master import monolithic, runner, scenario as scenario_mod  # noqa: E402
-from bridgelift.master.algorithms import ALGORITHMS  # noqa: E402
+from bridgelift.master.registry import ALGORITHMS  # noqa: E402
 from bridgelift.master.plots import read_results  # noqa: E402
 from bridgelift.master.study import iterations  # noqa: E402
 

@@ -64,7 +64,7 @@ from bridgelift.master import scenario as scenario_module
 from bridgelift.master.algorithms import Connection, JacobiLibcosimOrder, dependency_order
 from bridgelift.master.execution import Execution
 from bridgelift.master.results import CsvRecorder, Observer
-from bridgelift.master.slave import FmuSlave
+from bridgelift.master.fmi2 import FmuSlave
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "scenarios" / "tmm3m_lift.toml"

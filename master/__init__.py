@@ -1,9 +1,10 @@
 """A general FMI 2.0 and 3.0 co-simulation master, one concept per module.
 
-- `slave`: one FMU instance (`FmuSlave`), its variables and errors; `slave3`: the same for
-  FMI 3.0 (`Fmu3Slave`), and `open_slave` choosing by the FMU's version.
+- `slave`: the `Slave` protocol (what the master uses of a slave), variables and errors;
+  `fmi2`, `fmi3`: FMI 2.0 and 3.0 slaves (`FmuSlave`, `Fmu3Slave`), siblings over `fmi`;
+  `slaves.open_slave` choosing by the FMU's version.
 - `algorithms`: connections and coupling algorithms (`Jacobi`, `GaussSeidel`), with input
-  extrapolation of order 0, 1 or 2.
+  extrapolation of order 0, 1 or 2; `iterative`: the iterative ones; `registry`: all by name.
 - `events`: timed events applied between steps.
 - `execution`: the loop from start to stop (`Execution`); `timegrid`: time in integer ns ticks;
   `stepcontrol`, `indicators`: the error-controlled step; `rollback`: saved states.
@@ -21,13 +22,16 @@
   `sweep_plots`: `bridgelift sweep`.
 """
 
-from .algorithms import ALGORITHMS, Connection, CouplingAlgorithm, GaussSeidel, Jacobi
+from .algorithms import Connection, CouplingAlgorithm, GaussSeidel, Jacobi
+from .registry import ALGORITHMS
 from .events import Event
 from .execution import Execution
-from .iterative import IterativeGaussSeidel, IterativeJacobi  # registers them in ALGORITHMS
+from .iterative import IterativeGaussSeidel, IterativeJacobi
 from .results import CsvRecorder, Observer, RunResult, write_summary
-from .slave import ConfigurationError, FmuError, FmuSlave, UnknownVariableError, Variable
-from .slave3 import Fmu3Slave, open_slave
+from .slave import ConfigurationError, FmuError, UnknownVariableError, Variable
+from .fmi2 import FmuSlave
+from .fmi3 import Fmu3Slave
+from .slaves import open_slave
 from .timegrid import NonFiniteError, TimeGrid
 
 __all__ = [

@@ -43,7 +43,7 @@ A coupling algorithm is a strategy object. The contract, for a subclass of
    is not what its extrapolation says (1 with zero-order hold, else 2) sets the class
    attribute `coupling_order`; step doubling uses it.
 
-Register a subclass by name in `ALGORITHMS`.
+List a subclass in master/registry.py's `ALGORITHMS` to make it selectable by name.
 """
 
 from __future__ import annotations
@@ -627,7 +627,7 @@ class JacobiLibcosimOrder(Jacobi):
     only then sets the inputs, so an output with direct feedthrough (Hydraulics' F_n depends
     on psi and psi_dot) reaches the next slave computed from the inputs of the step's start,
     while `Jacobi` sets the inputs first and reads outputs consistent with them. Not in
-    ALGORITHMS: it ignores declared dependencies on purpose (docs/interop.md has the figures).
+    registry.ALGORITHMS: it ignores declared dependencies on purpose (docs/interop.md has the figures).
     Input extrapolation is not applied.
     """
 
@@ -662,6 +662,3 @@ class GaussSeidel(CouplingAlgorithm):
             self._restore_consistency()
         self._set_late_inputs()
 
-
-ALGORITHMS: dict[str, type[CouplingAlgorithm]] = {"jacobi": Jacobi, "gauss-seidel": GaussSeidel}
-"""Coupling algorithms by name; master/iterative.py adds its two when the package is imported."""

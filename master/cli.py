@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from . import scenario as scenario_mod
-from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS
+from .registry import ALGORITHMS, EXTRAPOLATION_ORDERS
 from .interrupts import Interrupts
 from .results import describe_os_error
 from .outputs import OutputFolder, OutputPathError, check_output_file

@@ -12,7 +12,8 @@ import math
 import time as wallclock
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
-from .algorithms import ALGORITHMS, Connection, CouplingAlgorithm
+from .algorithms import Connection, CouplingAlgorithm
+from .registry import ALGORITHMS
 from .events import Event, EventSchedule
 from .results import Observer, OutputError, RunResult
 from .rollback import CouplingNotConverged

@@ -27,7 +27,7 @@ from typing import Mapping
 import numpy as np
 
 from .acceleration import ACCELERATIONS
-from .algorithms import ALGORITHMS, CouplingAlgorithm, _Inputs, _Node, derivative_weights
+from .algorithms import CouplingAlgorithm, _Inputs, _Node, derivative_weights
 from .rollback import CouplingNotConverged, Snapshot, enable_rollback, missing_state_support
 from .slave import ConfigurationError
 
@@ -37,11 +37,8 @@ MAX_ITERATIONS = 20
 
 def nominal(slave, name: str) -> float:
     """The declared nominal value of variable `name` of `slave` (its unit), 1.0 when none."""
-    md = getattr(slave, "model_description", None)
-    for v in getattr(md, "modelVariables", ()):
-        if v.name == name and v.nominal is not None:
-            return abs(float(v.nominal)) or 1.0
-    return 1.0
+    declared = getattr(slave.variable(name), "nominal", None)
+    return abs(float(declared)) or 1.0 if declared is not None else 1.0
 
 
 @lru_cache(maxsize=64)
@@ -227,6 +224,3 @@ class IterativeGaussSeidel(IterativeCoupling):
     name = "iterative-gauss-seidel"
     jacobi = False
 
-
-for _algorithm in (IterativeJacobi, IterativeGaussSeidel):
-    ALGORITHMS[_algorithm.name] = _algorithm

@@ -12,7 +12,7 @@ from .monolithic import roles
 from .plots import FIGURES
 from .results import CsvRecorder, EveryInterval, Observer, OutputError, RunResult, write_summary
 from .slave import format_time
-from .slave3 import open_slave
+from .slaves import open_slave
 
 
 class ParameterSnapshot(Observer):

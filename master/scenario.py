@@ -15,14 +15,15 @@ from types import SimpleNamespace
 from pathlib import Path
 from typing import Callable, NamedTuple
 
-from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS, Connection, dependency_order
+from .algorithms import Connection, dependency_order
+from .registry import ALGORITHMS, EXTRAPOLATION_ORDERS
 from .acceleration import ACCELERATIONS
 from .execution import fixed_step_problems
 from .timegrid import TICKS_PER_SECOND, TimeGrid
 from .fmucheck import FmuFileError, read_checked
 from .iterative import IterativeCoupling
 from .slave import ConfigurationError, feedthrough
-from .slave3 import INACCESSIBLE_TYPES, as_master_types, fmi_version, unsupported_features
+from .fmi3 import INACCESSIBLE_TYPES, as_master_types, fmi_version, unsupported_features
 
 
 #: Longest value echoed in a message [characters]; longer ones are cut with an ellipsis.
@@ -251,7 +252,7 @@ def _unknown_keys(where, table, allowed, problems):
 
 def _value_problem(var, value):
     """Why `value` cannot be set on model variable `var`, or None."""
-    from .slave3 import INTEGER_TYPES, NUMBER_TYPES
+    from .fmi3 import INTEGER_TYPES, NUMBER_TYPES
 
     # FMI 3.0's other number types take the values of the FMI 2.0 type they resemble.
     kind = "Real" if var.type in NUMBER_TYPES else "Integer" if var.type in INTEGER_TYPES else var.type
@@ -281,7 +282,7 @@ def resolve_fmu(ref, base_dir, fmu_dir=None, fmi_version=None):
 def fmi_problem(md, version=None):
     """Why the master cannot run the FMU of model description `md` (or, with `version`, why it
     is not that FMI version), or None. FMI 3.0 descriptions are renamed to the master's types
-    (`slave3.as_master_types`)."""
+    (`fmi3.as_master_types`)."""
     found = fmi_version(md) if str(md.fmiVersion) in ("2.0", "3.0") else None
     if version is not None and found != version:
         return f"is FMI {md.fmiVersion}; fmi_version = {version} expects FMI {version}.0"

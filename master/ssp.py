@@ -50,7 +50,7 @@ import fmpy
 from lxml import etree
 
 from .. import __version__
-from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS
+from .registry import ALGORITHMS, EXTRAPOLATION_ORDERS
 from .scenario import Scenario, ScenarioError, check, did_you_mean
 
 SSD_FILE = "SystemStructure.ssd"
@@ -152,7 +152,7 @@ def _typed_element(parent, ns, var, *, value=None):
     no enumeration definitions; an Enumeration connector is written without a type, which
     SSP allows.
     """
-    from .slave3 import ssp_value_type
+    from .fmi3 import ssp_value_type
 
     kind = ssp_value_type(var.type) if value is not None else var.type
     if kind not in ("Real", "Integer", "Boolean", "String"):
@@ -618,7 +618,7 @@ class _Reader:
                                  f"{'' if var.initial is None else ' with initial ' + repr(var.initial)}; "
                                  f"expected a parameter, an input or a variable with an exact/approx start value")
             return
-        from .slave3 import ssp_value_type
+        from .fmi3 import ssp_value_type
 
         if ssp_type != ssp_value_type(var.type):
             self.problems.append(f"{where}: <ssv:{ssp_type}> for {var_name!r} of {on}, which is {var.type}")

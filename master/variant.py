@@ -8,8 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-
-from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS
+from .registry import ALGORITHMS, EXTRAPOLATION_ORDERS
 from .timegrid import TimeGrid
 from .scenario import (ITERATION_KEYS, ScenarioError, _Checker, _check_step_control, _value_problem,
                        did_you_mean, iteration_problems)

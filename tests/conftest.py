@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from bridgelift.master.slave import FmuSlave
+from bridgelift.master.fmi2 import FmuSlave
 
 
 @pytest.fixture(scope="session")

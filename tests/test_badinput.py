@@ -295,7 +295,8 @@ def test_every_impossible_parameter_is_listed(write):
 
 def test_the_fmus_refuse_impossible_parameters_themselves(built_fmus):
     # The same check runs inside the FMU when initialization ends, for masters that check nothing.
-    from bridgelift.master.slave import FmuError, FmuSlave
+    from bridgelift.master.slave import FmuError
+    from bridgelift.master.fmi2 import FmuSlave
 
     with FmuSlave(built_fmus["Mechanics"], "m") as slave:
         slave.setup(0.0, 1.0)

@@ -1,5 +1,5 @@
 """FMI 3.0: our models as FMI 3.0 FMUs (fmus/fmi3.py), the master running FMI 3.0 FMUs
-(master/slave3.py) beside FMI 2.0 ones, and the FMI 3.0 Reference FMUs against FMPy."""
+(master/fmi3.py) beside FMI 2.0 ones, and the FMI 3.0 Reference FMUs against FMPy."""
 from __future__ import annotations
 
 import csv
@@ -14,9 +14,10 @@ from fmpy.validation import validate_fmu
 
 from bridgelift.fmus import build
 from bridgelift.master import runner, scenario
-from bridgelift.master.algorithms import ALGORITHMS
+from bridgelift.master.registry import ALGORITHMS
 from bridgelift.master.rollback import Snapshot, enable_rollback, missing_state_support
-from bridgelift.master.slave3 import Fmu3Slave, expand_arrays, open_slave
+from bridgelift.master.fmi3 import Fmu3Slave, expand_arrays
+from bridgelift.master.slaves import open_slave
 
 ROOT = Path(__file__).resolve().parents[1]
 # ../shared beside the checkout (CI, the main checkout) or beside a worktree's parent folder.

@@ -22,7 +22,7 @@ from bridgelift.master import cli, runner, scenario, ssp
 from bridgelift.master.algorithms import Connection, JacobiLibcosimOrder
 from bridgelift.master.execution import Execution
 from bridgelift.master.plots import read_results
-from bridgelift.master.slave import FmuSlave
+from bridgelift.master.fmi2 import FmuSlave
 
 from test_master import Memory
 

@@ -12,7 +12,8 @@ from bridgelift import parameters, reference
 from bridgelift.hydraulics import chamber, cylinder, flow, relief_valve
 from bridgelift.master import cli, monolithic, runner, scenario
 from bridgelift.master.plots import read_results
-from bridgelift.master.slave import FmuError, FmuSlave
+from bridgelift.master.slave import FmuError
+from bridgelift.master.fmi2 import FmuSlave
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 NEW = ("HydraulicsVariableFlow", "HydraulicsReliefValve")
@@ -353,7 +354,7 @@ def test_a_malformed_table_in_a_scenario_is_bad_input_named_by_its_key(built_fmu
 
 _ONE_AFTER_THE_OTHER = r"""
 import json, sys
-from bridgelift.master.slave import FmuSlave
+from bridgelift.master.fmi2 import FmuSlave
 
 out = []
 for name, path in json.loads(sys.argv[1]).items():

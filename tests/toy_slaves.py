@@ -1,4 +1,4 @@
-"""Pure-Python slaves with FmuSlave's duck-typed interface, for master tests.
+"""Pure-Python slaves implementing the master's `Slave` protocol (master/slave.py), for master tests.
 
 `LinearSlave` is x' = A x + B u, y = C x + D u, advanced exactly over a step
 under zero-order-hold input, so co-simulation results are closed-form linear
@@ -16,12 +16,14 @@ from bridgelift.master.slave import FmuError, UnknownVariableError, Variable
 class ToySlave:
     """Variables by name, batched handles, life-cycle log; no dynamics.
 
-    The methods mirror FmuSlave's, without FMI underneath: a handle from
-    `real_refs` is the tuple of names and values live in the dict `values`.
+    The methods are the `Slave` protocol's, without FMI underneath: a handle from
+    `real_refs` or `value_refs` is the tuple of names and values live in the dict `values`.
     """
 
     can_get_set_state = True
     can_interpolate_inputs = False
+    fixed_step = False
+    rolls_back = False
 
     def __init__(self, name: str, variables: list[Variable],
                  feedthrough: dict[str, set[str]] | None = None):
@@ -63,6 +65,11 @@ class ToySlave:
 
     def set_reals(self, handle, values) -> None:
         self.values.update(zip(handle, values))
+
+    value_refs, get_values, set_values = real_refs, get_reals, set_reals
+
+    def set_real_input_derivatives(self, handle, order, values) -> None:
+        raise FmuError(self.name, "set_real_input_derivatives (cannot interpolate inputs)", self.time, 3)
 
     def setup(self, start_time, stop_time=None, tolerance=None):
         self.time = start_time

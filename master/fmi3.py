@@ -1,10 +1,10 @@
-"""One FMI 3.0 co-simulation FMU instance, with the interface of `slave.FmuSlave`.
+"""One FMI 3.0 co-simulation FMU instance: `Fmu3Slave`, sibling of `fmi2.FmuSlave` over `fmi.FmiSlave`.
 
 `Fmu3Slave` wraps `fmpy.fmi3.FMU3Slave` the way `FmuSlave` wraps FMI 2.0: variables by name,
 every status other than fmi3OK an `FmuError` naming the instance, the call and the time, a
 batch path for Float64 values (`real_refs`, `get_reals`, `set_reals`) on ctypes function
-pointers, and FMU state save/restore. `open_slave(path, name)` picks the class from the
-model description's fmiVersion, so FMI 2.0 and 3.0 FMUs mix in one co-simulation.
+pointers, and FMU state save/restore. `slaves.open_slave(path, name)` picks the class from
+the model description's fmiVersion, so FMI 2.0 and 3.0 FMUs mix in one co-simulation.
 
 Types follow the SSP rule for FMI 2.0 and 3.0 ends of a connection: the master sees a Float64
 as a Real and an Int32 as an Integer (`master_type`); Float32, Int8..UInt64, Boolean, String
@@ -32,19 +32,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
 
-import fmpy
 from fmpy.fmi3 import FMU3Slave
 
-from .slave import (
-    FmuError,
-    FmuSlave,
-    TerminateRequest,
-    ValueRefs,
-    Variable,
-    _c_function,
-    declared_unit,
-    log_entry,
-)
+from .fmi import FmiSlave, ValueRefs, _c_function
+from .slave import FmuError, TerminateRequest, Variable, declared_unit, log_entry
 
 STATUS_NAMES = ("fmi3OK", "fmi3Warning", "fmi3Discard", "fmi3Error", "fmi3Fatal")
 _ERROR = 3
@@ -212,6 +203,7 @@ def _variable(v, element: ArrayElement | None) -> Variable3:
     return Variable3(name=v.name, value_reference=v.valueReference, type=master_type(v.type),
                      causality=v.causality, variability=v.variability, initial=v.initial,
                      unit=declared_unit(v), start=typed_start3(v.type, v.start), description=v.description,
+                     nominal=float(v.nominal) if getattr(v, "nominal", None) is not None else None,
                      fmi_type=v.type, offset=offset, size=size)
 
 
@@ -266,13 +258,13 @@ class ValueRefs3(ValueRefs):
     TYPE_FIELD = "fmi_type"
 
 
-class Fmu3Slave(FmuSlave):
-    """One instance of an FMI 3.0 co-simulation FMU, used exactly like `FmuSlave`.
+class Fmu3Slave(FmiSlave):
+    """One instance of an FMI 3.0 co-simulation FMU, used exactly like `fmi2.FmuSlave`.
 
     `Fmu3Slave(path, instance_name)` extracts the FMU, reads its model description, checks that
     it is FMI 3.0 with Co-Simulation and nothing `unsupported_features` names, and
     instantiates it (event mode and early return off). Call `free()` when done. Construction,
-    exiting initialization, terminating, freeing and the FMU state are FmuSlave's methods on
+    exiting initialization, terminating, freeing and the FMU state are FmiSlave's methods on
     FMI 3.0's calls (`FMI_CALLS`) and hooks (`_check`, `_read_variables`, `_bind`, ...).
     """
 
@@ -471,12 +463,3 @@ class Fmu3Slave(FmuSlave):
             raise Terminate3Request(self.name, self._reached.value)
         self.time = t + h
 
-
-def open_slave(path: str | Path, instance_name: str) -> FmuSlave:
-    """An `FmuSlave` (FMI 2.0) or `Fmu3Slave` (FMI 3.0) for the FMU at `path`, by its fmiVersion."""
-    try:
-        md = fmpy.read_model_description(str(path), validate=False)
-    except Exception as e:
-        raise ValueError(f"{path}: cannot read modelDescription.xml: {e}") from e
-    cls = Fmu3Slave if fmi_version(md) == 3 else FmuSlave
-    return cls(path, instance_name)
