@@ -27,6 +27,14 @@ Cases (all on the same two FMUs, built once into a temporary folder):
 - `floor+fmi`: the same calls through FMI (FmuSlave's ctypes hot path into pythonfmu's
   binary) without our master: the difference to `ours jacobi` is our master's own cost.
 
+- `bare gs`: the floor of issue 17, Gauss-Seidel in raw ctypes FMI calls (fmi2SetReal,
+  fmi2DoStep, fmi2GetReal) with preallocated buffers, every recorded output read straight into
+  a preallocated numpy array; timed from loading the FMUs to freeing them.
+- `simulate`, `simulate csv`: `bridgelift.simulate` of the scenario, the whole call, without
+  and with `out=` (results.csv and summary.json written). Printed: simulate over bare gs
+  (target 1.15x) with a check that both kept the same values bit for bit, and what
+  results.csv adds per step (target 7 µs).
+
 Sanity check: psi at the stop time from our Jacobi and from libcosim, and from our master
 running Jacobi in libcosim's exchange order (`JacobiLibcosimOrder`), which explains the
 difference.
@@ -51,6 +59,7 @@ import math
 import os
 import platform
 import pstats
+import shutil
 import statistics
 import sys
 import tempfile
@@ -471,6 +480,160 @@ def run_floor(sc, order, driver_class) -> Sample:
     return Sample(wall, cpu, n_steps, rows)
 
 
+# --------------------------------------------------------------------------- the bare loop
+
+def run_bare(sc, order) -> Sample:
+    """Gauss-Seidel on raw ctypes FMI 2.0 calls, no master: the floor `bridgelift.simulate` is measured against.
+
+    From loading the FMUs to freeing them, as a `simulate` call: fmpy extracts and
+    instantiates them, then the loop calls fmi2SetReal, fmi2DoStep and fmi2GetReal through
+    ctypes function pointers with preallocated buffers. fmi2GetReal writes every recorded
+    output straight into its place in a preallocated numpy array (time, then the scenario's
+    `record`); the inputs are copied from there. Per step, in `order`: set the inputs whose
+    sources have stepped, step, read; then set the inputs fed backwards. The sample's `extra`
+    holds the array and its column names, to compare with `simulate` value for value.
+    """
+    import ctypes
+
+    import fmpy
+    import numpy as np
+    from fmpy.fmi2 import FMU2Slave
+
+    position = {name: k for k, name in enumerate(order)}
+    columns = [(i, v) for name in order for i, v in sc.record if i == name]
+    if len(columns) != len(sc.record):
+        raise BenchmarkError("bare loop: every recorded variable must belong to an instance")
+    column = {c: k + 1 for k, c in enumerate(columns)}
+    start, stop, step = (round(x * NS_PER_S) for x in (sc.start, sc.stop, sc.step))
+    n_steps = -((start - stop) // step)
+    width = len(columns) + 1
+    gc.collect()
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    data = np.empty((n_steps + 1, width))
+    flat = memoryview(data).cast("B").cast("d")  # Python floats out of the array, fast
+    fmus, folders = {}, []
+    try:
+        plan, late = [], []
+        for name in order:
+            inst = sc.instances[name]
+            md = fmpy.read_model_description(str(inst.fmu))
+            refs = {v.name: v for v in md.modelVariables}
+            folders.append(tempfile.mkdtemp(prefix="bridgelift_bare_"))
+            fmpy.extract(str(inst.fmu), unzipdir=folders[-1])
+            fmu = fmus[name] = FMU2Slave(guid=md.guid, unzipDirectory=folders[-1],
+                                         modelIdentifier=md.coSimulation.modelIdentifier,
+                                         instanceName=name)
+            fmu.instantiate()
+            fmu.setupExperiment(startTime=sc.start, stopTime=sc.stop)
+            for var, value in {**inst.parameters, **inst.start}.items():
+                if refs[var].type != "Real":
+                    raise BenchmarkError(f"bare loop: {name}.{var} is not Real")
+                fmu.setReal([refs[var].valueReference], [float(value)])
+            fmu.enterInitializationMode()
+            dll, component = fmu.dll, ctypes.c_void_p(fmu.component)
+            do_step, get, set_ = dll["fmi2DoStep"], dll["fmi2GetReal"], dll["fmi2SetReal"]
+            do_step.argtypes = (ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
+            get.argtypes = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
+            for f in (do_step, get, set_):
+                f.restype = ctypes.c_int
+            outputs = [v for i, v in columns if i == name]
+            out_refs = (ctypes.c_uint * len(outputs))(*[refs[v].valueReference for v in outputs])
+            # The outputs' place in row 0; row n is n * width doubles further on.
+            out_at = data.ctypes.data + 8 * column[(name, outputs[0])] if outputs else None
+            inputs = {"early": [], "late": []}
+            for si, sv, di, dv in sc.connections:
+                if di == name:
+                    inputs["early" if position[si] < position[name] else "late"].append(
+                        (refs[dv].valueReference, column[(si, sv)]))
+            batches = {}
+            for kind, chosen in inputs.items():
+                batches[kind] = None if not chosen else (
+                    (ctypes.c_uint * len(chosen))(*[r for r, _ in chosen]), len(chosen),
+                    (ctypes.c_double * len(chosen))(), [k for _, k in chosen])
+            plan.append((component, do_step, get, set_, out_refs, len(outputs), out_at, batches["early"]))
+            if batches["late"] is not None:
+                late.append((component, set_, batches["late"]))
+
+        def set_inputs(component, set_, batch, row):
+            refs, n, buffer, at = batch
+            for q, k in enumerate(at):
+                buffer[q] = flat[row + k]
+            if set_(component, refs, n, buffer):
+                raise BenchmarkError("bare loop: fmi2SetReal failed")
+
+        def exchange(row):
+            for component, _, get, set_, out_refs, n, out_at, early in plan:
+                if early is not None:
+                    set_inputs(component, set_, early, row)
+                if out_at is not None and get(component, out_refs, n, out_at + 8 * row):
+                    raise BenchmarkError("bare loop: fmi2GetReal failed")
+            for component, set_, batch in late:
+                set_inputs(component, set_, batch, row)
+
+        data[0, 0] = sc.start
+        exchange(0)
+        for fmu in fmus.values():
+            fmu.exitInitializationMode()
+        exchange(0)
+        tick = start
+        for n in range(n_steps):
+            next_tick = min(start + (n + 1) * step, stop)
+            t, h = tick / NS_PER_S, (next_tick - tick) / NS_PER_S
+            row = (n + 1) * width
+            flat[row] = next_tick / NS_PER_S
+            for component, do_step, get, set_, out_refs, k, out_at, early in plan:
+                if early is not None:
+                    refs, m, buffer, at = early
+                    for q, j in enumerate(at):
+                        buffer[q] = flat[row + j]
+                    if set_(component, refs, m, buffer):
+                        raise BenchmarkError(f"bare loop: fmi2SetReal failed at t={t} s")
+                if do_step(component, t, h, 1):
+                    raise BenchmarkError(f"bare loop: fmi2DoStep failed at t={t} s")
+                if out_at is not None and get(component, out_refs, k, out_at + 8 * row):
+                    raise BenchmarkError(f"bare loop: fmi2GetReal failed at t={t} s")
+            for component, set_, (refs, m, buffer, at) in late:
+                for q, j in enumerate(at):
+                    buffer[q] = flat[row + j]
+                if set_(component, refs, m, buffer):
+                    raise BenchmarkError(f"bare loop: fmi2SetReal failed at t={t} s")
+            tick = next_tick
+        for fmu in fmus.values():
+            fmu.terminate()
+    finally:
+        for fmu in fmus.values():
+            fmu.freeInstance()
+            fmu.freeLibrary()
+        for folder in folders:
+            shutil.rmtree(folder, ignore_errors=True)
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    k = column[CHECKED]
+    return Sample(wall, cpu, n_steps, data[1:, k].tolist(),
+                  {"data": data, "names": ["time"] + [f"{i}.{v}" for i, v in columns]})
+
+
+def run_simulate(sc, out: Path | None = None) -> Sample:
+    """`bridgelift.simulate(sc, out=out)`, the whole call timed; `extra` holds its data."""
+    import bridgelift
+
+    gc.collect()
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    result = bridgelift.simulate(sc, out=out)
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    if not result.ok:
+        raise BenchmarkError(f"bridgelift.simulate failed: {result.reason}")
+    return Sample(wall, cpu, result.summary["steps"], result.data[".".join(CHECKED)][1:].tolist(),
+                  {"data": result.data})
+
+
+def same_results(bare: Sample, simulated: Sample) -> bool:
+    """True if `simulate` kept exactly the bare loop's values: the same columns, every value bit for bit."""
+    data, names = bare.extra["data"], bare.extra["names"]
+    other = simulated.extra["data"]
+    return (set(names) == set(other.dtype.names) and len(other) == len(data)
+            and all(data[:, k].tobytes() == other[name].tobytes() for k, name in enumerate(names)))
+
+
 # --------------------------------------------------------------------------- libcosim
 
 def probe_libcosim() -> tuple[dict | None, str | None]:
@@ -656,7 +819,15 @@ CASES = {
     "libcosim ts 1cpu": "libcosim ts with the process confined to one CPU while it runs",
     "floor": "FMU Python classes called directly, our master's calls: no master, no FMI",
     "floor+fmi": "the same calls through FMI (FmuSlave's ctypes hot path), no master",
+    "bare gs": "Gauss-Seidel in raw ctypes FMI calls, preallocated buffers, outputs into a numpy "
+               "array: from loading the FMUs to freeing them",
+    "simulate": "bridgelift.simulate of the scenario (Gauss-Seidel), the whole call, nothing written",
+    "simulate csv": "bridgelift.simulate with out=: results.csv and summary.json written too",
 }
+SIMULATE_TARGET = 1.15
+"""`bridgelift.simulate` over the bare loop that issue 17 asks for (1.41 before it)."""
+CSV_TARGET_US = 7.0
+"""What writing results.csv may add to a `simulate` call [µs/step] (issue 17; 13.9 before it)."""
 
 
 def figures(samples: list[Sample]) -> dict:
@@ -773,6 +944,9 @@ def main(argv=None) -> int:
             "libcosim ts 1cpu": lambda s: run_libcosim(s, "ts", one_cpu=True),
             "floor": lambda s: run_floor(s, order, _PythonDriver),
             "floor+fmi": lambda s: run_floor(s, order, _FmiDriver),
+            "bare gs": lambda s: run_bare(s, order),
+            "simulate": lambda s: run_simulate(s),
+            "simulate csv": lambda s: run_simulate(s, Path(tmp) / "simulate"),
         }
         if args.cases:
             wanted = {c.strip() for c in args.cases.split(",")} | {"floor"}
@@ -834,6 +1008,24 @@ def main(argv=None) -> int:
         report["csv_us_per_step"] = round(csv_us, 2)
         print(f"\nWriting results.csv ({len(sc.record) + 1} columns): {csv_us:+.1f} µs/step, "
               f"{100 * share:.0f} % of a Gauss-Seidel run that writes it")
+    if {"bare gs", "simulate"} <= set(results):
+        ratio = results["simulate"]["best_s"] / results["bare gs"]["best_s"]
+        median = results["simulate"]["median_s"] / results["bare gs"]["median_s"]
+        same = same_results(samples["bare gs"][0], samples["simulate"][0])
+        cpu = results["simulate"]["cpu_us_per_step"] / results["bare gs"]["cpu_us_per_step"]
+        report["simulate_over_bare"] = {"best": round(ratio, 3), "median": round(median, 3),
+                                        "cpu": round(cpu, 3), "identical": same}
+        print(f"\nbridgelift.simulate / bare ctypes loop (Gauss-Seidel, best of {args.repeat}; median in "
+              f"brackets): {ratio:.3f}x ({median:.3f}x), target <= {SIMULATE_TARGET:g}x: "
+              f"{'meets' if ratio <= SIMULATE_TARGET else 'ABOVE'}; in CPU time {cpu:.3f}x; every value "
+              f"bit-identical: {'yes' if same else 'NO'}")
+    if {"simulate", "simulate csv"} <= set(results):
+        csv_us = results["simulate csv"]["us_per_step"] - results["simulate"]["us_per_step"]
+        csv_cpu = results["simulate csv"]["cpu_us_per_step"] - results["simulate"]["cpu_us_per_step"]
+        report["simulate_csv_us_per_step"] = {"wall": round(csv_us, 2), "cpu": round(csv_cpu, 2)}
+        print(f"results.csv written by bridgelift.simulate: {csv_us:+.1f} µs/step (best against best), "
+              f"target <= {CSV_TARGET_US:g}: {'meets' if csv_us <= CSV_TARGET_US else 'ABOVE'}; in CPU "
+              f"time {csv_cpu:+.1f} µs/step")
     full_set = {"ours jacobi", "ours gauss-seidel", "libcosim ts", "libcosim lv"} <= set(results)
     if libcosim is not None and full_set:
         ratios = {}

@@ -53,6 +53,7 @@ from collections import deque
 from dataclasses import dataclass
 from functools import lru_cache
 from math import factorial
+from operator import itemgetter
 from typing import Iterable, Mapping, Sequence
 
 from .slave import ConfigurationError
@@ -248,15 +249,38 @@ def _variable_loop(slaves: Mapping, connections: Sequence[Connection]) -> list[C
 class _Inputs:
     """A batch of one slave's connected inputs, where their values come from, and their orders."""
 
-    __slots__ = ("slave", "handle", "sources", "orders", "derivatives", "discrete", "given", "positions")
+    __slots__ = ("slave", "handle", "sources", "orders", "derivatives", "discrete", "given", "positions",
+                 "current", "span")
 
     def __init__(self, slave, handle, sources, orders, discrete=None, given=None, positions=()):
         self.slave, self.handle, self.sources, self.orders = slave, handle, sources, orders
         self.derivatives = bool(getattr(slave, "can_interpolate_inputs", False))
         self.discrete = discrete
+        """(ValueRefs, sources) of the non-Real inputs, set at communication points only; or None."""
         # The destination node's `given` list and where these (Real) inputs sit in it.
         self.given, self.positions = given, tuple(positions)
-        """(ValueRefs, sources) of the non-Real inputs, set at communication points only; or None."""
+        self.current = _current(sources)
+        """A function giving the sources' latest values, in order (the exchange's hot path)."""
+        first = self.positions[0] if self.positions else 0
+        contiguous = self.positions == tuple(range(first, first + len(self.positions)))
+        self.span = slice(first, first + len(self.positions)) if contiguous else None
+        """Where these inputs sit in `given` when that is one slice (else None)."""
+
+
+def _current(sources):
+    """A function returning the latest values of `sources` ((node, output index) pairs) in order.
+
+    Each node's `values` is one list for the whole run, updated in place, so it is bound here.
+    """
+    lists = {id(src.values) for src, _ in sources}
+    if len(lists) != 1:
+        return lambda: [src.values[i] for src, i in sources]
+    values = sources[0][0].values
+    if len(sources) == 1:
+        i = sources[0][1]
+        return lambda: (values[i],)
+    pick = itemgetter(*[i for _, i in sources])
+    return lambda: pick(values)
 
 
 class _Node:
@@ -395,8 +419,9 @@ class CouplingAlgorithm:
 
     # -- building blocks ----------------------------------------------------
 
-    def _input_values(self, inputs: _Inputs) -> list[float]:
-        return [src.values[i] for src, i in inputs.sources]
+    @staticmethod
+    def _input_values(inputs: _Inputs) -> Sequence[float]:
+        return inputs.current()
 
     @staticmethod
     def _points(src: _Node, i: int, k: int) -> tuple[list[float], list[float]]:
@@ -420,15 +445,21 @@ class CouplingAlgorithm:
     def _given(inputs: _Inputs, values) -> None:
         """Note that the Real `inputs` were set to `values` (see the module docstring, 6)."""
         given = inputs.given
+        if inputs.span is not None:
+            given[inputs.span] = values
+            return
         for p, v in zip(inputs.positions, values):
             given[p] = v
 
     def _set_inputs(self, inputs: _Inputs | None) -> None:
         if inputs is not None:
             if inputs.handle is not None:
-                values = self._input_values(inputs)
+                values = inputs.current()
                 inputs.slave.set_reals(inputs.handle, values)
-                self._given(inputs, values)
+                if inputs.span is not None:  # _given's common case, inline: the hot path
+                    inputs.given[inputs.span] = values
+                else:
+                    self._given(inputs, values)
             if inputs.discrete is not None:
                 handle, sources = inputs.discrete
                 inputs.slave.set_values(handle, [src.d_values[i] for src, i in sources])

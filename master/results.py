@@ -5,6 +5,7 @@ One result type and one summary format, both written only here.
 
 from __future__ import annotations
 
+import array
 import csv
 import errno
 import io
@@ -96,9 +97,9 @@ def describe_os_error(err: OSError) -> str:
 class CsvRecorder(Observer):
     """Writes `time` and one column `<instance>.<variable>` per recorded variable.
 
-    One row per communication point, floats at full precision (repr), String
-    values quoted as the csv module does, each row written as a whole as soon
-    as it is computed, so that a failed or killed run keeps every row computed
+    One row per communication point, floats at full precision (repr: the shortest text that
+    reads back as the same float), String values quoted as the csv module does, each row
+    written as a whole as soon as it is computed, so that a failed or killed run keeps every row computed
     before the failure. When a row cannot be written (the disk is full) the
     file is cut back to the last whole row and OutputError stops the run. At
     the end the last row is the run's `t_end`: a row of a step the run did not
@@ -121,20 +122,31 @@ class CsvRecorder(Observer):
         # write that fails is known at once, with the offset of the last whole row.
         self._file = open(self.path, "wb", buffering=0)
         self._size = 0
-        # Rows are formatted in memory (str(float) is repr(float): full precision), then written.
+        # Rows are formatted in memory, then written. Numbers need no quoting: str joined by
+        # commas is what the csv module writes for them (str of a float is its repr), at half
+        # the cost; a String column needs the csv module's quoting.
         self._line = io.StringIO()
         self._writer = csv.writer(self._line, lineterminator="\n")
-        self._write(["time"] + [f"{i}.{v}" for i, v in self.columns], None)
+        numeric = "String" not in {execution.slaves[i].variable(v).type for i, v in self.columns}
+        self._format = self._numbers if numeric else self._quoted
+        self._write(self._quoted(["time"] + [f"{i}.{v}" for i, v in self.columns]), None)
         self.on_step(execution.time)
 
     def on_step(self, t: float) -> None:
-        self._write([t, *self._read()], t)
+        self._write(self._format([t, *self._read()]), t)
 
-    def _write(self, row: list, t: float | None) -> None:
+    @staticmethod
+    def _numbers(row: list) -> bytes:
+        return (",".join(map(str, row)) + "\n").encode()
+
+    def _quoted(self, row: list) -> bytes:
         self._line.seek(0)
         self._line.truncate()
         self._writer.writerow(row)
-        data = memoryview(self._line.getvalue().encode())
+        return self._line.getvalue().encode()
+
+    def _write(self, line: bytes, t: float | None) -> None:
+        data = memoryview(line)
         start, size = self._size, data.nbytes
         try:
             while data:
@@ -221,22 +233,45 @@ class ArrayRecorder(Observer):
 
     def __init__(self, columns: Sequence[tuple[str, str]]):
         self.columns = list(columns)
-        self.rows: list[tuple] = []
+        self._rows: list[tuple] = []
+        self._values = array.array("d")
         self._read = None
         self._types = ["Real"] * len(self.columns)
 
     def on_start(self, execution) -> None:
         self._read = execution.reader(self.columns)
         self._types = [execution.slaves[i].variable(v).type for i, v in self.columns]
+        # All columns floats (the common case): one flat array of doubles, 8 bytes a value;
+        # else a tuple per row (an Integer may not fit a double, a String is no number).
+        if set(self._types) <= _FLOATS:
+            self.on_step = self._store_floats
+        else:
+            self.on_step = self._store_row
         self.on_step(execution.time)
 
-    def on_step(self, t: float) -> None:
-        self.rows.append((t, *self._read()))
+    def _store_floats(self, t: float) -> None:
+        values = self._values
+        values.append(t)
+        values.extend(self._read())
+
+    def _store_row(self, t: float) -> None:
+        self._rows.append((t, *self._read()))
+
+    on_step = _store_row
 
     def data(self):
         """The rows recorded so far as a structured array (no rows: an empty one)."""
-        return records(["time"] + [f"{i}.{v}" for i, v in self.columns], self.rows,
-                       ["Real", *self._types])
+        names = ["time"] + [f"{i}.{v}" for i, v in self.columns]
+        if self._values:
+            import numpy as np
+
+            flat = np.array(self._values, dtype=np.float64)  # a copy: recording may go on
+            return flat.view(np.dtype([(n, np.float64) for n in names]))
+        return records(names, self._rows, ["Real", *self._types])
+
+
+_FLOATS = {"Real", "Float32"}
+"""The master's types whose values are Python floats (ArrayRecorder stores them as doubles)."""
 
 
 def records(names: Sequence[str], rows, types: Sequence[str] | None = None):
