@@ -127,17 +127,16 @@ class CsvRecorder(Observer):
         # the cost; a String column needs the csv module's quoting.
         self._line = io.StringIO()
         self._writer = csv.writer(self._line, lineterminator="\n")
-        numeric = "String" not in {execution.slaves[i].variable(v).type for i, v in self.columns}
-        self._format = self._numbers if numeric else self._quoted
+        self._numbers = bool(self.columns) and "String" not in {
+            execution.slaves[i].variable(v).type for i, v in self.columns}
         self._write(self._quoted(["time"] + [f"{i}.{v}" for i, v in self.columns]), None)
         self.on_step(execution.time)
 
     def on_step(self, t: float) -> None:
-        self._write(self._format([t, *self._read()]), t)
-
-    @staticmethod
-    def _numbers(row: list) -> bytes:
-        return (",".join(map(str, row)) + "\n").encode()
+        if self._numbers:  # f"{t}" is str(t)
+            self._write(f"{t},{','.join(map(str, self._read()))}\n".encode(), t)
+        else:
+            self._write(self._quoted([t, *self._read()]), t)
 
     def _quoted(self, row: list) -> bytes:
         self._line.seek(0)
@@ -146,11 +145,11 @@ class CsvRecorder(Observer):
         return self._line.getvalue().encode()
 
     def _write(self, line: bytes, t: float | None) -> None:
-        data = memoryview(line)
-        start, size = self._size, data.nbytes
+        start, size = self._size, len(line)
         try:
-            while data:
-                data = data[self._file.write(data):]
+            written = self._file.write(line)
+            while written < size:  # a short write: the rest, or the error that stopped it
+                written += self._file.write(line[written:])
         except OSError as err:
             self._cut(start)
             what = "the header" if t is None else f"the row of t={t!r} s"
@@ -252,7 +251,7 @@ class ArrayRecorder(Observer):
     def _store_floats(self, t: float) -> None:
         values = self._values
         values.append(t)
-        values.extend(self._read())
+        values.fromlist(self._read())  # twice as fast as extend
 
     def _store_row(self, t: float) -> None:
         self._rows.append((t, *self._read()))
