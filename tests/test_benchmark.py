@@ -3,6 +3,7 @@
 Nothing here is about speed: timings on a shared machine are noise at 50 steps.
 """
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -24,8 +25,11 @@ def run(args, hide_libcosim=False, timeout=300):
         command = [sys.executable, "-c", code]
     else:
         command = [sys.executable, str(SCRIPT), *args]
+    # The checkout's bridgelift, not an installed one: the script imports the code under test.
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(SCRIPT.parents[1])] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else []))}
     return subprocess.run(command, capture_output=True, text=True, timeout=timeout,
-                          cwd=SCRIPT.parents[1])
+                          cwd=SCRIPT.parents[1], env=env)
 
 
 def has_libcosim():
@@ -47,7 +51,8 @@ def full(tmp_path_factory):
 
 def test_prints_the_figures_of_every_case(full):
     proc, report = full
-    expected = ["ours jacobi", "ours gauss-seidel", "ours gs csv", "floor", "floor+fmi"]
+    expected = ["ours jacobi", "ours gauss-seidel", "ours gs csv", "floor", "floor+fmi", "bare gs",
+                "simulate", "simulate csv"]
     if has_libcosim():
         expected += ["libcosim ts", "libcosim lv"]
     for case in expected:
@@ -75,6 +80,11 @@ def test_prints_the_figures_of_every_case(full):
     assert hyd["exact_per_step"] == hyd["accepted_per_step"] == 1 and hyd["rhs_per_step"] == 0
     assert "Floor by FMU" in proc.stdout and "rhs evaluations/step" in proc.stdout
     assert "Writing results.csv" in proc.stdout
+    # bridgelift.simulate against the bare ctypes loop: a ratio only if both kept the same values.
+    assert report["simulate_over_bare"]["identical"] is True
+    assert report["simulate_over_bare"]["best"] > 0
+    assert "bridgelift.simulate / bare ctypes loop" in proc.stdout
+    assert "results.csv written by bridgelift.simulate" in proc.stdout
 
 
 @pytest.mark.skipif(not has_libcosim(), reason="libcosimpy not installed")
@@ -98,7 +108,8 @@ def test_without_libcosim_still_measures_our_master(tmp_path):
     assert "libcosim cases SKIPPED" in proc.stdout
     report = json.loads(out.read_text())
     assert report["libcosim"] is None and "not importable" in report["libcosim_skipped"]
-    assert set(report["cases"]) == {"ours jacobi", "ours gauss-seidel", "ours gs csv", "floor", "floor+fmi"}
+    assert set(report["cases"]) == {"ours jacobi", "ours gauss-seidel", "ours gs csv", "floor", "floor+fmi",
+                                    "bare gs", "simulate", "simulate csv"}
     assert "ratios" not in report
 
 
