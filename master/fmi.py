@@ -58,6 +58,14 @@ def _c_function(dll, name: str, *argtypes):
     return function
 
 
+def read_model_description(path: str | Path):
+    """fmpy's reading of the modelDescription.xml of the FMU at `path`; ValueError naming the file if it cannot."""
+    try:
+        return fmpy.read_model_description(str(path))
+    except Exception as e:
+        raise ValueError(f"{path}: cannot read modelDescription.xml: {e}") from e
+
+
 class FmiSlave:
     """One instance of an FMI co-simulation FMU: what FMI 2.0 and 3.0 share.
 
@@ -80,7 +88,8 @@ class FmiSlave:
     #: The Variable field and value of what `real_refs` batches, and its name in errors.
     REAL_TYPE = ("type", "Real", "Real")
 
-    def __init__(self, path: str | Path, instance_name: str):
+    def __init__(self, path: str | Path, instance_name: str, *, model_description=None):
+        """`model_description`: fmpy's reading of `path`'s, when the caller has it (`slaves.open_slave`)."""
         self.name = instance_name
         self.path = Path(path)
         self.time = 0.0
@@ -89,10 +98,7 @@ class FmiSlave:
         self._log: deque[str] = deque(maxlen=_LOG_KEPT)
         self._log_key = None
         self._unzipdir = None
-        try:
-            md = fmpy.read_model_description(str(self.path))
-        except Exception as e:
-            raise ValueError(f"{self.path}: cannot read modelDescription.xml: {e}") from e
+        md = model_description if model_description is not None else read_model_description(self.path)
         self._check(md)
         self._describe(md, self._read_variables(md))
 

@@ -280,9 +280,9 @@ class Fmu3Slave(FmiSlave):
     UNLOAD_AFTER_FATAL = False
     REAL_TYPE = ("fmi_type", "Float64", "Float64 (Real)")
 
-    def __init__(self, path: str | Path, instance_name: str):
+    def __init__(self, path: str | Path, instance_name: str, *, model_description=None):
         self._experiment = (0.0, None, None)
-        super().__init__(path, instance_name)
+        super().__init__(path, instance_name, model_description=model_description)
 
     def _check(self, md) -> None:
         """Raise ValueError naming the file unless `md` is FMI 3.0 without `unsupported_features`."""
