@@ -14,7 +14,6 @@ from __future__ import annotations
 import ctypes
 from collections import deque
 from pathlib import Path
-from typing import Iterable
 
 import fmpy
 from fmpy.fmi1 import FMICallException

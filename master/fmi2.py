@@ -14,7 +14,6 @@ from __future__ import annotations
 import ctypes
 import itertools
 from collections import deque
-from pathlib import Path
 from typing import Iterable
 
 import fmpy
