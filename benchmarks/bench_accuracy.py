@@ -39,7 +39,7 @@ sys.path.insert(0, str(ROOT))
 
 from bridgelift import coupled, monolithic  # noqa: E402
 from bridgelift.master import runner, scenario as scenario_mod  # noqa: E402
-from bridgelift.master.algorithms import ALGORITHMS  # noqa: E402
+from bridgelift.master.registry import ALGORITHMS  # noqa: E402
 from bridgelift.master.resultsfile import read_results  # noqa: E402
 from bridgelift.study import iterations  # noqa: E402
 

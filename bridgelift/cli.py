@@ -15,7 +15,7 @@ from bridgelift import __version__, api, plots
 from bridgelift.monolithic import method_of
 from bridgelift.master import scenario as scenario_mod
 from bridgelift.master.acceleration import ACCELERATIONS
-from bridgelift.master.algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS
+from bridgelift.master.registry import ALGORITHMS, EXTRAPOLATION_ORDERS
 from bridgelift.master.interrupts import Interrupts
 from bridgelift.master.results import OutputError, describe_os_error
 from bridgelift.master.outputs import OutputFolder, OutputPathError, check_output_file

@@ -16,7 +16,8 @@ import time as wallclock
 from operator import itemgetter
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
-from .algorithms import ALGORITHMS, Connection, CouplingAlgorithm
+from .algorithms import Connection, CouplingAlgorithm
+from .registry import ALGORITHMS
 from .events import Event, Events, Manipulator
 from .results import Observer, OutputError, RunResult
 from .rollback import CouplingNotConverged

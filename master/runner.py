@@ -10,7 +10,7 @@ from .interrupts import StopOnSignal
 from .monitors import DivergenceMonitor
 from .results import CsvRecorder, EveryInterval, Observer, OutputError, RunResult, write_summary
 from .slave import format_time
-from .slave3 import open_slave
+from .slaves import open_slave
 from .timegrid import TimeGrid
 
 MonitorFactory = Callable[..., Sequence[Observer]]

@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from bridgelift.master.slave import FmuSlave
+from bridgelift.master.fmi2 import FmuSlave
 
 #: The Modelica Association's Reference FMUs, vendored in the checkout (README and LICENSE.txt there).
 REFERENCE_FMUS = Path(__file__).resolve().parent / "data" / "reference-fmus"

@@ -23,7 +23,7 @@ from bridgelift.master.timegrid import TimeGrid
 from bridgelift.master.algorithms import Connection, JacobiLibcosimOrder
 from bridgelift.master.execution import Execution
 from bridgelift.master.resultsfile import read_results
-from bridgelift.master.slave import FmuSlave
+from bridgelift.master.fmi2 import FmuSlave
 
 from test_master import Memory
 
