@@ -17,6 +17,18 @@ def reference_fmu(version: int, name: str) -> Path:
     return path
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _own_user_cache(tmp_path_factory):
+    """$XDG_CACHE_HOME (FMUs the CLI builds, unpacked SSPs) in a temporary folder, not the user's.
+
+    The tests then neither read what another checkout left in ~/.cache nor leave anything there;
+    subprocesses inherit it.
+    """
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("XDG_CACHE_HOME", str(tmp_path_factory.mktemp("xdg-cache")))
+        yield
+
+
 @pytest.fixture(scope="session")
 def built_fmus(request, tmp_path_factory):
     """name -> Path of every FMU of bridgelift.fmus.build.BUILTIN, built into one directory.

@@ -39,14 +39,6 @@ DYADIC_STEP = 2.0 ** -9
 
 # --------------------------------------------------------------------------- helpers
 
-@pytest.fixture(autouse=True, scope="module")
-def _own_cache(tmp_path_factory):
-    """Archives are unpacked into $XDG_CACHE_HOME/bridgelift/ssp: a temporary one here, not the user's."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("XDG_CACHE_HOME", str(tmp_path_factory.mktemp("xdg-cache")))
-        yield
-
-
 def run_ours(sc, algorithm, columns=(("mechanics", "psi"),)):
     """(times, {column: values}) of scenario `sc` run by our master with `algorithm`."""
     slaves = {n: FmuSlave(i.fmu, n) for n, i in sc.instances.items()}
