@@ -38,7 +38,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bridgelift import reference  # noqa: E402
-from bridgelift.master import monolithic, runner, scenario as scenario_mod  # noqa: E402
+from bridgelift.catalogue import BUILTIN  # noqa: E402
+from bridgelift.master import loader, monolithic, runner  # noqa: E402
 from bridgelift.master.algorithms import ALGORITHMS  # noqa: E402
 from bridgelift.master.plots import read_results  # noqa: E402
 from bridgelift.master.study import iterations  # noqa: E402
@@ -86,7 +87,7 @@ def run_configuration(path, config, stop, work, repeat):
     label, algorithm, order, step, tolerance, indicator, *options = config
     best, summary = None, None
     for k in range(repeat):
-        sc = _set_indicator(scenario_mod.load(path, algorithm=algorithm, extrapolation=order, step=step,
+        sc = _set_indicator(loader.load(path, catalogue=BUILTIN, algorithm=algorithm, extrapolation=order, step=step,
                                               stop=stop, tolerance=tolerance, **(options[0] if options else {})),
                             indicator)
         out = work / f"{label.replace(' ', '_')}_{k}"
@@ -105,7 +106,7 @@ def psi_error(sc, results, rtol=1e-10):
 
 def reference_runs(path, stop, work, repeat):
     """(wall time [s] at rtol 1e-10, [(rtol, wall [s], psi error vs 1e-10 [rad])])."""
-    sc = scenario_mod.load(path, stop=stop)
+    sc = loader.load(path, catalogue=BUILTIN, stop=stop)
     walls, psi = {}, {}
     for rtol in (1e-10, *REFERENCE_RTOLS):
         for k in range(repeat):

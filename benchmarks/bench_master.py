@@ -60,7 +60,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from bridgelift.fmus import build
-from bridgelift.master import scenario as scenario_module
+from bridgelift.catalogue import BUILTIN
+from bridgelift.master import loader
 from bridgelift.master.algorithms import Connection, JacobiLibcosimOrder, dependency_order
 from bridgelift.master.execution import Execution
 from bridgelift.master.results import CsvRecorder, Observer
@@ -753,7 +754,7 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         fmus = build.build_all(tmp)
         print(f"FMUs built in {time.perf_counter() - t0:.1f} s: {', '.join(p.name for p in fmus.values())}")
-        load = lambda stop: scenario_module.load(SCENARIO, step=args.step, stop=stop, fmu_dir=tmp)
+        load = lambda stop: loader.load(SCENARIO, tmp, catalogue=BUILTIN, step=args.step, stop=stop)
         sc, warm = load(args.stop), load(min(args.stop, WARMUP_STOP))
         order = coupling_order(sc)
         print(f"scenario {SCENARIO.relative_to(REPO)}: step {sc.step:g} s, {sc.start:g} .. {sc.stop:g} s")

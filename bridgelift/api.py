@@ -10,10 +10,10 @@ these two functions.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 
-from .master import monolithic, runner, scenario as scenario_mod
+from .catalogue import BUILTIN
+from .master import loader, monolithic, rules, runner, scenario as scenario_mod
 from .master.results import ArrayRecorder, EveryInterval, RunResult, summary as summary_of
 from .master.variant import variant
 
@@ -61,7 +61,7 @@ def prepare(scenario, fmu_dir=None, parameters=None, **settings):
     """The checked scenario to run: a path is loaded with the settings, a loaded Scenario copied with them."""
     if isinstance(scenario, scenario_mod.Scenario):
         return variant(scenario, parameters=parameters, **settings)
-    sc = scenario_mod.load(scenario, fmu_dir=fmu_dir, **settings)
+    sc = loader.load(scenario, fmu_dir, catalogue=BUILTIN, **settings)
     return variant(sc, parameters=parameters)
 
 
@@ -74,7 +74,7 @@ def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=No
              out=None, fmu_dir=None, progress=None, iteration_tolerance=None, max_iterations=None,
              acceleration=None, interrupts=None, record_interval=None, tolerance=None, step_min=None,
              step_max=None, check_every=None) -> Result:
-    """Co-simulate `scenario` (a TOML or SSP path, or a Scenario from `bridgelift.master.scenario.load`).
+    """Co-simulate `scenario` (a TOML or SSP path, or a Scenario from `bridgelift.master.loader.load`).
 
     `step` [s], `stop` [s], `algorithm` ('jacobi', 'gauss-seidel', 'iterative-jacobi',
     'iterative-gauss-seidel'), `extrapolation` (0, 1, 2) and the iterative algorithms'
@@ -93,11 +93,8 @@ def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=No
                  extrapolation=extrapolation, iteration_tolerance=iteration_tolerance,
                  max_iterations=max_iterations, acceleration=acceleration, tolerance=tolerance,
                  step_min=step_min, step_max=step_max, check_every=check_every)
-    if record_interval is not None and not (isinstance(record_interval, (int, float))
-                                            and not isinstance(record_interval, bool)
-                                            and math.isfinite(record_interval) and record_interval > 0):
-        raise scenario_mod.ScenarioError(sc.path, [f"record_interval: expected a positive number of seconds, "
-                                                   f"got {record_interval!r}"])
+    if (problems := rules.record_interval(record_interval, "record_interval")):
+        raise scenario_mod.ScenarioError(sc.path, problems)
     memory = ArrayRecorder(sc.record)
     kept = memory if record_interval is None else EveryInterval(memory, record_interval)
     if out is None:

@@ -11,7 +11,8 @@ import sys
 import time
 from pathlib import Path
 
-from . import scenario as scenario_mod
+from . import loader, rules, scenario as scenario_mod
+from ..catalogue import BUILTIN
 from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS
 from .interrupts import Interrupts
 from .results import describe_os_error
@@ -252,14 +253,10 @@ def cmd_study(args):
     _quiet_dask()
 
     out = Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}_study"
-    bad_tol = [t for t in args.tolerances or () if not 0 < t < 1]
-    if bad_tol:
-        print(f"error: --tolerances: every tolerance must be between 0 and 1, got {bad_tol}", file=sys.stderr)
-        return EXIT_USAGE
-    bad = [h for h in args.steps if not 1e-9 <= h <= scenario_mod.MAX_SECONDS]
+    bad = ([p for t in args.tolerances or () for p in rules.tolerance(t, "--tolerances")]
+           + [p for h in args.steps for p in rules.step(h, "--steps")])
     if bad:
-        print(f"error: --steps: every step must be at least 1e-9 s and at most {scenario_mod.MAX_SECONDS:.4g} s "
-              f"(what the 1 ns time grid holds), got {scenario_mod.shown(bad)}", file=sys.stderr)
+        print(f"error: {bad[0]}", file=sys.stderr)
         return EXIT_USAGE
     if out.exists() and not out.is_dir():
         print(f"error: --out: {out} exists and is not a folder", file=sys.stderr)
@@ -371,18 +368,19 @@ def _interval(text):
 
 def _load_scenario(args):
     """The checked scenario of args.scenario (TOML, or SSP by suffix) with the command-line overrides."""
-    return scenario_mod.load(args.scenario, step=args.step, algorithm=getattr(args, "algorithm", None),
-                             stop=args.stop, extrapolation=getattr(args, "extrapolation", None),
-                             fmu_dir=args.fmu_dir,
-                             **{k: getattr(args, k, None) for k in scenario_mod.ITERATION_KEYS},
-                             tolerance=getattr(args, "tolerance", None),
-                             step_min=getattr(args, "step_min", None), step_max=getattr(args, "step_max", None),
-                             check_every=getattr(args, "check_every", None))
+    return loader.load(args.scenario, args.fmu_dir, catalogue=BUILTIN, step=args.step,
+                       algorithm=getattr(args, "algorithm", None),
+                       stop=args.stop, extrapolation=getattr(args, "extrapolation", None),
+                       **{k: getattr(args, k, None) for k in scenario_mod.ITERATION_KEYS},
+                       tolerance=getattr(args, "tolerance", None),
+                       step_min=getattr(args, "step_min", None), step_max=getattr(args, "step_max", None),
+                       check_every=getattr(args, "check_every", None))
 
 
 def cmd_export_ssp(args):
     """Write a scenario (TOML or SSP) as an SSP 1.0 archive: FMUs, connections, parameter values, settings."""
-    from . import ssp
+    from .. import __version__
+    from . import ssp_writer
 
     output = Path(args.output)
     if output.suffix.lower() != ".ssp":
@@ -393,7 +391,7 @@ def cmd_export_ssp(args):
             print(f"error: -o: {output} is a folder; expected a file name ending in .ssp", file=sys.stderr)
             return EXIT_USAGE
     except OSError as err:
-        print(f"error: -o: {scenario_mod.shown_path(output)}: {describe_os_error(err)}", file=sys.stderr)
+        print(f"error: -o: {rules.shown_path(output)}: {describe_os_error(err)}", file=sys.stderr)
         return EXIT_USAGE
     try:
         sc = _load_scenario(args)
@@ -402,7 +400,7 @@ def cmd_export_ssp(args):
         return EXIT_USAGE
     check_output_file(output, "-o", ".ssp")
     try:
-        ssp.export_ssp(sc, output)
+        ssp_writer.export_ssp(sc, output, generation_tool=f"bridgelift {__version__}")
     except ValueError as err:  # a value SSP 1.0 has no type for
         print(f"error: {sc.path}: {err}", file=sys.stderr)
         return EXIT_USAGE
@@ -421,7 +419,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse, with the values its error messages echo cut short (an argument can be huge)."""
 
     def error(self, message):
-        super().error(scenario_mod.cut(message, 300))
+        super().error(rules.cut(message, 300))
 
 
 def _number(kind, what):

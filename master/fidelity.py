@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import monolithic, runner, scenario as scenario_mod
+from . import loader, monolithic, runner
+from ..catalogue import BUILTIN
 from .plots import read_results
 
 SCENARIOS = ("paper_table1", "tmm3m_lift")
@@ -144,7 +145,7 @@ def _fmt(value, unit):
 def runs(name, work, root, fmu_dir=None):
     """(co-simulation results, reference results, co-simulation RunResult, reference RunResult,
     scenario) of the scenario root/scenarios/<name>.toml, run in folder `work`."""
-    sc = scenario_mod.load(Path(root) / "scenarios" / f"{name}.toml", fmu_dir=fmu_dir)
+    sc = loader.load(Path(root) / "scenarios" / f"{name}.toml", fmu_dir, catalogue=BUILTIN)
     roles = monolithic.problem(sc).instances
     cosim = runner.run_scenario(sc, Path(work) / name / "cosim")
     ref = monolithic.run_reference(sc, Path(work) / name / "reference")

@@ -110,7 +110,7 @@ def check(spec: str) -> str | None:
             f"metric {spec!r}: expected 'module:function' or 'file.py:function'")
     name, _, arg = spec.partition("=")
     if name not in METRICS:
-        from .scenario import did_you_mean
+        from .rules import did_you_mean
 
         return (f"metric {spec!r}: no built-in metric {name!r}{did_you_mean(name, METRICS)}; built-in: "
                 f"{', '.join(METRICS)}, or a plug-in 'module:function'")

@@ -36,7 +36,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import reference
-from . import monolithic, scenario as scenario_mod
+from . import loader, monolithic
+from ..catalogue import BUILTIN
 from .engine import Engine, materialize, pack
 from .interrupts import Interrupts
 from .plots import read_results
@@ -249,7 +250,7 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
     kept and study.json says `interrupted`.
     """
     out = Path(out)
-    base = scenario_mod.load(path, stop=stop, fmu_dir=fmu_dir)  # also builds the built-in FMUs, once
+    base = loader.load(path, fmu_dir, catalogue=BUILTIN, stop=stop)  # also builds the built-in FMUs, once
     rp = monolithic.problem(base)
     # SIGINT and SIGTERM from here on only set `received` (nothing is cut half-way, the
     # cluster's start included); the loop then stops and the rows so far are kept.

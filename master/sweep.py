@@ -34,6 +34,8 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics as metrics_mod, scenario as scenario_mod
+from .loader import SSP_SUFFIXES
+from .rules import did_you_mean
 from .engine import Engine, materialize, pack
 from .interrupts import Interrupts
 from .variant import INTEGER_SETTINGS, SETTINGS, unknown_parameter
@@ -326,7 +328,7 @@ class Progress:
 def sweep_table(path):
     """The [sweep] table of a TOML scenario file ({} if none, or not TOML); SweepError if malformed."""
     path = Path(path)
-    if path.suffix.lower() in scenario_mod.SSP_SUFFIXES or not path.is_file():
+    if path.suffix.lower() in SSP_SUFFIXES or not path.is_file():
         return {}
     try:
         table = tomllib.loads(path.read_text(encoding="utf-8")).get("sweep", {})
@@ -334,7 +336,7 @@ def sweep_table(path):
         return {}  # load() reports it
     if not isinstance(table, dict):
         raise SweepError([f"{path}: [sweep]: expected a table"])
-    problems = [f"{path}: [sweep]: unknown key {k!r}{scenario_mod.did_you_mean(k, SWEEP_KEYS)}; expected one "
+    problems = [f"{path}: [sweep]: unknown key {k!r}{did_you_mean(k, SWEEP_KEYS)}; expected one "
                 f"of {', '.join(sorted(SWEEP_KEYS))}" for k in table if k not in SWEEP_KEYS]
     if not isinstance(table.get("vary", {}), dict):
         problems.append(f"{path}: [sweep] vary: expected a table name = \"A:B:N\" or [values]")

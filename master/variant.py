@@ -9,10 +9,11 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from .algorithms import ALGORITHMS, EXTRAPOLATION_ORDERS
-from .timegrid import TimeGrid
-from .scenario import (ITERATION_KEYS, ScenarioError, _Checker, _check_step_control, _value_problem,
-                       did_you_mean, iteration_problems)
+from . import rules
+from .rules import did_you_mean
+from .scenario import ITERATION_KEYS, ScenarioError
+from .scenario_check import (builtin_parameters, shared_parameters, state_support, step_control_problems,
+                             value_problem)
 
 #: The error-controlled step's settings a variant may change (master/stepcontrol.py).
 STEP_CONTROL_SETTINGS = ("tolerance", "step_min", "step_max", "check_every")
@@ -27,29 +28,9 @@ def _plain(value):
     return value.item() if hasattr(value, "item") and not isinstance(value, (str, bytes)) else value
 
 
-def _setting_problems(settings):
-    problems = []
-    for key in ("step", "stop"):
-        v = settings.get(key)
-        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)):
-            problems.append(f"{key}: expected a number of seconds, got {v!r}")
-    step = settings.get("step")
-    if isinstance(step, (int, float)) and step < 1e-9:
-        problems.append(f"step: expected a positive number of seconds (at least 1e-9), got {step!r}")
-    algorithm = settings.get("algorithm")
-    if algorithm is not None and algorithm not in ALGORITHMS:
-        problems.append(f"algorithm: expected one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
-    order = settings.get("extrapolation")
-    if order is not None and (isinstance(order, bool) or not isinstance(order, int)
-                              or order not in EXTRAPOLATION_ORDERS):
-        problems.append(f"extrapolation: expected one of {', '.join(map(str, EXTRAPOLATION_ORDERS))}, "
-                        f"got {order!r}")
-    return problems + iteration_problems(settings, {k: k for k in ITERATION_KEYS})
-
-
 def _event_problems(sc):
-    """Events that the new time grid would put before the start or at the stop time."""
-    grid = TimeGrid.from_seconds(sc.start, sc.step, sc.stop)
+    """Events that the new time grid would put at the stop time."""
+    grid = sc.grid
     problems = []
     for t, inst, var, _ in sc.events:
         n = grid.index_at_or_after(t)
@@ -83,7 +64,7 @@ def _parameter_problems(instances, parameters):
             continue
         inst_name, _, var_name = key.partition(".")
         inst = instances[inst_name]
-        if (p := _value_problem(inst.variables[var_name], value)) is not None:
+        if (p := value_problem(inst.variables[var_name], value)) is not None:
             problems.append(f"parameters {key!r}: {p}")
         else:
             inst.parameters[var_name] = value
@@ -106,9 +87,8 @@ def variant(sc, *, parameters=None, **settings):
     parameters = {k: _plain(v) for k, v in (parameters or {}).items()}
     if not settings and not parameters:
         return sc
-    problems = _setting_problems(settings)
-    if "stop" in settings and not problems and settings["stop"] <= sc.start:
-        problems.append(f"stop: stop time {settings['stop']!r} s must be after start time {sc.start!r} s")
+    problems = [p for found in rules.settings({"start": sc.start, **settings}, {k: k for k in ("start", *settings)}).values()
+                for p in found]
     instances = {name: dataclasses.replace(inst, parameters=dict(inst.parameters))
                  for name, inst in sc.instances.items()}
     problems += _parameter_problems(instances, parameters)
@@ -116,15 +96,11 @@ def variant(sc, *, parameters=None, **settings):
         raise ScenarioError(sc.path, problems)
     new = dataclasses.replace(sc, instances=instances, **{k: float(v) if k in ("step", "stop") else v
                                                           for k, v in settings.items()})
-    # The checks that span instances, as load() makes them; the checker's own problem list
-    # collects them.
-    checker = _Checker(sc.path, {}, None)
-    checker.instances = instances
-    checker.shared_parameters(sc.connections)
-    checker.builtin_parameters()
-    checker.state_support({"algorithm": new.algorithm, "where": {"algorithm": "algorithm"}})
-    problems = checker.problems + _event_problems(new)
-    _check_step_control(new, {k: k for k in STEP_CONTROL_SETTINGS}, problems)
+    # The checks that span instances, as load() makes them.
+    problems = (shared_parameters(instances, sc.connections, sc.catalogue) + builtin_parameters(instances, sc.catalogue)
+                + state_support(instances, new.algorithm, "algorithm") + _event_problems(new)
+                + step_control_problems(new, {k: k for k in STEP_CONTROL_SETTINGS}))
+    problems += rules.whole_steps(new.fixed_step_instances(), new.grid, "step (and stop)")
     if problems:
         raise ScenarioError(sc.path, problems)
     return new

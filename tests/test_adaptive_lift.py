@@ -8,7 +8,9 @@ import pytest
 from bridgelift import reference
 from bridgelift.master import cli, monolithic, runner, study
 from bridgelift.master.plots import read_results
-from bridgelift.master.scenario import ScenarioError, _check_step_control, load
+from bridgelift.master.scenario import ScenarioError
+from bridgelift.master.scenario_check import step_control_problems
+from builtin_models import load
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "tmm3m_lift.toml"
 
@@ -111,8 +113,8 @@ def test_tolerance_settings_are_checked(built_fmus, tmp_path, capsys):
         assert not (tmp_path / "x" / "summary.json").exists()
     sc = load(SCENARIO, fmu_dir=built_fmus["Mechanics"].parent, tolerance=1e-4)
     sc.instances["hydraulics"].model_description.coSimulation.canHandleVariableCommunicationStepSize = False
-    problems = []
-    _check_step_control(sc, {k: f"[simulation] {k}" for k in ("tolerance", "step_min", "step_max")}, problems)
+    problems = step_control_problems(sc, {k: f"[simulation] {k}" for k in
+                                          ("tolerance", "step_min", "step_max", "check_every")})
     assert problems == ['[simulation] tolerance: hydraulics declares canHandleVariableCommunicationStepSize="false" '
                         '(its step cannot change), so the communication step cannot be error-controlled; run '
                         'without a tolerance']
@@ -155,7 +157,7 @@ def test_study_with_tolerances_compares_at_the_runs_own_times(built_fmus, tmp_pa
 
 
 def test_a_toml_pointing_to_an_ssp_takes_the_step_control_keys(built_fmus, tmp_path):
-    from bridgelift.master.ssp import export_ssp
+    from bridgelift.master.ssp_writer import export_ssp
 
     export_ssp(load(SCENARIO, fmu_dir=built_fmus["Mechanics"].parent, stop=0.05), tmp_path / "lift.ssp")
     via = tmp_path / "via.toml"

@@ -9,6 +9,7 @@ import pytest
 
 import bridgelift
 from bridgelift.master import cli, scenario
+import builtin_models
 
 ROOT = Path(__file__).resolve().parents[1]
 LIFT = ROOT / "scenarios" / "tmm3m_lift.toml"
@@ -60,7 +61,7 @@ def test_api_gives_the_cli_numbers_bit_for_bit(command, path, fmu_dir, tmp_path)
 
 def test_out_none_writes_nothing(fmu_dir, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    sc = scenario.load(LIFT, stop=0.05, fmu_dir=fmu_dir)
+    sc = builtin_models.load(LIFT, stop=0.05, fmu_dir=fmu_dir)
     bridgelift.simulate(sc)
     bridgelift.reference(sc)
     assert list(tmp_path.iterdir()) == []
@@ -72,7 +73,7 @@ def test_parameters_are_those_of_a_scenario_file(fmu_dir, tmp_path):
     edited = tmp_path / "edited.toml"
     edited.write_text(text)
     from_file = bridgelift.simulate(edited, stop=0.2, fmu_dir=fmu_dir)
-    from_api = bridgelift.simulate(scenario.load(LIFT, fmu_dir=fmu_dir), stop=0.2,
+    from_api = bridgelift.simulate(builtin_models.load(LIFT, fmu_dir=fmu_dir), stop=0.2,
                                    parameters={"hydraulics.Q1": 5.2e-4})
     assert np.array_equal(from_file.data, from_api.data)
     assert from_api.summary["instances"]["hydraulics"]["parameters"]["Q1"] == 5.2e-4
@@ -81,14 +82,14 @@ def test_parameters_are_those_of_a_scenario_file(fmu_dir, tmp_path):
 
 
 def test_a_loaded_scenario_is_not_changed(fmu_dir):
-    sc = scenario.load(LIFT, fmu_dir=fmu_dir)
+    sc = builtin_models.load(LIFT, fmu_dir=fmu_dir)
     bridgelift.simulate(sc, stop=0.01, step=2e-3, parameters={"hydraulics.Q1": 5e-4})
     assert sc.stop == 20.0 and sc.step == 1e-3 and sc.instances["hydraulics"].parameters["Q1"] == 4.6e-4
 
 
 def test_bad_parameters_are_all_named(fmu_dir):
     with pytest.raises(scenario.ScenarioError) as err:
-        bridgelift.simulate(scenario.load(LIFT, fmu_dir=fmu_dir), step=-1.0, max_iterations=0,
+        bridgelift.simulate(builtin_models.load(LIFT, fmu_dir=fmu_dir), step=-1.0, max_iterations=0,
                             parameters={"hydraulics.Q2": 1.0, "hydraulics.p1": 1.0, "pump.Q1": 1.0,
                                         "hydraulics.Q1": "fast", "mechanics.psi_0": 2.0})
     text = str(err.value)
@@ -103,7 +104,7 @@ def test_bad_parameters_are_all_named(fmu_dir):
 
 
 def test_iterative_settings_reach_the_run(fmu_dir):
-    result = bridgelift.simulate(scenario.load(LIFT, fmu_dir=fmu_dir), stop=0.02, algorithm="iterative-gauss-seidel",
+    result = bridgelift.simulate(builtin_models.load(LIFT, fmu_dir=fmu_dir), stop=0.02, algorithm="iterative-gauss-seidel",
                                  max_iterations=3, acceleration="aitken")
     assert result.ok and result.summary["algorithm"] == "iterative-gauss-seidel"
     assert result.summary["algorithm_options"] == {"max_iterations": 3, "acceleration": "aitken"}
@@ -130,8 +131,8 @@ def test_readme_python_example(fmu_dir, tmp_path, monkeypatch):
 
 
 def test_a_whole_number_setting_given_as_a_float_is_bad_input(fmu_dir):
-    sc = scenario.load(LIFT, fmu_dir=fmu_dir)
-    with pytest.raises(scenario.ScenarioError, match=r"extrapolation: expected one of 0, 1, 2, got 1.0"):
+    sc = builtin_models.load(LIFT, fmu_dir=fmu_dir)
+    with pytest.raises(scenario.ScenarioError, match=r"extrapolation: expected an extrapolation order 0, 1, 2, got 1.0"):
         bridgelift.simulate(sc, stop=0.01, extrapolation=1.0)
     assert bridgelift.simulate(sc, stop=0.01, extrapolation=1).ok
 

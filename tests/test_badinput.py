@@ -23,6 +23,7 @@ from bridgelift.master.execution import Execution
 from bridgelift.master.results import CsvRecorder, Observer
 from test_scenario import GOOD as SCENARIO_GOOD
 from test_scenario import write  # noqa: F401 (a fixture)
+import builtin_models
 
 ROOT = Path(__file__).resolve().parents[1]
 LIFT = ROOT / "scenarios" / "tmm3m_lift.toml"
@@ -72,12 +73,12 @@ def _cli(args, tmp_path, **kw):
 def test_no_value_of_any_kind_in_any_key_gets_anything_but_a_scenario_error(write):
     path = write(GOOD)
     data = tomllib.loads(path.read_text())
-    assert scenario.check(path, data)  # the unchanged scenario is good
+    assert builtin_models.check(path, data)  # the unchanged scenario is good
     tried = 0
     for key_path in _leaves(data):
         for value in WRONG:
             try:
-                scenario.check(path, _replaced(data, key_path, value))
+                builtin_models.check(path, _replaced(data, key_path, value))
             except scenario.ScenarioError as err:
                 assert all(len(p) <= scenario.PROBLEM_LENGTH for p in err.problems)
             tried += 1
@@ -90,13 +91,13 @@ def test_no_value_of_any_kind_in_any_key_gets_anything_but_a_scenario_error(writ
     (GOOD.replace("start = 0.0", "start = -1e300"), "[simulation] start: expected at most"),
     (GOOD.replace("time = 0.005", "time = 1e300"), "[[events]] #1 time: expected at most"),
     (GOOD.replace('algorithm = "jacobi"', "algorithm = []"), "[simulation] algorithm: expected a string, got list []"),
-    (GOOD.replace("extrapolation = 0\n", "extrapolation = {}\n", 1), "[simulation] extrapolation: expected an integer"),
+    (GOOD.replace("extrapolation = 0\n", "extrapolation = {}\n", 1), "[simulation] extrapolation: expected an extrapolation order 0, 1, 2, got {}"),
     (GOOD.replace('algorithm = "jacobi"', 'algorithm = "jacobi"\norder = "mechanics"'),
      "[simulation] order: expected a list naming every instance once, got str 'mechanics'"),
 ])
 def test_values_of_the_wrong_kind_or_beyond_the_time_grid_are_named(write, text, expected):
     with pytest.raises(scenario.ScenarioError) as err:
-        scenario.load(write(text))
+        builtin_models.load(write(text))
     assert any(p.startswith(expected) for p in err.value.problems), err.value.problems
 
 
@@ -107,7 +108,7 @@ def test_command_line_times_beyond_the_grid_are_bad_input(write, tmp_path, capsy
         assert f"{option}: expected at most" in capsys.readouterr().err
     assert not out.exists()
     assert cli.main(["study", str(write(GOOD)), "--steps", "1e-3,1e300", "--out", str(out)]) == 2
-    assert "--steps: every step must be at least 1e-9 s and at most 9.223e+09 s" in capsys.readouterr().err
+    assert "--steps: expected at most 9.223e+09 s in magnitude" in capsys.readouterr().err
     assert not out.exists()
 
 
@@ -116,22 +117,22 @@ def test_deeply_nested_toml_is_a_scenario_error(tmp_path):
         path = tmp_path / "deep.toml"
         path.write_text(text)
         with pytest.raises(scenario.ScenarioError, match="nested too deeply"):
-            scenario.load(path)
+            builtin_models.load(path)
 
 
 def test_file_names_the_os_refuses_are_problems_of_their_key(write, tmp_path):
     long = "x" * 300
     text = GOOD.replace('fmu = "{hyd}"', f'fmu = "{long}.fmu"')
     with pytest.raises(scenario.ScenarioError) as err:
-        scenario.load(write(text))
+        builtin_models.load(write(text))
     assert any(p.startswith("[fmus.hydraulics] fmu: ") and "too long" in p for p in err.value.problems)
     with pytest.raises(scenario.ScenarioError) as err:  # a cache folder the built-in FMUs cannot go into
-        scenario.load(write(GOOD.replace('fmu = "{mech}"', 'fmu = "Mechanics"')), fmu_dir="/proc/bridgelift")
+        builtin_models.load(write(GOOD.replace('fmu = "{mech}"', 'fmu = "Mechanics"')), fmu_dir="/proc/bridgelift")
     assert any(p.startswith("[fmus.mechanics] fmu: the built-in Mechanics cannot be built into /proc/bridgelift")
                for p in err.value.problems), err.value.problems
     (tmp_path / "via.toml").write_text(f'ssp = "{long}.ssp"\n')
     with pytest.raises(scenario.ScenarioError, match="ssp: ") as err:
-        scenario.load(tmp_path / "via.toml")
+        builtin_models.load(tmp_path / "via.toml")
     assert err.value.path == tmp_path / "via.toml"
 
 
@@ -288,7 +289,7 @@ def test_physically_impossible_parameters_are_refused_before_the_run(instance, n
 def test_every_impossible_parameter_is_listed(write):
     text = GOOD.replace("[fmus.mechanics.parameters]\n", "[fmus.mechanics.parameters]\nm1 = 0.0\nrtol = -1.0\nb1 = -1.0\n")
     with pytest.raises(scenario.ScenarioError) as err:
-        scenario.load(write(text))
+        builtin_models.load(write(text))
     assert [p.split(":")[0] for p in err.value.problems] == [
         "[fmus.mechanics.parameters] rtol", "[fmus.mechanics.parameters] m1", "[fmus.mechanics.parameters] b1"]
 
@@ -325,7 +326,7 @@ def test_a_huge_value_is_echoed_short(write, tmp_path, capsys):
 def test_a_toml_that_points_to_a_missing_ssp_names_itself_and_its_key(tmp_path):
     (tmp_path / "via.toml").write_text('ssp = "missing.ssp"\n')
     with pytest.raises(scenario.ScenarioError) as err:
-        scenario.load(tmp_path / "via.toml")
+        builtin_models.load(tmp_path / "via.toml")
     assert err.value.path == tmp_path / "via.toml"
     assert err.value.problems[0].startswith(f"ssp: file not found: {tmp_path / 'missing.ssp'}")
 

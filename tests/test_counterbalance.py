@@ -12,6 +12,7 @@ from bridgelift import parameters, reference
 from bridgelift.hydraulics import chamber, counterbalance as cb, cylinder, models
 from bridgelift.master import cli, monolithic, runner, scenario
 from bridgelift.master.plots import read_results
+import builtin_models
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 SCENARIO = SCENARIOS / "tmm3m_lift_counterbalance.toml"
@@ -146,7 +147,7 @@ def test_valve_held_wide_open_to_a_tank_at_the_papers_p2_is_the_papers_model(bui
     stop = 0.3
     runs = {}
     for name, file in (("paper", SCENARIOS / "tmm3m_lift.toml"), ("wide_open", path)):
-        sc = scenario.load(file, stop=stop, fmu_dir=built_fmus["Mechanics"].parent)
+        sc = builtin_models.load(file, stop=stop, fmu_dir=built_fmus["Mechanics"].parent)
         result = runner.run_scenario(sc, tmp_path / name)
         assert result.status == "completed", result.reason
         runs[name] = read_results(tmp_path / name / "results.csv")
@@ -162,7 +163,7 @@ def test_valve_held_wide_open_to_a_tank_at_the_papers_p2_is_the_papers_model(bui
 @pytest.fixture(scope="module")
 def lift(built_fmus, tmp_path_factory):
     """(scenario, co-simulation results, reference states, run result) of the 20 s lift."""
-    sc = scenario.load(SCENARIO, fmu_dir=built_fmus["Mechanics"].parent)
+    sc = builtin_models.load(SCENARIO, fmu_dir=built_fmus["Mechanics"].parent)
     folder = tmp_path_factory.mktemp("counterbalance")
     result = runner.run_scenario(sc, folder)
     assert result.status == "completed", result.reason
@@ -217,7 +218,7 @@ def test_bad_valve_parameters_in_a_scenario_are_bad_input(built_fmus, tmp_path):
     path = tmp_path / "bad_valve.toml"
     path.write_text(SCENARIO.read_text().replace("r_pilot = 3.0", "r_pilot = 3.0\nK_cb = -1e-9"))
     with pytest.raises(scenario.ScenarioError) as err:
-        scenario.load(path, fmu_dir=built_fmus["Mechanics"].parent)
+        builtin_models.load(path, fmu_dir=built_fmus["Mechanics"].parent)
     assert err.value.problems == [
         "[fmus.hydraulics.parameters] K_cb: expected a finite value > 0 [m3/(s.Pa)], got -1e-09"]
     assert cli.main(["run", str(path), "--out", str(tmp_path / "out"),

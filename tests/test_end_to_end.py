@@ -10,6 +10,7 @@ from bridgelift.hydraulics import chamber
 from bridgelift.master import cli, runner, scenario
 from bridgelift.master.plots import read_results
 from bridgelift.mechanics import multibody
+import builtin_models
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 FIGURES = {"fig4_front_axle.png", "fig5_chassis.png", "fig6_pitch.png", "fig7_bridge_block.png", "cylinder.png"}
@@ -117,7 +118,7 @@ def test_set_up_failure_is_reported_and_leaves_no_stale_results(built_fmus, tmp_
     fmu.write_bytes(built_fmus["Hydraulics"].read_bytes())
     path = tmp_path / "s.toml"
     path.write_text((SCENARIOS / "tmm3m_lift.toml").read_text().replace('fmu = "Hydraulics"', f'fmu = "{fmu}"'))
-    sc = scenario.load(path, fmu_dir=built_fmus["Mechanics"].parent)
+    sc = builtin_models.load(path, fmu_dir=built_fmus["Mechanics"].parent)
     fmu.write_bytes(b"not a zip archive")
     out = tmp_path / "out"
     out.mkdir()

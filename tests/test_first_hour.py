@@ -12,6 +12,7 @@ import pytest
 
 from bridgelift.master import cli, fidelity, scenario
 from bridgelift.master.plots import read_results
+import builtin_models
 
 ROOT = Path(__file__).resolve().parents[1]
 LIFT = ROOT / "scenarios" / "tmm3m_lift.toml"
@@ -68,7 +69,7 @@ def test_unconnected_inputs_of_other_fmus_are_named_with_the_value_they_hold(tmp
     path = tmp_path / "other.toml"
     path.write_text(f'[simulation]\nstep = 1e-3\nstop = 0.01\n[fmus.cyl]\nfmu = "{fmu}"\n'
                     f'[fmus.cyl.start]\npsi_dot = 0.0\n')
-    sc = scenario.load(path)
+    sc = builtin_models.load(path)
     assert sc.warnings == ["input cyl.psi is not connected: it holds its start value 2.512 rad for the whole run"]
     out = tmp_path / "out"
     assert cli.main(["run", str(path), "--out", str(out)]) == 0

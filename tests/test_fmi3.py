@@ -17,6 +17,7 @@ from bridgelift.master import runner, scenario
 from bridgelift.master.algorithms import ALGORITHMS
 from bridgelift.master.rollback import Snapshot, enable_rollback, missing_state_support
 from bridgelift.master.slave3 import Fmu3Slave, expand_arrays, open_slave
+import builtin_models
 
 ROOT = Path(__file__).resolve().parents[1]
 # ../shared beside the checkout (CI, the main checkout) or beside a worktree's parent folder.
@@ -150,7 +151,7 @@ def _lift(tmp_path, versions, stop=1.0, algorithm="gauss-seidel", fmu_dir=None):
     text = text.replace('fmu = "Hydraulics"\n', f'fmu = "Hydraulics"\nfmi_version = {versions[1]}\n')
     path = tmp_path / f"lift{versions[0]}{versions[1]}.toml"
     path.write_text(text)
-    sc = scenario.load(path, stop=stop, algorithm=algorithm, fmu_dir=fmu_dir)
+    sc = builtin_models.load(path, stop=stop, algorithm=algorithm, fmu_dir=fmu_dir)
     out = tmp_path / f"out{versions[0]}{versions[1]}{algorithm}"
     result = runner.run_scenario(sc, out)
     assert result.ok, result.reason
@@ -170,10 +171,10 @@ def test_shipped_fmi3_scenarios_load_with_their_versions(built_fmus, fmi3_fmus):
     fmu_dir = built_fmus["Mechanics"].parent
     for file, versions in (("tmm3m_lift_fmi3.toml", ("3.0", "3.0")),
                            ("tmm3m_lift_mixed_fmi.toml", ("3.0", "2.0"))):
-        sc = scenario.load(ROOT / "scenarios" / file, fmu_dir=fmu_dir)
+        sc = builtin_models.load(ROOT / "scenarios" / file, fmu_dir=fmu_dir)
         assert tuple(sc.instances[n].model_description.fmiVersion
                      for n in ("mechanics", "hydraulics")) == versions, file
-        assert sc.connections == scenario.load(ROOT / "scenarios" / "tmm3m_lift.toml",
+        assert sc.connections == builtin_models.load(ROOT / "scenarios" / "tmm3m_lift.toml",
                                                fmu_dir=fmu_dir).connections
 
 
@@ -185,11 +186,11 @@ def test_mixed_lift_travels_as_ssp_and_runs_the_same(built_fmus, fmi3_fmus, tmp_
     archive = tmp_path / "mixed.ssp"
     assert cli.main(["export-ssp", str(mixed), "-o", str(archive), "--stop", "0.5",
                      "--fmu-dir", str(fmu_dir)]) == 0
-    sc = scenario.load(archive)
+    sc = builtin_models.load(archive)
     assert [sc.instances[n].model_description.fmiVersion for n in ("mechanics", "hydraulics")] \
         == ["3.0", "2.0"]
     assert runner.run_scenario(sc, tmp_path / "ssp").ok
-    assert runner.run_scenario(scenario.load(mixed, stop=0.5, fmu_dir=fmu_dir), tmp_path / "toml").ok
+    assert runner.run_scenario(builtin_models.load(mixed, stop=0.5, fmu_dir=fmu_dir), tmp_path / "toml").ok
     assert (tmp_path / "ssp" / "results.csv").read_bytes() == \
         (tmp_path / "toml" / "results.csv").read_bytes()
 
@@ -204,7 +205,7 @@ def test_fmi3_only_types_travel_in_ssp_as_real_and_integer_values(tmp_path, caps
                      "[fmus.a.start]\n" + "".join(f"{k} = {v!r}\n" for k, v in start.items()))
     archive = tmp_path / "ft.ssp"
     assert cli.main(["export-ssp", str(path), "-o", str(archive)]) == 0
-    assert scenario.load(archive).instances["a"].start == start
+    assert builtin_models.load(archive).instances["a"].start == start
     path.write_text(path.read_text().replace("UInt64_input = 7", "UInt64_input = 5000000000"))
     assert cli.main(["export-ssp", str(path), "-o", str(tmp_path / "big.ssp")]) == 2
     assert ("UInt64_input = 5000000000: an SSP 1.0 Integer has 32 bits; this UInt64 value cannot "
@@ -217,7 +218,7 @@ def test_fmi3_state_save_and_restore_is_bit_exact(fmi3_fmus):
                                                           ("hydraulics", "Hydraulics"))}
     assert all(isinstance(s, Fmu3Slave) for s in slaves.values())
     assert missing_state_support(slaves) == []
-    algorithm = ALGORITHMS["gauss-seidel"](slaves, scenario.load(
+    algorithm = ALGORITHMS["gauss-seidel"](slaves, builtin_models.load(
         ROOT / "scenarios" / "tmm3m_lift_fmi3.toml", fmu_dir=fmi3_fmus["Mechanics"].parent.parent
     ).master_connections(), None, 1)
     enable_rollback(slaves)
@@ -307,7 +308,7 @@ def _scenario(tmp_path, fmus, extra=""):
 
 def _problems(path):
     with pytest.raises(scenario.ScenarioError) as info:
-        scenario.load(path)
+        builtin_models.load(path)
     return info.value.problems
 
 
@@ -345,8 +346,8 @@ def test_fmi2_and_fmi3_ends_connect_by_the_ssp_rule(tmp_path):
           '[record]\nvariables = ["b.Float64_continuous_output", "c.Int32_output", '
           '"c.Float32_continuous_output"]\n')
     path = _scenario(tmp_path, fmus, ok)
-    assert len(scenario.load(path).connections) == 3
-    result = runner.run_scenario(scenario.load(path), tmp_path / "out")
+    assert len(builtin_models.load(path).connections) == 3
+    result = runner.run_scenario(builtin_models.load(path), tmp_path / "out")
     assert result.ok, result.reason
     header, rows = read_csv(tmp_path / "out" / "results.csv")
     assert header[1:] == ["b.Float64_continuous_output", "c.Int32_output", "c.Float32_continuous_output"]
@@ -416,7 +417,7 @@ def _reference_run(tmp_path, name, stop, start=0.0):
     text = toml.read_text().replace("stop = 1.0", f"stop = {stop!r}\nstart = {start!r}")
     toml.write_text(text)
     out = tmp_path / "out"
-    result = runner.run_scenario(scenario.load(toml), out)
+    result = runner.run_scenario(builtin_models.load(toml), out)
     header, rows = read_csv(out / "results.csv")
     theirs = fmpy.simulate_fmu(str(path), start_time=start, stop_time=stop,
                                output_interval=DYADIC_STEP,
@@ -475,9 +476,9 @@ def test_ecos_runs_our_fmi3_lift_like_our_master(built_fmus, fmi3_fmus, file):
 
     eco = ecospy()
     fmu_dir = built_fmus["Mechanics"].parent
-    theirs = run_ecos_scenario(eco, scenario.load(ROOT / "scenarios" / file, stop=1.0, fmu_dir=fmu_dir))
+    theirs = run_ecos_scenario(eco, builtin_models.load(ROOT / "scenarios" / file, stop=1.0, fmu_dir=fmu_dir))
     # Ours with the FMI 2.0 FMUs, which give the same numbers as the FMI 3.0 ones.
-    _, ours = run_ours(scenario.load(ROOT / "scenarios" / "tmm3m_lift.toml", stop=1.0, fmu_dir=fmu_dir),
+    _, ours = run_ours(builtin_models.load(ROOT / "scenarios" / "tmm3m_lift.toml", stop=1.0, fmu_dir=fmu_dir),
                        JacobiLibcosimOrder)
     assert len(theirs) >= 999  # Ecos sums its steps: it may stop one step short
     assert float(np.max(np.abs(theirs - ours[("mechanics", "psi")][1:len(theirs) + 1]))) == 0.0

@@ -180,11 +180,11 @@ SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 
 
 def test_defaults_are_the_working_lift_and_table_1_stays_verbatim():
-    lift = scenario.load(SCENARIOS / "tmm3m_lift.toml")
+    lift = builtin_models.load(SCENARIOS / "tmm3m_lift.toml")
     read = {**lift.instances["mechanics"].parameters, **lift.instances["hydraulics"].parameters}
     assert read == parameters.defaults(["k3", "b3", "Q1"])
     assert parameters.values(["k3", "b3", "Q1"]) == {"k3": 107.0, "b3": 200.0, "Q1": 1.33e-5}
-    table1 = scenario.load(SCENARIOS / "paper_table1.toml")
+    table1 = builtin_models.load(SCENARIOS / "paper_table1.toml")
     printed = {**table1.instances["mechanics"].parameters, **table1.instances["hydraulics"].parameters}
     assert {n: printed[n] for n in ("k3", "b3", "Q1")} == {"k3": 107.0, "b3": 200.0, "Q1": 1.33e-5}
 
@@ -527,6 +527,7 @@ class Block(importlib.abc.MetaPathFinder):
 sys.meta_path.insert(0, Block())
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
+import builtin_models
 
 out = {}
 for name, path in json.loads(sys.argv[1]).items():

@@ -25,6 +25,8 @@ from bridgelift.master.plots import read_results
 from bridgelift.master.slave import FmuSlave
 
 from test_master import Memory
+import builtin_models
+from bridgelift.master import ssp_writer
 
 REPO = Path(__file__).resolve().parents[1]
 LIFT = REPO / "scenarios" / "tmm3m_lift.toml"
@@ -109,7 +111,7 @@ def fmu_dir(built_fmus):
 @pytest.fixture(scope="module")
 def lift_jacobi(built_fmus):
     """The default scenario to STOP, Jacobi."""
-    return scenario.load(LIFT, stop=STOP, algorithm="jacobi", fmu_dir=fmu_dir(built_fmus))
+    return builtin_models.load(LIFT, stop=STOP, algorithm="jacobi", fmu_dir=fmu_dir(built_fmus))
 
 
 @pytest.fixture(scope="module")
@@ -200,7 +202,7 @@ def fmpy_vs_ours(tmp_path, fmu, step, stop, parameters_, inputs, t, outputs):
     path = tmp_path / "inputs.toml"
     path.write_text(events_toml(fmu, step, stop, parameters_, inputs, t, outputs))
     out = tmp_path / "out"
-    result = runner.run_scenario(scenario.load(path), out)
+    result = runner.run_scenario(builtin_models.load(path), out)
     assert result.ok, result.reason
     ours = read_results(out / "results.csv")
     assert np.array_equal(theirs["time"], ours["time"]) or step != DYADIC_STEP
@@ -235,7 +237,7 @@ def test_fmpy_simulate_fmu_runs_mechanics_alone_like_our_master(built_fmus, tmp_
     stop = 2.0
     t = grid(step, stop)
     # The cylinder force of the coupled lift, at the same points.
-    sc = scenario.load(LIFT, step=step, stop=stop, fmu_dir=fmu_dir(built_fmus))
+    sc = builtin_models.load(LIFT, step=step, stop=stop, fmu_dir=fmu_dir(built_fmus))
     _, coupled = run_ours(sc, "gauss-seidel", [("hydraulics", "F_n")])
     mech = sc.instances["mechanics"].parameters
     diff = fmpy_vs_ours(tmp_path, built_fmus["Mechanics"], step, stop, mech,
@@ -300,23 +302,23 @@ def test_export_then_load_gives_the_same_scenario(built_fmus, tmp_path, monkeypa
             + '[[events]]\ntime = 1.5\nvariable = "hydraulics.Q1"\nvalue = 0.0\n')
     toml = tmp_path / "rich.toml"
     toml.write_text(text)
-    sc = scenario.load(toml, fmu_dir=fmu_dir(built_fmus))
-    first, second = ssp.export_ssp(sc, tmp_path / "a.ssp"), ssp.export_ssp(sc, tmp_path / "b.ssp")
+    sc = builtin_models.load(toml, fmu_dir=fmu_dir(built_fmus))
+    first, second = ssp_writer.export_ssp(sc, tmp_path / "a.ssp"), ssp_writer.export_ssp(sc, tmp_path / "b.ssp")
     assert first.read_bytes() == second.read_bytes()  # reproducible
-    loaded = ssp.load_ssp(first)
+    loaded = builtin_models.load_ssp(first)
     same_scenario(sc, loaded)
     assert loaded.path == first
     assert Path(loaded.instances["mechanics"].fmu).is_relative_to(tmp_path / "cache" / "bridgelift" / "ssp")
-    again = ssp.load_ssp(first)  # unpacked once
+    again = builtin_models.load_ssp(first)  # unpacked once
     assert again.instances["mechanics"].fmu == loaded.instances["mechanics"].fmu
     assert len(list((tmp_path / "cache" / "bridgelift" / "ssp").iterdir())) == 1
     # Overrides win, as with TOML.
-    over = ssp.load_ssp(first, step=2e-3, algorithm="jacobi", stop=4.0)
+    over = builtin_models.load_ssp(first, step=2e-3, algorithm="jacobi", stop=4.0)
     assert (over.step, over.algorithm, over.stop) == (2e-3, "jacobi", 4.0)
     # A bare .ssd reads its sources relative to itself, unpacked nowhere.
     with zipfile.ZipFile(first) as zf:
         zf.extractall(tmp_path / "unzipped")
-    bare = ssp.load_ssp(tmp_path / "unzipped" / "SystemStructure.ssd")
+    bare = builtin_models.load_ssp(tmp_path / "unzipped" / "SystemStructure.ssd")
     same_scenario(sc, bare)
     assert bare.instances["mechanics"].fmu == tmp_path / "unzipped" / "resources" / "Mechanics.fmu"
     # The command line wants an .ssp name.
@@ -326,7 +328,7 @@ def test_export_then_load_gives_the_same_scenario(built_fmus, tmp_path, monkeypa
 
 def test_bridgelift_run_ssp_gives_the_toml_results(built_fmus, exported, tmp_path):
     from_toml, from_ssp = tmp_path / "toml", tmp_path / "ssp"
-    assert runner.run_scenario(scenario.load(LIFT, stop=STOP, fmu_dir=fmu_dir(built_fmus)), from_toml).ok
+    assert runner.run_scenario(builtin_models.load(LIFT, stop=STOP, fmu_dir=fmu_dir(built_fmus)), from_toml).ok
     assert cli.main(["run", str(exported), "--out", str(from_ssp)]) == 0
     # Same FMUs, parameters, algorithm, step and recording: the same numbers, bit for bit.
     assert (from_ssp / "results.csv").read_bytes() == (from_toml / "results.csv").read_bytes()
@@ -410,7 +412,7 @@ def test_load_ssp_names_the_file_element_and_expectation(exported, tmp_path, mon
     edit, fragments = BROKEN[case]
     path = rewrite(exported, tmp_path / f"{case}.ssp", edit)
     with pytest.raises(scenario.ScenarioError) as info:
-        ssp.load_ssp(path)
+        builtin_models.load_ssp(path)
     message = str(info.value)
     assert message.startswith(f"{path}: ") and "SystemStructure.ssd" in message
     for fragment in fragments:
@@ -422,7 +424,7 @@ def test_load_ssp_names_the_file_element_and_expectation(exported, tmp_path, mon
 def test_load_ssp_reports_every_problem_at_once(exported, tmp_path):
     edit = lambda s: BROKEN["unknown-connector"][0](BROKEN["parameter-typo"][0](BROKEN["unit"][0](s)))
     with pytest.raises(scenario.ScenarioError) as info:
-        ssp.load_ssp(rewrite(exported, tmp_path / "many.ssp", edit))
+        builtin_models.load_ssp(rewrite(exported, tmp_path / "many.ssp", edit))
     assert len(info.value.problems) == 3, info.value.problems
 
 
@@ -436,7 +438,7 @@ def test_load_ssp_rejects_what_is_not_an_ssp(exported, tmp_path):
         if data is not None:
             path.write_bytes(data)
         with pytest.raises(scenario.ScenarioError, match=expected[name]):
-            ssp.load_ssp(path)
+            builtin_models.load_ssp(path)
     # Through the command line: exit code 2 and the problem on stderr, nothing written.
     out = tmp_path / "out"
     assert cli.main(["run", str(tmp_path / "text.ssp"), "--out", str(out)]) == cli.EXIT_USAGE
@@ -512,15 +514,15 @@ def test_bridgelift_runs_an_ssp_made_elsewhere(built_fmus, tmp_path):
         zf.write(built_fmus["Hydraulics"], "fmus/Hydraulics.fmu")
 
     with pytest.raises(scenario.ScenarioError, match="no communication step"):
-        ssp.load_ssp(path)
-    sc = ssp.load_ssp(path, step=1e-3)
+        builtin_models.load_ssp(path)
+    sc = builtin_models.load_ssp(path, step=1e-3)
     assert sc.algorithm == "jacobi" and sc.stop == 1.0 and sc.description == ""
     assert sc.instances["mechanics"].parameters == {"k3": 1e6, "b3": 2e4}
     assert sc.instances["hydraulics"].parameters == {"Q1": 4.6e-4}
 
     out, ref = tmp_path / "out", tmp_path / "ref"
     assert cli.main(["run", str(path), "--step", "1e-3", "--out", str(out)]) == 0
-    toml = scenario.load(LIFT, algorithm="jacobi", stop=1.0, fmu_dir=fmu_dir(built_fmus))
+    toml = builtin_models.load(LIFT, algorithm="jacobi", stop=1.0, fmu_dir=fmu_dir(built_fmus))
     assert runner.run_scenario(toml, ref).ok
     assert (out / "results.csv").read_bytes() == (ref / "results.csv").read_bytes()
 
@@ -570,7 +572,7 @@ def test_a_c_host_runs_the_fmu_with_libpython_preloaded(built_fmus, tmp_path):
     toml.write_text(f'[simulation]\nstep = {step!r}\nstop = {n_steps * step!r}\n[fmus.m]\nfmu = "{fmu}"\n'
                     f"[fmus.m.parameters]\nk3 = 1e6\nb3 = 2e4\n[fmus.m.start]\nF_n = {f_n!r}\n"
                     '[record]\nvariables = ["m.psi"]\n')
-    assert runner.run_scenario(scenario.load(toml), tmp_path / "out").ok
+    assert runner.run_scenario(builtin_models.load(toml), tmp_path / "out").ok
     ours = read_results(tmp_path / "out" / "results.csv")
     assert np.array_equal(theirs[:, 0], ours["time"]) and np.array_equal(theirs[:, 1], ours["m.psi"])
 
@@ -582,9 +584,9 @@ def test_extrapolation_orders_survive_the_ssp_round_trip(built_fmus, tmp_path):
         "stop = 20.0", "stop = 20.0\nextrapolation = 1").replace(
         'to = "hydraulics.psi_dot"', 'to = "hydraulics.psi_dot"\nextrapolation = 2')
     (tmp_path / "x.toml").write_text(text)
-    sc = scenario.load(tmp_path / "x.toml", fmu_dir=built_fmus["Mechanics"].parent)
-    ssp.export_ssp(sc, tmp_path / "x.ssp")
-    back = ssp.load_ssp(tmp_path / "x.ssp")
+    sc = builtin_models.load(tmp_path / "x.toml", fmu_dir=built_fmus["Mechanics"].parent)
+    ssp_writer.export_ssp(sc, tmp_path / "x.ssp")
+    back = builtin_models.load_ssp(tmp_path / "x.ssp")
     assert back.extrapolation == 1
     assert back.master_connections() == sc.master_connections()
 
@@ -592,29 +594,29 @@ def test_extrapolation_orders_survive_the_ssp_round_trip(built_fmus, tmp_path):
 def test_a_toml_scenario_can_point_to_an_ssp(built_fmus, tmp_path):
     from bridgelift.master import scenario, ssp
 
-    sc = scenario.load(LIFT, fmu_dir=built_fmus["Mechanics"].parent)
-    ssp.export_ssp(sc, tmp_path / "lift.ssp")
+    sc = builtin_models.load(LIFT, fmu_dir=built_fmus["Mechanics"].parent)
+    ssp_writer.export_ssp(sc, tmp_path / "lift.ssp")
     (tmp_path / "via.toml").write_text('ssp = "lift.ssp"\n[simulation]\nstep = 2e-3\nextrapolation = 1\n')
-    via = scenario.load(tmp_path / "via.toml")
+    via = builtin_models.load(tmp_path / "via.toml")
     assert via.step == 2e-3 and via.extrapolation == 1 and via.stop == sc.stop
     assert via.connections == sc.connections and set(via.instances) == set(sc.instances)
     (tmp_path / "bad.toml").write_text('ssp = "lift.ssp"\n[fmus.x]\nfmu = "Mechanics"\n')
     with pytest.raises(scenario.ScenarioError, match="top level \\(with 'ssp'\\): unknown key 'fmus'"):
-        scenario.load(tmp_path / "bad.toml")
+        builtin_models.load(tmp_path / "bad.toml")
 
 
 def test_bad_settings_are_named_where_they_are_written(built_fmus, tmp_path):
     from bridgelift.master import scenario, ssp
 
-    sc = scenario.load(LIFT, fmu_dir=built_fmus["Mechanics"].parent)
-    ssp.export_ssp(sc, tmp_path / "lift.ssp")
+    sc = builtin_models.load(LIFT, fmu_dir=built_fmus["Mechanics"].parent)
+    ssp_writer.export_ssp(sc, tmp_path / "lift.ssp")
     (tmp_path / "via.toml").write_text('ssp = "lift.ssp"\n[simulation]\nalgorithm = "newton"\nstep = "fast"\n')
     with pytest.raises(scenario.ScenarioError) as err:
-        scenario.load(tmp_path / "via.toml")
+        builtin_models.load(tmp_path / "via.toml")
     assert err.value.path == tmp_path / "via.toml"
-    assert err.value.problems == ["[simulation] step: expected a number of seconds, got str 'fast'",
-                                  "[simulation] algorithm: expected one of jacobi, gauss-seidel, iterative-jacobi, "
-                                  "iterative-gauss-seidel, got 'newton'"]
+    assert err.value.problems == ["[simulation] algorithm: expected one of jacobi, gauss-seidel, iterative-jacobi, "
+                                  "iterative-gauss-seidel, got 'newton'",
+                                  "[simulation] step: expected a number of seconds, got str 'fast'"]
     # A bad order in our own annotation is reported at its element, with its line.
     folder = tmp_path / "x"
     with zipfile.ZipFile(tmp_path / "lift.ssp") as z:
@@ -622,7 +624,7 @@ def test_bad_settings_are_named_where_they_are_written(built_fmus, tmp_path):
     ssd = folder / "SystemStructure.ssd"
     ssd.write_text(ssd.read_text().replace('<bl:Master ', '<bl:Master extrapolation="5" ', 1))
     with pytest.raises(scenario.ScenarioError) as err:
-        scenario.load(ssd)
+        builtin_models.load(ssd)
     assert len(err.value.problems) == 1
     assert "extrapolation '5': expected an extrapolation order 0, 1, 2" in err.value.problems[0]
     assert " line " in err.value.problems[0] and "bl:Master" in err.value.problems[0], err.value.problems
@@ -681,7 +683,7 @@ def slow_lift(tmp_path, stop):
 
 def test_ecos_reproduces_our_jacobi_in_libcosims_order(built_fmus):
     eco = ecospy()
-    sc = scenario.load(LIFT, stop=STOP, fmu_dir=fmu_dir(built_fmus))
+    sc = builtin_models.load(LIFT, stop=STOP, fmu_dir=fmu_dir(built_fmus))
     theirs = run_ecos_scenario(eco, sc)
     _, ours = run_ours(sc, JacobiLibcosimOrder)
     difference = float(np.max(np.abs(theirs - ours[("mechanics", "psi")][1:])))
@@ -702,7 +704,7 @@ def test_ecos_runs_the_exported_ssp_with_its_parameter_set(built_fmus, tmp_path)
             results[parameter_set] = run_ecos(sim, stop, parameter_set, ["hydraulics::Q1", "mechanics::k3"])
     # Ecos applies a parameter set only when it is named: without it the FMUs keep their defaults.
     assert results[None][1] == [4.6e-4, 1e6] and results["slow"][1] == [3.0e-4, 1e6]
-    _, ours = run_ours(scenario.load(toml, stop=stop, fmu_dir=fmu_dir(built_fmus)), JacobiLibcosimOrder)
+    _, ours = run_ours(builtin_models.load(toml, stop=stop, fmu_dir=fmu_dir(built_fmus)), JacobiLibcosimOrder)
     theirs = results["slow"][0]  # Ecos sums its steps: it may stop one step short of `stop`
     assert len(theirs) >= round(stop / 1e-3) - 1
     difference = float(np.max(np.abs(theirs - ours[("mechanics", "psi")][1:len(theirs) + 1])))

@@ -16,7 +16,8 @@ from bridgelift.master.execution import Execution
 from bridgelift.master.iterative import IterativeGaussSeidel
 from bridgelift.master.plots import read_results
 from bridgelift.master.runner import run_scenario
-from bridgelift.master.scenario import ScenarioError, load
+from bridgelift.master.scenario import ScenarioError
+from builtin_models import load
 from bridgelift.master.slave import ConfigurationError
 from bridgelift.master.study import compare
 

@@ -10,7 +10,8 @@ import pytest
 from bridgelift.master.algorithms import Connection
 from bridgelift.master.execution import Execution
 from bridgelift.master.runner import run_scenario
-from bridgelift.master.scenario import ScenarioError, load
+from bridgelift.master.scenario import ScenarioError
+from builtin_models import load
 from bridgelift.master.slave import ConfigurationError
 
 from test_iterative import SCENARIO, _psi_error, _scenario

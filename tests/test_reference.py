@@ -8,6 +8,8 @@ import pytest
 from bridgelift import parameters, reference
 from bridgelift.master import cli, monolithic, scenario
 from bridgelift.master.plots import read_results
+import builtin_models
+from bridgelift.master import ssp_writer
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 LIFT = {**parameters.values(), "k3": 1e6, "Q1": 4.6e-4, "b3": 2e4}
@@ -64,7 +66,7 @@ def test_cli_reference_writes_the_columns_of_a_run(tmp_path, built_fmus):
 def test_scenario_events_become_parameter_changes(tmp_path, built_fmus):
     # 0.5 s is no communication point of a 0.3 s grid: the master applies it at 0.6 s.
     path = _scenario(tmp_path, built_fmus, '\n[[events]]\ntime = 0.5\nvariable = "hydraulics.Q1"\nvalue = 0.0\n')
-    sc = scenario.load(path, step=0.3, fmu_dir=built_fmus["Mechanics"].parent)
+    sc = builtin_models.load(path, step=0.3, fmu_dir=built_fmus["Mechanics"].parent)
     assert monolithic.problem(sc).changes == [(0.6, "Q1", 0.0)]
 
 
@@ -78,7 +80,7 @@ def test_solver_failure_keeps_the_rows_computed_before_it(tmp_path, built_fmus, 
         return sol
 
     monkeypatch.setattr(reference, "solve_ivp", gives_up_after_one_second)
-    sc = scenario.load(_scenario(tmp_path, built_fmus), fmu_dir=built_fmus["Mechanics"].parent)
+    sc = builtin_models.load(_scenario(tmp_path, built_fmus), fmu_dir=built_fmus["Mechanics"].parent)
     result = monolithic.run_reference(sc, tmp_path / "out")
     assert result.status == "failed" and "step size too small" in result.reason
     assert result.t_end == pytest.approx(1.0)
@@ -94,10 +96,10 @@ def test_scenarios_that_are_not_the_bridge_are_refused(tmp_path, built_fmus):
     path.write_text(text)
     # An input of a built-in model left unconnected is refused by the scenario check already ...
     with pytest.raises(scenario.ScenarioError, match="input 'psi_dot': not connected"):
-        scenario.load(path, fmu_dir=built_fmus["Mechanics"].parent)
+        builtin_models.load(path, fmu_dir=built_fmus["Mechanics"].parent)
     # ... and held at a constant on purpose, by the reference, which solves the bridge only.
     path.write_text(text + "\n[fmus.hydraulics.start]\npsi_dot = 0.0\n")
-    sc = scenario.load(path, fmu_dir=built_fmus["Mechanics"].parent)
+    sc = builtin_models.load(path, fmu_dir=built_fmus["Mechanics"].parent)
     with pytest.raises(scenario.ScenarioError, match="missing mechanics.psi_dot -> hydraulics.psi_dot"):
         monolithic.problem(sc)
     assert cli.main(["reference", str(path), "--out", str(tmp_path / "o"),
@@ -108,10 +110,10 @@ def test_the_reference_of_an_ssp_is_that_of_its_toml(tmp_path, built_fmus):
     from bridgelift.master import ssp
 
     fmu_dir = built_fmus["Mechanics"].parent
-    sc = scenario.load(_scenario(tmp_path, built_fmus), fmu_dir=fmu_dir)
-    ssp.export_ssp(sc, tmp_path / "lift.ssp")
+    sc = builtin_models.load(_scenario(tmp_path, built_fmus), fmu_dir=fmu_dir)
+    ssp_writer.export_ssp(sc, tmp_path / "lift.ssp")
     monolithic.run_reference(sc, tmp_path / "toml")
-    monolithic.run_reference(scenario.load(tmp_path / "lift.ssp"), tmp_path / "ssp")
+    monolithic.run_reference(builtin_models.load(tmp_path / "lift.ssp"), tmp_path / "ssp")
     assert (tmp_path / "toml" / "results.csv").read_bytes() == (tmp_path / "ssp" / "results.csv").read_bytes()
 
 
@@ -132,7 +134,7 @@ def test_recorded_parameters_follow_events_and_each_instance_its_own_values(tmp_
 
 
 def test_an_unknown_recorded_variable_is_refused_before_solving(tmp_path, built_fmus, monkeypatch):
-    sc = scenario.load(_scenario(tmp_path, built_fmus), fmu_dir=built_fmus["Mechanics"].parent)
+    sc = builtin_models.load(_scenario(tmp_path, built_fmus), fmu_dir=built_fmus["Mechanics"].parent)
     sc.record.append(("hydraulics", "solver.n_accepted"))
     monkeypatch.setattr(reference, "solve", lambda *a, **k: pytest.fail("solved before checking"))
     with pytest.raises(scenario.ScenarioError, match="hydraulics.solver.n_accepted: not a state"):

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from bridgelift.master import runner, scenario
+import builtin_models
 
 REFERENCE_FMUS = Path(__file__).resolve().parents[1].parent / "shared" / "reference-fmus" / "fmi2"
 if not REFERENCE_FMUS.is_dir():  # a worktree under /work/wt: look beside the main checkout
@@ -37,7 +38,7 @@ def run(tmp_path, text: str, name: str = "scenario"):
     path = tmp_path / f"{name}.toml"
     path.write_text(text)
     out = tmp_path / name
-    result = runner.run_scenario(scenario.load(path), out)
+    result = runner.run_scenario(builtin_models.load(path), out)
     with open(out / "results.csv", newline="") as fh:
         header, *rows = list(csv.reader(fh))
     return result, header, rows, json.loads((out / "summary.json").read_text())
@@ -158,7 +159,7 @@ extrapolation = 1
     path = tmp_path / "bad.toml"
     path.write_text(text)
     with pytest.raises(scenario.ScenarioError) as info:
-        scenario.load(path)
+        builtin_models.load(path)
     problems = info.value.problems
     assert "[[connections]] #1: 'a.Int32_output' is Integer but 'b.Boolean_input' is Boolean" in problems
     assert any(p.startswith("[[connections]] #2 extrapolation: a String connection") for p in problems)
@@ -192,11 +193,11 @@ def test_a_real_loop_between_variables_is_refused(tmp_path):
     path.write_text(LOOP_FREE + ('[[connections]]\nfrom = "ft2.Float64_continuous_output"\n'
                                  'to = "ft1.Float64_tunable_parameter"\n'))
     with pytest.raises(scenario.ScenarioError):  # a parameter is no input
-        scenario.load(path)
+        builtin_models.load(path)
     text = LOOP_FREE.replace('from = "vdp.x0"', 'from = "ft2.Float64_continuous_output"')
     path.write_text(text)
     with pytest.raises(scenario.ScenarioError) as info:
-        scenario.load(path)
+        builtin_models.load(path)
     message = str(info.value)
     assert "algebraic loop" in message
     assert "ft2.Float64_continuous_output -> ft1.Float64_continuous_input" in message
@@ -217,7 +218,7 @@ def test_a_fixed_step_fmu_refuses_a_step_that_does_not_fit(tmp_path):
     path = tmp_path / "fixed.toml"
     path.write_text(f'[simulation]\nstep = 0.3\nstop = 1.0\n[fmus.d]\nfmu = "{fixed}"\n')
     with pytest.raises(scenario.ScenarioError) as info:
-        scenario.load(path)
+        builtin_models.load(path)
     assert ("d cannot change the communication step (canHandleVariableCommunicationStepSize="
             "\"false\"), but stop - start = 1.0 s is not a whole number of steps of 0.3 s") in str(info.value)
     result, _, rows, _ = run(tmp_path, f'[simulation]\nstep = 0.25\nstop = 1.0\n[fmus.d]\nfmu = "{fixed}"\n')

@@ -4,7 +4,7 @@ import pytest
 
 from bridgelift.master.algorithms import GaussSeidel
 from bridgelift.master.rollback import Snapshot, enable_rollback, missing_state_support
-from bridgelift.master.scenario import load
+from builtin_models import load
 from bridgelift.master.slave import FmuSlave
 
 from pathlib import Path

@@ -4,6 +4,7 @@ from pathlib import Path
 import pytest
 
 from bridgelift.master import cli, scenario
+import builtin_models
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 
@@ -53,13 +54,13 @@ def write(tmp_path, built_fmus):
 
 def test_shipped_scenarios_load(built_fmus, tmp_path):
     for path in sorted(SCENARIOS.glob("*.toml")):
-        sc = scenario.load(path, fmu_dir=built_fmus["Mechanics"].parent)
+        sc = builtin_models.load(path, fmu_dir=built_fmus["Mechanics"].parent)
         assert sc.step > 0 and sc.stop > sc.start, path
         assert len(sc.connections) == 3
 
 
 def test_good_scenario(write):
-    sc = scenario.load(write(GOOD))
+    sc = builtin_models.load(write(GOOD))
     assert sc.algorithm == "jacobi" and sc.step == 1e-3 and sc.stop == 0.01
     assert sc.instances["mechanics"].parameters == {"k3": 1e6}
     assert ("mechanics", "psi") in sc.record and ("hydraulics", "F_n") in sc.record
@@ -69,7 +70,7 @@ def test_good_scenario(write):
 
 
 def test_command_line_overrides(write):
-    sc = scenario.load(write(GOOD), step=2e-3, algorithm="gauss-seidel", stop=0.02)
+    sc = builtin_models.load(write(GOOD), step=2e-3, algorithm="gauss-seidel", stop=0.02)
     assert (sc.step, sc.algorithm, sc.stop) == (2e-3, "gauss-seidel", 0.02)
 
 
@@ -121,7 +122,7 @@ def test_bad_input_is_named(write, case):
     text, expected = BAD[case]
     path = write(text)
     with pytest.raises(scenario.ScenarioError) as info:
-        scenario.load(path)
+        builtin_models.load(path)
     message = str(info.value)
     assert message.startswith(str(path)), message
     assert expected in message, message
@@ -131,7 +132,7 @@ def test_every_problem_is_listed_at_once(write):
     text = GOOD.replace("step = 1e-3", "step = -1").replace("k3 = 1e6", "k33 = 1e6") \
                .replace('to = "hydraulics.psi"\n', 'to = "hydraulics.psy"\n')
     with pytest.raises(scenario.ScenarioError) as info:
-        scenario.load(write(text))
+        builtin_models.load(write(text))
     assert len(info.value.problems) == 3, info.value.problems
 
 
@@ -153,12 +154,12 @@ def test_cli_step_override_is_validated(write, tmp_path, capsys):
 
 def test_missing_scenario_file(tmp_path):
     with pytest.raises(scenario.ScenarioError, match="file not found"):
-        scenario.load(tmp_path / "none.toml")
+        builtin_models.load(tmp_path / "none.toml")
 
 
 def test_scenario_path_that_is_a_folder(tmp_path):
     with pytest.raises(scenario.ScenarioError, match="cannot be read"):
-        scenario.load(tmp_path)
+        builtin_models.load(tmp_path)
 
 
 def test_algebraic_loop_is_bad_input(write, built_fmus):
@@ -176,7 +177,7 @@ from = "b.F_n"
 to = "a.psi"
 """
     with pytest.raises(scenario.ScenarioError) as info:
-        scenario.load(write(text))
+        builtin_models.load(write(text))
     assert "[[connections]]: algebraic loop: a.F_n -> b.psi" in str(info.value) or \
         "[[connections]]: algebraic loop: b.F_n -> a.psi" in str(info.value), str(info.value)
 
@@ -186,7 +187,7 @@ def test_the_documented_example_is_valid(built_fmus, tmp_path):
     example = doc.split("```toml\n", 1)[1].split("```", 1)[0]
     path = tmp_path / "example.toml"
     path.write_text(example)
-    sc = scenario.load(path, fmu_dir=built_fmus["Mechanics"].parent)
+    sc = builtin_models.load(path, fmu_dir=built_fmus["Mechanics"].parent)
     assert sc.events == [(10.0, "hydraulics", "Q1", 0.0)]
     assert sc.algorithm == "gauss-seidel" and len(sc.connections) == 3
 
@@ -201,20 +202,20 @@ def test_cli_out_that_is_a_file_is_bad_input(write, tmp_path, capsys):
 def test_extrapolation_orders_global_and_per_connection(write):
     text = GOOD.replace('stop = 0.01', 'stop = 0.01\nextrapolation = 1').replace(
         'to = "hydraulics.psi_dot"', 'to = "hydraulics.psi_dot"\nextrapolation = 2')
-    sc = scenario.load(write(text))
+    sc = builtin_models.load(write(text))
     assert sc.extrapolation == 1
     orders = {str(c): c.extrapolation for c in sc.master_connections()}
     assert orders == {"mechanics.psi -> hydraulics.psi": None,
                       "mechanics.psi_dot -> hydraulics.psi_dot": 2,
                       "hydraulics.F_n -> mechanics.F_n": None}
-    assert scenario.load(write(text), extrapolation=0).extrapolation == 0  # the command line wins
+    assert builtin_models.load(write(text), extrapolation=0).extrapolation == 0  # the command line wins
 
 
 def test_bad_extrapolation_orders_are_reported_with_their_keys(write):
     text = GOOD.replace('stop = 0.01', 'stop = 0.01\nextrapolation = 3').replace(
         'to = "hydraulics.psi_dot"', 'to = "hydraulics.psi_dot"\nextrapolation = "linear"')
     with pytest.raises(scenario.ScenarioError) as err:
-        scenario.load(write(text))
+        builtin_models.load(write(text))
     problems = err.value.problems
     assert "[simulation] extrapolation: expected an extrapolation order 0, 1, 2, got 3" in problems
-    assert "[[connections]] #2 extrapolation: expected an order 0, 1, 2, got 'linear'" in problems
+    assert "[[connections]] #2 extrapolation: expected an extrapolation order 0, 1, 2, got 'linear'" in problems

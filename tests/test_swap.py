@@ -261,7 +261,7 @@ def runs(built_fmus, tmp_path_factory):
     """name -> (scenario, results) of the default scenario and the two swaps, run to STOP by the same master."""
     out = {}
     for name in ("tmm3m_lift", "tmm3m_lift_variable_flow", "tmm3m_lift_relief_valve"):
-        sc = scenario.load(SCENARIOS / f"{name}.toml", stop=STOP, fmu_dir=built_fmus["Mechanics"].parent)
+        sc = builtin_models.load(SCENARIOS / f"{name}.toml", stop=STOP, fmu_dir=built_fmus["Mechanics"].parent)
         folder = tmp_path_factory.mktemp(name)
         result = runner.run_scenario(sc, folder)
         assert result.status == "completed", result.reason
@@ -340,7 +340,7 @@ def test_a_malformed_table_in_a_scenario_is_bad_input_named_by_its_key(built_fmu
     path.write_text((SCENARIOS / "tmm3m_lift_variable_flow.toml").read_text()
                     .replace("t_ramp_up = 2.0", 'Q1_table = "0 0; 2 5e-4; 1 5e-4"'))
     with pytest.raises(scenario.ScenarioError) as err:
-        scenario.load(path, fmu_dir=built_fmus["Mechanics"].parent)
+        builtin_models.load(path, fmu_dir=built_fmus["Mechanics"].parent)
     assert err.value.problems == [
         "[fmus.hydraulics.parameters] Q1_table: row 3 '1 5e-4': time 1.0 s is before the previous "
         "row's 2.0 s; times must not decrease"]
@@ -354,6 +354,7 @@ def test_a_malformed_table_in_a_scenario_is_bad_input_named_by_its_key(built_fmu
 _ONE_AFTER_THE_OTHER = r"""
 import json, sys
 from bridgelift.master.slave import FmuSlave
+import builtin_models
 
 out = []
 for name, path in json.loads(sys.argv[1]).items():

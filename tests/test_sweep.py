@@ -15,6 +15,7 @@ import pytest
 
 import bridgelift
 from bridgelift.master import cli, metrics, scenario, study, sweep
+import builtin_models
 
 ROOT = Path(__file__).resolve().parents[1]
 VALVE = ROOT / "scenarios" / "tmm3m_lift_relief_valve.toml"
@@ -31,7 +32,7 @@ def fmu_dir(built_fmus):
 
 def _serial_rows(fmu_dir, runs, metric_specs=METRICS):
     """The rows computed by hand: bridgelift.simulate of every combination, then the metrics."""
-    base = scenario.load(VALVE, stop=STOP, fmu_dir=fmu_dir)
+    base = builtin_models.load(VALVE, stop=STOP, fmu_dir=fmu_dir)
     rows = []
     for values in runs:
         row = {**values}
@@ -249,7 +250,7 @@ def test_sweep_table_in_the_scenario_file(fmu_dir, tmp_path):
                                 '[sweep.vary]\n"hydraulics.p_set" = "30e6:60e6"\n')
     path = tmp_path / "valve.toml"
     path.write_text(text)
-    assert scenario.load(path, fmu_dir=fmu_dir).instances  # load() accepts the table
+    assert builtin_models.load(path, fmu_dir=fmu_dir).instances  # load() accepts the table
     rows = bridgelift.sweep(path, workers=0, stop=0.05, fmu_dir=fmu_dir)
     expected = sweep.samples([sweep.parse_vary("hydraulics.p_set=30e6:60e6")], "lhs", n=3, seed=1)
     assert [r["hydraulics.p_set"] for r in rows] == [e["hydraulics.p_set"] for e in expected]
