@@ -10,12 +10,14 @@
 - `results`: the `RunResult`, observers (`CsvRecorder`) and the summary file.
 - `monitors`: observers that warn: `DivergenceMonitor` (a coupling going unstable) and
   `RegionMonitor` (the bridge model outside its physics).
-- `scenario`: loading and checking TOML scenario files; `runner`: running one into a folder;
+- `scenario`: the checked scenario (`Scenario`, with its time grid); `rules`: one function per
+  setting's rule; `loader`, `scenario_check`: reading and checking TOML scenario files, with an
+  application's built-in models through a `catalogue.Catalogue`; `runner`: running one into a folder;
   `plots`: the figures; `cli`: the `bridgelift` command.
 - `monolithic`: a bridge scenario as one ODE system (`bridgelift reference`); `study`:
   coupling-error studies against it (`bridgelift study`); `fidelity`: docs/fidelity.md.
-- `ssp`: SSP 1.0 archives: `export_ssp` writes a scenario as one, `load_ssp` reads one (ours
-  or another tool's) into the same `Scenario`.
+- `ssp`, `ssp_writer`, `ssp_reader`: SSP 1.0 archives: `export_ssp` writes a scenario as one,
+  `load_ssp` reads one (ours or another tool's) into the same `Scenario`.
 - `variant`: a loaded scenario with other settings and parameter values (`bridgelift.simulate`);
   `engine`: many runs on Dask (local cluster, scheduler, or serial); `sweep`, `metrics`,
   `sweep_plots`: `bridgelift sweep`.

@@ -59,7 +59,7 @@ def _interrupted(result, interrupts):
 
 
 def run_scenario(sc, out_dir, progress=None, interrupts=None, observers=(), record_interval=None) -> RunResult:
-    """Run scenario `sc` (from scenario.load) and write its results into out_dir; returns the RunResult.
+    """Run scenario `sc` (from loader.load) and write its results into out_dir; returns the RunResult.
 
     With `interrupts` (master/interrupts.py) a first SIGINT or SIGTERM during the run ends it
     at the next communication point, with status 'interrupted'; one before the run starts

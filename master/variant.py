@@ -7,7 +7,6 @@ reports every problem at once, each naming the setting or `<instance>.<parameter
 from __future__ import annotations
 
 import dataclasses
-import math
 
 from . import rules
 from .rules import did_you_mean

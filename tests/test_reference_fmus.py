@@ -2,7 +2,7 @@
 
 The FMUs are read-only fixtures in ../shared/reference-fmus/fmi2 (README there); the tests
 skip, saying so, where that folder is missing. Each runs as a scenario written to a temporary
-TOML file, through `scenario.load` and `runner.run_scenario`, so that the scenario check, the
+TOML file, through `loader.load` and `runner.run_scenario`, so that the scenario check, the
 recording (String quoted by the csv module) and the summary are exercised as a user meets them.
 """
 from __future__ import annotations
