@@ -1,6 +1,6 @@
 """Whether an .fmu file can run here, checked before anything is written: a readable archive,
 an FMI 2.0 or 3.0 description, safe member names and a binary for this platform (whether the
-master supports what the description declares is scenario.fmi_problem's to say)."""
+master supports what the description declares is scenario_check.fmi_problem's to say)."""
 from __future__ import annotations
 
 import zipfile
@@ -59,7 +59,7 @@ def read_checked(path):
     except Exception as err:  # fmpy raises many kinds for a broken description
         raise FmuFileError(f"modelDescription.xml cannot be read: {type(err).__name__}: {err}") from None
     if md.coSimulation is None:
-        return md  # scenario.fmi_problem says what is missing
+        return md  # scenario_check.fmi_problem says what is missing
     binary = _binary(version, md.coSimulation.modelIdentifier)
     if binary not in names:
         platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})

@@ -178,7 +178,8 @@ def unconnected_inputs(instances, connected, events, catalogue):
 
 def step_control_problems(sc, where) -> list[str]:
     """Problems with the error-control settings of scenario `sc`, each named by where[key]."""
-    problems = (rules.check_every(sc.check_every, where["check_every"]) + rules.tolerance(sc.tolerance, where["tolerance"])
+    problems = (rules.check_every(sc.check_every, where["check_every"])
+                + rules.tolerance(sc.tolerance, where["tolerance"])
                 + rules.step(sc.step_min, where["step_min"]) + rules.step(sc.step_max, where["step_max"])
                 + rules.step_range(sc.step_min, sc.step_max, where["step_min"]))
     if sc.tolerance is not None:

@@ -34,8 +34,8 @@ def load_ssp(path, *, catalogue=None, step=None, algorithm=None, stop=None) -> S
     Returns the Scenario that `loader.load` would return for the same system, so that
     `runner.run_scenario` runs it unchanged; command-line overrides (step [s], algorithm,
     stop [s]) win over the file. `catalogue` (a master.catalogue.Catalogue) makes the checks
-    of its models (their parameters, the inputs they need driven). Raises ScenarioError listing every problem, each naming the
-    .ssd, its line and element.
+    of its models (their parameters, the inputs they need driven). Raises ScenarioError
+    listing every problem, each naming the .ssd, its line and element.
     """
     path = Path(path)
     if path.suffix.lower() == ".ssd":
@@ -204,20 +204,20 @@ class _Components:
             expected = KIND_OF.get(var.causality)
             if expected is None:
                 self.doc.problem(c, f"{name!r} has causality {var.causality!r}, which no connector kind "
-                                f"matches; expected an input, output or parameter", comp_name)
+                                    f"matches; expected an input, output or parameter", comp_name)
                 continue
             if kind != expected:
                 self.doc.problem(c, f"kind {kind!r}, but {name!r} has causality {var.causality!r}; "
-                                f"expected kind {expected!r}", comp_name)
+                                    f"expected kind {expected!r}", comp_name)
                 continue
             typed = [t for t in c if isinstance(t.tag, str) and t.tag in {q(SSC, x) for x in TYPES}]
             if typed and etree.QName(typed[0]).localname != var.type:
                 self.doc.problem(c, f"type {etree.QName(typed[0]).localname}, but {name!r} is {var.type} in the FMU",
-                             comp_name)
+                                 comp_name)
                 continue
             if typed and var.type == "Real" and not same_unit(typed[0].get("unit"), var):
                 self.doc.problem(c, f"unit {typed[0].get('unit')!r}, but {name!r} is in {unit_of(var)!r}; "
-                                f"unit conversion is not supported", comp_name)
+                                    f"unit conversion is not supported", comp_name)
                 continue
             found[name] = c
         return found
@@ -272,7 +272,7 @@ class _Bindings:
                      and etree.QName(t).localname in TYPES]
             if not p.get("name") or not typed:
                 self.doc.problems.append(f"{where}: expected a name and one of "
-                                     f"<ssv:Real|Integer|Boolean|String value=...>")
+                                         f"<ssv:Real|Integer|Boolean|String value=...>")
                 continue
             t = etree.QName(typed[0]).localname
             if t in ("Enumeration", "Binary"):
@@ -294,21 +294,21 @@ class _Bindings:
         on = f"component {comp_name!r}"
         if var is None:
             self.doc.problems.append(f"{where}: {on} has no variable {var_name!r}"
-                                 f"{did_you_mean(var_name, variables)} (SSP would ignore it; bridgelift "
-                                 f"refuses a value that would silently not be used)")
+                                     f"{did_you_mean(var_name, variables)} (SSP would ignore it; bridgelift "
+                                     f"refuses a value that would silently not be used)")
             return
         if var.variability == "constant" or not (var.causality in ("parameter", "input")
                                                  or var.initial in ("exact", "approx")):
             self.doc.problems.append(f"{where}: {var_name!r} of {on} is a {var.variability} {var.causality}"
-                                 f"{'' if var.initial is None else ' with initial ' + repr(var.initial)}; "
-                                 f"expected a parameter, an input or a variable with an exact/approx start value")
+                                     f"{'' if var.initial is None else ' with initial ' + repr(var.initial)}; "
+                                     f"expected a parameter, an input or a variable with an exact/approx start value")
             return
         if ssp_type != ssp_value_type(var.type):
             self.doc.problems.append(f"{where}: <ssv:{ssp_type}> for {var_name!r} of {on}, which is {var.type}")
             return
         if ssp_type == "Real" and not same_unit(unit, var):
             self.doc.problems.append(f"{where}: unit {unit!r}, but {var_name!r} of {on} is in {unit_of(var)!r}; "
-                                 f"unit conversion is not supported")
+                                     f"unit conversion is not supported")
             return
         table = "parameters" if var.causality == "parameter" else "start"
         self.doc.fmus[comp_name][table][var_name] = value
@@ -320,8 +320,8 @@ class _Bindings:
                 comp, _, var = name.partition(".")
                 if comp not in self.doc.components or not var:
                     self.doc.problems.append(f"{where_el[1]}: a system-level parameter must be named "
-                                         f"'<component>.<variable>'; no component {comp!r} "
-                                         f"(components: {', '.join(self.doc.components) or 'none'})")
+                                             f"'<component>.<variable>'; no component {comp!r} "
+                                             f"(components: {', '.join(self.doc.components) or 'none'})")
                 elif comp in self.doc.fmus:
                     self.assign(where_el, comp, var, t, value)
 
@@ -341,11 +341,11 @@ class _Connections:
                 comp, conn = c.get(f"{end}Element"), c.get(f"{end}Connector")
                 if comp is None:
                     self.doc.problem(c, f"no {end}Element: connections to the system's own connectors are "
-                                    f"not supported; expected {end}Element naming a component")
+                                        f"not supported; expected {end}Element naming a component")
                     break
                 if comp not in self.doc.components:
                     self.doc.problem(c, f"{end}Element {comp!r}: no such component; components: "
-                                    f"{', '.join(self.doc.components) or 'none'}")
+                                        f"{', '.join(self.doc.components) or 'none'}")
                     break
                 _, variables, connectors, declared = self.doc.components[comp]
                 if variables is None:
@@ -353,11 +353,11 @@ class _Connections:
                 if conn not in connectors:
                     if conn not in declared:  # else its <ssd:Connector> was reported already
                         self.doc.problem(c, f"{end}Connector {conn!r}: component {comp!r} declares no such "
-                                        f"connector{did_you_mean(conn or '', connectors)}")
+                                            f"connector{did_you_mean(conn or '', connectors)}")
                     break
                 if variables[conn].causality != kind:
                     self.doc.problem(c, f"{end}Connector {comp}.{conn} is {variables[conn].causality!r}; "
-                                    f"expected an {kind} (data flows from startConnector to endConnector)")
+                                        f"expected an {kind} (data flows from startConnector to endConnector)")
                     break
                 ends.append((comp, conn, variables[conn]))
             if len(ends) < 2:
@@ -366,13 +366,13 @@ class _Connections:
                                and etree.QName(t).localname.endswith("Transformation")]
             if transformations and not _identity(transformations[0]):
                 self.doc.problem(c, f"<{etree.QName(transformations[0]).localname}> is not supported; "
-                                f"expected a plain connection")
+                                    f"expected a plain connection")
                 continue
             (sc_, sv, svar), (dc, dv, dvar) = ends
             if unit_of(svar) and unit_of(dvar) and unit_of(svar) != unit_of(dvar) \
                     and c.get("suppressUnitConversion", "false") not in ("true", "1"):
                 self.doc.problem(c, f"{sc_}.{sv} is in {unit_of(svar)!r} but {dc}.{dv} in {unit_of(dvar)!r}; "
-                                f"unit conversion is not supported")
+                                    f"unit conversion is not supported")
                 continue
             result.append({"from": f"{sc_}.{sv}", "to": f"{dc}.{dv}"})
         return result
@@ -410,12 +410,12 @@ class _Experiment:
                 steps[label] = parse_value("Real", text if text is not None else "")
             except ValueError:
                 self.doc.problem(el, f"{attr} {text!r}: expected a number of seconds" if text is not None
-                             else f"no {attr} attribute; expected the communication step in seconds")
+                                 else f"no {attr} attribute; expected the communication step in seconds")
                 del steps[label]
         if len(set(steps.values())) > 1:
             self.doc.problems.append(f"{self.doc.ssd_path.name}: the communication step differs between "
-                                 + " and ".join(f"{k} = {v!r}" for k, v in steps.items())
-                                 + "; expected one value")
+                                     + " and ".join(f"{k} = {v!r}" for k, v in steps.items())
+                                     + "; expected one value")
             settings["step"] = None  # reported: not "missing" too
         elif steps:
             settings["step"] = next(iter(steps.values()))

@@ -14,7 +14,8 @@ from lxml import etree
 
 from .scenario import Scenario
 from .slave3 import ssp_value_type
-from .ssp import BL, BL_ANNOTATION, FMU_MIME, NSMAP, OSP, OSP_ANNOTATION, SSC, SSD, SSD_FILE, SSV, q, unit_of, validate_ssd
+from .ssp import (BL, BL_ANNOTATION, FMU_MIME, NSMAP, OSP, OSP_ANNOTATION, SSC, SSD, SSD_FILE, SSV, q, unit_of,
+                  validate_ssd)
 
 _FIXED_ZIP_TIME = (1980, 1, 1, 0, 0, 0)  # the same scenario gives a byte-identical archive
 

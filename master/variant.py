@@ -1,4 +1,4 @@
-"""A loaded scenario with other settings or parameter values, checked as `scenario.load` checks a file.
+"""A loaded scenario with other settings or parameter values, checked as `loader.load` checks a file.
 
 `bridgelift.simulate(sc, step=..., parameters={"hydraulics.Q1": 5e-4})` and every run of a
 sweep go through `variant`: it copies the scenario (the original is left as it was) and
@@ -86,8 +86,8 @@ def variant(sc, *, parameters=None, **settings):
     parameters = {k: _plain(v) for k, v in (parameters or {}).items()}
     if not settings and not parameters:
         return sc
-    problems = [p for found in rules.settings({"start": sc.start, **settings}, {k: k for k in ("start", *settings)}).values()
-                for p in found]
+    found = rules.settings({"start": sc.start, **settings}, {k: k for k in ("start", *settings)})
+    problems = [p for key_problems in found.values() for p in key_problems]
     instances = {name: dataclasses.replace(inst, parameters=dict(inst.parameters))
                  for name, inst in sc.instances.items()}
     problems += _parameter_problems(instances, parameters)

@@ -22,6 +22,7 @@ from bridgelift.fmus import base, build
 from bridgelift.master import scenario
 from bridgelift.hydraulics import chamber, cylinder
 from bridgelift.mechanics import multibody
+import builtin_models
 
 NAMES = ("Mechanics", "Hydraulics")
 DT = 1e-3
@@ -527,7 +528,6 @@ class Block(importlib.abc.MetaPathFinder):
 sys.meta_path.insert(0, Block())
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
-import builtin_models
 
 out = {}
 for name, path in json.loads(sys.argv[1]).items():

@@ -13,6 +13,7 @@ from bridgelift.hydraulics import chamber, cylinder, flow, relief_valve
 from bridgelift.master import cli, monolithic, runner, scenario
 from bridgelift.master.plots import read_results
 from bridgelift.master.slave import FmuError, FmuSlave
+import builtin_models
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 NEW = ("HydraulicsVariableFlow", "HydraulicsReliefValve")
@@ -354,7 +355,6 @@ def test_a_malformed_table_in_a_scenario_is_bad_input_named_by_its_key(built_fmu
 _ONE_AFTER_THE_OTHER = r"""
 import json, sys
 from bridgelift.master.slave import FmuSlave
-import builtin_models
 
 out = []
 for name, path in json.loads(sys.argv[1]).items():
