@@ -2,9 +2,9 @@
 
 `check` validates every section against the FMUs' model descriptions and reports every
 problem at once, each naming the key (docs/scenarios.md has the format). The settings'
-rules are rules.py's; the sections are checked by one small class each (`_Settings`,
-`_Fmus`, `_References` for connections, record and events), and the checks that span
-sections are plain functions, which `variant` runs again on a changed scenario.
+rules are rules.py's; the sections are checked one at a time (`_settings` for [simulation],
+`_Fmus`, `_References` for connections, record and the power bond, `_Events`), and the checks
+that span sections are plain functions, which `variant` runs again on a changed scenario.
 """
 from __future__ import annotations
 
