@@ -49,7 +49,7 @@ TARGET = 1e-4
 SCENARIOS = ("tmm3m_lift.toml", "tmm3m_lift_variable_flow.toml", "tmm3m_lift_relief_valve.toml")
 REFERENCE_RTOLS = (1e-5, 1e-6, 1e-7, 1e-8)
 #: (label, algorithm, extrapolation, step [s], tolerance or None, error indicator or None[, other
-#: scenario.load settings: check_every, the iterative algorithms' acceleration ...])
+#: loader.load settings: check_every, the iterative algorithms' acceleration ...])
 FIXED = [(f"fixed GS x2 {h * 1e3:g} ms", "gauss-seidel", 2, h, None, None) for h in (0.004, 0.006, 0.008, 0.010)] + [
     ("fixed GS x1 8 ms", "gauss-seidel", 1, 0.008, None, None),
     ("fixed Jacobi x2 4 ms", "jacobi", 2, 0.004, None, None),
