@@ -7,8 +7,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .fmus import build
-from .fmus.checks import check_parameters
+from bridgelift.fmus import build
+from bridgelift.fmus.checks import check_parameters
 
 #: Parameters every built-in FMU has for its own integrator: each instance may set its own.
 SOLVER_PARAMETERS = frozenset({"rtol", "atol"})

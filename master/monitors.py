@@ -1,6 +1,6 @@
-"""Observers that watch a run and warn: a coupling that goes unstable, a model outside its physics.
+"""An observer that watches a run and warns when a coupling goes unstable (`DivergenceMonitor`).
 
-They never stop a run (a heuristic must not throw away a result); their warnings go into the
+Monitors never stop a run (a heuristic must not throw away a result); their warnings go into the
 RunResult, summary.json and the terminal, each with the time it refers to.
 """
 from __future__ import annotations
@@ -88,58 +88,15 @@ class DivergenceMonitor(Observer):
         self.warned: set[str] = set()
         self.regions: list[dict] = []
         """{"what", "from", "to"} [s]: where each warned output's swings grew (for the figures)."""
+        self._watched = [(tracker.update, values, i, tracker, name)
+                         for tracker, (name, values, i) in zip(self.trackers, self.outputs)]
 
     def on_step(self, t: float) -> None:
-        for tracker, (name, values, i) in zip(self.trackers, self.outputs):
-            found = tracker.update(t, values[i])
+        for update, values, i, tracker, name in self._watched:
+            found = update(t, values[i])
             if found is not None and name not in self.warned:
                 self.warned.add(name)
                 self.regions.append({"what": f"{name} unstable", "from": tracker.run_start[0], "to": t})
                 self.execution.warn(f"coupling looks unstable: {name} oscillates with a growing "
                                     f"amplitude ({found}); use a smaller step, gauss-seidel or input "
                                     f"extrapolation")
-
-
-class RegionMonitor(Observer):
-    """Warns when the bridge model leaves its physics (p1 < 0, block past upright, piston past
-    its stroke); see bridgelift.validity.
-
-    `mechanics` and `hydraulics` name the instances; parameters are read from the mechanics
-    slave after initialization. `hydraulic_slave`, if given, is the hydraulic instance: when it
-    has a vapour floor p_vap (HydraulicsCounterbalance), the warnings use that floor and past
-    upright is no warning (its rod chamber holds the block); when it has a `stroke` it is the
-    cylinder's, and a model with end stops (k_stop) may rest on them.
-    """
-
-    def __init__(self, mechanics: str, hydraulics: str, slave, hydraulic_slave=None):
-        from ..validity import RegionCheck
-
-        self.names = (mechanics, hydraulics)
-        self._hydraulic = hydraulic_slave
-        self.regions: list[dict] = []
-        """{"what", "from", "to"} [s] of every spell outside the model's physics (for the figures)."""
-        self.columns = [(hydraulics, "p1"), (mechanics, "psi"), (mechanics, "phi"), (hydraulics, "x_cy")]
-        self._slave, self._check_class = slave, RegionCheck
-
-    def on_start(self, execution) -> None:
-        self.execution = execution
-        h = self._hydraulic
-        two_chamber = h is not None and "p_vap" in h.parameters and "p2" in h.outputs
-        self.check = self._check_class({"alpha3": self._slave.get("alpha3")},
-                                       floor=h.get("p_vap") if two_chamber else None,
-                                       holds_overrun=two_chamber,
-                                       stroke=h.get("stroke") if h is not None and "stroke" in h.parameters else None,
-                                       end_stops=h is not None and "k_stop" in h.parameters)
-        self.read = execution.reader(self.columns)
-        self.on_step(execution.time)
-
-    def on_step(self, t: float) -> None:
-        self.check.update(t, *self.read())
-
-    def on_end(self, result) -> None:
-        if not hasattr(self, "check"):  # the run failed before its start
-            return
-        mechanics, hydraulics = self.names
-        for message in self.check.messages(hydraulics=hydraulics, mechanics=mechanics):
-            self.execution.warn(message)
-        self.regions = self.check.spans()

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import bridgelift
-from bridgelift.master import cli, scenario
+from bridgelift import cli
+from bridgelift.master import scenario
 import builtin_models
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -6,10 +6,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bridgelift import parameters, reference, validity
+from bridgelift import coupled, monolithic, parameters, validity
 from bridgelift.hydraulics import counterbalance as cb, cylinder, end_stop
-from bridgelift.master import monolithic, runner
-from bridgelift.master.plots import read_results
+from bridgelift.master import runner
+from bridgelift.master.resultsfile import read_results
+from bridgelift.monitors import region_monitors
 import builtin_models
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
@@ -86,10 +87,10 @@ def long_run(built_fmus, tmp_path_factory):
     sc = builtin_models.load(SCENARIOS / "tmm3m_lift_counterbalance.toml", stop=STOP,
                        fmu_dir=built_fmus["Mechanics"].parent)
     folder = tmp_path_factory.mktemp("end_stop")
-    result = runner.run_scenario(sc, folder)
+    result = runner.run_scenario(sc, folder, monitors=[region_monitors])
     assert result.status == "completed", result.reason
     rp = monolithic.problem(sc)
-    ref = reference.solve(rp.parameters, rp.t, model=rp.model, changes=rp.changes)
+    ref = coupled.solve(rp.parameters, rp.t, model=rp.model, changes=rp.changes)
     return rp.parameters, read_results(folder / "results.csv"), ref, result
 
 
@@ -154,7 +155,7 @@ def _stroke_warning(warnings):
 def test_papers_model_warns_of_the_stroke_in_a_run_and_in_the_reference(built_fmus, tmp_path):
     # The default scenario passes x_cy = 0.95 m at 21.38 s (both ways of solving it).
     sc = builtin_models.load(SCENARIOS / "tmm3m_lift.toml", stop=22.0, fmu_dir=built_fmus["Mechanics"].parent)
-    result = runner.run_scenario(sc, tmp_path / "run")
+    result = runner.run_scenario(sc, tmp_path / "run", monitors=[region_monitors])
     assert result.status == "completed", result.reason
     ref = monolithic.run_reference(sc, tmp_path / "reference")
     assert ref.status == "completed", ref.reason

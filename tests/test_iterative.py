@@ -8,18 +8,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bridgelift import reference
-from bridgelift.master import cli, monolithic
+from bridgelift import cli, coupled, monolithic
+from bridgelift.master.timegrid import TimeGrid
 from bridgelift.master.acceleration import IQNILS, Aitken, NoAcceleration
 from bridgelift.master.algorithms import Connection
 from bridgelift.master.execution import Execution
 from bridgelift.master.iterative import IterativeGaussSeidel
-from bridgelift.master.plots import read_results
+from bridgelift.master.resultsfile import read_results
 from bridgelift.master.runner import run_scenario
 from bridgelift.master.scenario import ScenarioError
 from builtin_models import load
 from bridgelift.master.slave import ConfigurationError
-from bridgelift.master.study import compare
+from bridgelift.study import compare
 
 from test_master import HYD, MECH, START, X0, V0, P0, Memory, bridge_like, discrete, monolithic as exact, run
 from toy_slaves import LinearSlave
@@ -159,7 +159,7 @@ def _gain_loop(t_switch=0.5, k_late=-1000.0):
 def test_a_step_that_does_not_converge_fails_the_run_and_keeps_the_rows_before_it():
     slaves, connections = _gain_loop()
     memory = Memory([("i", "y")])
-    result = Execution(slaves, connections, "iterative-gauss-seidel", step=0.01, start=0.0, stop=1.0,
+    result = Execution(slaves, connections, "iterative-gauss-seidel", grid=TimeGrid.from_seconds(0.0, 0.01, 1.0),
                        observers=[memory], algorithm_options={"max_iterations": 8}).run()
     assert result.status == "failed"
     # The gain switches for the outputs at 0.5 s: the step from 0.49 s is the one that fails.
@@ -173,7 +173,7 @@ def test_a_step_that_does_not_converge_fails_the_run_and_keeps_the_rows_before_i
 def test_an_expanding_map_converges_with_acceleration():
     # |dG/dx| = 1000 * 0.005 = 5: plain iteration diverges, the secant solves the linear map.
     slaves, connections = _gain_loop()
-    result = Execution(slaves, connections, "iterative-gauss-seidel", step=0.01, start=0.0, stop=1.0,
+    result = Execution(slaves, connections, "iterative-gauss-seidel", grid=TimeGrid.from_seconds(0.0, 0.01, 1.0),
                        algorithm_options={"acceleration": "aitken"}).run()
     assert result.status == "completed", result.reason
     assert result.counters["iterations_max"] <= 4
@@ -185,7 +185,7 @@ def test_a_slave_without_state_support_is_refused_at_construction():
     for algorithm in ITERATIVE:
         with pytest.raises(ConfigurationError, match="hyd declares no canGetAndSetFMUstate"):
             Execution(slaves, [Connection("mech", "x", "hyd", "x"), Connection("mech", "v", "hyd", "v"),
-                               Connection("hyd", "F", "mech", "F")], algorithm, step=0.01, start=0, stop=1)
+                               Connection("hyd", "F", "mech", "F")], algorithm, grid=TimeGrid.from_seconds(0, 0.01, 1))
 
 
 def test_bad_settings_are_refused_with_their_names():
@@ -235,7 +235,7 @@ def test_command_line_overrides_and_bad_values_exit_2(built_fmus, tmp_path, caps
 
 def _psi_error(run_dir, path, step, stop, fmu_dir):
     p = monolithic.problem(load(path, step=step, stop=stop, fmu_dir=fmu_dir))
-    ref = monolithic.outputs(reference.solve(p.parameters, p.t, model=p.model, changes=p.changes), p.parameters, p.model)
+    ref = monolithic.outputs(coupled.solve(p.parameters, p.t, model=p.model, changes=p.changes), p.parameters, p.model)
     row = compare(read_results(run_dir / "results.csv"), ref, {"mechanics": "mechanics", "hydraulics": "hydraulics"})
     return row["max_psi"]
 

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from bridgelift.master.timegrid import TimeGrid
 from bridgelift.master.algorithms import Connection
 from bridgelift.master.execution import Execution
 from bridgelift.master.runner import run_scenario
@@ -77,7 +78,7 @@ def test_sub_steps_follow_the_input_line_within_the_step(algorithm, extrapolatio
 
 def test_bad_substeps_are_refused():
     with pytest.raises(ConfigurationError) as err:
-        Execution(bridge_like(), [Connection("hyd", "F", "mech", "F")], "jacobi", step=0.1, start=0, stop=1,
+        Execution(bridge_like(), [Connection("hyd", "F", "mech", "F")], "jacobi", grid=TimeGrid.from_seconds(0, 0.1, 1),
                   algorithm_options={"substeps": {"hyd": 0, "pump": 2}})
     text = " ".join(err.value.problems)
     assert "substeps of hyd: expected a whole number of sub-steps >= 1, got 0" in text
@@ -123,7 +124,7 @@ def test_on_the_lift_hydraulics_sub_steps_buy_no_accuracy_and_mechanics_ones_lit
 def test_too_many_substeps_exit_2_at_the_scenario_check(built_fmus, tmp_path, capsys):
     # A sub-step below the 1 ns time grid, or so many that one step would run for hours where
     # no signal can stop it, is bad input: refused before anything runs or is written.
-    from bridgelift.master import cli
+    from bridgelift import cli
 
     fmu_dir = str(built_fmus["Mechanics"].parent)
     for k, expected in ((10**20, "expected a whole number of sub-steps per communication step from 1 to 100000"),
