@@ -16,6 +16,7 @@ import time as wallclock
 from operator import itemgetter
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
+from . import rules
 from .algorithms import ALGORITHMS, Connection, CouplingAlgorithm
 from .events import Event, Events, Manipulator
 from .results import Observer, OutputError, RunResult
@@ -107,12 +108,7 @@ def _recorded(value):
 
 def fixed_step_problems(fixed_step: Iterable[str], grid: TimeGrid, key: str = "step") -> list[str]:
     """Why the instances `fixed_step` (canHandleVariableCommunicationStepSize false) cannot run on `grid`."""
-    if not fixed_step or (grid.stop - grid.start) % grid.step == 0:
-        return []
-    return [f"{key}: {', '.join(fixed_step)} cannot change the communication step "
-            f"(canHandleVariableCommunicationStepSize=\"false\"), but stop - start = "
-            f"{(grid.stop - grid.start) / TICKS_PER_SECOND!r} s is not a whole number of steps of "
-            f"{grid.step / TICKS_PER_SECOND!r} s; choose a step that divides it"]
+    return rules.whole_steps(fixed_step, grid, key)
 
 
 def _setting_problems(slaves: Mapping, values: Mapping, kind: str) -> list[str]:

@@ -80,7 +80,7 @@ def _documented():
 
 def test_a_python_started_in_the_checkout_root_imports_and_runs_the_checkouts_bridgelift(built_fmus):
     documented = _documented()
-    assert "bridgelift.master.scenario.load" in documented  # the README still names what users import
+    assert "bridgelift.master.loader.load" in documented  # the README still names what users import
     entry = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]["bridgelift"]
     setup = (f"fmu_dir = {str(built_fmus['Mechanics'].parent)!r}\ndocumented = {documented!r}\n"
              f"entry = {entry!r}\n")
