@@ -38,7 +38,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bridgelift import coupled, monolithic  # noqa: E402
-from bridgelift.master import runner, scenario as scenario_mod  # noqa: E402
+from bridgelift.catalogue import BUILTIN  # noqa: E402
+from bridgelift.master import loader, runner  # noqa: E402
 from bridgelift.master.registry import ALGORITHMS  # noqa: E402
 from bridgelift.master.resultsfile import read_results  # noqa: E402
 from bridgelift.study import iterations  # noqa: E402
@@ -48,7 +49,7 @@ TARGET = 1e-4
 SCENARIOS = ("tmm3m_lift.toml", "tmm3m_lift_variable_flow.toml", "tmm3m_lift_relief_valve.toml")
 REFERENCE_RTOLS = (1e-5, 1e-6, 1e-7, 1e-8)
 #: (label, algorithm, extrapolation, step [s], tolerance or None, error indicator or None[, other
-#: scenario.load settings: check_every, the iterative algorithms' acceleration ...])
+#: loader.load settings: check_every, the iterative algorithms' acceleration ...])
 FIXED = [(f"fixed GS x2 {h * 1e3:g} ms", "gauss-seidel", 2, h, None, None) for h in (0.004, 0.006, 0.008, 0.010)] + [
     ("fixed GS x1 8 ms", "gauss-seidel", 1, 0.008, None, None),
     ("fixed Jacobi x2 4 ms", "jacobi", 2, 0.004, None, None),
@@ -86,7 +87,7 @@ def run_configuration(path, config, stop, work, repeat):
     label, algorithm, order, step, tolerance, indicator, *options = config
     best, summary = None, None
     for k in range(repeat):
-        sc = _set_indicator(scenario_mod.load(path, algorithm=algorithm, extrapolation=order, step=step,
+        sc = _set_indicator(loader.load(path, catalogue=BUILTIN, algorithm=algorithm, extrapolation=order, step=step,
                                               stop=stop, tolerance=tolerance, **(options[0] if options else {})),
                             indicator)
         out = work / f"{label.replace(' ', '_')}_{k}"
@@ -105,7 +106,7 @@ def psi_error(sc, results, rtol=1e-10):
 
 def reference_runs(path, stop, work, repeat):
     """(wall time [s] at rtol 1e-10, [(rtol, wall [s], psi error vs 1e-10 [rad])])."""
-    sc = scenario_mod.load(path, stop=stop)
+    sc = loader.load(path, catalogue=BUILTIN, stop=stop)
     walls, psi = {}, {}
     for rtol in (1e-10, *REFERENCE_RTOLS):
         for k in range(repeat):

@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from bridgelift import monolithic, study
-from bridgelift.master import runner, scenario as scenario_mod
+from bridgelift.catalogue import BUILTIN
+from bridgelift.master import loader, runner
 from bridgelift.master.resultsfile import read_results
 from bridgelift.monitors import region_monitors
 
@@ -147,7 +148,7 @@ def _fmt(value, unit):
 def runs(name, work, root, fmu_dir=None):
     """(co-simulation results, reference results, co-simulation RunResult, reference RunResult,
     scenario) of the scenario root/scenarios/<name>.toml, run in folder `work`."""
-    sc = scenario_mod.load(Path(root) / "scenarios" / f"{name}.toml", fmu_dir=fmu_dir)
+    sc = loader.load(Path(root) / "scenarios" / f"{name}.toml", fmu_dir, catalogue=BUILTIN)
     roles = monolithic.problem(sc).instances
     cosim = runner.run_scenario(sc, Path(work) / name / "cosim", monitors=[region_monitors])
     ref = monolithic.run_reference(sc, Path(work) / name / "reference")

@@ -22,7 +22,7 @@ import numpy as np
 
 from bridgelift.fidelity import LIFT_END_DEG, crossing, settling_time
 from bridgelift.master.resultsfile import column
-from bridgelift.master.scenario import did_you_mean
+from bridgelift.master.rules import did_you_mean
 
 PHI_WINDOW = (0.0, 5.0)
 """Default window [s] of phi_max: the chassis oscillation, as docs/fidelity.md measures it."""

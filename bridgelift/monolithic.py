@@ -19,7 +19,6 @@ import numpy as np
 from bridgelift import coupled
 from bridgelift.hydraulics import chamber, cylinder, models
 from bridgelift.validity import RegionCheck
-from bridgelift.master.timegrid import TimeGrid
 from bridgelift.master.results import RunResult, records, write_summary
 from bridgelift.master.scenario import ScenarioError
 from bridgelift.master.slave import typed_start
@@ -102,7 +101,7 @@ def problem(sc, times=None) -> ReferenceProblem:
         inst = sc.instances[found[role]]
         p.update(_start_values(inst.model_description))
         p.update(inst.parameters)
-    grid = TimeGrid.from_seconds(sc.start, sc.step, sc.stop)
+    grid = sc.grid
     if times is None:
         t = np.array([grid.time(n) for n in range(grid.n_steps + 1)])
     else:

@@ -37,7 +37,8 @@ import numpy as np
 
 from bridgelift import coupled, monolithic
 from bridgelift.api import simulate
-from bridgelift.master import scenario as scenario_mod
+from bridgelift.catalogue import BUILTIN
+from bridgelift.master import loader
 from bridgelift.master.engine import Engine, materialize, pack
 from bridgelift.master.interrupts import Interrupts
 from bridgelift.master.resultsfile import read_results
@@ -248,7 +249,7 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
     kept and study.json says `interrupted`.
     """
     out = Path(out)
-    base = scenario_mod.load(path, stop=stop, fmu_dir=fmu_dir)  # also builds the built-in FMUs, once
+    base = loader.load(path, fmu_dir, catalogue=BUILTIN, stop=stop)  # also builds the built-in FMUs, once
     rp = monolithic.problem(base)
     # SIGINT and SIGTERM from here on only set `received` (nothing is cut half-way, the
     # cluster's start included); the loop then stops and the rows so far are kept.

@@ -16,10 +16,12 @@ application adds its own observers (`runner`'s `monitors=`).
 - `results`: the `RunResult`, observers (`CsvRecorder`) and the summary file; `resultsfile`:
   reading a results.csv back; `compare`: the difference between two of them.
 - `monitors`: `DivergenceMonitor`, an observer that warns of a coupling going unstable.
-- `scenario`: loading and checking TOML scenario files; `variant`: a loaded scenario with
-  other settings and parameter values; `runner`: running one into a folder.
-- `ssp`: SSP 1.0 archives: `export_ssp` writes a scenario as one, `load_ssp` reads one (ours
-  or another tool's) into the same `Scenario`.
+- `scenario`: the checked scenario (`Scenario`, with its time grid); `rules`: one function per
+  setting's rule; `loader`, `scenario_check`: reading and checking TOML scenario files, with an
+  application's built-in models through a `catalogue.Catalogue`; `variant`: a loaded scenario
+  with other settings and parameter values; `runner`: running one into a folder.
+- `ssp`, `ssp_writer`, `ssp_reader`: SSP 1.0 archives: `export_ssp` writes a scenario as one,
+  `load_ssp` reads one (ours or another tool's) into the same `Scenario`.
 - `engine`: many runs on Dask (local cluster, scheduler, or serial); `interrupts`: SIGINT and
   SIGTERM ending a run at a communication point; `outputs`: output folders.
 """

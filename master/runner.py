@@ -11,7 +11,6 @@ from .monitors import DivergenceMonitor
 from .results import CsvRecorder, EveryInterval, Observer, OutputError, RunResult, write_summary
 from .slave import format_time
 from .slaves import open_slave
-from .timegrid import TimeGrid
 
 MonitorFactory = Callable[..., Sequence[Observer]]
 """`factory(sc, slaves) -> list of observers`: monitors an application adds to every run,
@@ -63,7 +62,7 @@ def _interrupted(result, interrupts):
 
 def run_scenario(sc, out_dir, progress=None, interrupts=None, observers=(), record_interval=None,
                  monitors: Sequence[MonitorFactory] = ()) -> RunResult:
-    """Run scenario `sc` (from scenario.load) and write its results into out_dir; returns the RunResult.
+    """Run scenario `sc` (from loader.load) and write its results into out_dir; returns the RunResult.
 
     With `interrupts` (master/interrupts.py) a first SIGINT or SIGTERM during the run ends it
     at the next communication point, with status 'interrupted'; one before the run starts
@@ -108,7 +107,7 @@ def execute(sc, observers, progress=None, interrupts=None,
         "algorithm_options": sc.algorithm_options(),
         "instances": {n: {"fmu": str(i.fmu.resolve())} for n, i in sc.instances.items()},
     }
-    grid = TimeGrid.from_seconds(sc.start, sc.step, sc.stop)
+    grid = sc.grid  # built once, with the scenario (and rebuilt by variant)
     try:
         for name, inst in sc.instances.items():
             slaves[name] = open_slave(inst.fmu, name)

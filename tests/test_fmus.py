@@ -22,6 +22,7 @@ from bridgelift.fmus import base, build
 from bridgelift.master import scenario
 from bridgelift.hydraulics import chamber, cylinder
 from bridgelift.mechanics import multibody
+import builtin_models
 
 NAMES = ("Mechanics", "Hydraulics")
 DT = 1e-3
@@ -180,11 +181,11 @@ SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 
 
 def test_defaults_are_the_working_lift_and_table_1_stays_verbatim():
-    lift = scenario.load(SCENARIOS / "tmm3m_lift.toml")
+    lift = builtin_models.load(SCENARIOS / "tmm3m_lift.toml")
     read = {**lift.instances["mechanics"].parameters, **lift.instances["hydraulics"].parameters}
     assert read == parameters.defaults(["k3", "b3", "Q1"])
     assert parameters.values(["k3", "b3", "Q1"]) == {"k3": 107.0, "b3": 200.0, "Q1": 1.33e-5}
-    table1 = scenario.load(SCENARIOS / "paper_table1.toml")
+    table1 = builtin_models.load(SCENARIOS / "paper_table1.toml")
     printed = {**table1.instances["mechanics"].parameters, **table1.instances["hydraulics"].parameters}
     assert {n: printed[n] for n in ("k3", "b3", "Q1")} == {"k3": 107.0, "b3": 200.0, "Q1": 1.33e-5}
 

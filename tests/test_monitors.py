@@ -11,6 +11,7 @@ from bridgelift.master import runner, scenario
 from bridgelift.master.monitors import SwingTracker
 from bridgelift.master.results import Observer
 from bridgelift.monitors import RegionMonitor, region_monitors
+import builtin_models
 from bridgelift.validity import RegionCheck
 
 from test_master import bridge_like, run
@@ -106,7 +107,7 @@ def test_past_upright_does_not_depend_on_which_turn_the_angles_are_on():
 
 
 def test_the_runner_calls_each_monitor_factory_once_the_slaves_are_open(built_fmus):
-    sc = scenario.load(SCENARIOS / "tmm3m_lift.toml", stop=0.01, fmu_dir=built_fmus["Mechanics"].parent)
+    sc = builtin_models.load(SCENARIOS / "tmm3m_lift.toml", stop=0.01, fmu_dir=built_fmus["Mechanics"].parent)
     calls = []
 
     class Spans(Observer):
@@ -130,7 +131,7 @@ def test_the_runner_calls_each_monitor_factory_once_the_slaves_are_open(built_fm
 
 
 def test_region_monitors_watch_a_bridge_of_built_in_models_only(built_fmus):
-    sc = scenario.load(SCENARIOS / "tmm3m_lift.toml", stop=0.01, fmu_dir=built_fmus["Mechanics"].parent)
+    sc = builtin_models.load(SCENARIOS / "tmm3m_lift.toml", stop=0.01, fmu_dir=built_fmus["Mechanics"].parent)
     slaves = {"mechanics": object(), "hydraulics": object()}
     [monitor] = region_monitors(sc, slaves)
     assert isinstance(monitor, RegionMonitor) and monitor.names == ("mechanics", "hydraulics")

@@ -2,7 +2,7 @@
 
 The FMUs are read-only fixtures vendored in tests/data/reference-fmus/fmi2 (README there),
 found through conftest.reference_fmu. Each runs as a scenario written to a temporary
-TOML file, through `scenario.load` and `runner.run_scenario`, so that the scenario check, the
+TOML file, through `loader.load` and `runner.run_scenario`, so that the scenario check, the
 recording (String quoted by the csv module) and the summary are exercised as a user meets them.
 """
 from __future__ import annotations
@@ -15,6 +15,7 @@ import pytest
 
 from bridgelift.master import runner, scenario
 from conftest import reference_fmu
+import builtin_models
 
 #: FMU -> (stop [s], step [s]): each one's DefaultExperiment, or 1 s with steps of 0.01 where it has none.
 CASES = {"BouncingBall": (3.0, 1e-2), "Dahlquist": (10.0, 0.1), "VanDerPol": (20.0, 1e-2),
@@ -31,7 +32,7 @@ def run(tmp_path, text: str, name: str = "scenario"):
     path = tmp_path / f"{name}.toml"
     path.write_text(text)
     out = tmp_path / name
-    result = runner.run_scenario(scenario.load(path), out)
+    result = runner.run_scenario(builtin_models.load(path), out)
     with open(out / "results.csv", newline="") as fh:
         header, *rows = list(csv.reader(fh))
     return result, header, rows, json.loads((out / "summary.json").read_text())
@@ -152,7 +153,7 @@ extrapolation = 1
     path = tmp_path / "bad.toml"
     path.write_text(text)
     with pytest.raises(scenario.ScenarioError) as info:
-        scenario.load(path)
+        builtin_models.load(path)
     problems = info.value.problems
     assert "[[connections]] #1: 'a.Int32_output' is Integer but 'b.Boolean_input' is Boolean" in problems
     assert any(p.startswith("[[connections]] #2 extrapolation: a String connection") for p in problems)
@@ -186,11 +187,11 @@ def test_a_real_loop_between_variables_is_refused(tmp_path):
     path.write_text(LOOP_FREE + ('[[connections]]\nfrom = "ft2.Float64_continuous_output"\n'
                                  'to = "ft1.Float64_tunable_parameter"\n'))
     with pytest.raises(scenario.ScenarioError):  # a parameter is no input
-        scenario.load(path)
+        builtin_models.load(path)
     text = LOOP_FREE.replace('from = "vdp.x0"', 'from = "ft2.Float64_continuous_output"')
     path.write_text(text)
     with pytest.raises(scenario.ScenarioError) as info:
-        scenario.load(path)
+        builtin_models.load(path)
     message = str(info.value)
     assert "algebraic loop" in message
     assert "ft2.Float64_continuous_output -> ft1.Float64_continuous_input" in message
@@ -211,7 +212,7 @@ def test_a_fixed_step_fmu_refuses_a_step_that_does_not_fit(tmp_path):
     path = tmp_path / "fixed.toml"
     path.write_text(f'[simulation]\nstep = 0.3\nstop = 1.0\n[fmus.d]\nfmu = "{fixed}"\n')
     with pytest.raises(scenario.ScenarioError) as info:
-        scenario.load(path)
+        builtin_models.load(path)
     assert ("d cannot change the communication step (canHandleVariableCommunicationStepSize="
             "\"false\"), but stop - start = 1.0 s is not a whole number of steps of 0.3 s") in str(info.value)
     result, _, rows, _ = run(tmp_path, f'[simulation]\nstep = 0.25\nstop = 1.0\n[fmus.d]\nfmu = "{fixed}"\n')
