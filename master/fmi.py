@@ -11,9 +11,11 @@ ctypes function pointers for the hot path (`do_step`, `get_reals`, `set_reals`).
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 from collections import deque
 from pathlib import Path
+from typing import Any
 
 import fmpy
 from fmpy.fmi1 import FMICallException
@@ -24,6 +26,50 @@ from .slave import FmuError, UnknownVariableError, Variable, feedthrough
 _ERROR, _FATAL = 3, 4
 _LOG_KEPT = 10
 """Number of recent FMU log messages kept for error messages."""
+
+
+def release_pythonfmu_state(dll) -> None:
+    """Let go of the interpreter guard of a PythonFMU 0.7 library `dll` (no-op for other FMUs);
+    call it only when no instance of that library is in use any more.
+
+    Why: pythonfmu 0.7's binary keeps its PyState in a static std::shared_ptr that two routines
+    reset, the C++ static destructor and `finalizePythonInterpreter`, a destructor function of
+    the library. dlclose runs the latter first, which is safe. At process exit, glibc runs every
+    static destructor first and the destructor functions of the libraries still loaded last,
+    so `finalizePythonInterpreter` then resets a shared_ptr already destroyed and decrements a
+    count inside a freed 128-byte block (valgrind: "Invalid read of size 4 ...
+    finalizePythonInterpreter ... inside a block of size 128 free'd"); when that block has
+    been reused or sits in one of glibc's lists, the process aborts with "corrupted
+    double-linked list". A library is still loaded at exit when its instance was never freed
+    (a run or test stopped half-way), and always for the first copy of the binary a process
+    loads: its STB_GNU_UNIQUE symbols make dlclose keep it. Emptying the shared_ptr here
+    (the PyState's destructor only joins its thread: our host, Python, had initialized the
+    interpreter, so the PyState never finalizes it) leaves both routines nothing to do.
+    """
+    try:
+        finalize = dll.finalizePythonInterpreter
+    except AttributeError:
+        return
+    finalize.argtypes, finalize.restype = [], None
+    finalize()
+
+
+#: The FMU libraries loaded and not yet unloaded (id -> ctypes library), for `_release_at_exit`.
+_LOADED: dict[int, Any] = {}
+
+
+def _unload(fmu) -> None:
+    """Unload the library of fmpy FMU object `fmu`, PythonFMU's interpreter guard released first."""
+    release_pythonfmu_state(fmu.dll)
+    _LOADED.pop(id(fmu.dll), None)
+    fmu.freeLibrary()
+
+
+@atexit.register
+def _release_at_exit() -> None:
+    # Python's atexit handlers run before the C exit handlers: see release_pythonfmu_state.
+    for dll in list(_LOADED.values()):
+        release_pythonfmu_state(dll)
 
 
 class ValueRefs:
@@ -107,6 +153,7 @@ class FmiSlave:
             self._fmu = self.FMPY_CLASS(guid=md.guid, unzipDirectory=self._unzipdir,
                                         modelIdentifier=md.coSimulation.modelIdentifier,
                                         instanceName=instance_name)
+            _LOADED[id(self._fmu.dll)] = self._fmu.dll
             self._instantiate()
         except BaseException:
             extraction.remove(self._unzipdir)
@@ -154,7 +201,7 @@ class FmiSlave:
         try:
             self._fmu.instantiate(**self._instantiate_arguments())
         except Exception:
-            self._fmu.freeLibrary()
+            _unload(self._fmu)
             self._forget_log()
             raise self.ERROR(self.name, self.FMI_CALLS["instantiate"], self.time, _ERROR,
                              self._log) from None
@@ -197,7 +244,7 @@ class FmiSlave:
         if not fatal:  # FMI 2.0 and 3.0 allow no call at all after a Fatal status
             getattr(self._fmu, self.FMI_CALLS["free"])(self._component)
         if not fatal or self.UNLOAD_AFTER_FATAL:
-            self._fmu.freeLibrary()
+            _unload(self._fmu)
         self._phase = "freed"
         self._forget_log()
         extraction.remove(self._unzipdir)
