@@ -16,7 +16,7 @@ from bridgelift.monolithic import method_of
 from bridgelift.master import scenario as scenario_mod
 from bridgelift.master.acceleration import ACCELERATIONS
 from bridgelift.master.registry import ALGORITHMS, EXTRAPOLATION_ORDERS
-from bridgelift.master.interrupts import Interrupts
+from bridgelift.master.interrupts import Interrupts, ignore_until_exit
 from bridgelift.master.results import OutputError, describe_os_error
 from bridgelift.master.outputs import OutputFolder, OutputPathError, check_output_file
 
@@ -590,6 +590,9 @@ def main(argv=None):
     except KeyboardInterrupt:  # a command without its own handling (fmus, study's set-up ...)
         print("\ninterrupted (SIGINT (Ctrl-C))", file=sys.stderr)
         return 128 + signal.SIGINT
+    finally:
+        if argv is None:  # this process's own command, not a call from Python code (tests)
+            ignore_until_exit()
 
 
 if __name__ == "__main__":

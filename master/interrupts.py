@@ -72,6 +72,20 @@ class Interrupts:
         return 128 + int(self.received or signal.SIGINT)
 
 
+def ignore_until_exit() -> None:
+    """Ignore SIGINT and SIGTERM from now until the process exits (main thread only).
+
+    For a command that has its exit code. A signal after that point would otherwise end the
+    process by the signal (exit -2) instead of that code: Python's finalization puts SIGINT
+    back to SIG_DFL before it tears down the modules (a good part of a second with matplotlib
+    and the FMUs loaded), and until then a KeyboardInterrupt raised outside every handler
+    does the same.
+    """
+    if threading.current_thread() is threading.main_thread():
+        for signum in SIGNALS:
+            signal.signal(signum, signal.SIG_IGN)
+
+
 class StopOnSignal(Manipulator):
     """Ends a run before its next step once a signal was received: every observer has then
     seen the last point reached, which is the run's t_end."""
