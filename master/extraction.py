@@ -11,7 +11,9 @@ import atexit
 import os
 import re
 import shutil
+import signal
 import tempfile
+import threading
 from pathlib import Path
 
 import fmpy
@@ -72,5 +74,15 @@ def remove(folder) -> None:
 
 @atexit.register
 def _remove_all() -> None:
+    if not _live:
+        return
+    # A Ctrl-C or SIGTERM that landed inside rmtree would stop it half-way and leave the
+    # folder: the signals stay blocked for what is left of the process, and one already
+    # caught (it raises here) does not keep the other folders.
+    if threading.current_thread() is threading.main_thread():
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     for folder in list(_live):
-        remove(folder)
+        try:
+            remove(folder)
+        except KeyboardInterrupt:
+            remove(folder)
