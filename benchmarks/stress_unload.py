@@ -2,7 +2,7 @@
 
 Issue 20 saw "corrupted double-linked list" (glibc's heap check, then SIGABRT) about four times
 in a day of runs, when a PythonFMU FMU's library was unloaded or a process exited. This script
-repeats those moments often enough to meet it:
+repeats those moments:
 
 - cycles: one child process per FMI version loads, runs 0.01 s, terminates and frees each
   built-in FMU `--cycles` times (the library is loaded and unloaded each time);
@@ -11,7 +11,8 @@ repeats those moments often enough to meet it:
   process stopped by a failure (pytest -x) does.
 
 Each child is a separate process so that an abort is counted, not fatal to the count. The abort
-itself is rare (it needs the freed block to be reused or listed by glibc), so `--valgrind N`
+itself is rare (none in the 202 children of a default run on 2026-12-18: it needs the freed
+block to be reused or listed by glibc at that moment), so `--valgrind N`
 also runs N "exit without freeing" children under valgrind and counts its reports of memory
 read or written after being freed and of errors inside an FMU's library: the defect behind the
 abort (see master/fmi.py's release_pythonfmu_state) shows there every time. Prints one line
@@ -71,10 +72,10 @@ def child_cycles(paths: list[Path], cycles: int) -> None:
             run_once(path)
 
 
-def child_exit(paths: list[Path], free: bool) -> None:
-    """Load and run each FMU of `paths` once, free them only if `free`, and return (exit)."""
-    kept = [run_once(path, free=free) for path in paths]
-    del kept
+def child_exit(paths: list[Path], free: bool) -> list:
+    """Load and run each FMU of `paths` once, free them only if `free`; returns the instances
+    (the child then exits with those not freed still loaded)."""
+    return [run_once(path, free=free) for path in paths]
 
 
 def spawn(args: list[str], timeout: float) -> tuple[int, str]:
