@@ -53,7 +53,7 @@ def one_try(work: Path, fmu_dir: Path, when: str, tail: float = 0.0) -> tuple[in
     tmp.mkdir(parents=True)
     env = dict(os.environ, TMPDIR=str(tmp),
                PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    proc = subprocess.Popen([sys.executable, "-m", "bridgelift.master.cli", "run", str(SCENARIO),
+    proc = subprocess.Popen([sys.executable, "-m", "bridgelift.cli", "run", str(SCENARIO),
                              "--stop", "0.2", "--out", str(out), "--fmu-dir", str(fmu_dir)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env,
                             cwd=work)

@@ -40,7 +40,7 @@ def cli(args: list[str], work: Path, sigint_after: float | None = None) -> tuple
     SIGINT `sigint_after` [s] after its start: (exit code, stderr)."""
     env = dict(os.environ, TMPDIR=str(work / "tmp"), XDG_CACHE_HOME=str(work / "cache"),
                PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    proc = subprocess.Popen([sys.executable, "-m", "bridgelift.master.cli", *args],
+    proc = subprocess.Popen([sys.executable, "-m", "bridgelift.cli", *args],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             env=env, cwd=work)
     if sigint_after is not None:
@@ -113,7 +113,7 @@ def main(argv=None) -> int:
         toml = tmp / "lift.toml"
         toml.write_text(SCENARIO.read_text())
         ssp = tmp / "lift.ssp"
-        subprocess.run([sys.executable, "-m", "bridgelift.master.cli", "export-ssp", str(toml),
+        subprocess.run([sys.executable, "-m", "bridgelift.cli", "export-ssp", str(toml),
                         "-o", str(ssp), "--fmu-dir", str(fmu_dir), "--stop", "0.05"],
                        check=True, capture_output=True, cwd=tmp,
                        env=dict(os.environ, PYTHONPATH=str(ROOT)))

@@ -26,7 +26,7 @@ def _env(work: Path) -> dict:
 
 
 def _cli(work: Path, *args) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "bridgelift.master.cli", *map(str, args)],
+    return subprocess.Popen([sys.executable, "-m", "bridgelift.cli", *map(str, args)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=_env(work), cwd=work)
 
@@ -50,7 +50,7 @@ def sources(built_fmus, tmp_path_factory):
         toml = folder / f"{kind}.toml"
         toml.write_text(text)
         ssp = folder / f"{kind}.ssp"
-        done = subprocess.run([sys.executable, "-m", "bridgelift.master.cli", "export-ssp", str(toml),
+        done = subprocess.run([sys.executable, "-m", "bridgelift.cli", "export-ssp", str(toml),
                                "-o", str(ssp), "--fmu-dir", str(fmu_dir)], capture_output=True,
                               text=True, env=_env(folder / "export"), cwd=folder)
         assert done.returncode == 0, done.stderr
