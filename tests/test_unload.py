@@ -1,10 +1,10 @@
 """PythonFMU 0.7's interpreter guard is released before its library is unloaded and, for the
-libraries still loaded, at exit (master/slave.py's release_pythonfmu_state: without it, exit()
+libraries still loaded, at exit (master/fmi.py's release_pythonfmu_state: without it, exit()
 uses a freed block and now and then aborts with "corrupted double-linked list")."""
 from __future__ import annotations
 
-from bridgelift.master import slave as slave_mod
-from bridgelift.master.slave3 import open_slave
+from bridgelift.master import fmi
+from bridgelift.master.slaves import open_slave
 
 
 def _record(s, calls):
@@ -31,8 +31,8 @@ def test_the_libraries_still_loaded_at_exit_are_released(built_fmus):
     _record(freed, calls)
     freed.free()
     calls.clear()
-    slave_mod._release_at_exit()  # what atexit calls
+    fmi._release_at_exit()  # what atexit calls
     assert calls == [("release", "kept")]
     kept.free()
-    assert id(kept._fmu.dll) not in slave_mod._LOADED
+    assert id(kept._fmu.dll) not in fmi._LOADED
 
