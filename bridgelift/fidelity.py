@@ -334,7 +334,7 @@ def race_lines(out, root, fmu_dir=None, progress=None):
              f"fixed steps and error-controlled runs (step doubling, from the first step) against the "
              f"reference. Wall times are those of the study's runs, two at a time on this 2-CPU machine "
              f"when this file was generated, so compare them with each other; the wall-time ratios to the "
-             f"reference, measured one run at a time, are `benchmarks/bench_accuracy.py`'s (README, Accuracy).", "",
+             f"reference, measured one run at a time, are `benchmarks/bench_accuracy.py`'s (docs/performance.md, Accuracy).", "",
              "| algorithm | step | tolerance | max psi error [rad] | steps (rejected) | iterations | wall time [s] |",
              "|---|---|---|---|---|---|---|"]
     for r in sorted(rows, key=lambda r: (r["algorithm"], r.get("tolerance") or 0.0, r["step"])):

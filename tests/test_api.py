@@ -118,16 +118,16 @@ def test_to_dataframe(fmu_dir):
     assert isinstance(frame, pandas.DataFrame) and frame["time"].iloc[-1] == 0.01
 
 
-def test_readme_python_example(fmu_dir, tmp_path, monkeypatch):
-    """The README's Python example runs as it is written (with a shorter stop and the test FMUs)."""
-    text = (ROOT / "README.md").read_text()
-    block = re.search(r"## The Python API.*?```python\n(.*?)```", text, re.S).group(1)
+def test_api_doc_python_example(fmu_dir, tmp_path, monkeypatch):
+    """docs/api.md's Python example runs as it is written (with a shorter stop and the test FMUs)."""
+    text = (ROOT / "docs" / "api.md").read_text()
+    block = re.search(r"# The Python API.*?```python\n(.*?)```", text, re.S).group(1)
     monkeypatch.chdir(ROOT)
     from bridgelift.fmus import build
 
     monkeypatch.setattr(build, "default_cache_dir", lambda: fmu_dir)
     namespace = {}
-    exec(compile(block.replace("stop=20.0", "stop=0.5"), "README.md", "exec"), namespace)
+    exec(compile(block.replace("stop=20.0", "stop=0.5"), "docs/api.md", "exec"), namespace)
     assert namespace["result"].ok
 
 

@@ -130,10 +130,11 @@ def test_set_up_failure_is_reported_and_leaves_no_stale_results(built_fmus, tmp_
     assert not (out / "results.csv").exists()
 
 
-def test_the_readme_quotes_the_run(lift):
+def test_the_readme_and_the_scenario_list_quote_the_run(lift):
     _, out = lift
     r = read_results(out / "results.csv")
     readme = (SCENARIOS.parent / "README.md").read_text()
+    shipped = (SCENARIOS.parent / "docs" / "scenarios.md").read_text()
     psi = np.degrees(r["mechanics.psi"])
     assert f"psi goes from {psi[0]:.1f} deg to {psi[-1]:.1f} deg at 20 s" in readme
-    assert f"instead of {np.max(r['hydraulics.p1']) / 1e6:.1f} MPa" in readme
+    assert f"instead of {np.max(r['hydraulics.p1']) / 1e6:.1f} MPa" in shipped

@@ -190,16 +190,16 @@ def test_defaults_are_the_working_lift_and_table_1_stays_verbatim():
     assert {n: printed[n] for n in ("k3", "b3", "Q1")} == {"k3": 107.0, "b3": 200.0, "Q1": 1.33e-5}
 
 
-def test_readme_table_gives_every_parameter_its_default_and_unit(built_fmus):
-    """The README's parameter table names every parameter of every built-in FMU with its default and unit."""
+def test_fmus_doc_table_gives_every_parameter_its_default_and_unit(built_fmus):
+    """docs/fmus.md's parameter table names every parameter of every built-in FMU with its default and unit."""
     import re
 
     short = {"M": ["Mechanics"], "H": ["Hydraulics"], "VF": ["HydraulicsVariableFlow"],
              "RV": ["HydraulicsReliefValve"], "CB": ["HydraulicsCounterbalance"], "all": list(build.BUILTIN),
              "hydraulic": ["Hydraulics", "HydraulicsVariableFlow", "HydraulicsReliefValve",
                            "HydraulicsCounterbalance"]}
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    rows = re.findall(r"^\| `(\w+)` \| ([^|]+) \| ([^|]+) \| ([^|]+) \|", readme, re.M)
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "fmus.md").read_text()
+    rows = re.findall(r"^\| `(\w+)` \| ([^|]+) \| ([^|]+) \| ([^|]+) \|", doc, re.M)
     table = {}
     for name, default, unit, fmus in rows:
         for f in fmus.strip().split(", "):
@@ -212,8 +212,8 @@ def test_readme_table_gives_every_parameter_its_default_and_unit(built_fmus):
                 declared[(fmu, v.name)] = (v.start, v.unit or "text", v.type)
     assert set(table) == set(declared)
     for key, (start, unit, type_) in declared.items():
-        default, readme_unit = table[key]
-        assert readme_unit == unit, key
+        default, doc_unit = table[key]
+        assert doc_unit == unit, key
         assert (float(default) == float(start)) if type_ == "Real" else default == f'`"{start}"`', key
 
 

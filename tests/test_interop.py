@@ -522,9 +522,9 @@ def test_bridgelift_runs_an_ssp_made_elsewhere(built_fmus, tmp_path):
 
 # --------------------------------------------------------------------------- a host that is not Python
 
-def readme_preload_line():
-    """The README's line that preloads libpython for a host that is not Python."""
-    lines = [line.strip() for line in (REPO / "README.md").read_text().splitlines()
+def documented_preload_line():
+    """docs/fmus.md's line that preloads libpython for a host that is not Python."""
+    lines = [line.strip() for line in (REPO / "docs" / "fmus.md").read_text().splitlines()
              if line.strip().startswith("LD_PRELOAD=")]
     assert len(lines) == 1, lines
     return lines[0]
@@ -551,9 +551,9 @@ def test_a_c_host_runs_the_fmu_with_libpython_preloaded(built_fmus, tmp_path):
     bare = subprocess.run(args, env=env, capture_output=True, text=True)
     assert bare.returncode == 2 and "undefined symbol: _Py" in bare.stderr, bare.stderr
 
-    # The README's command, run by the shell as a user would, with this interpreter as python3
-    # and our host in place of the README's example host.
-    line = readme_preload_line()
+    # docs/fmus.md's command, run by the shell as a user would, with this interpreter as python3
+    # and our host in place of the documented example host.
+    line = documented_preload_line()
     assert line.startswith('LD_PRELOAD="$(python3 -c ') and line.endswith(" my-fmi-host"), line
     command = line.replace("python3", shlex.quote(sys.executable), 1).replace(
         "my-fmi-host", " ".join(shlex.quote(a) for a in args))
@@ -723,7 +723,7 @@ def test_ecos_command_line_needs_libpython_preloaded(built_fmus, tmp_path):
     bare = subprocess.run(args, env=env, capture_output=True, text=True, cwd=tmp_path)
     # It dies without a word (SIGSEGV), not with the loader's "undefined symbol" of a plain dlopen.
     assert bare.returncode != 0 and "undefined symbol" not in bare.stdout + bare.stderr
-    command = readme_preload_line().replace("python3", shlex.quote(sys.executable), 1).replace(
+    command = documented_preload_line().replace("python3", shlex.quote(sys.executable), 1).replace(
         "my-fmi-host", " ".join(shlex.quote(a) for a in args))
     preloaded = subprocess.run(["bash", "-c", command], env=env, capture_output=True, text=True, cwd=tmp_path)
     assert preloaded.returncode == 0, preloaded.stderr

@@ -1,5 +1,5 @@
-"""The README's command-line synopsis names every option each subcommand's --help has, and no
-other; `sweep --help` names every setting --vary takes."""
+"""docs/cli.md's command-line synopsis names every option each subcommand's --help has, and no
+other; `sweep --help` names every setting --vary takes; docs/layout.md names every module."""
 import argparse
 import re
 from pathlib import Path
@@ -7,12 +7,14 @@ from pathlib import Path
 from bridgelift import cli
 from bridgelift.master.variant import SETTINGS
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+CLI_DOC = ROOT / "docs" / "cli.md"
+LAYOUT_DOC = ROOT / "docs" / "layout.md"
 
 
 def _synopsis():
-    """{subcommand: set of --options} from the README's ``` block after '## The command line'."""
-    text = README.read_text().split("## The command line", 1)[1].split("```", 2)[1]
+    """{subcommand: set of --options} from docs/cli.md's ``` block after '# The command line'."""
+    text = CLI_DOC.read_text().split("# The command line", 1)[1].split("```", 2)[1]
     options, command = {}, None
     for line in text.splitlines():
         m = re.match(r"bridgelift (\S+)", line)
@@ -31,17 +33,17 @@ def _subparsers():
     return action.choices
 
 
-def test_readme_synopsis_lists_every_option_of_every_subcommand():
+def test_cli_doc_synopsis_lists_every_option_of_every_subcommand():
     synopsis = _synopsis()
     for name, sub in _subparsers().items():
         options = {s for a in sub._actions for s in a.option_strings if s not in ("-h", "--help")}
         # an option with a short and a long spelling is listed once, by either
         listed = {frozenset(a.option_strings) for a in sub._actions if a.option_strings and "-h" not in a.option_strings}
         shown = synopsis.get(name)
-        assert shown is not None, f"README synopsis has no line for {name}"
+        assert shown is not None, f"docs/cli.md synopsis has no line for {name}"
         missing = [sorted(o) for o in listed if not o & shown]
         extra = shown - options
-        assert not missing and not extra, f"{name}: README lacks {missing}, names {sorted(extra)} it does not take"
+        assert not missing and not extra, f"{name}: docs/cli.md lacks {missing}, names {sorted(extra)} it does not take"
 
 
 def test_sweep_vary_help_names_every_setting():
@@ -49,9 +51,9 @@ def test_sweep_vary_help_names_every_setting():
     assert [s for s in SETTINGS if s not in vary.help] == []
 
 
-def test_readme_names_every_module_of_the_master_and_of_the_bridge():
-    section = README.read_text().split("## The master", 1)[1].split("\n## ", 1)[0]
+def test_layout_doc_names_every_module_of_the_master_and_of_the_bridge():
+    section = LAYOUT_DOC.read_text().split("## The master", 1)[1].split("\n## ", 1)[0]
     master, bridge = section.split("in `bridgelift/`", 1)
     for folder, text in (("master", master), ("bridgelift", bridge)):
-        modules = sorted(f.name for f in (README.parent / folder).glob("*.py") if f.name != "__init__.py")
+        modules = sorted(f.name for f in (ROOT / folder).glob("*.py") if f.name != "__init__.py")
         assert [m for m in modules if f"`{m}`" not in text] == [], folder
