@@ -1,10 +1,13 @@
 """docs/cli.md's command-line synopsis names every option each subcommand's --help has, and no
-other; `sweep --help` names every setting --vary takes; docs/layout.md names every module."""
+other; `sweep --help` names every setting --vary takes; docs/layout.md names every module; the
+README's worked examples use options and files that exist."""
 import argparse
 import re
+import shlex
 from pathlib import Path
 
 from bridgelift import cli
+from bridgelift.fmus import build
 from bridgelift.master.variant import SETTINGS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -57,3 +60,26 @@ def test_layout_doc_names_every_module_of_the_master_and_of_the_bridge():
     for folder, text in (("master", master), ("bridgelift", bridge)):
         modules = sorted(f.name for f in (ROOT / folder).glob("*.py") if f.name != "__init__.py")
         assert [m for m in modules if f"`{m}`" not in text] == [], folder
+
+
+def test_the_readme_examples_use_commands_and_files_that_exist():
+    """Every `$ bridgelift ...` line of the README's examples parses with today's options, and the
+    `sed` lines that swap the hydraulics FMU each change exactly one line of the scenario they copy."""
+    readme = (ROOT / "README.md").read_text()
+    commands = [line[2:] for line in readme.splitlines() if line.startswith("$ bridgelift ")]
+    assert len(commands) >= 6, commands
+    parser = cli.build_parser()
+    for command in commands:
+        try:
+            parser.parse_args(shlex.split(command)[1:])
+        except SystemExit:
+            raise AssertionError(f"README: `{command}` is not a valid bridgelift command line") from None
+    swaps = re.findall(r"^\$ sed '(s(.)(.*?)\2(.*?)\2)' (\S+) > \S+$", readme, re.M)
+    assert len(swaps) >= 3, swaps
+    built = [shlex.split(c)[shlex.split(c).index("--out") + 1] for c in commands if c.startswith("bridgelift fmus ")]
+    for _, _, old, new, source in swaps:
+        assert (ROOT / source).read_text().count(old) == 1, f"README: `{old}` is not one line of {source}"
+        fmu = new.split('"')[1]
+        # a built-in model, a file in the checkout, or one an earlier `bridgelift fmus --out DIR` writes
+        assert (fmu in build.BUILTIN or (ROOT / fmu).is_file()
+                or str(Path(fmu).parent) in built), f"README: no FMU {fmu}"
