@@ -10,6 +10,13 @@ module, or a `file.py` that the sweep ships to its workers). The spec is the col
 in sweep.csv. The built-ins read the variables by name (`<instance>.psi`, ...), so they
 work on any scenario that records them; on a run that failed they measure the rows it
 computed. Units are SI: rad, s, Pa, J.
+
+An empty value (None) is honest, never a stand-in number: `lift_time` is empty when psi
+never falls below the angle within the run, a settling time (and `damping_time`) when the
+rate has not settled by the run's end (`UNREACHED` says it in words; a metric that could
+not be computed says why in the row's warnings instead). `final`, `min` and `max` take a
+recorded variable (`max=hyd.p1`): the defaults of a sweep of a scenario that is not the
+bridge (see `defaults`).
 """
 from __future__ import annotations
 
@@ -48,8 +55,28 @@ def _phi_max(data, arg):
     return float(np.max(np.abs(r["phi"][inside]))) if inside.any() else None
 
 
+def _settled(data, variable):
+    """Settling time [s] of `variable`, None if it was still above the threshold at the run's last row."""
+    r = series(data, variable)
+    t = settling_time(r, variable)
+    return None if len(r["time"]) and t >= r["time"][-1] else t
+
+
 def _settling(variable):
-    return lambda data, arg: settling_time(series(data, variable), variable)
+    return lambda data, arg: _settled(data, variable)
+
+
+def _damping_time(data, arg):
+    times = [_settled(data, v) for v in ("q_dot", "y_dot", "phi_dot")]
+    return None if None in times else max(times)
+
+
+def _of_variable(reduce):
+    def measure(data, arg):
+        if arg not in data.dtype.names:
+            raise KeyError(f"no recorded variable {arg!r} (recorded: {', '.join(data.dtype.names[1:])})")
+        return float(reduce(data[arg]))
+    return measure
 
 
 def _error(variable):
@@ -84,17 +111,39 @@ METRICS = {
     "psi_end": Builtin(lambda d, a: float(series(d, "psi")["psi"][-1]), "rad", "psi at the stop time"),
     "phi_max": Builtin(_phi_max, "rad", f"max |phi| over {PHI_WINDOW[0]:g}-{PHI_WINDOW[1]:g} s (=A:B for "
                                         f"another window [s])"),
-    "q_dot_settling": Builtin(_settling("q_dot"), "s", "settling time of q_dot (docs/fidelity.md)"),
-    "y_dot_settling": Builtin(_settling("y_dot"), "s", "settling time of y_dot (docs/fidelity.md)"),
-    "phi_dot_settling": Builtin(_settling("phi_dot"), "s", "settling time of phi_dot (docs/fidelity.md)"),
-    "damping_time": Builtin(lambda d, a: max(settling_time(series(d, v), v) for v in ("q_dot", "y_dot", "phi_dot")),
-                            "s", "latest settling time of q_dot, y_dot, phi_dot (docs/fidelity.md)"),
+    "q_dot_settling": Builtin(_settling("q_dot"), "s", "settling time of q_dot (docs/fidelity.md; empty: "
+                                                       "not settled within the run)"),
+    "y_dot_settling": Builtin(_settling("y_dot"), "s", "settling time of y_dot (docs/fidelity.md; empty: "
+                                                       "not settled within the run)"),
+    "phi_dot_settling": Builtin(_settling("phi_dot"), "s", "settling time of phi_dot (docs/fidelity.md; "
+                                                           "empty: not settled within the run)"),
+    "damping_time": Builtin(_damping_time, "s", "latest settling time of q_dot, y_dot, phi_dot "
+                                                "(docs/fidelity.md; empty: one not settled within the run)"),
     "energy_residual": Builtin(_energy_residual, "J", "interface energy residual max |W_n - W_psi|"),
     "psi_error": Builtin(_error("psi"), "rad", "coupling error: max |psi - psi of the monolithic reference|",
                          reference=True),
     "p1_error": Builtin(_error("p1"), "Pa", "coupling error: max |p1 - p1 of the monolithic reference|",
                         reference=True),
+    "final": Builtin(_of_variable(lambda x: x[-1]), "", "=VARIABLE: its value at the run's last row"),
+    "min": Builtin(_of_variable(np.min), "", "=VARIABLE: its least value"),
+    "max": Builtin(_of_variable(np.max), "", "=VARIABLE: its greatest value"),
 }
+
+#: Bridge metrics (by name) that read the variables of the TMM-3M bridge.
+BRIDGE = tuple(name for name in METRICS if name not in ("final", "min", "max"))
+#: What an empty value of a metric means when the row's warnings give no other reason.
+UNREACHED = {"lift_time": "lift not reached",
+             **dict.fromkeys(("q_dot_settling", "y_dot_settling", "phi_dot_settling", "damping_time"),
+                             "not settled")}
+
+
+def defaults(sc, bridge: bool) -> list[str]:
+    """The metric specs of a sweep given none: every bridge metric that needs no reference when
+    `bridge` (the scenario is the bridge they were made for), else `final`, `min` and `max` of
+    each variable `sc` records."""
+    if bridge:
+        return [name for name in BRIDGE if not METRICS[name].reference]
+    return [f"{kind}={inst}.{var}" for inst, var in sc.record for kind in ("final", "min", "max")]
 
 
 def needs_reference(specs) -> bool:
@@ -113,6 +162,8 @@ def check(spec: str) -> str | None:
     if name not in METRICS:
         return (f"metric {spec!r}: no built-in metric {name!r}{did_you_mean(name, METRICS)}; built-in: "
                 f"{', '.join(METRICS)}, or a plug-in 'module:function'")
+    if name in ("final", "min", "max"):
+        return None if arg else f"metric {spec!r}: expected a recorded variable after '=' ({name}=INSTANCE.VARIABLE)"
     if arg and name not in ("lift_time", "phi_max"):
         return f"metric {spec!r}: {name} takes no argument"
     try:

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from bridgelift import metrics as metrics_mod
+from bridgelift import monolithic
 from bridgelift.api import prepare, reference, simulate
 from bridgelift.master import scenario as scenario_mod
 from bridgelift.master.engine import Engine, materialize, pack
@@ -43,8 +44,9 @@ from bridgelift.master.rules import did_you_mean
 from bridgelift.master.variant import INTEGER_SETTINGS, SETTINGS, unknown_parameter
 
 SAMPLES = ("grid", "random", "lhs")
-#: The default metrics: every built-in one that needs no reference solution, with its default argument.
-DEFAULT_METRICS = tuple(name for name, m in metrics_mod.METRICS.items() if not m.reference)
+#: The default metrics of a sweep of the bridge: every bridge metric that needs no reference
+#: solution, with its default argument (other scenarios: see `metrics.defaults`).
+DEFAULT_METRICS = tuple(metrics_mod.defaults(None, bridge=True))
 #: Columns of sweep.csv before the varied values and after them come the metrics.
 COLUMNS = ("run",)
 OUTCOME = ("status", "reason", "warnings", "wall_time")
@@ -418,14 +420,17 @@ def plan(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, fmu
     sample = sample or table.get("sample", "grid")
     n = n if n is not None else table.get("n")
     seed = seed if seed is not None else table.get("seed")
-    specs = list(metrics if metrics is not None else table.get("metrics", DEFAULT_METRICS))
-    problems = [p for p in map(metrics_mod.check, specs) if p]
-    runs = []
+    runs, problems = [], []
     try:
         runs = samples(vary, sample, n, seed, where)
     except SweepError as err:
         problems += err.problems
     sc = prepare(scenario, fmu_dir, None, step=step, stop=stop, algorithm=algorithm)
+    specs = metrics if metrics is not None else table.get("metrics")
+    if specs is None:  # the bridge's metrics only where they mean what they say
+        specs = metrics_mod.defaults(sc, bridge=not monolithic.roles(sc)[1])
+    specs = list(specs)
+    problems[:0] = [p for p in map(metrics_mod.check, specs) if p]
     # Misspelt names stop the sweep before anything runs; a value that a run cannot take
     # (out of range, of the wrong type) is that run's row.
     problems += [p for v in vary if v.name not in SETTINGS and (p := unknown_parameter(sc.instances, v.name))]
@@ -473,7 +478,8 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
 
     `vary` is a list of specs (`"hydraulics.Q1=3e-4:6e-4:7"`, ...) or Vary objects; with a
     TOML path, its [sweep] table gives what is not passed. `metrics` are metric specs
-    (default: DEFAULT_METRICS). `scheduler`/`workers` choose the engine (see master.engine;
+    (default: DEFAULT_METRICS for a bridge of built-in models, else the final, least and
+    greatest value of each recorded variable: `metrics.defaults`). `scheduler`/`workers` choose the engine (see master.engine;
     workers=0: serial here). `out` is the folder for sweep.csv, sweep.json and the figures
     (None: nothing written); `keep_results` keeps each run's results.csv and summary.json
     in out/runs/<run>/; `resume` keeps the rows of an earlier sweep.csv there and runs only
@@ -536,10 +542,11 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
         engine.close()
         rows.rewrite_sorted()
         if out is not None:
-            from bridgelift.sweep_plots import plot_sweep
+            from bridgelift.sweep_plots import plot_sweep, units_of
 
             plot_sweep(rows.rows, [v.name for v in p.vary], p.metrics, out, p.sample,
-                       title=Path(p.scenario.path).stem)
+                       title=Path(p.scenario.path).stem, units=units_of(p.scenario, [v.name for v in p.vary],
+                                                                        p.metrics))
         # A signal up to here (the figures included) is this sweep's interruption, never lost.
         interrupted = interrupted or interrupts.received is not None
         signal_name = interrupts.name or "SIGINT (Ctrl-C)"

@@ -248,6 +248,27 @@ def test_bad_input_exits_2_and_writes_nothing(fmu_dir, tmp_path, capsys):
     assert "'hydraulics.p_sett'" in capsys.readouterr().err
 
 
+def test_default_metrics_of_a_scenario_that_is_not_the_bridge(fmu_dir, tmp_path):
+    """Another model's `hyd.p1` is no bridge's p1: its final, least and greatest values instead."""
+    path = tmp_path / "alone.toml"
+    path.write_text('[simulation]\nstep = 1e-3\nstop = 0.05\n\n[fmus.hyd]\nfmu = "Hydraulics"\n\n'
+                    '[fmus.hyd.start]\npsi = 2.5\npsi_dot = 0.0\n\n'
+                    '[record]\nvariables = ["hyd.p1", "hyd.F_n"]\n')
+    sc = builtin_models.load(path, fmu_dir=fmu_dir)
+    assert sc.record == [("hyd", "p1"), ("hyd", "F_n")]
+    rows = bridgelift.sweep(path, ["hyd.Q1=3e-4,6e-4"], workers=0, fmu_dir=fmu_dir, out=tmp_path / "out")
+    specs = [f"{kind}=hyd.{v}" for v in ("p1", "F_n") for kind in ("final", "min", "max")]
+    assert list(rows[0])[-6:] == specs and "p1_peak" not in rows[0]
+    for r in rows:
+        assert r["status"] == "completed" and not r["warnings"], r
+        assert r["min=hyd.p1"] <= r["final=hyd.p1"] <= r["max=hyd.p1"]
+    assert rows[1]["max=hyd.p1"] > rows[0]["max=hyd.p1"]  # more flow, more pressure
+    record = json.loads((tmp_path / "out" / "sweep.json").read_text())
+    assert record["metrics"] == specs
+    # The bridge keeps the bridge's metrics.
+    assert sweeps.plan(VALVE, ["hydraulics.Q1=3e-4,6e-4"], fmu_dir=fmu_dir).metrics == list(sweeps.DEFAULT_METRICS)
+
+
 def test_sweep_table_in_the_scenario_file(fmu_dir, tmp_path):
     text = VALVE.read_text() + ('\n[sweep]\nsample = "lhs"\nn = 3\nseed = 1\nmetrics = ["p1_peak"]\n'
                                 '[sweep.vary]\n"hydraulics.p_set" = "30e6:60e6"\n')
