@@ -235,14 +235,16 @@ def _reference(base, step, rtol, progress, times=None):
 
 
 def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu_dir=None, rtol=1e-10,
-              progress=print, scheduler=None, tolerances=()):
+              progress=print, scheduler=None, tolerances=(), engine=None):
     """Run every combination of `algorithms` x `orders` x `steps` [s] of scenario `path` into `out`,
     and, for each tolerance in `tolerances`, every `algorithms` x `orders` error-controlled
     from the first of `steps`.
 
     `stop` [s] overrides the scenario's stop time; `jobs` is the number of worker processes
     of the local cluster (default: the CPUs), `scheduler` the address of an existing Dask
-    cluster to run on instead; `rtol` is the reference's tolerance.
+    cluster to run on instead; `engine`, a started `master.engine.Engine`, runs them instead
+    of one started (and closed) here, so that studies in a row start their cluster once;
+    `rtol` is the reference's tolerance.
     Returns (rows, summary). The scenario is checked first (ScenarioError, nothing run) and
     must be a bridge of built-in models, which the reference can solve. SIGINT (Ctrl-C) or
     SIGTERM once the scenario is checked stops it: no new run starts, the rows so far are
@@ -254,15 +256,20 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
     # SIGINT and SIGTERM from here on only set `received` (nothing is cut half-way, the
     # cluster's start included); the loop then stops and the rows so far are kept.
     with Interrupts() as interrupts, interrupts.deferred():
-        return _run_combinations(path, base, rp, steps, algorithms, orders, out, stop, jobs, fmu_dir, rtol,
-                                 progress, scheduler, tolerances, interrupts)
+        # Started first: a scheduler that does not answer leaves the folder as it was.
+        own = engine is None
+        engine = Engine(scheduler, jobs or os.cpu_count() or 1).start() if own else engine
+        try:
+            return _run_combinations(path, base, rp, steps, algorithms, orders, out, rtol, progress, tolerances,
+                                     interrupts, engine)
+        finally:
+            if own:
+                engine.close()
 
 
-def _run_combinations(path, base, rp, steps, algorithms, orders, out, stop, jobs, fmu_dir, rtol, progress,
-                      scheduler, tolerances, interrupts):
-    """run_study's runs, table, summary and figures once the scenario is checked."""
-    # Started first: a scheduler that does not answer leaves the folder as it was.
-    engine = Engine(scheduler, jobs or os.cpu_count() or 1).start()
+def _run_combinations(path, base, rp, steps, algorithms, orders, out, rtol, progress, tolerances, interrupts,
+                      engine):
+    """run_study's runs, table, summary and figures on the started `engine` once the scenario is checked."""
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("study.csv", "study.json", "error_vs_step.png", "error_vs_wall.png", "energy_residual.png"):
         (out / stale).unlink(missing_ok=True)
@@ -302,7 +309,6 @@ def _run_combinations(path, base, rp, steps, algorithms, orders, out, stop, jobs
         interrupted = True
     finally:
         outcomes.close()
-        engine.close()
     table.rewrite_sorted()
     summary = summarize(table.rows)
     plot_study(table.rows, out, title=base.path.stem)
@@ -328,51 +334,134 @@ def pareto_front(rows):
     return front
 
 
-def plot_study(rows, out, title=""):
-    """Log-log figures of a study: max psi error against step and against wall time, energy residual."""
-    import matplotlib  # here, not with the module: a slow import that only figures need
+#: Line style and marker of each extrapolation order: hollow markers of falling size, so that
+#: orders whose curves coincide (the iterative algorithms converge to one) all stay visible.
+ORDER_STYLES = {0: ("-", "o", 9), 1: ("--", "s", 6.5), 2: (":", "^", 4.5)}
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    pairs = {}
+def _algorithm_colours(algorithms):
+    """One colour per algorithm, the same in every figure of a study."""
+    palette = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
+    return {alg: palette[k % len(palette)] for k, alg in enumerate(sorted(algorithms))}
+
+
+def _log_ticks(axis, lo, hi, fmt=None):
+    """Log-axis ticks whose labels do not run together: decades only over more than two decades,
+    else 1, 2 and 5 of each; no labels on the minor ticks. `fmt(value)`: the label (default: 10^n)."""
+    from matplotlib.ticker import FuncFormatter, LogFormatterSciNotation, LogLocator, NullFormatter
+
+    decades = math.log10(hi / lo) if lo > 0 and hi > lo else 0.0
+    subs = (1.0,) if decades > 2 else (1.0, 2.0, 5.0)
+    axis.set_major_locator(LogLocator(base=10, subs=subs, numticks=12))
+    axis.set_major_formatter(FuncFormatter(lambda v, _: fmt(v)) if fmt else LogFormatterSciNotation(
+        labelOnlyBase=False))
+    axis.set_minor_formatter(NullFormatter())
+
+
+def _ms(value):
+    return f"{value * 1e3:g}"
+
+
+def _style(k):
+    return ORDER_STYLES.get(k, ("-.", "D", 4))
+
+
+def _draw(ax, rs, xkey, ykey, colour, k, label, **extra):
+    """One curve of (xkey, ykey) over the rows `rs` in the colour of its algorithm and the style of order k."""
+    line, marker, size = _style(k)
+    ax.loglog([r[xkey] for r in rs], [r[ykey] for r in rs], ls=line, marker=marker, ms=size, color=colour,
+              mfc="none" if k in (0, 1) else colour, mew=1.3, lw=1.4, label=label, **extra)
+
+
+def error_figure(rows, xkey, ykey, ylabel, title=""):
+    """Figure of `ykey` against `xkey` ("step" [s] or "wall_time" [s]) of a study's rows.
+
+    Against the step: small multiples, one panel per algorithm in its colour (the others in
+    grey behind it), one style per extrapolation order. Against wall time: one panel, with
+    the error-controlled runs and the Pareto front. The legend is outside the panels; red x:
+    an unstable run."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+    pairs, adaptive = {}, {}
     for r in rows:
-        if "max_psi" in r and r.get("tolerance") is None:
-            pairs.setdefault((r["algorithm"], r["extrapolation"]), []).append(r)
-    adaptive = {}
-    for r in rows:
-        if "max_psi" in r and r.get("tolerance") is not None:
-            adaptive.setdefault((r["algorithm"], r["extrapolation"]), []).append(r)
-    figures = [("error_vs_step.png", "step", "communication step [s]", "max_psi", "max |psi error| [rad]"),
-               ("error_vs_wall.png", "wall_time", "wall time [s]", "max_psi", "max |psi error| [rad]"),
-               ("energy_residual.png", "step", "communication step [s]", "energy_residual_max",
-                "max |W_n - W_psi| [J]")]
-    for name, xkey, xlabel, ykey, ylabel in figures:
-        fig, ax = plt.subplots(figsize=(7, 5), constrained_layout=True)
-        for (alg, k), rs in sorted(pairs.items()):
-            rs = sorted((r for r in rs if r.get(ykey) is not None and r.get(xkey)), key=lambda r: r["step"])
-            if not rs:
+        if ykey in r and r.get(ykey) is not None and r.get(xkey):
+            (pairs if r.get("tolerance") is None else adaptive).setdefault(
+                (r["algorithm"], r["extrapolation"]), []).append(r)
+    pairs = {key: sorted(rs, key=lambda r: r["step"]) for key, rs in sorted(pairs.items())}
+    algorithms = sorted({alg for alg, _ in pairs} | {alg for alg, _ in adaptive})
+    colours = _algorithm_colours(algorithms)
+    panels = algorithms if xkey == "step" and len(algorithms) > 1 else [None]
+    cols = min(2, len(panels))
+    nrows = math.ceil(len(panels) / cols)
+    single = panels == [None]
+    fig = Figure(figsize=(10.0, 5.0) if single else (4.3 * cols + 2.6, 3.4 * nrows + 0.6), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, cols, squeeze=False, sharex=True, sharey=True)
+    xs = [r[xkey] for rs in [*pairs.values(), *adaptive.values()] for r in rs]
+    ys = [r[ykey] for rs in [*pairs.values(), *adaptive.values()] for r in rs if r[ykey] > 0]
+    for ax, panel in zip(axes.flat, panels):
+        for (alg, k), rs in pairs.items():
+            if panel is not None and alg != panel:
+                line, marker, _ = _style(k)
+                ax.loglog([r[xkey] for r in rs], [r[ykey] for r in rs], ls=line, color="0.82", lw=1, zorder=1)
                 continue
-            line, = ax.loglog([r[xkey] for r in rs], [r[ykey] for r in rs], "o-" if alg == "jacobi" else "s--",
-                              label=f"{alg}, extrapolation {k}")
+            _draw(ax, rs, xkey, ykey, colours[alg], k, f"{alg}, extrapolation {k}", zorder=3)
             bad = [r for r in rs if not r["stable"]]
             if bad:
-                ax.loglog([r[xkey] for r in bad], [r[ykey] for r in bad], "x", color="red", ms=10)
-        if xkey == "wall_time":
-            for (alg, k), rs in sorted(adaptive.items()):
-                rs = sorted(rs, key=lambda r: -r["tolerance"])
-                tolerances = ", ".join(format(r["tolerance"], "g") for r in rs)
-                ax.loglog([r["wall_time"] for r in rs], [r["max_psi"] for r in rs], "^:",
-                          label=f"{alg}, extrapolation {k}, tolerance {tolerances}")
-            front = pareto_front([r for r in rows if "max_psi" in r and r.get("wall_time") and r["stable"]])
-            if front:
-                ax.step([r["wall_time"] for r in front], [r["max_psi"] for r in front], "k-", where="post",
-                        lw=2, alpha=0.4, label="Pareto front (stable runs)")
-        ax.set_xlabel(xlabel)
-        ax.set_ylabel(ylabel)
-        ax.grid(True, which="both", alpha=0.3)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=8)
-        ax.set_title(f"{title}: {ylabel.split(' [')[0]} (red x: unstable)", fontsize=9)
+                ax.loglog([r[xkey] for r in bad], [r[ykey] for r in bad], "x", color="red", ms=10, mew=2, zorder=4)
+        if panel is not None:
+            ax.set_title(panel, fontsize=10, color=colours[panel])
+        ax.grid(True, which="major", alpha=0.35)
+        ax.grid(True, which="minor", alpha=0.12)
+        if ax in axes[-1]:
+            ax.set_xlabel("communication step [ms]" if xkey == "step" else "wall time [s]")
+        if ax in axes[:, 0]:
+            ax.set_ylabel(ylabel)
+    ax = axes.flat[0]
+    if xkey == "wall_time":
+        for (alg, k), rs in sorted(adaptive.items()):
+            rs = sorted(rs, key=lambda r: -r["tolerance"])
+            tolerances = ", ".join(format(r["tolerance"], "g") for r in rs)
+            ax.loglog([r["wall_time"] for r in rs], [r[ykey] for r in rs], "P-.", color=colours[alg], ms=8,
+                      label=f"{alg}, extrapolation {k}, tolerance {tolerances}")
+        front = pareto_front([r for r in rows if "max_psi" in r and r.get("wall_time") and r["stable"]])
+        if front:
+            ax.step([r["wall_time"] for r in front], [r["max_psi"] for r in front], "k-", where="post",
+                    lw=2, alpha=0.4, label="Pareto front (stable runs)")
+    for a in list(axes.flat)[len(panels):]:
+        a.set_visible(False)
+    if xs and ys:
+        _log_ticks(ax.xaxis, min(xs), max(xs), _ms if xkey == "step" else None)
+        _log_ticks(ax.yaxis, min(ys), max(ys))
+    if single:
+        handles, labels = ax.get_legend_handles_labels()
+    else:  # the panels name the algorithms: the legend says the orders
+        orders = sorted({k for _, k in pairs})
+        handles = [Line2D([], [], ls=_style(k)[0], marker=_style(k)[1], ms=_style(k)[2], color="k",
+                          mfc="none" if k in (0, 1) else "k", mew=1.3) for k in orders]
+        labels = [f"extrapolation {k}" for k in orders]
+        handles.append(Line2D([], [], color="0.82", lw=1))
+        labels.append("the other algorithms")
+    if any(not r["stable"] for rs in pairs.values() for r in rs):
+        handles.append(Line2D([], [], ls="none", marker="x", color="red", ms=9, mew=2))
+        labels.append("unstable run")
+    if handles:
+        fig.legend(handles, labels, loc="outside right upper", fontsize=8, frameon=False)
+    fig.suptitle(f"{title}: {ylabel.split(' [')[0]}" if title else ylabel.split(" [")[0], fontsize=10)
+    return fig
+
+
+def plot_study(rows, out, title=""):
+    """Log-log figures of a study (`error_figure`): max psi error against step and against wall
+    time, energy residual against step; their paths."""
+    figures = [("error_vs_step.png", "step", "max_psi", "max |psi error| [rad]"),
+               ("error_vs_wall.png", "wall_time", "max_psi", "max |psi error| [rad]"),
+               ("energy_residual.png", "step", "energy_residual_max", "max |W_n - W_psi| [J]")]
+    written = []
+    for name, xkey, ykey, ylabel in figures:
+        fig = error_figure(rows, xkey, ykey, ylabel, title)
         fig.savefig(Path(out) / name, dpi=110)
-        plt.close(fig)
+        written.append(Path(out) / name)
+    return written

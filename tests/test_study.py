@@ -6,17 +6,26 @@ from pathlib import Path
 import pytest
 
 from bridgelift import cli, study
+from bridgelift.master.engine import Engine
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 
 
 @pytest.fixture(scope="module")
-def orders(built_fmus, tmp_path_factory):
+def engine():
+    """One local cluster for the studies of this module: started once, as a study reuses it."""
+    with Engine(None, 2) as started:
+        yield started
+
+
+@pytest.fixture(scope="module")
+def orders(built_fmus, tmp_path_factory, engine):
     """A 10 s study at 0.5, 1 and 2 ms, both algorithms, extrapolation orders 0 and 1."""
     out = tmp_path_factory.mktemp("study")
     rows, pairs = study.run_study(SCENARIOS / "tmm3m_lift.toml", steps=[0.5e-3, 1e-3, 2e-3],
                                   algorithms=["jacobi", "gauss-seidel"], orders=[0, 1], out=out, stop=10.0,
-                                  fmu_dir=built_fmus["Mechanics"].parent, progress=lambda line: None)
+                                  fmu_dir=built_fmus["Mechanics"].parent, progress=lambda line: None,
+                                  engine=engine)
     return out, rows, {(p["algorithm"], p["extrapolation"]): p for p in pairs}
 
 
@@ -52,10 +61,20 @@ def test_study_table_and_figures(orders):
         assert (out / name).stat().st_size > 10_000
 
 
-def test_jacobi_well_past_its_limit_is_unstable_and_a_broken_run_is_a_row(built_fmus, tmp_path):
+def test_jacobi_well_past_its_limit_is_unstable_and_a_broken_run_is_a_row(built_fmus, tmp_path, engine,
+                                                                          monkeypatch):
+    workers = set(engine.client.scheduler_info()["workers"])
+
+    def no_second_cluster(*args, **kwargs):
+        raise AssertionError("the study started a cluster of its own")
+
+    monkeypatch.setattr(study, "Engine", no_second_cluster)
     rows, pairs = study.run_study(SCENARIOS / "tmm3m_lift.toml", steps=[4e-3, 32e-3],
                                   algorithms=["jacobi", "no-such-algorithm"], orders=[0], out=tmp_path,
-                                  stop=10.0, fmu_dir=built_fmus["Mechanics"].parent, progress=lambda line: None)
+                                  stop=10.0, fmu_dir=built_fmus["Mechanics"].parent, progress=lambda line: None,
+                                  engine=engine)
+    # A study on a given engine leaves it running, with the same workers, for the next one.
+    assert engine.client.status == "running" and set(engine.client.scheduler_info()["workers"]) == workers
     by = {(r["algorithm"], r["step"]): r for r in rows}
     assert by[("jacobi", 4e-3)]["stable"] and not by[("jacobi", 32e-3)]["stable"]
     assert by[("jacobi", 32e-3)]["status"] == "completed"
@@ -84,7 +103,7 @@ def test_a_run_that_fails_before_its_first_row_is_a_row(built_fmus, tmp_path):
     # p1_0 A1 overflows: F_n is infinite at the initial point, where the run fails.
     path = _scenario(tmp_path, "p1_0 = 1.7e308\nA1 = 10.0\n")
     rows, pairs = study.run_study(path, steps=[1e-3], algorithms=["jacobi"], orders=[0], out=tmp_path / "out",
-                                  fmu_dir=built_fmus["Mechanics"].parent, progress=lambda line: None)
+                                  fmu_dir=built_fmus["Mechanics"].parent, progress=lambda line: None)  # its own cluster
     assert len(rows) == 1 and rows[0]["status"] == "failed" and not rows[0]["stable"]
     assert "hydraulics.F_n is inf at t=0 s" in rows[0]["reason"], rows[0]["reason"]
     assert not (tmp_path / "out" / "runs" / "jacobi_x0_h0.001" / "results.csv").exists()
