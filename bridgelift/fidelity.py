@@ -10,6 +10,7 @@ Only the generated file says what the numbers are, so it cannot drift from the c
 """
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 from math import degrees
@@ -285,11 +286,16 @@ from the paper is the model reading, explained per claim (docs/model.md has the 
 
 
 def study_section(out, root, fmu_dir=None, progress=None):
-    """Markdown of a coupling-error study of root/scenarios/tmm3m_lift.toml (steps 0.5-16 ms)."""
-    rows, pairs = study.run_study(Path(root) / "scenarios" / "tmm3m_lift.toml",
-                                  steps=[0.5e-3, 1e-3, 2e-3, 4e-3, 8e-3, 16e-3],
-                                  algorithms=["jacobi", "gauss-seidel"], orders=[0, 1, 2], out=out,
-                                  fmu_dir=fmu_dir, progress=progress or (lambda line: None))
+    """Markdown of a coupling-error study of root/scenarios/tmm3m_lift.toml (steps 0.5-16 ms)
+    and of the accuracy-per-cost race, both on one local cluster."""
+    from bridgelift.master.engine import Engine
+
+    with Engine(None, os.cpu_count() or 1) as engine:
+        rows, pairs = study.run_study(Path(root) / "scenarios" / "tmm3m_lift.toml",
+                                      steps=[0.5e-3, 1e-3, 2e-3, 4e-3, 8e-3, 16e-3],
+                                      algorithms=["jacobi", "gauss-seidel"], orders=[0, 1, 2], out=out,
+                                      fmu_dir=fmu_dir, progress=progress or (lambda line: None), engine=engine)
+        race = race_lines(Path(out).parent / "race", root, fmu_dir, progress, engine)
     lines = [STUDY_HEADING, "",
              "`bridgelift study scenarios/tmm3m_lift.toml --steps 0.5e-3,1e-3,2e-3,4e-3,8e-3,16e-3`: max |psi "
              "error| [rad] against the reference over the 20 s, per algorithm, input extrapolation order "
@@ -312,20 +318,21 @@ def study_section(out, root, fmu_dir=None, progress=None):
               "error constant. Jacobi with zero-order hold is close to its stability limit at 8 ms (anti-"
               "damping of the 1.3 Hz oil-column mode), which steepens its fitted slope; extrapolation keeps "
               "it stable to 16 ms.", "", "![error against step](img/study_error_vs_step.png)", ""]
-    return "\n".join(lines + race_lines(Path(out).parent / "race", root, fmu_dir, progress))
+    return "\n".join(lines + race)
 
 
 #: The configurations of the accuracy-per-cost comparison: fixed steps [s] and tolerances.
 RACE_STEPS, RACE_TOLERANCES = (4e-3, 8e-3), (1e-3, 1e-4)
 
 
-def race_lines(out, root, fmu_dir=None, progress=None):
+def race_lines(out, root, fmu_dir=None, progress=None, engine=None):
     """Markdown lines comparing fixed-step, error-controlled and iterative runs of the default scenario
-    (Gauss-Seidel family, extrapolation 2) by max psi error [rad] and wall time [s], measured here."""
+    (Gauss-Seidel family, extrapolation 2) by max psi error [rad] and wall time [s], measured here
+    (on `engine`, a started master.engine.Engine, if given)."""
     path = Path(root) / "scenarios" / "tmm3m_lift.toml"
     rows, _ = study.run_study(path, steps=list(RACE_STEPS), algorithms=["gauss-seidel", "iterative-gauss-seidel"],
                               orders=[2], tolerances=list(RACE_TOLERANCES), out=out, fmu_dir=fmu_dir,
-                              progress=progress or (lambda line: None))
+                              progress=progress or (lambda line: None), engine=engine)
     steps = ", ".join(f"{h:g}" for h in RACE_STEPS)
     tols = ", ".join(f"{t:g}" for t in RACE_TOLERANCES)
     lines = ["### Accuracy per cost", "",
