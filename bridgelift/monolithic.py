@@ -204,8 +204,14 @@ def solve_scenario(sc, rtol=1e-10, atol=1e-10, out_dir=None) -> tuple[RunResult,
                         end_stops="k_stop" in rp.parameters)
     for k in range(n):
         check.update(rp.t[k], states["p1"][k], states["psi"][k], states["phi"][k], values["x_cy"][k])
+    t_end = float(rp.t[n - 1]) if n else sc.start
+    # As a co-simulation's summary lists them (master/runner.py): due, acting at, applied; the
+    # solver applies a change at its point, so one there after the last row was not applied.
+    events = [{"time": due, "acts_at": acts, "variable": f"{inst}.{var}", "value": value,
+               "applied": acts < t_end or (acts == t_end and reason is not None)}
+              for (due, *_), (acts, inst, var, value) in zip(sc.events, rp.events)]
     result = RunResult(status="completed" if reason is None else "failed", reason=reason,
-                       start=sc.start, stop=sc.stop, t_end=float(rp.t[n - 1]) if n else sc.start,
+                       start=sc.start, stop=sc.stop, t_end=t_end,
                        step=sc.step, algorithm="monolithic", n_steps=max(n - 1, 0),
                        wall_time=wallclock.perf_counter() - wall, counters={"nfev": stats.get("nfev", 0)},
                        warnings=check.messages(**rp.instances))
@@ -213,4 +219,4 @@ def solve_scenario(sc, rtol=1e-10, atol=1e-10, out_dir=None) -> tuple[RunResult,
         "scenario": str(sc.path), "description": sc.description,
         "solver": {"method": f"scipy {models.MODELS[rp.model].method}", "rtol": rtol, "atol": atol, "atol_p1": atol * 1e7},
         "model": rp.model, "instances": rp.instances, "parameters": rp.parameters,
-        "changes": rp.changes, "regions": check.spans()}
+        "changes": rp.changes, "events": events, "regions": check.spans()}

@@ -70,6 +70,18 @@ def test_scenario_events_become_parameter_changes(tmp_path, built_fmus):
     assert monolithic.problem(sc).changes == [(0.6, "Q1", 0.0)]
 
 
+def test_reference_summary_lists_the_events_as_a_run_does_and_its_figures_get_them(tmp_path, built_fmus):
+    path = _scenario(tmp_path, built_fmus, '\n[[events]]\ntime = 0.5004\nvariable = "hydraulics.Q1"\nvalue = 0.0\n')
+    fmu_dir = str(built_fmus["Mechanics"].parent)
+    assert cli.main(["reference", str(path), "--out", str(tmp_path / "ref"), "--fmu-dir", fmu_dir,
+                     "--no-plots"]) == 0
+    assert cli.main(["run", str(path), "--out", str(tmp_path / "run"), "--fmu-dir", fmu_dir, "--no-plots"]) == 0
+    ref, run = (json.loads((tmp_path / d / "summary.json").read_text())["events"] for d in ("ref", "run"))
+    assert ref == run == [{"time": 0.5004, "acts_at": pytest.approx(0.501), "variable": "hydraulics.Q1",
+                           "value": 0.0, "applied": True}]
+    assert cli._summary_marks(tmp_path / "ref" / "summary.json")["events"] == ref
+
+
 def test_solver_failure_keeps_the_rows_computed_before_it(tmp_path, built_fmus, monkeypatch):
     real = coupled.solve_ivp
 
