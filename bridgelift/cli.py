@@ -523,8 +523,10 @@ def build_parser():
     sw.add_argument("--seed", type=int, help="seed of random and lhs sampling")
     sw.add_argument("--metrics", type=_list(str), help="metrics, comma-separated: built-in names "
                     "(p1_peak, lift_time[=DEG], psi_end, phi_max[=A:B], q_dot_settling, y_dot_settling, "
-                    "phi_dot_settling, damping_time, energy_residual; psi_error, p1_error against the reference) "
-                    "or module:function / file.py:function (default: the built-in ones but the errors)")
+                    "phi_dot_settling, damping_time, energy_residual; psi_error, p1_error against the reference; "
+                    "final=VAR, min=VAR, max=VAR of a recorded variable) or module:function / file.py:function "
+                    "(default: for a bridge of built-in models the bridge's ones but the errors, else final, min "
+                    "and max of each recorded variable)")
     sw.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786); "
                                         "default: a local cluster")
     sw.add_argument("--workers", type=int, help="worker processes of the local cluster (default: the CPUs; "
