@@ -334,9 +334,10 @@ def pareto_front(rows):
     return front
 
 
-#: Line style and marker of each extrapolation order: hollow markers of falling size, so that
-#: orders whose curves coincide (the iterative algorithms converge to one) all stay visible.
-ORDER_STYLES = {0: ("-", "o", 9), 1: ("--", "s", 6.5), 2: (":", "^", 4.5)}
+#: Line style, marker, its size [pt] and whether it is hollow, of each extrapolation order:
+#: markers of falling size, so that orders whose curves coincide (the iterative algorithms
+#: converge to one) all stay visible.
+ORDER_STYLES = {0: ("-", "o", 9, True), 1: ("--", "s", 6.5, True), 2: (":", "^", 4.5, False)}
 
 
 def _algorithm_colours(algorithms):
@@ -362,15 +363,11 @@ def _ms(value):
     return f"{value * 1e3:g}"
 
 
-def _style(k):
-    return ORDER_STYLES.get(k, ("-.", "D", 4))
-
-
-def _draw(ax, rs, xkey, ykey, colour, k, label, **extra):
-    """One curve of (xkey, ykey) over the rows `rs` in the colour of its algorithm and the style of order k."""
-    line, marker, size = _style(k)
-    ax.loglog([r[xkey] for r in rs], [r[ykey] for r in rs], ls=line, marker=marker, ms=size, color=colour,
-              mfc="none" if k in (0, 1) else colour, mew=1.3, lw=1.4, label=label, **extra)
+def _style(k, colour):
+    """Line2D keywords of extrapolation order k in `colour`."""
+    line, marker, size, hollow = ORDER_STYLES.get(k, ("-.", "D", 4, False))
+    return {"ls": line, "marker": marker, "ms": size, "color": colour, "mfc": "none" if hollow else colour,
+            "mew": 1.3}
 
 
 def error_figure(rows, xkey, ykey, ylabel, title=""):
@@ -404,10 +401,11 @@ def error_figure(rows, xkey, ykey, ylabel, title=""):
     for ax, panel in zip(axes.flat, panels):
         for (alg, k), rs in pairs.items():
             if panel is not None and alg != panel:
-                line, marker, _ = _style(k)
-                ax.loglog([r[xkey] for r in rs], [r[ykey] for r in rs], ls=line, color="0.82", lw=1, zorder=1)
+                ax.loglog([r[xkey] for r in rs], [r[ykey] for r in rs], ls=_style(k, None)["ls"], color="0.82",
+                          lw=1, zorder=1)
                 continue
-            _draw(ax, rs, xkey, ykey, colours[alg], k, f"{alg}, extrapolation {k}", zorder=3)
+            ax.loglog([r[xkey] for r in rs], [r[ykey] for r in rs], **_style(k, colours[alg]), lw=1.4,
+                      label=f"{alg}, extrapolation {k}", zorder=3)
             bad = [r for r in rs if not r["stable"]]
             if bad:
                 ax.loglog([r[xkey] for r in bad], [r[ykey] for r in bad], "x", color="red", ms=10, mew=2, zorder=4)
@@ -439,8 +437,7 @@ def error_figure(rows, xkey, ykey, ylabel, title=""):
         handles, labels = ax.get_legend_handles_labels()
     else:  # the panels name the algorithms: the legend says the orders
         orders = sorted({k for _, k in pairs})
-        handles = [Line2D([], [], ls=_style(k)[0], marker=_style(k)[1], ms=_style(k)[2], color="k",
-                          mfc="none" if k in (0, 1) else "k", mew=1.3) for k in orders]
+        handles = [Line2D([], [], **_style(k, "k")) for k in orders]
         labels = [f"extrapolation {k}" for k in orders]
         handles.append(Line2D([], [], color="0.82", lw=1))
         labels.append("the other algorithms")
