@@ -146,6 +146,36 @@ def defaults(sc, bridge: bool) -> list[str]:
     return [f"{kind}={inst}.{var}" for inst, var in sc.record for kind in ("final", "min", "max")]
 
 
+#: Units [SI] of the settings a sweep may vary.
+SETTING_UNITS = {"step": "s", "stop": "s", "step_min": "s", "step_max": "s"}
+
+
+def units_of(sc, names, specs) -> dict:
+    """{name or metric spec: SI unit} of the parameters or settings `names` of scenario `sc` and of
+    the metric `specs`, where known (the model descriptions' units, the built-in metrics'); no
+    entry for a number without unit."""
+    units = {}
+
+    def variable_unit(name):
+        inst, _, var = name.partition(".")
+        md = getattr(sc.instances.get(inst), "model_description", None)
+        found = [v for v in getattr(md, "modelVariables", []) if v.name == var]
+        if found:
+            v = found[0]
+            return v.unit or (v.declaredType.unit if v.declaredType is not None else None)
+        return None
+
+    for name in names:
+        units[name] = SETTING_UNITS.get(name) or variable_unit(name)
+    for spec in specs:
+        name, _, arg = spec.partition("=")
+        if name in ("final", "min", "max"):
+            units[spec] = variable_unit(arg)
+        elif name in METRICS:
+            units[spec] = METRICS[name].unit
+    return {k: v for k, v in units.items() if v and v != "1"}
+
+
 def needs_reference(specs) -> bool:
     """True if a spec is a built-in metric that compares with the monolithic reference."""
     return any(spec.partition("=")[0] in METRICS and METRICS[spec.partition("=")[0]].reference

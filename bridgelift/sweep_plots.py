@@ -12,40 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-from bridgelift.metrics import METRICS, UNREACHED
+from bridgelift.metrics import UNREACHED
 
 #: SI unit -> (display unit, factor from SI): what the figures show.
 DISPLAY = {"Pa": ("MPa", 1e-6), "rad": ("deg", 180 / math.pi), "rad/s": ("deg/s", 180 / math.pi),
            "N": ("kN", 1e-3)}
-#: Units [SI] of the settings a sweep may vary.
-SETTING_UNITS = {"step": "s", "stop": "s", "step_min": "s", "step_max": "s"}
-
-
-def units_of(sc, names, metrics) -> dict:
-    """{varied name or metric spec: SI unit} known for sweep `sc` (model description units of
-    its parameters and recorded variables, the built-in metrics' units)."""
-    units = {}
-
-    def variable_unit(name):
-        inst, _, var = name.partition(".")
-        md = getattr(sc.instances.get(inst), "model_description", None)
-        found = [v for v in getattr(md, "modelVariables", []) if v.name == var]
-        if found:
-            v = found[0]
-            return v.unit or (v.declaredType.unit if v.declaredType is not None else None)
-        return None
-
-    for name in names:
-        units[name] = SETTING_UNITS.get(name) or variable_unit(name)
-    for spec in metrics:
-        name, _, arg = spec.partition("=")
-        if name in ("final", "min", "max"):
-            units[spec] = variable_unit(arg)
-        elif name in METRICS:
-            units[spec] = METRICS[name].unit
-    return {k: v for k, v in units.items() if v and v != "1"}
-
-
 def _display(unit):
     """(label suffix, factor) of an SI unit (no unit: ("", 1))."""
     if not unit:
@@ -206,7 +177,7 @@ def heatmap_figure(rows, names, metrics, grid=True, units=None, title=""):
 def plot_sweep(rows, names, metrics, out, sample, title="", units=None):
     """Write sweep_<name>.png per varied name (and sweep_heatmap.png for two) into `out`; their paths.
 
-    `units`: {varied name or metric: SI unit} (`units_of`), shown in display units."""
+    `units`: {varied name or metric: SI unit} (`metrics.units_of`), shown in display units."""
     written = []
     if not metrics or not _shown(rows, metrics):
         return written

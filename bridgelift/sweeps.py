@@ -480,8 +480,8 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
     TOML path, its [sweep] table gives what is not passed. `metrics` are metric specs
     (default: DEFAULT_METRICS for a bridge of built-in models, else the final, least and
     greatest value of each recorded variable: `metrics.defaults`). `scheduler`/`workers`
-    choose the engine (see master.engine; workers=0: serial here). `out` is the folder for sweep.csv, sweep.json and the figures
-    (None: nothing written); `keep_results` keeps each run's results.csv and summary.json
+    choose the engine (see master.engine; workers=0: serial here). `out` is the folder for
+    sweep.csv, sweep.json and the figures (None: nothing written); `keep_results` keeps each run's results.csv and summary.json
     in out/runs/<run>/; `resume` keeps the rows of an earlier sweep.csv there and runs only
     the others. `step`, `stop`, `algorithm` override the scenario's; `progress(line)` gets
     the lines about the sweep, `stream` the progress of the runs. Raises SweepError or
@@ -504,8 +504,7 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
     interrupted = False
     record = {"scenario": str(p.scenario.path), "settings": p.settings(), "sample": p.sample, "n": p.n,
               "seed": p.seed, "vary": [v.__dict__ for v in p.vary], "metrics": p.metrics,
-              "units": {s: metrics_mod.METRICS[s.partition("=")[0]].unit for s in p.metrics
-                        if s.partition("=")[0] in metrics_mod.METRICS}, "runs": len(p.runs)}
+              "units": metrics_mod.units_of(p.scenario, [], p.metrics), "runs": len(p.runs)}
     # SIGINT and SIGTERM only set `received` (the engine's start, the runs and FMU code are not
     # cut anywhere); the loop below then stops, and the rows so far are kept. A second one raises.
     with Interrupts() as interrupts, interrupts.deferred(), Engine(scheduler, workers) as engine:
@@ -542,11 +541,11 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
         engine.close()
         rows.rewrite_sorted()
         if out is not None:
-            from bridgelift.sweep_plots import plot_sweep, units_of
+            from bridgelift.sweep_plots import plot_sweep
 
             plot_sweep(rows.rows, [v.name for v in p.vary], p.metrics, out, p.sample,
-                       title=Path(p.scenario.path).stem, units=units_of(p.scenario, [v.name for v in p.vary],
-                                                                        p.metrics))
+                       title=Path(p.scenario.path).stem,
+                       units=metrics_mod.units_of(p.scenario, [v.name for v in p.vary], p.metrics))
         # A signal up to here (the figures included) is this sweep's interruption, never lost.
         interrupted = interrupted or interrupts.received is not None
         signal_name = interrupts.name or "SIGINT (Ctrl-C)"

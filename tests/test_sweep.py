@@ -265,6 +265,8 @@ def test_default_metrics_of_a_scenario_that_is_not_the_bridge(fmu_dir, tmp_path)
     assert rows[1]["max=hyd.p1"] > rows[0]["max=hyd.p1"]  # more flow, more pressure
     record = json.loads((tmp_path / "out" / "sweep.json").read_text())
     assert record["metrics"] == specs
+    assert record["units"] == {**{f"{k}=hyd.p1": "Pa" for k in ("final", "min", "max")},
+                               **{f"{k}=hyd.F_n": "N" for k in ("final", "min", "max")}}
     # The bridge keeps the bridge's metrics.
     assert sweeps.plan(VALVE, ["hydraulics.Q1=3e-4,6e-4"], fmu_dir=fmu_dir).metrics == list(sweeps.DEFAULT_METRICS)
 
