@@ -478,10 +478,9 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
 
     `vary` is a list of specs (`"hydraulics.Q1=3e-4:6e-4:7"`, ...) or Vary objects; with a
     TOML path, its [sweep] table gives what is not passed. `metrics` are metric specs
-    (default: DEFAULT_METRICS for a bridge of built-in models, else the final, least and
-    greatest value of each recorded variable: `metrics.defaults`). `scheduler`/`workers`
-    choose the engine (see master.engine; workers=0: serial here). `out` is the folder for
-    sweep.csv, sweep.json and the figures (None: nothing written); `keep_results` keeps each run's results.csv and summary.json
+    (default: `metrics.defaults`). `scheduler`/`workers` choose the engine (see master.engine;
+    workers=0: serial here). `out` is the folder for sweep.csv, sweep.json and the figures
+    (None: nothing written); `keep_results` keeps each run's results.csv and summary.json
     in out/runs/<run>/; `resume` keeps the rows of an earlier sweep.csv there and runs only
     the others. `step`, `stop`, `algorithm` override the scenario's; `progress(line)` gets
     the lines about the sweep, `stream` the progress of the runs. Raises SweepError or

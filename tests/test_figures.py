@@ -73,7 +73,8 @@ def test_a_metric_never_reached_is_said_and_an_unsettled_run_is_marked():
     marks = [line for line in settling.lines if line.get_marker() == "v"]
     assert len(marks) == 1 and list(marks[0].get_xdata()) == [3e-4, 4e-4]
     # The settled runs are the line: no point at the run's end for the others.
-    assert np.allclose(settling.lines[0].get_ydata()[2:], [4.62, 4.63]) and np.isnan(settling.lines[0].get_ydata()[:2]).all()
+    drawn = settling.lines[0].get_ydata()
+    assert np.allclose(drawn[2:], [4.62, 4.63]) and np.isnan(drawn[:2]).all()
 
 
 def test_a_metric_that_failed_is_not_said_to_be_unreached():
