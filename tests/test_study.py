@@ -99,18 +99,20 @@ def _scenario(tmp_path, extra_parameters="", stop=0.05):
     return path
 
 
-def test_a_run_that_fails_before_its_first_row_is_a_row(built_fmus, tmp_path):
+def test_a_run_that_fails_before_its_first_row_is_a_row(built_fmus, tmp_path, engine):
     # p1_0 A1 overflows: F_n is infinite at the initial point, where the run fails.
     path = _scenario(tmp_path, "p1_0 = 1.7e308\nA1 = 10.0\n")
     rows, pairs = study.run_study(path, steps=[1e-3], algorithms=["jacobi"], orders=[0], out=tmp_path / "out",
-                                  fmu_dir=built_fmus["Mechanics"].parent, progress=lambda line: None)  # its own cluster
+                                  fmu_dir=built_fmus["Mechanics"].parent, progress=lambda line: None,
+                                  engine=engine)
     assert len(rows) == 1 and rows[0]["status"] == "failed" and not rows[0]["stable"]
     assert "hydraulics.F_n is inf at t=0 s" in rows[0]["reason"], rows[0]["reason"]
     assert not (tmp_path / "out" / "runs" / "jacobi_x0_h0.001" / "results.csv").exists()
     assert (tmp_path / "out" / "study.json").is_file()
 
 
-def test_runs_compared_to_a_reference_that_stopped_early_are_not_fitted(built_fmus, tmp_path, monkeypatch):
+def test_runs_compared_to_a_reference_that_stopped_early_are_not_fitted(built_fmus, tmp_path, monkeypatch,
+                                                                         engine):
     from bridgelift import coupled
 
     real = coupled.solve_ivp
@@ -124,7 +126,7 @@ def test_runs_compared_to_a_reference_that_stopped_early_are_not_fitted(built_fm
     monkeypatch.setattr(coupled, "solve_ivp", gives_up_at_a_tenth)
     rows, pairs = study.run_study(_scenario(tmp_path, stop=0.2), steps=[1e-3, 2e-3], algorithms=["gauss-seidel"],
                                   orders=[0], out=tmp_path / "out", fmu_dir=built_fmus["Mechanics"].parent,
-                                  progress=lambda line: None)
+                                  progress=lambda line: None, engine=engine)
     for r in rows:
         assert r["stable"] and r["t_end"] == pytest.approx(0.2) and r["compared_to"] == pytest.approx(0.02)
     assert pairs[0]["order_psi"] is None and pairs[0]["fitted_steps"] == []
