@@ -131,3 +131,24 @@ def test_runs_compared_to_a_reference_that_stopped_early_are_not_fitted(built_fm
         assert r["stable"] and r["t_end"] == pytest.approx(0.2) and r["compared_to"] == pytest.approx(0.02)
     assert pairs[0]["order_psi"] is None and pairs[0]["fitted_steps"] == []
     assert pairs[0]["largest_stable_step"] == 2e-3
+
+
+def test_the_fidelity_study_and_race_share_one_cluster(tmp_path, monkeypatch):
+    from bridgelift import fidelity
+    from bridgelift.master import engine as engine_mod
+
+    started, given = [], []
+
+    class OneEngine(engine_mod.Engine):
+        def start(self):
+            started.append(self)
+            return self  # nothing to run: run_study is replaced below
+
+    def run_study(path, **options):
+        given.append(options["engine"])
+        return [], []
+
+    monkeypatch.setattr(engine_mod, "Engine", OneEngine)
+    monkeypatch.setattr(study, "run_study", run_study)
+    fidelity.study_section(tmp_path / "study", SCENARIOS.parent)
+    assert len(started) == 1 and given == [started[0], started[0]]
