@@ -5,12 +5,14 @@ calls once the slaves are open; a scenario that is not one bridge of built-in mo
 """
 from __future__ import annotations
 
-from bridgelift.master.results import Observer
+from operator import itemgetter
+
+from bridgelift.master.results import BlockObserver, Observer
 from bridgelift.monolithic import roles
 from bridgelift.validity import RegionCheck
 
 
-class RegionMonitor(Observer):
+class RegionMonitor(BlockObserver):
     """Warns when the bridge model leaves its physics (p1 < 0, block past upright, piston past
     its stroke); see bridgelift.validity.
 
@@ -18,7 +20,8 @@ class RegionMonitor(Observer):
     slave after initialization. `hydraulic_slave`, if given, is the hydraulic instance: when it
     has a vapour floor p_vap (HydraulicsCounterbalance), the warnings use that floor and past
     upright is no warning (its rod chamber holds the block); when it has a `stroke` it is the
-    cylinder's, and a model with end stops (k_stop) may rest on them.
+    cylinder's, and a model with end stops (k_stop) may rest on them. It sees the points in
+    blocks (results.BlockObserver).
     """
 
     def __init__(self, mechanics: str, hydraulics: str, slave, hydraulic_slave=None):
@@ -37,11 +40,11 @@ class RegionMonitor(Observer):
                                  holds_overrun=two_chamber,
                                  stroke=h.get("stroke") if h is not None and "stroke" in h.parameters else None,
                                  end_stops=h is not None and "k_stop" in h.parameters)
-        self.read = execution.reader(self.columns)
-        self.on_step(execution.time)
+        self.pick = itemgetter(*execution.positions(self.columns))
+        self.check.update(execution.time, *execution.reader(self.columns)())
 
-    def on_step(self, t: float) -> None:
-        self.check.update(t, *self.read())
+    def on_block(self, times: list[float], rows: list[list]) -> None:
+        self.check.update_many(times, map(self.pick, rows))
 
     def on_end(self, result) -> None:
         if not hasattr(self, "check"):  # the run failed before its start

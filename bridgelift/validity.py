@@ -66,18 +66,30 @@ class RegionCheck:
 
     def update(self, t, p1, psi, phi, x_cy=None):
         """Account for the output point at time t [s] (x_cy None: the stroke is not checked)."""
-        interval = 0.0 if self.t_previous is None else t - self.t_previous
-        self.t_previous = t
-        beyond = _beyond_upright(phi, psi, self.p)
+        self.update_many((t,), ((p1, psi, phi, x_cy),))
+
+    def update_many(self, times, points):
+        """`update` for each (p1, psi, phi, x_cy) of `points` at the matching time of `times` [s]."""
         floor = 0.0 if self.floor is None else self.floor
-        out = 0.0 if x_cy is None else max(-x_cy, x_cy - self.stroke)  # [m] past an end
-        for key, measure, inside in (("p1_negative", -p1, p1 < floor),
-                                     ("past_upright", beyond, multibody.past_upright(phi, psi, self.p)),
-                                     ("past_stroke", out, out > 0.0)):
-            r = self.regions[key]
+        stroke, p, past_upright = self.stroke, self.p, multibody.past_upright
+        inside = any(r.inside for r in self.regions.values())
+        for t, (p1, psi, phi, x_cy) in zip(times, points):
+            out = 0.0 if x_cy is None else max(-x_cy, x_cy - stroke)  # [m] past an end
+            low, over, past = p1 < floor, out > 0.0, past_upright(phi, psi, p)
+            # A point outside every region, after one outside too, changes nothing but the time.
+            if low or over or past or inside:
+                self._account(t, p1, psi, phi, x_cy, ((low, -p1), (past, None), (over, out)))
+                inside = low or over or past
+            self.t_previous = t
+
+    def _account(self, t, p1, psi, phi, x_cy, checks):
+        interval = 0.0 if self.t_previous is None else t - self.t_previous
+        for r, (inside, measure) in zip(self.regions.values(), checks):
             if not inside:
                 r.inside = False
                 continue
+            if measure is None:
+                measure = _beyond_upright(phi, psi, self.p)
             if not r.inside:
                 r.spells += 1
                 r.inside = True

@@ -4,7 +4,8 @@ One loop for every run. Before each step the manipulators act (events.Manipulato
 timed events, a stop on a signal); the step policy (stepcontrol: fixed, or
 error-controlled with rollback) takes one accepted step, the coupling algorithm's
 (iterations included) inside it, and samples the observed values; the observers
-(results.Observer: recorders, monitors) then see that point. The loop itself only keeps
+(results.Observer: recorders) then see that point, and the block observers
+(results.BlockObserver: monitors) get the points in blocks. The loop itself only keeps
 time, reports progress and handles failure. Time is kept as integer ticks of 1 ns, like
 libcosim, so that n steps of h never drift and the last step lands exactly on the stop time.
 """
@@ -19,7 +20,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 from .algorithms import Connection, CouplingAlgorithm
 from .registry import ALGORITHMS
 from .events import Event, Events, Manipulator
-from .results import Observer, OutputError, RunResult
+from .results import BlockObserver, Observer, OutputError, RunResult
 from .rollback import CouplingNotConverged
 from .slave import ConfigurationError, FmuError, TerminateRequest, UnknownVariableError, format_time
 from .stepcontrol import StepControl, step_policy
@@ -215,6 +216,13 @@ class Execution:
                                     dict(algorithm_options or {}))
         events = Events(events, slaves, grid, {(c.dst_instance, c.dst_variable) for c in connections})
         self.manipulators = [events, *manipulators] if len(events) else list(manipulators)
+        self._blocked = [o for o in self.observers if isinstance(o, BlockObserver)]
+        # Columns a block observer takes from the algorithm (its connected outputs) are the
+        # algorithm's own, so they need no check.
+        self.columns = list(dict.fromkeys(
+            [*self.columns, *(tuple(c) for o in self._blocked for c in o.columns_for(self.algorithm))]))
+        self._times: list[float] = []  # the points not yet handed to the block observers
+        self._rows: list[list] = []
         self.algorithm.read_along(self.columns)  # one get per slave and step, not two
         self._sampler = _Sampler(slaves, self.algorithm, self.columns)
         self._values: list = []
@@ -227,16 +235,39 @@ class Execution:
         self._started = False  # the stepping began: its statistics go into the result
         self._ran = False
 
+    BLOCK = 512
+    """Points kept for the block observers (results.BlockObserver) before they are handed over."""
+
     def warn(self, message: str) -> None:
         """Record a warning of an observer; it ends up in the RunResult (and summary.json)."""
+        self._hand_over()  # the block observers' warnings of earlier points come first
         self.warnings.append(message)
 
-    def reader(self, columns: Sequence[tuple[str, str]]) -> Callable[[], list]:
-        """A function returning the current values of `columns`, which an observer declared."""
+    def _hand_over(self) -> None:
+        # Emptied before the observers are called: a warning they give calls this again.
+        times, rows = self._times, self._rows
+        if not times:
+            return
+        times, rows = times[:], rows[:]
+        self._times.clear()
+        self._rows.clear()
+        for observer in self._blocked:
+            observer.on_block(times, rows)
+
+    def positions(self, columns: Sequence[tuple[str, str]]) -> list[int]:
+        """Where `columns`, which an observer declared, are in the sampled rows."""
         try:
-            view = [self.columns.index(tuple(c)) for c in columns]
+            return [self.columns.index(tuple(c)) for c in columns]
         except ValueError:
             raise ValueError(f"{list(columns)}: not all declared in an observer's `columns`") from None
+
+    def reader(self, columns: Sequence[tuple[str, str]]) -> Callable[[], list]:
+        """A function returning the current values of `columns`, which an observer declared.
+
+        The list returned may be the execution's own row: read it, do not change it."""
+        view = self.positions(columns)
+        if view == list(range(len(self.columns))):  # all columns, in order: the row itself
+            return lambda: self._values
         if view == list(range(len(view))):  # the first observer's columns: a slice
             n = len(view)
             return lambda: self._values[:n]
@@ -271,8 +302,10 @@ class Execution:
         wall_start = wallclock.perf_counter()
         policy, observers, manipulators, progress = self.policy, self.observers, self.manipulators, self.progress
         step = policy.step
-        # Observers that do nothing per point (a snapshot of the parameters) are not called per point.
-        watching = [o for o in observers if type(o).on_step is not Observer.on_step]
+        # Observers that do nothing per point (a snapshot of the parameters) are not called per
+        # point; block observers are handed the points in blocks, after the others saw them.
+        watching = [o for o in observers if type(o).on_step is not Observer.on_step and o not in self._blocked]
+        times, rows, block = self._times, self._rows, self.BLOCK if self._blocked else 0
         tick, stop = self.grid.start, self.grid.stop
         t_end, reason, unexpected, terminated = None, None, None, None
         try:
@@ -287,11 +320,17 @@ class Execution:
             while tick < stop:
                 for manipulator in manipulators:
                     manipulator.step_commencing(tick)
-                tick, self._values = step(tick)
+                tick, values = step(tick)
+                self._values = values
                 t = self.time = tick / TICKS_PER_SECOND
                 for observer in watching:
                     observer.on_step(t)
-                t_end = t  # every observer saw it
+                if block:
+                    times.append(t)
+                    rows.append(values)
+                    if len(times) >= block:
+                        self._hand_over()
+                t_end = t  # every observer saw it or has it in its block
                 if progress is not None and wallclock.perf_counter() >= next_progress:
                     progress(t, self.start, self.stop)
                     next_progress = wallclock.perf_counter() + PROGRESS_INTERVAL
@@ -312,6 +351,12 @@ class Execution:
     def _finish(self, wall_start: float, t_end: float | None, reason: str | None,
                 unexpected: BaseException | None, terminated: str | None = None) -> RunResult:
         try:
+            # Every point up to t_end, also of a failed or interrupted run (an interrupt may
+            # come between keeping a point and counting it reached).
+            while self._times and (t_end is None or self._times[-1] > t_end):
+                self._times.pop()
+                self._rows.pop()
+            self._hand_over()
             for slave in self.slaves.values():
                 try:
                     slave.terminate()

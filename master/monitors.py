@@ -5,7 +5,11 @@ RunResult, summary.json and the terminal, each with the time it refers to.
 """
 from __future__ import annotations
 
-from .results import Observer
+from operator import itemgetter
+
+import numpy as np
+
+from .results import BlockObserver
 
 #: A run of at least GROWTH_SWINGS swings, each larger than the one before, that grew by
 #: GROWTH_FACTOR or more in all, makes an oscillation look unstable.
@@ -51,6 +55,41 @@ class SwingTracker:
             self.peak = abs(u)
         return found
 
+    def update_many(self, times: list[float], u) -> list[tuple[int, float, str]]:
+        """`update` of each value of `u` (a float64 array) at `times` [s] in turn, the
+        extrema found with numpy and only those taken one by one: for every point at which
+        `update` would have described a growth, (its index, the time [s] the growth began,
+        the description)."""
+        n = len(u)
+        if not n:
+            return []
+        before = np.empty(n)
+        before[0], before[1:] = self.u, u[:-1]
+        du = u - before
+        moving = np.flatnonzero(du != 0.0)
+        found = []
+        if len(moving):
+            directions = np.where(du[moving] > 0.0, 1, -1)
+            previous = np.empty(len(moving), dtype=directions.dtype)
+            previous[0], previous[1:] = self.direction, directions[:-1]
+            # NaN never raises the peak in `update`; fmax skips it the same way.
+            peaks = np.fmax.accumulate(np.abs(u))
+            peak0 = self.peak
+            for k in moving[directions == -previous].tolist():  # u[k - 1] was an extremum
+                if k:
+                    t, value, peak = times[k - 1], float(u[k - 1]), float(peaks[k - 1])
+                    self.peak = peak if peak > peak0 else peak0
+                    description = self._extremum(t, value)
+                else:
+                    description = self._extremum(self.t, self.u)
+                if description is not None:
+                    found.append((k, self.run_start[0], description))
+            self.direction = int(directions[-1])
+            last = float(peaks[-1])
+            self.peak = last if last > peak0 else peak0
+        self.t, self.u = times[-1], float(u[-1])
+        return found
+
     def _extremum(self, t: float, u: float) -> str | None:
         previous, self.extremum = self.extremum, u
         if previous is None:
@@ -70,33 +109,43 @@ class SwingTracker:
         return None
 
 
-class DivergenceMonitor(Observer):
+class DivergenceMonitor(BlockObserver):
     """Warns (once per output) when a connected output oscillates with a steadily growing amplitude.
 
     How an explicit coupling past its stability limit looks, judged by each output's swings
     between extrema (see SwingTracker). Physics that really oscillates with a growing
     amplitude is flagged too; the warning says what was seen, the user judges. Measured on
     the bridge (docs/fidelity.md): silent for Gauss-Seidel at every step up to 50 ms and for
-    Jacobi up to 8 ms; it warns for Jacobi from 12 ms on.
+    Jacobi up to 8 ms; it warns for Jacobi from 12 ms on. It sees the points in blocks
+    (results.BlockObserver), each output's block as one numpy array.
     """
+
+    def columns_for(self, algorithm) -> list[tuple[str, str]]:
+        """The connected outputs: the signals it watches."""
+        return [(inst, name) for inst, names, _ in algorithm.connected_outputs() for name in names]
 
     def on_start(self, execution) -> None:
         self.execution = execution
-        self.outputs = [(f"{inst}.{name}", values, i) for inst, names, values
-                        in execution.algorithm.connected_outputs() for i, name in enumerate(names)]
-        self.trackers = [SwingTracker(execution.time, values[i]) for _, values, i in self.outputs]
+        columns = self.columns_for(execution.algorithm)
+        self.names = [f"{inst}.{name}" for inst, name in columns]
+        self.picks = [itemgetter(i) for i in execution.positions(columns)]
+        start = execution.reader(columns)()
+        self.trackers = [SwingTracker(execution.time, u) for u in start]
         self.warned: set[str] = set()
         self.regions: list[dict] = []
         """{"what", "from", "to"} [s]: where each warned output's swings grew (for the figures)."""
-        self._watched = [(tracker.update, values, i, tracker, name)
-                         for tracker, (name, values, i) in zip(self.trackers, self.outputs)]
 
-    def on_step(self, t: float) -> None:
-        for update, values, i, tracker, name in self._watched:
-            found = update(t, values[i])
-            if found is not None and name not in self.warned:
+    def on_block(self, times: list[float], rows: list[list]) -> None:
+        n = len(rows)
+        found = []  # (point, output, growth's start [s], description), sorted: the order of a point-wise pass
+        for j, (tracker, pick) in enumerate(zip(self.trackers, self.picks)):
+            u = np.fromiter(map(pick, rows), dtype=np.float64, count=n)
+            found += [(k, j, t0, what) for k, t0, what in tracker.update_many(times, u)]
+        for k, j, t0, what in sorted(found):
+            name = self.names[j]
+            if name not in self.warned:
                 self.warned.add(name)
-                self.regions.append({"what": f"{name} unstable", "from": tracker.run_start[0], "to": t})
+                self.regions.append({"what": f"{name} unstable", "from": t0, "to": times[k]})
                 self.execution.warn(f"coupling looks unstable: {name} oscillates with a growing "
-                                    f"amplitude ({found}); use a smaller step, gauss-seidel or input "
+                                    f"amplitude ({what}); use a smaller step, gauss-seidel or input "
                                     f"extrapolation")

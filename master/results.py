@@ -78,6 +78,29 @@ class Observer:
         """The run is over; `result` says how it ended."""
 
 
+class BlockObserver(Observer):
+    """An observer that sees the accepted points in blocks instead of one by one.
+
+    The execution keeps the points of up to `Execution.BLOCK` steps and hands them over
+    with `on_block(times, rows)`: `times` [s] and, for each, the execution's sampled row,
+    all its `columns` in the execution's order (`execution.positions(columns)` says where
+    an observer's own are). A block is handed over when full, before any warning is
+    recorded (so warnings keep the order of the times they refer to) and at the end of
+    every run, failed or interrupted ones included, before `on_end`. Monitors that
+    judge a run as a whole use it: one call per block, numpy on the columns, instead of a
+    call per step. Recorders that must keep every row as it is computed (CsvRecorder)
+    stay per point. `columns_for(algorithm)` may add columns once the run's coupling
+    algorithm is built (the connected outputs, say), after `columns` has been checked.
+    """
+
+    def columns_for(self, algorithm) -> Sequence[tuple[str, str]]:
+        """Columns to sample besides `columns`, given the run's coupling algorithm (default none)."""
+        return ()
+
+    def on_block(self, times: list[float], rows: list[list]) -> None:
+        """The accepted points `times` [s] after those of the previous block, with their sampled rows."""
+
+
 class OutputError(Exception):
     """A result file could not be written (a full disk, a file system gone read-only).
 

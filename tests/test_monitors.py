@@ -136,3 +136,68 @@ def test_region_monitors_watch_a_bridge_of_built_in_models_only(built_fmus):
     assert isinstance(monitor, RegionMonitor) and monitor.names == ("mechanics", "hydraulics")
     other = dataclasses.replace(sc, connections=[c for c in sc.connections if c[1] != "psi_dot"])  # not the bridge
     assert region_monitors(other, slaves) == []
+
+
+def _pointwise(tracker, t, u):
+    return [(k, tracker.run_start[0], found) for k, (tk, uk) in enumerate(zip(t, u))
+            if (found := tracker.update(tk, uk)) is not None]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_swing_tracker_in_blocks_finds_what_a_pointwise_pass_finds(seed):
+    # A growing oscillation with noise, flat stretches (no change: no direction) and repeated values.
+    rng = np.random.default_rng(seed)
+    t = list(np.linspace(0.0, 20.0, 4001))
+    u = np.exp(0.3 * np.array(t)) * np.sin(3.0 * np.array(t))
+    u[2000:2300] += 0.05 * rng.standard_normal(300)
+    u[1000:1100] = u[1000]
+    u = np.round(u, 3)
+    one = SwingTracker(t[0], float(u[0]))
+    expected = _pointwise(one, t[1:], [float(x) for x in u[1:]])
+    assert expected  # the signal is one that gets flagged
+    blocks = SwingTracker(t[0], float(u[0]))
+    found, k = [], 1
+    while k < len(t):
+        n = int(rng.integers(1, 700))
+        found += [(k - 1 + j, t0, what) for j, t0, what in blocks.update_many(t[k:k + n], u[k:k + n])]
+        k += n
+    assert found == expected
+    assert [getattr(blocks, s) for s in SwingTracker.__slots__] == [getattr(one, s) for s in SwingTracker.__slots__]
+
+
+def test_region_check_in_blocks_is_the_pointwise_check():
+    p = parameters.values()
+    t = np.linspace(0.0, 10.0, 2001)
+    # p1 dips below zero twice, the block swings past upright and back, x_cy leaves the stroke once.
+    points = list(zip((2e6 * np.cos(1.3 * t) + 5e5).tolist(), (1.2 + 0.6 * np.sin(0.7 * t)).tolist(),
+                      (0.01 * np.sin(t)).tolist(), (0.5 + 0.6 * np.sin(0.4 * t)).tolist()))
+    times = t.tolist()
+    one, blocks = RegionCheck(p), RegionCheck(p)
+    for tk, point in zip(times, points):
+        one.update(tk, *point)
+    for k in range(0, len(times), 333):
+        blocks.update_many(times[k:k + 333], points[k:k + 333])
+    assert set(one.findings()) == {"p1_negative", "past_upright", "past_stroke"}
+    assert blocks.findings() == one.findings() and blocks.spans() == one.spans()
+    assert blocks.messages() == one.messages()
+
+
+def test_block_size_changes_no_warning_nor_its_place():
+    from bridgelift.master.monitors import DivergenceMonitor
+    from bridgelift.master.execution import Execution
+
+    outcomes = []
+    for block in (1, 7, Execution.BLOCK):
+        monitor = DivergenceMonitor()
+        original = Execution.BLOCK
+        Execution.BLOCK = block
+        try:
+            result, _ = run(bridge_like(), "jacobi", 0.2, 20.0, observers=[monitor])
+        finally:
+            Execution.BLOCK = original
+        outcomes.append((result.warnings, monitor.regions))
+    warnings, regions = outcomes[0]
+    # The coupling-error warning of the step policy comes before the instability seen later.
+    kinds = [w.split(":")[0] for w in warnings]
+    assert kinds[0] == "coupling error" and len(kinds) > 1 and set(kinds[1:]) == {"coupling looks unstable"}
+    assert regions and all(o == outcomes[0] for o in outcomes)
