@@ -112,6 +112,20 @@ class ConnectionDefect:
 
     def measure(self, t: float, h: float) -> float:
         """The largest normalized defect over the step from `t` over `h` [s] just taken."""
+        return self._measure(t, h, None)
+
+    def advance(self, t: float, h: float, t_end: float) -> float:
+        """`measure(t, h)` then `accept(t_end)` in one pass, for a step accepted whatever its
+        defect (a fixed step) and ending at `t_end` [s]; the defect."""
+        largest = self._measure(t, h, t_end)
+        for append, src in self._kept:
+            append((t_end, tuple(src.values)))
+        return largest
+
+    def _measure(self, t: float, h: float, t_end: float | None) -> float:
+        # With t_end, the step is accepted too: each term's largest |y| is raised after its
+        # defect is taken (what accept() would do after it), and measure() leaves no trace.
+        keep = t_end is not None
         worst, largest = None, 0.0
         for src, k, past, fewer, terms in self.groups:
             if fewer:
@@ -120,7 +134,8 @@ class ConnectionDefect:
             if len(past) == 1 and past[0][0] == t:
                 # The line through (t, u(t)) and (t + h, y): its mean is the midpoint, at any step.
                 (_, v0), = past
-                for c, i, held, position, nominal, peak in terms:
+                for term in terms:
+                    c, i, held, position, nominal, peak = term
                     y = values[i]
                     ay = abs(y)
                     # max(peak, ay) without the call (same value, NaN included)
@@ -128,6 +143,8 @@ class ConnectionDefect:
                     d = abs(held[position] - 0.5 * (v0[i] + y)) / scale
                     if not d <= largest:  # NaN counts as the largest
                         worst, largest = c, d
+                    if keep and ay > peak:
+                        term[5] = ay
                 continue
             if past[-1][0] == t:  # positions relative to the step: only the older points vary
                 key = tuple([round((past[j][0] - t) / h, 12) for j in range(len(past) - 1)])
@@ -137,7 +154,8 @@ class ConnectionDefect:
             else:
                 w = _unit_mean_weights(tuple([round((tp - t) / h, 12) for tp, _ in past]) + (1.0,))
             w_end = w[-1]
-            for c, i, held, position, nominal, peak in terms:
+            for term in terms:
+                c, i, held, position, nominal, peak = term
                 y = values[i]
                 corrected = w_end * y
                 for wj, (_, v) in zip(w, past):
@@ -146,6 +164,8 @@ class ConnectionDefect:
                 d = abs(held[position] - corrected) / scale
                 if not d <= largest:
                     worst, largest = c, d
+                if keep and abs(y) > peak:
+                    term[5] = abs(y)
         self.worst = worst
         return largest
 

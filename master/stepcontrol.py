@@ -156,17 +156,15 @@ class FixedStep:
         t, h, t_end = tick / TICKS_PER_SECOND, (end - tick) / TICKS_PER_SECOND, end / TICKS_PER_SECOND
         self.algorithm.step(t, h)
         values = self.sample(t_end)
-        indicator = self.indicator
-        d = indicator.measure(t, h)
+        d = self.indicator.advance(t, h, t_end)
         self.stats.accept(t_end, h, d)
         if not d <= FIXED_STEP_WARNING and not self.warned:
             self.warned = True
-            c = indicator.worst
+            c = self.indicator.worst
             self.warn(f"coupling error: at t={format_time(t_end)} s the value {c.dst_instance}.{c.dst_variable} "
                       f"was given over the step differs from what {c.src_instance}.{c.src_variable} did by "
                       f"{d:.3g} of its scale (warning above {FIXED_STEP_WARNING:g}); use a "
                       f"smaller step, input extrapolation or --tolerance")
-        indicator.accept(t_end)
         return end, values
 
     def finish(self) -> None:
