@@ -143,6 +143,8 @@ class FixedStep:
         self.algorithm, self.indicator, self.sample, self.warn = algorithm, indicator, sample, warn
         self.stats = StepStatistics()
         self.warned = False
+        # What a step calls, looked up once (a per-step path).
+        self._calls = (algorithm.step, sample, indicator.advance, self.stats.accept)
 
     def start(self, tick: int) -> None:
         """Initialization is done; the run starts at `tick` [ns]."""
@@ -150,14 +152,15 @@ class FixedStep:
 
     def step(self, tick: int) -> tuple[int, list]:
         """Take the grid's step from `tick` [ns]; (its end tick, the values sampled there)."""
+        take, sample, advance, accept = self._calls
         end = tick + self.step_ticks
         if end > self.stop:
             end = self.stop
         t, h, t_end = tick / TICKS_PER_SECOND, (end - tick) / TICKS_PER_SECOND, end / TICKS_PER_SECOND
-        self.algorithm.step(t, h)
-        values = self.sample(t_end)
-        d = self.indicator.advance(t, h, t_end)
-        self.stats.accept(t_end, h, d)
+        take(t, h)
+        values = sample(t_end)
+        d = advance(t, h, t_end)
+        accept(t_end, h, d)
         if not d <= FIXED_STEP_WARNING and not self.warned:
             self.warned = True
             c = self.indicator.worst

@@ -97,3 +97,22 @@ def test_simulate_keeps_a_row_per_interval(built_fmus, tmp_path):
     picked = [list(full.data["time"]).index(t) for t in thin.data["time"]]
     assert list(full.data["mechanics.psi"][picked]) == list(thin.data["mechanics.psi"])
     assert len(rows(tmp_path / "thin" / "results.csv")) == 1 + 5
+
+
+def test_csv_rows_read_back_bit_for_bit_integers_as_integers(tmp_path):
+    import types
+
+    values = [0.1, 2 / 3, -0.0, 5e-324, 1.7976931348623157e308, -1.2345678901234567e-300, 2 ** 63 + 1]
+    columns = [("a", f"v{k}") for k in range(len(values))]
+    kinds = {name: ("UInt64" if name == "v6" else "Real") for _, name in columns}
+    slave = types.SimpleNamespace(variable=lambda name: types.SimpleNamespace(type=kinds[name]))
+    execution = types.SimpleNamespace(reader=lambda c: (lambda: values), slaves={"a": slave}, time=0.0)
+    recorder = CsvRecorder(tmp_path / "r.csv", columns)
+    recorder.on_start(execution)
+    recorder.on_step(0.001)
+    recorder._file.close()
+    header, *rows = list(csv.reader(open(tmp_path / "r.csv")))
+    assert [r[0] for r in rows] == ["0.0", "0.001"]  # the time as repr
+    for row in rows:
+        assert [float(v).hex() for v in row[1:-1]] == [v.hex() for v in values[:-1]]
+        assert int(row[-1]) == 2 ** 63 + 1
