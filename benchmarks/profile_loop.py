@@ -9,10 +9,14 @@ per step and their own time (tottime) and total time (cumtime) per step in µs o
 (the machine may be shared: waiting for a CPU is not counted). cProfile's overhead inflates
 every figure (most for small functions); compare figures taken by this script, not with
 wall times. `--time N` also runs it N times without the profiler and prints the best wall
-and CPU time per step of Execution.run.
+and CPU time per step of Execution.run. `--off N` measures in situ instead: N rounds, each
+running the whole run and, interleaved, the run with one piece switched off (`_pieces`: the
+fixed-step coupling-error indicator, the monitors, the in-memory recorder), and prints each
+piece's cost as the difference of the best CPU times per step (results then differ: only the
+time counts).
 
 Run: python benchmarks/profile_loop.py [SCENARIO] [--algorithm A] [--stop T] [--top N] [--time N]
-[--repeat N]
+[--repeat N] [--off N]
 """
 from __future__ import annotations
 
@@ -36,6 +40,8 @@ def main(argv=None) -> int:
     parser.add_argument("--time", type=int, default=0, metavar="N", help="also time N runs without the profiler")
     parser.add_argument("--repeat", type=int, default=1, metavar="N",
                         help="profile N runs and take each function's least time (default 1)")
+    parser.add_argument("--off", type=int, default=0, metavar="N",
+                        help="measure the pieces by switching each off, N rounds (no profile)")
     args = parser.parse_args(argv)
 
     import bridgelift
@@ -57,6 +63,8 @@ def main(argv=None) -> int:
         return bridgelift.simulate(args.scenario, algorithm=args.algorithm, stop=args.stop)
 
     run()  # builds or finds the FMUs, warms the caches
+    if args.off:
+        return switched_off(run, cpu, args.off)
     best = best_cpu = None
     for _ in range(args.time):
         r = run()
@@ -94,6 +102,45 @@ def main(argv=None) -> int:
     print(f"{'own µs/step':>12} {'total µs/step':>14} {'calls/step':>10}  function")
     for tt, ct, calls, label in rows[:args.top]:
         print(f"{tt:12.2f} {ct:14.2f} {calls:10.2f}  {label}")
+    return 0
+
+
+def _pieces() -> dict:
+    """The pieces `--off` switches off: name -> [(class, attribute, stand-in)] that switch it off."""
+    from bridgelift.master.indicators import ConnectionDefect
+    from bridgelift.master.monitors import DivergenceMonitor
+    from bridgelift.master.results import ArrayRecorder
+    from bridgelift.monitors import RegionMonitor
+
+    return {
+        "indicator": [(ConnectionDefect, "advance", lambda self, t, h, t_end: 0.0)],
+        "monitors": [(DivergenceMonitor, "on_block", lambda self, times, rows: None),
+                     (RegionMonitor, "on_block", lambda self, times, rows: None)],
+        "recorder": [(ArrayRecorder, "_store_floats", lambda self, t: None)],
+    }
+
+
+def switched_off(run, cpu: list, rounds: int) -> int:
+    """Print the CPU µs/step of the whole run and without each piece (best of `rounds`, interleaved)."""
+    pieces = _pieces()
+    best: dict[str, float] = {}
+    for _ in range(rounds):
+        for name in [None, *pieces]:
+            saved = [(cls, attr, cls.__dict__[attr]) for cls, attr, _ in pieces.get(name, [])]
+            for cls, attr, stand_in in pieces.get(name, []):
+                setattr(cls, attr, stand_in)
+            try:
+                n = run().run_result.n_steps
+            finally:
+                for cls, attr, original in saved:
+                    setattr(cls, attr, original)
+            per = cpu[-1] / n * 1e6
+            key = name or "whole run"
+            best[key] = min(best.get(key, per), per)
+    whole = best["whole run"]
+    print(f"in situ, best of {rounds} interleaved, CPU µs/step of Execution.run: whole run {whole:.1f}")
+    for name in pieces:
+        print(f"  without {name:10} {best[name]:6.1f}  (the {name} cost {whole - best[name]:+.1f})")
     return 0
 
 
