@@ -120,9 +120,8 @@ def describe_os_error(err: OSError) -> str:
 class CsvRecorder(Observer):
     """Writes `time` and one column `<instance>.<variable>` per recorded variable.
 
-    One row per communication point, the time as repr gives it (the shortest text that reads
-    back as the same float), the other floats with 17 significant digits (which also read back
-    as the same float, at two thirds of repr's cost), String values quoted as the csv module does, each row
+    One row per communication point, floats at full precision (repr: the shortest text that
+    reads back as the same float), String values quoted as the csv module does, each row
     written as a whole as soon as it is computed, so that a failed or killed run keeps every row computed
     before the failure. When a row cannot be written (the disk is full) the
     file is cut back to the last whole row and OutputError stops the run. At
@@ -146,21 +145,19 @@ class CsvRecorder(Observer):
         # write that fails is known at once, with the offset of the last whole row.
         self._file = open(self.path, "wb", buffering=0)
         self._size = 0
-        # Rows are formatted in memory, then written. Numbers need no quoting: one %-format
-        # of the row, at a third of the csv module's cost; a String column needs its quoting.
+        # Rows are formatted in memory, then written. Numbers need no quoting: str joined by
+        # commas is what the csv module writes for them (str of a float is its repr), at half
+        # the cost; a String column needs the csv module's quoting.
         self._line = io.StringIO()
         self._writer = csv.writer(self._line, lineterminator="\n")
-        types = [execution.slaves[i].variable(v).type for i, v in self.columns]
-        self._numbers = bool(self.columns) and "String" not in types
-        # An integer (UInt64 included) as the integer it is; a float as 17 digits, enough for any
-        # double to read back bit for bit; the time as repr, short for a grid's times.
-        self._format = ",".join(["%r", *("%.17g" if t in _FLOATS else "%d" for t in types)]) + "\n"
+        self._numbers = bool(self.columns) and "String" not in {
+            execution.slaves[i].variable(v).type for i, v in self.columns}
         self._write(self._quoted(["time"] + [f"{i}.{v}" for i, v in self.columns]), None)
         self.on_step(execution.time)
 
     def on_step(self, t: float) -> None:
-        if self._numbers:
-            self._write((self._format % (t, *self._read())).encode(), t)
+        if self._numbers:  # f"{t}" is str(t)
+            self._write(f"{t},{','.join(map(str, self._read()))}\n".encode(), t)
         else:
             self._write(self._quoted([t, *self._read()]), t)
 
