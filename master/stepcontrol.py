@@ -129,7 +129,7 @@ class StepStatistics:
 class FixedStep:
     """The step policy of a run without a tolerance: the steps of the time grid, all accepted.
 
-    Each step is measured by `indicator` (a ConnectionDefect); the first one above
+    Each step is measured and accepted by `indicator` (a ConnectionDefect's `advance`); the first one above
     FIXED_STEP_WARNING gives one warning through `warn(message)`. `sample(t)` reads the
     observed values at `t` [s] (NonFiniteError if one is not finite).
     """
