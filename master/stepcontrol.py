@@ -129,7 +129,7 @@ class StepStatistics:
 class FixedStep:
     """The step policy of a run without a tolerance: the steps of the time grid, all accepted.
 
-    Each step is measured by `indicator` (a ConnectionDefect); the first one above
+    Each step is measured and accepted by `indicator` (a ConnectionDefect's `advance`); the first one above
     FIXED_STEP_WARNING gives one warning through `warn(message)`. `sample(t)` reads the
     observed values at `t` [s] (NonFiniteError if one is not finite).
     """
@@ -143,6 +143,8 @@ class FixedStep:
         self.algorithm, self.indicator, self.sample, self.warn = algorithm, indicator, sample, warn
         self.stats = StepStatistics()
         self.warned = False
+        # What a step calls, looked up once (a per-step path).
+        self._calls = (algorithm.step, sample, indicator.advance, self.stats.accept)
 
     def start(self, tick: int) -> None:
         """Initialization is done; the run starts at `tick` [ns]."""
@@ -150,23 +152,22 @@ class FixedStep:
 
     def step(self, tick: int) -> tuple[int, list]:
         """Take the grid's step from `tick` [ns]; (its end tick, the values sampled there)."""
+        take, sample, advance, accept = self._calls
         end = tick + self.step_ticks
         if end > self.stop:
             end = self.stop
         t, h, t_end = tick / TICKS_PER_SECOND, (end - tick) / TICKS_PER_SECOND, end / TICKS_PER_SECOND
-        self.algorithm.step(t, h)
-        values = self.sample(t_end)
-        indicator = self.indicator
-        d = indicator.measure(t, h)
-        self.stats.accept(t_end, h, d)
+        take(t, h)
+        values = sample(t_end)
+        d = advance(t, h, t_end)
+        accept(t_end, h, d)
         if not d <= FIXED_STEP_WARNING and not self.warned:
             self.warned = True
-            c = indicator.worst
+            c = self.indicator.worst
             self.warn(f"coupling error: at t={format_time(t_end)} s the value {c.dst_instance}.{c.dst_variable} "
                       f"was given over the step differs from what {c.src_instance}.{c.src_variable} did by "
                       f"{d:.3g} of its scale (warning above {FIXED_STEP_WARNING:g}); use a "
                       f"smaller step, input extrapolation or --tolerance")
-        indicator.accept(t_end)
         return end, values
 
     def finish(self) -> None:
