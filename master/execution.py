@@ -156,8 +156,9 @@ def _algorithm(slaves, connections, algorithm, order, extrapolation, options) ->
             raise ConfigurationError(["the algorithm instance was built on other slaves or connections"])
         return algorithm
     if isinstance(algorithm, str):
-        if algorithm not in ALGORITHMS:
-            raise ConfigurationError([f"unknown algorithm {algorithm!r}; known: {', '.join(ALGORITHMS)}"])
+        problems = rules.algorithm(algorithm, "algorithm")
+        if problems:
+            raise ConfigurationError(problems)
         algorithm = ALGORITHMS[algorithm]
     return algorithm(slaves, connections, order, extrapolation, **options)
 

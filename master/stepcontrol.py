@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from typing import Callable, Mapping, Sequence
 
 from .indicators import ConnectionDefect, EnergyResidual, StepDoubling, single_attempt
+from . import rules
 from .rollback import CouplingNotConverged, Snapshot, enable_rollback, missing_state_support
 from .slave import ConfigurationError, UnknownVariableError, format_time
 from .timegrid import TICKS_PER_SECOND, NonFiniteError, TimeGrid, to_ticks
@@ -300,28 +301,18 @@ def step_policy(control: StepControl | None, grid: TimeGrid, slaves: Mapping, al
     """
     if control is None:
         return FixedStep(grid, algorithm, ConnectionDefect(algorithm), sample, warn)
-    problems = []
-    if not (isinstance(control.tolerance, (int, float)) and 0 < control.tolerance < 1):
-        problems.append(f"tolerance {control.tolerance!r}: expected a number between 0 and 1")
-    if (control.step_min is not None and control.step_max is not None
-            and control.step_min > control.step_max):
-        problems.append(f"step_min {control.step_min!r} s is larger than step_max {control.step_max!r} s")
-    fixed = [n for n, s in slaves.items() if getattr(s, "fixed_step", False)]
-    if fixed:
-        problems.append(f"{', '.join(fixed)} declares canHandleVariableCommunicationStepSize=\"false\": "
-                        f"its step cannot change, so the step cannot be error-controlled; "
-                        f"run without a tolerance")
-    if control.indicator == "energy":
-        if control.power_bond is None:
-            problems.append("error indicator 'energy' needs a power bond (two work outputs)")
-        else:
-            for inst, var in control.power_bond:
-                try:
-                    slaves[inst].variable(var)
-                except (KeyError, UnknownVariableError) as e:
-                    problems.append(f"power bond: {e}")
-    elif control.indicator not in ("connections", "doubling"):
-        problems.append(f"error indicator {control.indicator!r}; expected doubling, connections or energy")
+    # The rules the scenario readers apply, here for an Execution built in code.
+    problems = [*rules.tolerance(control.tolerance, "tolerance"),
+                *rules.step_range(control.step_min, control.step_max, "step_min"),
+                *rules.error_control([n for n, s in slaves.items() if getattr(s, "fixed_step", False)],
+                                     "tolerance"),
+                *rules.error_indicator(control.indicator, "error indicator", control.power_bond, "power_bond")]
+    if not problems and control.indicator == "energy":
+        for inst, var in control.power_bond:
+            try:
+                slaves[inst].variable(var)
+            except (KeyError, UnknownVariableError) as e:
+                problems.append(f"power bond: {e}")
     if problems:
         raise ConfigurationError(problems)
     span = grid.stop / TICKS_PER_SECOND - grid.start / TICKS_PER_SECOND  # stop - start [s], as given

@@ -485,7 +485,7 @@ def test_setup_errors_are_reported_before_running():
     slaves = bridge_like()
     with pytest.raises(ConfigurationError) as info:
         Execution(slaves, CONNECTIONS, "newton", grid=TimeGrid.from_seconds(0.0, 0.1, 1.0))
-    assert "unknown algorithm 'newton'" in str(info.value)
+    assert "algorithm: expected one of jacobi, gauss-seidel, iterative-jacobi, iterative-gauss-seidel, got 'newton'" in str(info.value)
     with pytest.raises(ConfigurationError) as info:
         Execution(slaves, CONNECTIONS, grid=TimeGrid.from_seconds(0.0, 0.1, 1.0),
                   parameters={"mech": {"x[0]": 1.0}}, start_values={"mech": {"y": 1.0}},
