@@ -1,5 +1,5 @@
 """docs/cli.md's command-line synopsis names every option each subcommand's --help has, and no
-other; `sweep --help` names every setting --vary takes; docs/layout.md names every module; the
+other; `sweep --help` names every setting --vary takes; docs/architecture.md names every module; the
 README's worked examples use options and files that exist."""
 import argparse
 import re
@@ -12,7 +12,7 @@ from bridgelift.master.variant import SETTINGS
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI_DOC = ROOT / "docs" / "cli.md"
-LAYOUT_DOC = ROOT / "docs" / "layout.md"
+ARCHITECTURE_DOC = ROOT / "docs" / "architecture.md"
 
 
 def _synopsis():
@@ -54,8 +54,8 @@ def test_sweep_vary_help_names_every_setting():
     assert [s for s in SETTINGS if s not in vary.help] == []
 
 
-def test_layout_doc_names_every_module_of_the_master_and_of_the_bridge():
-    section = LAYOUT_DOC.read_text().split("## The master", 1)[1].split("\n## ", 1)[0]
+def test_architecture_doc_names_every_module_of_the_master_and_of_the_bridge():
+    section = ARCHITECTURE_DOC.read_text().split("## What each module is for", 1)[1].split("\n## ", 1)[0]
     master, bridge = section.split("in `bridgelift/`", 1)
     for folder, text in (("master", master), ("bridgelift", bridge)):
         modules = sorted(f.name for f in (ROOT / folder).glob("*.py") if f.name != "__init__.py")
