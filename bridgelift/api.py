@@ -25,7 +25,8 @@ class Result:
     """One run: its rows (`data`), its summary (`summary`, the content of summary.json) and `run_result`."""
 
     data: object
-    """numpy structured array: field `time` [s], then `<instance>.<variable>` [SI] per recorded variable."""
+    """numpy structured array: field `time` [s], then `<instance>.<variable>` [SI] per recorded variable
+    (None from `simulate(..., keep_data=False)`)."""
     summary: dict
     run_result: RunResult
 
@@ -75,7 +76,7 @@ def _as_json(result, extra):
 def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=None, parameters=None,
              out=None, fmu_dir=None, progress=None, iteration_tolerance=None, max_iterations=None,
              acceleration=None, interrupts=None, record_interval=None, tolerance=None, step_min=None,
-             step_max=None, check_every=None) -> Result:
+             step_max=None, check_every=None, keep_data=True) -> Result:
     """Co-simulate `scenario` (a TOML or SSP path, or a Scenario from `bridgelift.master.scenario.load`).
 
     `step` [s], `stop` [s], `algorithm` ('jacobi', 'gauss-seidel', 'iterative-jacobi',
@@ -88,7 +89,9 @@ def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=No
     `bridgelift.master.interrupts.Interrupts`) a SIGINT or SIGTERM ends the run at the next
     communication point, with status 'interrupted'. `record_interval` [s] keeps a row per
     interval instead of one per communication point (`bridgelift.master.results.EveryInterval`),
-    in the result and in results.csv. Raises ScenarioError, listing every problem, for
+    in the result and in results.csv. `keep_data=False` (with `out`) writes the rows to
+    results.csv alone and leaves `data` None: memory then does not grow with the run's length
+    (what `bridgelift run` does). Raises ScenarioError, listing every problem, for
     bad input; a run that fails mid-way returns its rows so far and says why (`reason`).
     """
     sc = prepare(scenario, fmu_dir, parameters, step=step, stop=stop, algorithm=algorithm,
@@ -100,15 +103,17 @@ def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=No
                                             and math.isfinite(record_interval) and record_interval > 0):
         raise scenario_mod.ScenarioError(sc.path, [f"record_interval: expected a positive number of seconds, "
                                                    f"got {record_interval!r}"])
-    memory = ArrayRecorder(sc.record)
-    kept = memory if record_interval is None else EveryInterval(memory, record_interval)
+    if not keep_data and out is None:
+        raise ValueError("simulate: keep_data=False needs an output folder `out` for the rows")
+    memory = ArrayRecorder(sc.record) if keep_data else None
+    kept = [] if memory is None else [memory if record_interval is None else EveryInterval(memory, record_interval)]
     if out is None:
-        result, extra = runner.execute(sc, [kept], progress, interrupts, monitors=[region_monitors])
+        result, extra = runner.execute(sc, kept, progress, interrupts, monitors=[region_monitors])
         extra["record_interval"] = record_interval
     else:
-        result, extra = runner.run_into(sc, out, progress, interrupts, observers=[kept],
+        result, extra = runner.run_into(sc, out, progress, interrupts, observers=kept,
                                         record_interval=record_interval, monitors=[region_monitors])
-    return Result(memory.data(), _as_json(result, extra), result)
+    return Result(None if memory is None else memory.data(), _as_json(result, extra), result)
 
 
 def reference(scenario, *, step=None, stop=None, parameters=None, rtol=1e-10, atol=1e-10, out=None,

@@ -175,7 +175,7 @@ def cmd_run(args):
                 print(f"  {', '.join(f'{k} {v}' for k, v in sc.algorithm_options().items())}", file=sys.stderr)
             progress = Progress()
             result = api.simulate(sc, out=out, progress=progress, interrupts=interrupts,
-                                  record_interval=args.record_interval).run_result
+                                  record_interval=args.record_interval, keep_data=False).run_result
             progress.done()
         except KeyboardInterrupt:
             if interrupts.ran:  # a second signal while the run was ending
@@ -315,18 +315,19 @@ def cmd_sweep(args):
         print(f"error: --workers: expected 0 (serially here) or more processes, got {args.workers}", file=sys.stderr)
         return EXIT_USAGE
     try:
-        rows = sweeps.sweep(args.scenario, args.vary, sample=args.sample, n=args.n, seed=args.seed,
-                           metrics=args.metrics, scheduler=args.scheduler, workers=args.workers, out=out,
-                           keep_results=args.keep_results, resume=args.resume, fmu_dir=args.fmu_dir,
-                           step=args.step, stop=args.stop, algorithm=args.algorithm)
+        # The rows go to sweep.csv only: the client's memory does not grow with the runs.
+        sweeps.sweep(args.scenario, args.vary, sample=args.sample, n=args.n, seed=args.seed,
+                     metrics=args.metrics, scheduler=args.scheduler, workers=args.workers, out=out,
+                     keep_results=args.keep_results, resume=args.resume, fmu_dir=args.fmu_dir,
+                     step=args.step, stop=args.stop, algorithm=args.algorithm, keep_rows=False)
     except (sweeps.SweepError, scenario_mod.ScenarioError, EngineError) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print(f"interrupted: the rows so far are in {out / 'sweep.csv'}", file=sys.stderr)
         return EXIT_FAILED
-    failed = sum(r["status"] == "failed" for r in rows)
-    print(f"{len(rows)} runs, {failed} failed: wrote {out / 'sweep.csv'}, {out / 'sweep.json'} and the figures",
+    runs, failed = sweeps.tally(out / "sweep.csv")
+    print(f"{runs} runs, {failed} failed: wrote {out / 'sweep.csv'}, {out / 'sweep.json'} and the figures",
           file=sys.stderr)
     return EXIT_OK if not failed else EXIT_FAILED
 

@@ -5,7 +5,12 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from bridgelift.master.resultsfile import column, read_results
+import csv
+import itertools
+
+import numpy as np
+
+from bridgelift.master.resultsfile import column
 
 #: file stem -> title, and two panels of (variable, label, scale from SI to the plotted unit).
 FIGURES = {
@@ -59,12 +64,81 @@ MARGINS_IN = {"left": 0.77, "right": 0.17, "bottom": 0.48, "top": 0.56}
 WSPACE = 0.26
 
 
+#: A curve of a run of more than 4 * SLICES rows is drawn from the envelope of its rows: the
+#: first, lowest, highest and last value of each of SLICES runs of consecutive rows. At a
+#: panel's width (about 480 pixels, 4 slices a pixel) that is the line every row draws.
+SLICES = 2000
+#: Rows of results.csv parsed at a time (about 1 MB of text): drawing a run of any length
+#: takes the same memory.
+CHUNK_ROWS = 10000
+
+
+def read_curves(results_csv, variables):
+    """The curves of `variables` in results.csv, name -> (t [s], values [SI]) as numpy arrays.
+
+    A variable is found as by `column`; String columns and variables not recorded are left
+    out. A long run's curves are envelopes (see SLICES), read a chunk at a time.
+    """
+    path = Path(results_csv)
+    with open(path, newline="") as fh:
+        reader = csv.reader(fh)
+        header = next(reader, None) or []
+        first = next(reader, None)
+    if first is None or not header or header[0] != "time":
+        return {}
+    names = [n for n in dict.fromkeys(column(header, v) for v in variables) if n is not None]
+    names = [n for n in names if _is_number(first[header.index(n)])]
+    with open(path, "rb") as fh:
+        rows = sum(chunk.count(b"\n") for chunk in iter(lambda: fh.read(1 << 20), b"")) - 1
+    every = rows // SLICES if rows > 4 * SLICES else 1
+    use = [0, *(header.index(n) for n in names)]
+    pieces, carry = [], np.empty((0, len(use)))
+    with open(path, newline="") as fh:
+        next(fh)
+        while lines := list(itertools.islice(fh, max(every, CHUNK_ROWS - CHUNK_ROWS % every))):
+            block = np.vstack([carry, np.loadtxt(lines, delimiter=",", quotechar='"', usecols=use, ndmin=2)])
+            whole = len(block) - len(block) % every
+            pieces.append(_envelope(block[:whole], every))
+            carry = block[whole:]
+    if len(carry):
+        pieces.append(_envelope(carry, len(carry)))
+    return {name: (np.concatenate([p[j][0] for p in pieces]), np.concatenate([p[j][1] for p in pieces]))
+            for j, name in enumerate(names)}
+
+
+def _envelope(block, every):
+    """Per value column of `block` (time first), (t, values) at the first, lowest, highest and
+    last row of each `every` consecutive rows, in time order (all rows when every is 1)."""
+    t = block[:, 0]
+    if every == 1:
+        return [(t, block[:, j]) for j in range(1, block.shape[1])]
+    slices = block.reshape(-1, every, block.shape[1])
+    t = slices[:, :, 0]
+    ends = np.broadcast_to([0, every - 1], (len(slices), 2))
+    out = []
+    for j in range(1, block.shape[1]):
+        v = slices[:, :, j]
+        low, high = v.argmin(axis=1), v.argmax(axis=1)
+        at = np.column_stack([ends[:, 0], np.minimum(low, high), np.maximum(low, high), ends[:, 1]])
+        out.append((np.take_along_axis(t, at, axis=1).ravel(), np.take_along_axis(v, at, axis=1).ravel()))
+    return out
+
+
+def _is_number(text):
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def plot_results(results_csv, out_dir, title="", events=(), regions=()):
     """Write the figures whose variables were recorded as PNG files into out_dir; returns their paths.
 
     `events` ({"acts_at" [s], "variable", "value"}, as summary.json lists the applied ones) are
     marked by dashed lines, `regions` ({"what", "from" [s], "to" [s]}, the spans a run warned
-    about) shaded. A figure shows only the panels whose variable was recorded.
+    about) shaded. A figure shows only the panels whose variable was recorded. The curves of a
+    long run are envelopes of its rows (`read_curves`), read back a chunk at a time.
     """
     # matplotlib is imported here, not with the module: runs without figures do not pay for
     # its import. Its object API with the Agg canvas, not pyplot: no figure manager, no backend
@@ -73,10 +147,10 @@ def plot_results(results_csv, out_dir, title="", events=(), regions=()):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    columns = read_results(results_csv)
-    t = columns.get("time")
+    variables = [v for _, panels in FIGURES.values() for v, _, _ in panels] + [o for o, _ in OVERLAYS.values()]
+    curves_of = read_curves(results_csv, variables)
     written = []
-    if t is None or len(t) == 0:
+    if not curves_of:
         return written
     made = {}  # number of panels -> (figure, its axes, their curves)
 
@@ -91,28 +165,30 @@ def plot_results(results_csv, out_dir, title="", events=(), regions=()):
                                 wspace=WSPACE)
             curves = []
             for ax in axes:
-                curves.append(ax.plot(t, t, lw=1.0)[0])
+                curves.append(ax.plot([], [], lw=1.0)[0])
                 ax.set_xlabel("t [s]")
                 ax.grid(True, alpha=0.3)
             made[n] = fig, axes, curves
         return made[n]
 
     for stem, (fig_title, panels) in FIGURES.items():
-        found = [(column(columns, v), v, label, scale) for v, label, scale in panels]
+        found = [(column(curves_of, v), v, label, scale) for v, label, scale in panels]
         found = [f for f in found if f[0] is not None]
         if not found:
             continue
         fig, axes, curves = figure(len(found))
         for k, (ax, curve, (name, variable, label, scale), letter) in enumerate(
                 zip(axes, curves, found, "ab")):
-            curve.set_data(t, columns[name] * scale)
+            t, values = curves_of[name]
+            curve.set_data(t, values * scale)
             overlay, overlay_label = OVERLAYS.get(variable, (None, None))
-            overlay = overlay and column(columns, overlay)
+            overlay = overlay and column(curves_of, overlay)
             curve.set_label(variable if overlay else "_nolegend_")
             panel_title = PANEL_TITLES.get(variable, variable)
             if overlay:
                 other = overlay.split(".", 1)[-1]
-                ax.plot(t, columns[overlay] * scale, lw=1.0, label=other)
+                t, values = curves_of[overlay]
+                ax.plot(t, values * scale, lw=1.0, label=other)
                 label, panel_title = overlay_label, f"{panel_title} and {PANEL_TITLES.get(other, other)}"
             ax.relim()
             ax.autoscale_view()

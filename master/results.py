@@ -227,24 +227,38 @@ class ArrayRecorder(Observer):
 
     Fields `time` and `<instance>.<variable>`, float64 for Real (and FMI 3.0's Float32),
     Python str for String, uint64 for UInt64, int64 for the other integer and Boolean
-    types, holding exactly the values the CSV file would show.
+    types, holding exactly the values the CSV file would show. The rows are kept as they
+    come in chunks of CHUNK_ROWS rows of that type, 8 bytes a value (a String's the
+    reference to its str): memory grows by a chunk at a time, never by copying what is kept.
     """
+
+    CHUNK_ROWS = 4096
 
     def __init__(self, columns: Sequence[tuple[str, str]]):
         self.columns = list(columns)
-        self._rows: list[tuple] = []
-        self._values = array.array("d")
+        self._names = ["time"] + [f"{i}.{v}" for i, v in self.columns]
+        self._types = ["Real", *["Real"] * len(self.columns)]
+        self._chunks = []  # full chunks, structured arrays of CHUNK_ROWS rows
+        self._values = array.array("d")  # the rows since the last chunk, all-float columns
+        self._block = None  # the chunk being filled, other columns
+        self._filled = 0  # rows in _block
         self._read = None
-        self._types = ["Real"] * len(self.columns)
 
     def on_start(self, execution) -> None:
+        import numpy as np
+
         self._read = execution.reader(self.columns)
-        self._types = [execution.slaves[i].variable(v).type for i, v in self.columns]
-        # All columns floats (the common case): one flat array of doubles, 8 bytes a value;
-        # else a tuple per row (an Integer may not fit a double, a String is no number).
+        self._chunks, self._values, self._block, self._filled = [], array.array("d"), None, 0
+        self._types = ["Real", *(execution.slaves[i].variable(v).type for i, v in self.columns)]
+        self._dtype = _dtype(self._names, self._types)
+        # All columns floats (the common case): the rows go into a flat array of doubles, a
+        # chunk's worth at a time; else into a structured chunk, a row at a time (an Integer
+        # may not fit a double, a String is no number).
         if set(self._types) <= _FLOATS:
+            self._limit = self.CHUNK_ROWS * len(self._names)
             self.on_step = self._store_floats
         else:
+            self._block = np.empty(self.CHUNK_ROWS, self._dtype)
             self.on_step = self._store_row
         self.on_step(execution.time)
 
@@ -252,21 +266,35 @@ class ArrayRecorder(Observer):
         values = self._values
         values.append(t)
         values.fromlist(self._read())  # twice as fast as extend
+        if len(values) >= self._limit:
+            self._chunks.append(self._floats())
+            self._values = array.array("d")
+
+    def _floats(self):
+        import numpy as np
+
+        return np.array(self._values, dtype=np.float64).view(self._dtype)  # a copy: the array goes on
 
     def _store_row(self, t: float) -> None:
-        self._rows.append((t, *self._read()))
+        self._block[self._filled] = (t, *self._read())
+        self._filled += 1
+        if self._filled == self.CHUNK_ROWS:
+            import numpy as np
 
-    on_step = _store_row
+            self._chunks.append(self._block)
+            self._block = np.empty(self.CHUNK_ROWS, self._dtype)
+            self._filled = 0
+
+    on_step = _store_row  # replaced in on_start; defined here so that the execution calls it
 
     def data(self):
         """The rows recorded so far as a structured array (no rows: an empty one)."""
-        names = ["time"] + [f"{i}.{v}" for i, v in self.columns]
-        if self._values:
-            import numpy as np
+        import numpy as np
 
-            flat = np.array(self._values, dtype=np.float64)  # a copy: recording may go on
-            return flat.view(np.dtype([(n, np.float64) for n in names]))
-        return records(names, self._rows, ["Real", *self._types])
+        if self._read is None:  # never started
+            return records(self._names, [], self._types)
+        rest = self._floats() if self._block is None else self._block[:self._filled]
+        return np.concatenate([*self._chunks, rest])
 
 
 _FLOATS = {"Real", "Float32"}
@@ -278,9 +306,15 @@ def records(names: Sequence[str], rows, types: Sequence[str] | None = None):
     names `types` (default all Real): see ArrayRecorder."""
     import numpy as np
 
+    return np.array(list(rows), dtype=_dtype(names, types or ["Real"] * len(names)))
+
+
+def _dtype(names: Sequence[str], types: Sequence[str]):
+    """The numpy structured dtype of rows with fields `names` of the master's types `types`."""
+    import numpy as np
+
     kind = {"Real": np.float64, "Float32": np.float64, "String": object, "UInt64": np.uint64}
-    kinds = [kind.get(t, np.int64) for t in (types or ["Real"] * len(names))]
-    return np.array(list(rows), dtype=np.dtype(list(zip(names, kinds))))
+    return np.dtype([(n, kind.get(t, np.int64)) for n, t in zip(names, types)])
 
 
 _SUMMARY_KEYS = ("status", "reason", "warnings", "algorithm", "start", "stop", "t_end", "step",
