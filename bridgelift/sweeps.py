@@ -245,10 +245,14 @@ def _cell(x):
 
 
 class Table:
-    """sweep.csv: a header, then one row appended and flushed per finished run."""
+    """sweep.csv: a header, then one row appended and flushed per finished run.
 
-    def __init__(self, path, columns, resume=False):
-        self.path, self.columns, self.rows = Path(path) if path else None, list(columns), []
+    `rows` holds the rows of an earlier sweep.csv (with `resume`), then every row added
+    unless `keep` is false: the rows are then on disk only, and memory does not grow with them.
+    """
+
+    def __init__(self, path, columns, resume=False, keep=True):
+        self.path, self.columns, self.rows, self.keep = Path(path) if path else None, list(columns), [], keep
         if self.path is None:
             return
         if resume and self.path.is_file():
@@ -270,21 +274,28 @@ class Table:
             return [{k: (value(x) if x != "" else None) for k, x in zip(header, r)} for r in reader if r]
 
     def add(self, row) -> None:
-        """Keep `row` and append it to the file."""
-        self.rows.append(row)
+        """Keep `row` (if `keep`) and append it to the file."""
+        if self.keep:
+            self.rows.append(row)
         if self.path is not None:
             with open(self.path, "a", newline="") as fh:
                 csv.writer(fh).writerow([_cell(row.get(c)) for c in self.columns])
 
-    def rewrite_sorted(self) -> None:
-        """Rewrite the file with the rows in the order of their run index."""
-        self.rows.sort(key=lambda r: r["run"])
+    def rewrite_sorted(self) -> list[dict]:
+        """Rewrite the file with the rows in the order of their run index; returns them so
+        ordered (those kept, or, without `keep`, those read back from the file)."""
+        if self.keep:
+            self.rows.sort(key=lambda r: r["run"])
+            rows = self.rows
+        else:
+            rows = sorted(self.read(), key=lambda r: r["run"])
         if self.path is not None:
             with open(self.path, "w", newline="") as fh:
                 w = csv.writer(fh)
                 w.writerow(self.columns)
-                for row in self.rows:
+                for row in rows:
                     w.writerow([_cell(row.get(c)) for c in self.columns])
+        return rows
 
 
 class Progress:
@@ -466,7 +477,7 @@ def _row(k, values, outcome, specs, specs_here, out):
 
 def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, scheduler=None, workers=None,
           out=None, keep_results=False, resume=False, fmu_dir=None, step=None, stop=None, algorithm=None,
-          progress=None, stream=sys.stderr) -> list[dict]:
+          progress=None, stream=sys.stderr, keep_rows=True) -> list[dict] | None:
     """Run a sweep of `scenario` (a path, or a loaded Scenario) and return its rows (dicts, by run number).
 
     `vary` is a list of specs (`"hydraulics.Q1=3e-4:6e-4:7"`, ...) or Vary objects; with a
@@ -480,7 +491,9 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
     ScenarioError (nothing run, nothing written) for bad input. SIGINT (Ctrl-C) or SIGTERM
     stops it: no new run starts, the rows so far and sweep.json (`interrupted`) are written,
     then KeyboardInterrupt is raised. sweep.json records the shared settings; `resume`
-    refuses an earlier sweep.csv computed with other ones.
+    refuses an earlier sweep.csv computed with other ones. `keep_rows=False` (with `out`) keeps
+    no row in memory, only in sweep.csv, and returns None (`tally` counts them): the client's
+    memory then does not grow with the number of runs, as `bridgelift sweep` does.
     """
     p = plan(scenario, vary, sample=sample, n=n, seed=seed, metrics=metrics, fmu_dir=fmu_dir, step=step,
              stop=stop, algorithm=algorithm)
@@ -488,6 +501,8 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
     out = Path(out) if out is not None else None
     if keep_results and out is None:
         raise SweepError(["keep_results: needs an output folder"])
+    if not keep_rows and out is None:
+        raise SweepError(["keep_rows=False: needs an output folder for sweep.csv"])
     if out is not None and out.exists() and not out.is_dir():
         raise SweepError([f"--out: {out} exists and is not a folder"])
     if resume and out is not None:
@@ -505,10 +520,12 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
         if out is not None and not resume:
             for stale in ("sweep.csv", "sweep.json", *(f.name for f in out.glob("sweep_*.png"))):
                 (out / stale).unlink(missing_ok=True)
-        rows = Table(None if out is None else out / "sweep.csv", p.columns(), resume)
+        rows = Table(None if out is None else out / "sweep.csv", p.columns(), resume, keep=keep_rows)
         if out is not None:  # what the rows are computed with, for --resume, also if the sweep is killed
             _write_json(out / "sweep.json", {**record, "interrupted": None})
         todo = _numbered(p.runs, rows.rows)
+        if not keep_rows:
+            rows.rows = []  # the earlier rows stay in sweep.csv
         skipped = len(p.runs) - len(todo)
         show = Progress(len(todo), stream)
         specs_here = _plugins(p.metrics, engine)
@@ -517,7 +534,7 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
             f"{f' -> {out}' if out else ''}")
         shipped = engine.share(pack(p.scenario))
         t_ready = wallclock.perf_counter()
-        jobs = [{"run": k, "values": r, "metrics": specs_here, "keep": keep_results} for k, r in todo]
+        jobs = ({"run": k, "values": r, "metrics": specs_here, "keep": keep_results} for k, r in todo)
         outcomes = engine.map(run_one, shipped, jobs, stop=lambda: interrupts.received is not None)
         try:
             for index, outcome in outcomes:
@@ -532,11 +549,11 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
         where = engine.describe()
         run_wall = wallclock.perf_counter() - t_ready
         engine.close()
-        rows.rewrite_sorted()
+        ordered = rows.rewrite_sorted()
         if out is not None:
             from bridgelift.sweep_plots import plot_sweep
 
-            plot_sweep(rows.rows, [v.name for v in p.vary], p.metrics, out, p.sample,
+            plot_sweep(ordered, [v.name for v in p.vary], p.metrics, out, p.sample,
                        title=Path(p.scenario.path).stem)
         # A signal up to here (the figures included) is this sweep's interruption, never lost.
         interrupted = interrupted or interrupts.received is not None
@@ -555,7 +572,17 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
         })
     if interrupted:
         raise KeyboardInterrupt
-    return rows.rows
+    return rows.rows if keep_rows else None
+
+
+def tally(path) -> tuple[int, int]:
+    """(rows, failed rows) of the sweep.csv at `path`, read a row at a time."""
+    total = failed = 0
+    with open(path, newline="") as fh:
+        for row in csv.DictReader(fh):
+            total += 1
+            failed += row.get("status") == "failed"
+    return total, failed
 
 
 def _write_json(path, data) -> None:

@@ -188,14 +188,14 @@ class Engine:
         self.client.upload_file(str(path))
 
     def map(self, function, shared, jobs, stop=None):
-        """Yield (index, result or exception) of `function(shared, job)` for every job, as they finish.
+        """Yield (index, result or exception) of `function(shared, job)` for every job (an iterable,
+        taken as tasks are submitted), as they finish.
 
         At most IN_FLIGHT_PER_THREAD tasks per worker thread are submitted at a time; a task
         whose worker died yields the exception instead of a result. Closing the generator
         (Ctrl-C in the caller) cancels the tasks still queued; so does `stop()` becoming true
         (checked between jobs, and every POLL seconds while waiting), which ends the generator.
         """
-        jobs = list(jobs)
         stop = stop or (lambda: False)
         if self.serial:
             for index, job in enumerate(jobs):
