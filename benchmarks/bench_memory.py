@@ -12,14 +12,15 @@ peak RSS (/proc/self/status VmHWM, reset at t = 10 s through /proc/self/clear_re
 the figures add. Target: under 10 MB from t = 10 s to the end, with and without figures.
 
 `sweep`: `bridgelift sweep scenarios/tmm3m_lift.toml --vary hydraulics.Q1=3e-4:6e-4:N --stop
-0.005` in a fresh process, the client's RSS after the first 100 runs (imports and the engine's
-start-up are done) and after the last one (the sweep's progress callback samples), then its
-peak through sweep.csv's sorting and the figures. `--workers 0` (the default) runs the runs
+0.005` in a fresh process, after a warm-up sweep of 3 runs (imports, the engine, the figures'
+fonts), the client's RSS after the first 100 runs and after the last one (the sweep's progress
+callback samples), then its peak through sweep.csv's sorting and through the figures. `--workers 0` (the default) runs the runs
 serially in the client itself, so the figure also holds whatever a run leaves behind in the
 process; `--workers 2` measures the client of a local Dask cluster alone. Target: under
 10 MB for 2000 runs.
 
-matplotlib is imported before either is measured: its 35 MB do not depend on the run's length.
+matplotlib is imported before either is measured, and the run's figures are drawn once from a
+two-row results.csv before the run: those 35 and 7 MB do not depend on the run's length.
 Prints one line per case with the figures in MB; exits 1 if a target is missed.
 """
 from __future__ import annotations
@@ -68,6 +69,18 @@ def import_matplotlib() -> None:
     import matplotlib.figure  # noqa: F401
 
 
+def draw_once() -> None:
+    """Draw the run's figures of a two-row results.csv: the fonts, canvases and caches that the
+    figures of a run of any length take (about 7 MB), paid before measuring."""
+    from bridgelift import plots
+
+    names = ["time", *(f"i.{v}" for _, panels in plots.FIGURES.values() for v, _, _ in panels)]
+    with tempfile.TemporaryDirectory(prefix="bench-memory-") as tmp:
+        path = Path(tmp) / "results.csv"
+        path.write_text(",".join(names) + "\n" + "\n".join(",".join([str(t)] * len(names)) for t in (0.0, 1.0)) + "\n")
+        plots.plot_results(path, tmp)
+
+
 def child_run(stop, plots, after) -> dict:
     """One `bridgelift run` in this process; RSS at t = `after` [s], at the end of the stepping, peak."""
     from bridgelift import cli
@@ -88,6 +101,7 @@ def child_run(stop, plots, after) -> dict:
     cli.Progress = Sampling
     if plots:
         import_matplotlib()
+        draw_once()
     with tempfile.TemporaryDirectory(prefix="bench-memory-") as tmp:
         code = cli.main(["run", str(SCENARIO), "--stop", str(stop), "--out", tmp,
                          *([] if plots else ["--no-plots"])])
@@ -97,8 +111,9 @@ def child_run(stop, plots, after) -> dict:
 
 
 def child_sweep(runs, workers, stop, first) -> dict:
-    """One `bridgelift sweep` of `runs` runs in this process; client RSS after `first` runs and at the end."""
-    from bridgelift import cli, sweeps
+    """`bridgelift sweep` of 3 runs (a warm-up: imports, engine, the figures' fonts), then of `runs`
+    runs, in this process; the client's RSS after `first` runs, after the last, before the figures."""
+    from bridgelift import cli, sweep_plots, sweeps
 
     seen = {}
 
@@ -111,11 +126,23 @@ def child_sweep(runs, workers, stop, first) -> dict:
             if self.done == self.total:
                 seen["rss_last"] = rss_mb()
 
-    sweeps.Progress = Sampling
-    import_matplotlib()
-    with tempfile.TemporaryDirectory(prefix="bench-memory-") as tmp:
-        code = cli.main(["sweep", str(SCENARIO), "--vary", f"hydraulics.Q1=3e-4:6e-4:{runs}", "--stop", str(stop),
+    drawn = sweep_plots.plot_sweep
+
+    def plot_sweep(*args, **kwargs):
+        seen.update(rss_sorted=rss_mb(), peak_sorted=peak_mb())
+        return drawn(*args, **kwargs)
+
+    sweep_plots.plot_sweep = plot_sweep
+
+    def sweep(n, tmp):
+        return cli.main(["sweep", str(SCENARIO), "--vary", f"hydraulics.Q1=3e-4:6e-4:{n}", "--stop", str(stop),
                          "--workers", str(workers), "--out", tmp])
+
+    with tempfile.TemporaryDirectory(prefix="bench-memory-") as tmp:
+        sweep(3, tmp)
+    sweeps.Progress = Sampling
+    with tempfile.TemporaryDirectory(prefix="bench-memory-") as tmp:
+        code = sweep(runs, tmp)
         rows = sum(1 for _ in open(Path(tmp) / "sweep.csv")) - 1
     seen.update(code=code, rows=rows, rss_end=rss_mb(), peak=peak_mb())
     return seen
@@ -164,13 +191,14 @@ def main(argv=None) -> int:
     if args.case in ("sweep", "all"):
         s = in_child("sweep", args.runs, args.workers, args.sweep_stop, args.first)
         growth = s["rss_last"] - s["rss_first"]
+        sorted_ = max(s["peak_sorted"], s["rss_sorted"]) - s["rss_first"]
         overall = max(s["peak"], s["rss_end"]) - s["rss_first"]
-        missed |= max(growth, overall) >= TARGET_MB
+        missed |= max(growth, sorted_, overall) >= TARGET_MB or s["code"] != 0
         print(f"sweep of {args.runs} runs (--workers {args.workers}, --stop {args.sweep_stop:g}, {s['rows']} rows, "
               f"exit {s['code']}): client RSS {s['rss_first']:.1f} MB after {args.first} runs, "
-              f"{s['rss_last']:.1f} MB after the last (+{growth:.1f} MB), peak {s['peak']:.1f} MB and "
-              f"{s['rss_end']:.1f} MB after sweep.csv's sorting and the figures (+{overall:.1f} MB; "
-              f"target < {TARGET_MB:g} MB)")
+              f"{s['rss_last']:.1f} MB after the last (+{growth:.1f} MB), peak {s['peak_sorted']:.1f} MB through "
+              f"sweep.csv's sorting (+{sorted_:.1f} MB), peak {s['peak']:.1f} MB and {s['rss_end']:.1f} MB after "
+              f"the figures (+{overall:.1f} MB; target < {TARGET_MB:g} MB)")
     return 1 if missed else 0
 
 

@@ -68,9 +68,9 @@ WSPACE = 0.26
 #: first, lowest, highest and last value of each of SLICES runs of consecutive rows. At a
 #: panel's width (about 480 pixels, 4 slices a pixel) that is the line every row draws.
 SLICES = 2000
-#: Rows of results.csv parsed at a time (about 1 MB of text): drawing a run of any length
+#: Rows of results.csv parsed at a time (about 0.5 MB of text): drawing a run of any length
 #: takes the same memory.
-CHUNK_ROWS = 10000
+CHUNK_ROWS = 2000
 
 
 def read_curves(results_csv, variables):
