@@ -14,13 +14,14 @@ the figures add. Target: under 10 MB from t = 10 s to the end, with and without 
 `sweep`: `bridgelift sweep scenarios/tmm3m_lift.toml --vary hydraulics.Q1=3e-4:6e-4:N --stop
 0.005` in a fresh process, after a warm-up sweep of 3 runs (imports, the engine, the figures'
 fonts), the client's RSS after the first 100 runs and after the last one (the sweep's progress
-callback samples), then its peak through sweep.csv's sorting and through the figures. `--workers 0` (the default) runs the runs
-serially in the client itself, so the figure also holds whatever a run leaves behind in the
-process; `--workers 2` measures the client of a local Dask cluster alone. Target: under
-10 MB for 2000 runs.
+callback samples), then its peak through sweep.csv's sorting and through the figures.
+`--workers 0` (the default) runs the runs serially in the client itself, so the figure also
+holds whatever a run leaves behind in the process; `--workers 2` measures the client of a
+local Dask cluster alone. Target: under 10 MB for 2000 runs.
 
 matplotlib is imported before either is measured, and the run's figures are drawn once from a
 two-row results.csv before the run: those 35 and 7 MB do not depend on the run's length.
+
 Prints one line per case with the figures in MB; exits 1 if a target is missed.
 """
 from __future__ import annotations

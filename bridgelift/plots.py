@@ -2,15 +2,14 @@
 when recorded) and F_n."""
 from __future__ import annotations
 
+import csv
+import itertools
 import math
 from pathlib import Path
 
-import csv
-import itertools
-
 import numpy as np
 
-from bridgelift.master.resultsfile import column
+from bridgelift.master.resultsfile import _is_float, column
 
 #: file stem -> title, and two panels of (variable, label, scale from SI to the plotted unit).
 FIGURES = {
@@ -87,16 +86,25 @@ def read_curves(results_csv, variables):
     if first is None or not header or header[0] != "time":
         return {}
     names = [n for n in dict.fromkeys(column(header, v) for v in variables) if n is not None]
-    names = [n for n in names if _is_number(first[header.index(n)])]
-    with open(path, "rb") as fh:
+    names = [n for n in names if _is_float(first[header.index(n)])]
+    with open(path, "rb") as fh:  # an upper bound when a String holds a line break
         rows = sum(chunk.count(b"\n") for chunk in iter(lambda: fh.read(1 << 20), b"")) - 1
     every = rows // SLICES if rows > 4 * SLICES else 1
+    size = max(every, CHUNK_ROWS - CHUNK_ROWS % every)
     use = [0, *(header.index(n) for n in names)]
     pieces, carry = [], np.empty((0, len(use)))
     with open(path, newline="") as fh:
-        next(fh)
-        while lines := list(itertools.islice(fh, max(every, CHUNK_ROWS - CHUNK_ROWS % every))):
-            block = np.vstack([carry, np.loadtxt(lines, delimiter=",", quotechar='"', usecols=use, ndmin=2)])
+        if all(map(_is_float, first)):  # numbers only: a line is a row, parsed by numpy
+            next(fh)
+            chunks = (np.loadtxt(lines, delimiter=",", usecols=use, ndmin=2)
+                      for lines in iter(lambda: list(itertools.islice(fh, size)), []))
+        else:  # a String may hold commas, quotes and line breaks: the csv module reads it
+            reader = csv.reader(fh)
+            next(reader)
+            chunks = (np.array([[r[i] for i in use] for r in rows], dtype=float).reshape(-1, len(use))
+                      for rows in iter(lambda: list(itertools.islice(reader, size)), []))
+        for chunk in chunks:
+            block = np.vstack([carry, chunk])
             whole = len(block) - len(block) % every
             pieces.append(_envelope(block[:whole], every))
             carry = block[whole:]
@@ -114,22 +122,14 @@ def _envelope(block, every):
         return [(t, block[:, j]) for j in range(1, block.shape[1])]
     slices = block.reshape(-1, every, block.shape[1])
     t = slices[:, :, 0]
-    ends = np.broadcast_to([0, every - 1], (len(slices), 2))
     out = []
     for j in range(1, block.shape[1]):
         v = slices[:, :, j]
         low, high = v.argmin(axis=1), v.argmax(axis=1)
-        at = np.column_stack([ends[:, 0], np.minimum(low, high), np.maximum(low, high), ends[:, 1]])
+        at = np.column_stack([np.zeros_like(low), np.minimum(low, high), np.maximum(low, high),
+                              np.full_like(low, every - 1)])
         out.append((np.take_along_axis(t, at, axis=1).ravel(), np.take_along_axis(v, at, axis=1).ravel()))
     return out
-
-
-def _is_number(text):
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 def plot_results(results_csv, out_dir, title="", events=(), regions=()):

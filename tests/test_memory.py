@@ -102,3 +102,30 @@ def test_sweep_without_rows_writes_the_same_sweep_csv(fmu_dir, tmp_path):
         sorted(p.name for p in Path(tmp_path / "kept").glob("sweep_*.png"))
     with pytest.raises(sweeps.SweepError, match="keep_rows=False: needs an output folder"):
         sweeps.sweep(LIFT, vary, stop=0.01, workers=0, fmu_dir=fmu_dir, keep_rows=False)
+
+
+@pytest.mark.parametrize("with_string", [False, True])
+def test_envelopes_of_a_written_file_with_and_without_strings(with_string, tmp_path, monkeypatch):
+    t = np.arange(1000) * 1e-3
+    q, p1 = np.sin(40 * t), np.cos(7 * t) * 1e6
+    path = tmp_path / "results.csv"
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(["time", "m.q", *(["m.label"] if with_string else []), "h.p1"])
+        for k in range(len(t)):
+            label = [f'row {k}, "quoted"\nnext line'] if with_string else []
+            w.writerow([repr(float(t[k])), repr(float(q[k])), *label, repr(float(p1[k]))])
+    monkeypatch.setattr(plots, "SLICES", 10)
+    monkeypatch.setattr(plots, "CHUNK_ROWS", 250)
+    curves = plots.read_curves(path, ["q", "label", "p1"])
+    assert sorted(curves) == ["h.p1", "m.q"]
+    # The line breaks inside the strings make the row count an upper bound: slices of 200 then.
+    every = 200 if with_string else 100
+    for name, column in (("m.q", q), ("h.p1", p1)):
+        times, values = curves[name]
+        at = np.rint(times / 1e-3).astype(int)
+        assert np.array_equal(column[at], values) and np.all(np.diff(at) >= 0)
+        for k in range(len(t) // every):
+            piece = column[every * k:every * (k + 1)]
+            assert list(at[4 * k:4 * k + 4][[0, 3]]) == [every * k, every * (k + 1) - 1]
+            assert {piece.min(), piece.max()} <= set(values[4 * k:4 * k + 4])
