@@ -94,6 +94,13 @@ POLL = 0.02
 #: How long [s] a scheduler given by address may take to answer.
 CONNECT_TIMEOUT = 30
 
+#: Dask keeps its latest transitions and events in logs of 10000 and 1000 entries by default,
+#: a few kB a task: about 20 MB of a client's memory (a local cluster's scheduler runs in the
+#: client's process) by the 2000th run. `start` shortens them to these lengths for the whole
+#: process (a `dask.config.set` context would be undone under Dask's own threads, which read
+#: the configuration as they go), which keeps that under 2 MB.
+LOG_LENGTHS = {"distributed.admin.log-length": 100, "distributed.admin.low-level-log-length": 100}
+
 
 class EngineError(RuntimeError):
     """The engine could not start: no scheduler at the address, or a malformed address."""
@@ -123,8 +130,10 @@ class Engine:
         """Start the local cluster or connect to the scheduler (nothing when serial); returns self."""
         if self.serial:
             return self
+        import dask
         from distributed import Client, LocalCluster
 
+        dask.config.set({key: min(length, dask.config.get(key)) for key, length in LOG_LENGTHS.items()})
         if self.scheduler is None:
             # Ctrl-C at a terminal reaches the whole process group: the worker processes start
             # with SIGINT ignored (a disposition a new process inherits), so that this process
