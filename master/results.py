@@ -16,6 +16,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
+from . import rules
+
 
 @dataclass
 class RunResult:
@@ -212,8 +214,9 @@ class EveryInterval(Observer):
     """
 
     def __init__(self, observer: Observer, interval: float):
-        if not (interval > 0 and math.isfinite(interval)):
-            raise ValueError(f"record interval {interval!r}: expected a positive number of seconds")
+        problems = rules.record_interval(interval, "record interval")
+        if problems:
+            raise ValueError(problems[0])
         self.observer, self.interval = observer, interval
         self.columns = observer.columns
         self._start = 0.0
