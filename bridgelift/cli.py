@@ -300,7 +300,7 @@ def _quiet_dask():
 def cmd_sweep(args):
     """Run a parameter sweep of a scenario on Dask and write sweep.csv, sweep.json and the figures."""
     from bridgelift import sweeps
-    from bridgelift.master.engine import EngineError
+    from bridgelift.master.engine import EngineError, SchedulerLost
 
     _quiet_dask()
     out = Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}_sweep"
@@ -322,6 +322,9 @@ def cmd_sweep(args):
         return EXIT_USAGE
     except KeyboardInterrupt:
         print(f"interrupted: the rows so far are in {out / 'sweep.csv'}", file=sys.stderr)
+        return EXIT_FAILED
+    except SchedulerLost as err:  # the cluster's fault, not the input's: its one line, no traceback
+        print(f"error: {err}", file=sys.stderr)
         return EXIT_FAILED
     runs, failed = sweeps.tally(out / "sweep.csv")
     print(f"{runs} runs, {failed} failed: wrote {out / 'sweep.csv'}, {out / 'sweep.json'} and the figures",

@@ -12,8 +12,9 @@ What varies is given as specs `name=a:b:n` (n points from a to b), `name=v1,v2,.
 Each run goes through `run_one`, on a worker or (serial) here, so the local, the
 distributed and the serial sweep cannot disagree. `sweep.csv` has one row per run (COLUMNS,
 then the parameters, then the metrics): a failed run is a row with its reason; rows are
-written as runs finish, so Ctrl-C keeps them, and `resume` skips runs that already have a
-row with the same values.
+written as runs finish, so Ctrl-C keeps them. A run that did not run to its end because the
+cluster lost it (its scheduler gone) has no row. `resume` skips runs that already have a
+completed row with the same values (DONE) and runs again every other one.
 """
 from __future__ import annotations
 
@@ -37,7 +38,7 @@ from bridgelift import metrics as metrics_mod
 from bridgelift import monolithic
 from bridgelift.api import prepare, reference, simulate
 from bridgelift.master import scenario as scenario_mod
-from bridgelift.master.engine import Engine, materialize, pack
+from bridgelift.master.engine import Engine, SchedulerLost, materialize, pack
 from bridgelift.master.interrupts import Interrupts
 from bridgelift.master.loader import SSP_SUFFIXES
 from bridgelift.master.rules import did_you_mean
@@ -51,6 +52,9 @@ DEFAULT_METRICS = tuple(metrics_mod.defaults(None, bridge=True))
 COLUMNS = ("run",)
 OUTCOME = ("status", "reason", "warnings", "wall_time")
 SWEEP_KEYS = {"vary", "sample", "n", "seed", "metrics"}
+#: The statuses of a run that reached its end (stop time, or a terminate event): `resume` keeps
+#: these rows and runs every other one again.
+DONE = ("completed", "terminated")
 
 
 class SweepError(ValueError):
@@ -251,16 +255,22 @@ def _cell(x):
 class Table:
     """sweep.csv: a header, then one row appended and flushed per finished run.
 
-    `rows` holds the rows of an earlier sweep.csv (with `resume`), then every row added
+    `rows` holds the rows of an earlier sweep.csv (with `resume`: those whose status is in DONE;
+    the others, `redo` of them, leave the file, to be run again), then every row added
     unless `keep` is false: the rows are then on disk only, and memory does not grow with them.
     """
 
     def __init__(self, path, columns, resume=False, keep=True):
         self.path, self.columns, self.rows, self.keep = Path(path) if path else None, list(columns), [], keep
+        self.redo = 0
         if self.path is None:
             return
         if resume and self.path.is_file():
-            self.rows = self.read()
+            earlier = self.read()
+            self.rows = [r for r in earlier if r.get("status") in DONE]
+            self.redo = len(earlier) - len(self.rows)
+            if self.redo:
+                self._write(self.rows)
         else:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             with open(self.path, "w", newline="") as fh:
@@ -294,12 +304,15 @@ class Table:
         else:
             rows = sorted(self.read(), key=lambda r: r["run"])
         if self.path is not None:
-            with open(self.path, "w", newline="") as fh:
-                w = csv.writer(fh)
-                w.writerow(self.columns)
-                for row in rows:
-                    w.writerow([_cell(row.get(c)) for c in self.columns])
+            self._write(rows)
         return rows
+
+    def _write(self, rows) -> None:
+        with open(self.path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(self.columns)
+            for row in rows:
+                w.writerow([_cell(row.get(c)) for c in self.columns])
 
 
 class Progress:
@@ -497,7 +510,8 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
     the lines about the sweep, `stream` the progress of the runs. Raises SweepError or
     ScenarioError (nothing run, nothing written) for bad input. SIGINT (Ctrl-C) or SIGTERM
     stops it: no new run starts, the rows so far and sweep.json (`interrupted`) are written,
-    then KeyboardInterrupt is raised. sweep.json records the shared settings; `resume`
+    then KeyboardInterrupt is raised. A lost scheduler ends it the same way (the runs in flight
+    get no row), then raises master.engine.SchedulerLost saying how many ran. sweep.json records the shared settings; `resume`
     refuses an earlier sweep.csv computed with other ones. `keep_rows=False` (with `out`) keeps
     no row in memory, only in sweep.csv, and returns None (`tally` counts them): the client's
     memory then does not grow with the number of runs, as `bridgelift sweep` does.
@@ -515,7 +529,7 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
     if resume and out is not None:
         _check_resume(out, p.settings())
     t0 = wallclock.perf_counter()
-    interrupted = False
+    interrupted, lost = False, None
     record = {"scenario": str(p.scenario.path), "settings": p.settings(), "sample": p.sample, "n": p.n,
               "seed": p.seed, "vary": [v.__dict__ for v in p.vary], "metrics": p.metrics,
               "units": metrics_mod.units_of(p.scenario, [], p.metrics), "runs": len(p.runs)}
@@ -535,8 +549,11 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
         skipped = len(p.runs) - len(todo)
         show = Progress(len(todo), stream)
         specs_here = _plugins(p.metrics, engine)
+        # Asked now: a lost scheduler cannot answer at the end.
+        where = engine.describe()
         say(f"sweep of {p.scenario.path}: {len(p.runs)} runs ({p.sample}), {len(todo)} to do"
-            f"{f', {skipped} already in sweep.csv' if skipped else ''}, {engine.describe()}"
+            f"{f', {skipped} already in sweep.csv' if skipped else ''}"
+            f"{f' ({rows.redo} that did not complete, again)' if rows.redo else ''}, {where}"
             f"{f' -> {out}' if out else ''}")
         shipped = engine.share(pack(p.scenario))
         t_ready = wallclock.perf_counter()
@@ -549,10 +566,11 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
                 show.update(row)
         except KeyboardInterrupt:  # a second signal
             interrupted = True
+        except SchedulerLost as err:  # the runs in flight get no row: they neither failed nor ended
+            lost = err
         finally:
             outcomes.close()
             show.finish()
-        where = engine.describe()
         run_wall = wallclock.perf_counter() - t_ready
         engine.close()
         ordered = rows.rewrite_sorted()
@@ -572,13 +590,19 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
         wall = wallclock.perf_counter() - t0
         _write_json(out / "sweep.json", {
             **record, "engine": where, "done": show.done, "failed": show.failed,
-            "skipped": skipped, "interrupted": interrupted, "wall_time": wall,
+            "skipped": skipped, "interrupted": interrupted, "scheduler_lost": lost and lost.address,
+            "wall_time": wall,
             "runs_wall_time": run_wall,  # from the engine being ready to the last row
             "runs_per_minute": 60 * show.done / run_wall if run_wall > 0 else None,
             "client_max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         })
     if interrupted:
         raise KeyboardInterrupt
+    if lost is not None:
+        kept = f" (in {out / 'sweep.csv'})" if out is not None else ""
+        raise SchedulerLost(lost.address, f"lost the Dask scheduler at {lost.address}: {show.done} of {len(todo)} "
+                                          f"runs done{kept}, {show.failed} of them failed, {len(todo) - show.done} "
+                                          f"did not run; run again with --resume for the rest")
     return rows.rows if keep_rows else None
 
 

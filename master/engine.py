@@ -102,8 +102,21 @@ CONNECT_TIMEOUT = 30
 LOG_LENGTHS = {"distributed.admin.log-length": 100, "distributed.admin.low-level-log-length": 100}
 
 
+#: How long [s] closing a client whose scheduler is lost may wait for it.
+CLOSE_TIMEOUT = 5
+
+
 class EngineError(RuntimeError):
     """The engine could not start: no scheduler at the address, or a malformed address."""
+
+
+class SchedulerLost(RuntimeError):
+    """The client lost its connection to the scheduler at `address` while tasks ran: Dask
+    cancelled the tasks in flight (they did not fail, they did not run to the end)."""
+
+    def __init__(self, address: str, message: str | None = None):
+        self.address = address
+        super().__init__(message or f"lost the connection to the Dask scheduler at {address}")
 
 
 class Engine:
@@ -114,6 +127,7 @@ class Engine:
             raise ValueError(f"workers: expected 0 (serial) or more, got {workers}")
         self.scheduler, self.workers = scheduler, workers
         self.client = self.cluster = None
+        self.lost = False
 
     @property
     def serial(self) -> bool:
@@ -162,8 +176,15 @@ class Engine:
         return self
 
     def close(self) -> None:
-        """Disconnect, and shut the local cluster down (idempotent)."""
-        if self.client is not None:
+        """Disconnect, and shut the local cluster down (idempotent; bounded when the scheduler is lost)."""
+        if self.client is not None and self.lost:
+            # Dask would go on trying to reconnect (CONNECT_TIMEOUT), then log that it gave up.
+            logging.getLogger("distributed").setLevel(logging.CRITICAL)
+            try:
+                self.client.close(timeout=CLOSE_TIMEOUT)
+            except Exception:  # noqa: BLE001 - already gone: nothing left to release
+                pass
+        elif self.client is not None:
             self.client.close()
         if self.cluster is not None:
             self.cluster.close()
@@ -201,7 +222,9 @@ class Engine:
         taken as tasks are submitted), as they finish.
 
         At most IN_FLIGHT_PER_THREAD tasks per worker thread are submitted at a time; a task
-        whose worker died yields the exception instead of a result. Closing the generator
+        whose worker died yields the exception instead of a result. A lost scheduler (the
+        client no longer connected, or a task cancelled that this map did not cancel) raises
+        SchedulerLost: the tasks in flight did not run, they did not fail. Closing the generator
         (Ctrl-C in the caller) cancels the tasks still queued; so does `stop()` becoming true
         (checked between jobs, and every POLL seconds while waiting), which ends the generator.
         """
@@ -233,10 +256,14 @@ class Engine:
             submit()
         try:
             while not completed.is_empty() and not stop():
+                if self.client.status != "running":  # reconnecting: the tasks in flight are gone
+                    self._lose()
                 if not completed.has_ready():
                     time.sleep(POLL)  # not blocked in next(): a deferred signal is seen
                     continue
                 future = next(completed)
+                if future.status == "cancelled":  # not by this map: by the loss of the scheduler
+                    self._lose()
                 index = running.pop(future.key)
                 try:
                     outcome = future.result()
@@ -247,5 +274,10 @@ class Engine:
                 submit()
                 yield index, outcome
         finally:
-            if running:
+            if running and not self.lost:
                 self.client.cancel(list(completed.futures))
+
+    def _lose(self):
+        """Note that the scheduler is lost and raise SchedulerLost."""
+        self.lost = True
+        raise SchedulerLost(self.scheduler or self.cluster.scheduler_address)

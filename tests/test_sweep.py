@@ -474,3 +474,22 @@ def test_a_signal_while_the_cluster_starts_is_not_lost(signum, fmu_dir, tmp_path
     assert json.loads((out / "study.json").read_text())["interrupted"] is True
     assert f"interrupted ({'SIGTERM' if signum == signal.SIGTERM else 'SIGINT (Ctrl-C)'})" in err
     assert "Traceback" not in err and "ignored" not in err
+
+
+def test_resume_runs_again_every_row_that_did_not_complete(fmu_dir, tmp_path):
+    """A failed row and a missing one are run again by --resume; the completed rows stay as they are."""
+    args = ["sweep", str(LIFT), "--vary", "hydraulics.Q1=3e-4:6e-4:3", "--metrics", "p1_peak", "--workers", "0",
+            "--stop", "0.01", "--out", str(tmp_path), "--fmu-dir", str(fmu_dir)]
+    assert cli.main(args) == 0
+    header, first, second, third = (tmp_path / "sweep.csv").read_text().splitlines()
+    cells = second.split(",")
+    cells[header.split(",").index("status")] = "failed"
+    (tmp_path / "sweep.csv").write_text("\n".join([header, first, ",".join(cells)]) + "\n")
+    assert cli.main([*args, "--resume"]) == 0
+    lines = (tmp_path / "sweep.csv").read_text().splitlines()
+    status = header.split(",").index("status")
+    assert lines[:2] == [header, first] and len(lines) == 4
+    assert [line.split(",")[0] for line in lines[2:]] == ["1", "2"]
+    assert all(line.split(",")[status] == "completed" for line in lines[1:])
+    summary = json.loads((tmp_path / "sweep.json").read_text())
+    assert (summary["skipped"], summary["done"]) == (1, 2)
