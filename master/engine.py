@@ -178,12 +178,20 @@ class Engine:
     def close(self) -> None:
         """Disconnect, and shut the local cluster down (idempotent; bounded when the scheduler is lost)."""
         if self.client is not None and self.lost:
-            # Dask would go on trying to reconnect (CONNECT_TIMEOUT), then log that it gave up.
-            logging.getLogger("distributed").setLevel(logging.CRITICAL)
+            # The client is still trying to reconnect (for CONNECT_TIMEOUT): closing it cancels
+            # that, which Dask logs with a traceback; SchedulerLost has said what happened.
+            loggers = [logging.getLogger(name) for name in list(logging.root.manager.loggerDict)
+                       if name == "distributed" or name.startswith("distributed.")]
+            levels = [logger.level for logger in loggers]
+            for logger in loggers:
+                logger.setLevel(logging.CRITICAL)
             try:
                 self.client.close(timeout=CLOSE_TIMEOUT)
             except Exception:  # noqa: BLE001 - already gone: nothing left to release
                 pass
+            finally:
+                for logger, level in zip(loggers, levels):
+                    logger.setLevel(level)
         elif self.client is not None:
             self.client.close()
         if self.cluster is not None:

@@ -493,3 +493,117 @@ def test_resume_runs_again_every_row_that_did_not_complete(fmu_dir, tmp_path):
     assert all(line.split(",")[status] == "completed" for line in lines[1:])
     summary = json.loads((tmp_path / "sweep.json").read_text())
     assert (summary["skipped"], summary["done"]) == (1, 2)
+
+
+# -- a cluster that loses a worker or its scheduler -------------------------------------------------
+
+#: The runs of the cluster tests: each takes about a second, so that a process is killed mid-sweep.
+CLUSTER_RUNS = 12
+CLUSTER_SWEEP = ["sweep", str(LIFT), "--vary", f"hydraulics.Q1=3e-4:6e-4:{CLUSTER_RUNS}", "--metrics", "p1_peak",
+                 "--stop", "1"]
+
+
+@pytest.fixture
+def cluster(tmp_path):
+    """A `dask scheduler` and two `dask worker` processes (no nanny: killing one kills the worker)
+    on a free loopback port: (address, scheduler process, worker processes); all ended after the test."""
+    dask = Path(sys.executable).with_name("dask")
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    processes = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                                   "--no-dashboard"], cwd=tmp_path, env=env,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        for k in range(2):
+            (tmp_path / f"worker{k}").mkdir()
+            processes.append(subprocess.Popen(
+                [str(dask), "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                 "--host", "127.0.0.1", "--local-directory", str(tmp_path / f"worker{k}")],
+                cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from distributed import Client
+
+        with Client(address, timeout="30s") as client:
+            client.wait_for_workers(2, timeout=60)
+        yield address, processes[0], processes[1:]
+    finally:
+        for process in reversed(processes):
+            if process.poll() is None:
+                process.kill()
+            process.wait(timeout=10)
+
+
+def _sweep_process(args, out):
+    """`python -m bridgelift.cli` with `args`, from the checkout's root (this checkout's bridgelift)."""
+    return subprocess.Popen([sys.executable, "-m", "bridgelift.cli", *args, "--out", str(out)], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def _rows_written(out, count, process, timeout=120):
+    """Wait until out/sweep.csv has `count` rows (or the process ended, or `timeout` s passed)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and process.poll() is None:
+        table = out / "sweep.csv"
+        if table.is_file() and len(table.read_text().splitlines()) > count:
+            return
+        time.sleep(0.05)
+
+
+def _statuses(out):
+    with open(out / "sweep.csv", newline="") as fh:
+        return [row["status"] for row in csv.DictReader(fh)]
+
+
+def _end(process):
+    if process.poll() is None:
+        process.kill()
+        process.wait(timeout=10)
+
+
+def test_a_sweep_survives_a_killed_worker(fmu_dir, cluster, tmp_path):
+    address, _, workers = cluster
+    out = tmp_path / "out"
+    process = _sweep_process([*CLUSTER_SWEEP, "--scheduler", address, "--fmu-dir", str(fmu_dir)], out)
+    try:
+        _rows_written(out, 2, process)
+        assert process.poll() is None, "the sweep ended before a worker could be killed"
+        workers[0].kill()
+        _, err = process.communicate(timeout=180)
+    finally:
+        _end(process)
+    assert process.returncode == 0, err[-2000:]
+    assert _statuses(out) == ["completed"] * CLUSTER_RUNS
+
+
+def test_a_lost_scheduler_ends_the_sweep_and_resume_completes_it(fmu_dir, cluster, tmp_path):
+    address, scheduler, _ = cluster
+    out = tmp_path / "out"
+    process = _sweep_process([*CLUSTER_SWEEP, "--scheduler", address, "--fmu-dir", str(fmu_dir)], out)
+    try:
+        _rows_written(out, 2, process)
+        assert process.poll() is None, "the sweep ended before the scheduler could be killed"
+        scheduler.kill()
+        killed = time.monotonic()
+        _, err = process.communicate(timeout=90)
+        took = time.monotonic() - killed
+    finally:
+        _end(process)
+    assert process.returncode == 1, err[-2000:]
+    assert took < 60, f"the sweep took {took:.0f} s to end after its scheduler was killed"
+    assert "Traceback" not in err and "Failed to reconnect" not in err, err[-2000:]
+    statuses = _statuses(out)
+    assert 2 <= len(statuses) < CLUSTER_RUNS and set(statuses) == {"completed"}
+    lines = [line for line in err.splitlines() if "lost the Dask scheduler" in line]
+    assert lines == [f"error: lost the Dask scheduler at {address}: {len(statuses)} of {CLUSTER_RUNS} runs done "
+                     f"(in {out / 'sweep.csv'}), 0 of them failed, {CLUSTER_RUNS - len(statuses)} did not run; "
+                     f"run again with --resume for the rest"], err[-2000:]
+    assert json.loads((out / "sweep.json").read_text())["scheduler_lost"] == address
+    kept = (out / "sweep.csv").read_text().splitlines()
+    resumed = _sweep_process([*CLUSTER_SWEEP, "--workers", "2", "--resume", "--fmu-dir", str(fmu_dir)], out)
+    try:
+        _, err = resumed.communicate(timeout=180)
+    finally:
+        _end(resumed)
+    assert resumed.returncode == 0, err[-2000:]
+    assert _statuses(out) == ["completed"] * CLUSTER_RUNS
+    assert set(kept[1:]) <= set((out / "sweep.csv").read_text().splitlines()[1:])
