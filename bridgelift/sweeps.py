@@ -511,8 +511,9 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
     ScenarioError (nothing run, nothing written) for bad input. SIGINT (Ctrl-C) or SIGTERM
     stops it: no new run starts, the rows so far and sweep.json (`interrupted`) are written,
     then KeyboardInterrupt is raised. A lost scheduler ends it the same way (the runs in flight
-    get no row), then raises master.engine.SchedulerLost saying how many ran. sweep.json records the shared settings; `resume`
-    refuses an earlier sweep.csv computed with other ones. `keep_rows=False` (with `out`) keeps
+    get no row), then raises master.engine.SchedulerLost saying how many ran. sweep.json
+    records the shared settings; `resume` refuses an earlier sweep.csv computed with other ones
+    and runs again every run whose row is not in DONE. `keep_rows=False` (with `out`) keeps
     no row in memory, only in sweep.csv, and returns None (`tally` counts them): the client's
     memory then does not grow with the number of runs, as `bridgelift sweep` does.
     """
@@ -553,7 +554,7 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
         where = engine.describe()
         say(f"sweep of {p.scenario.path}: {len(p.runs)} runs ({p.sample}), {len(todo)} to do"
             f"{f', {skipped} already in sweep.csv' if skipped else ''}"
-            f"{f' ({rows.redo} that did not complete, again)' if rows.redo else ''}, {where}"
+            f"{f', {rows.redo} rows that did not complete taken out to run again' if rows.redo else ''}, {where}"
             f"{f' -> {out}' if out else ''}")
         shipped = engine.share(pack(p.scenario))
         t_ready = wallclock.perf_counter()
@@ -590,7 +591,7 @@ def sweep(scenario, vary=(), *, sample=None, n=None, seed=None, metrics=None, sc
         wall = wallclock.perf_counter() - t0
         _write_json(out / "sweep.json", {
             **record, "engine": where, "done": show.done, "failed": show.failed,
-            "skipped": skipped, "interrupted": interrupted, "scheduler_lost": lost and lost.address,
+            "skipped": skipped, "interrupted": interrupted, "scheduler_lost": lost.address if lost else None,
             "wall_time": wall,
             "runs_wall_time": run_wall,  # from the engine being ready to the last row
             "runs_per_minute": 60 * show.done / run_wall if run_wall > 0 else None,
