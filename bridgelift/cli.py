@@ -249,7 +249,7 @@ def _list(kind, allowed=None):
 def cmd_study(args):
     """Run a coupling-error study of a scenario against its monolithic reference."""
     from bridgelift import study
-    from bridgelift.master.engine import EngineError
+    from bridgelift.master.engine import EngineError, SchedulerLost
 
     _quiet_dask()
 
@@ -271,6 +271,9 @@ def cmd_study(args):
                                       orders=args.extrapolation, out=out, stop=args.stop, jobs=args.jobs,
                                       fmu_dir=args.fmu_dir, progress=lambda line: print(line, file=sys.stderr),
                                       scheduler=args.scheduler, tolerances=args.tolerances or ())
+    except SchedulerLost as err:  # the cluster's fault, not the input's: its one line, no traceback
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_FAILED
     except (scenario_mod.ScenarioError, EngineError) as err:
         folder.discard()
         print(f"error: {err}", file=sys.stderr)

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from bridgelift import cli, study
-from bridgelift.master.engine import Engine
+from bridgelift.master.engine import Engine, SchedulerLost
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 
@@ -89,6 +89,17 @@ def test_cli_study_refuses_bad_lists(tmp_path, capsys):
     with pytest.raises(SystemExit):
         cli.main(["study", str(SCENARIOS / "tmm3m_lift.toml"), "--extrapolation", "0,3"])
     assert "expected a comma-separated list of one or more of 0, 1, 2" in capsys.readouterr().err
+
+
+def test_cli_study_ends_with_one_line_when_the_scheduler_is_lost(tmp_path, monkeypatch, capsys):
+    def lost(*args, **kwargs):
+        raise SchedulerLost("tcp://127.0.0.1:1")
+
+    monkeypatch.setattr(study, "run_study", lost)
+    code = cli.main(["study", str(SCENARIOS / "tmm3m_lift.toml"), "--out", str(tmp_path / "out")])
+    assert code == 1
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "error: lost the connection to the Dask scheduler at tcp://127.0.0.1:1")
 
 
 def _scenario(tmp_path, extra_parameters="", stop=0.05):
