@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from bridgelift import coupled
-from bridgelift.hydraulics import chamber, cylinder, models
+from bridgelift.hydraulics import cylinder, models
 from bridgelift.validity import RegionCheck
 from bridgelift.master.results import RunResult, records, write_summary
 from bridgelift.master.scenario import ScenarioError

@@ -7,7 +7,7 @@ import pytest
 
 from bridgelift import cli, coupled, parameters
 from bridgelift.hydraulics import chamber
-from bridgelift.master import runner, scenario
+from bridgelift.master import runner
 from bridgelift.master.resultsfile import read_results
 from bridgelift.mechanics import multibody
 import builtin_models

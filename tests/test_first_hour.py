@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from bridgelift import cli, fidelity
-from bridgelift.master import scenario
 from bridgelift.master.resultsfile import read_results
 import builtin_models
 

@@ -19,7 +19,6 @@ from fmpy.validation import validate_fmu
 import bridgelift
 from bridgelift import parameters
 from bridgelift.fmus import base, build
-from bridgelift.master import scenario
 from bridgelift.hydraulics import chamber, cylinder
 from bridgelift.mechanics import multibody
 import builtin_models

@@ -571,7 +571,6 @@ def test_a_c_host_runs_the_fmu_with_libpython_preloaded(built_fmus, tmp_path):
 
 
 def test_extrapolation_orders_survive_the_ssp_round_trip(built_fmus, tmp_path):
-    from bridgelift.master import scenario, ssp
 
     text = LIFT.read_text().replace(
         "stop = 20.0", "stop = 20.0\nextrapolation = 1").replace(
@@ -585,7 +584,6 @@ def test_extrapolation_orders_survive_the_ssp_round_trip(built_fmus, tmp_path):
 
 
 def test_a_toml_scenario_can_point_to_an_ssp(built_fmus, tmp_path):
-    from bridgelift.master import scenario, ssp
 
     sc = builtin_models.load(LIFT, fmu_dir=built_fmus["Mechanics"].parent)
     ssp_writer.export_ssp(sc, tmp_path / "lift.ssp")
@@ -599,7 +597,6 @@ def test_a_toml_scenario_can_point_to_an_ssp(built_fmus, tmp_path):
 
 
 def test_bad_settings_are_named_where_they_are_written(built_fmus, tmp_path):
-    from bridgelift.master import scenario, ssp
 
     sc = builtin_models.load(LIFT, fmu_dir=built_fmus["Mechanics"].parent)
     ssp_writer.export_ssp(sc, tmp_path / "lift.ssp")

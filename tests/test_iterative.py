@@ -21,7 +21,7 @@ from builtin_models import load
 from bridgelift.master.slave import ConfigurationError
 from bridgelift.study import compare
 
-from test_master import HYD, MECH, START, X0, V0, P0, Memory, bridge_like, discrete, monolithic as exact, run
+from test_master import HYD, MECH, X0, V0, P0, Memory, bridge_like, discrete, monolithic as exact, run
 from toy_slaves import LinearSlave
 
 ITERATIVE = ["iterative-jacobi", "iterative-gauss-seidel"]

@@ -49,7 +49,7 @@ def test_every_type_kept_in_chunks_of_its_own_type(tmp_path, monkeypatch):
 
 
 def test_simulate_without_data_writes_the_same_file(fmu_dir, tmp_path):
-    kept = bridgelift.simulate(LIFT, stop=0.02, fmu_dir=fmu_dir, out=tmp_path / "kept")
+    bridgelift.simulate(LIFT, stop=0.02, fmu_dir=fmu_dir, out=tmp_path / "kept")
     bare = bridgelift.simulate(LIFT, stop=0.02, fmu_dir=fmu_dir, out=tmp_path / "bare", keep_data=False)
     assert bare.data is None and bare.ok
     assert (tmp_path / "bare" / "results.csv").read_bytes() == (tmp_path / "kept" / "results.csv").read_bytes()

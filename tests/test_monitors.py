@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from bridgelift import cli, parameters
-from bridgelift.master import runner, scenario
+from bridgelift.master import runner
 from bridgelift.master.monitors import SwingTracker
 from bridgelift.master.results import Observer
 from bridgelift.monitors import RegionMonitor, region_monitors

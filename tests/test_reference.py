@@ -119,8 +119,6 @@ def test_scenarios_that_are_not_the_bridge_are_refused(tmp_path, built_fmus):
 
 
 def test_the_reference_of_an_ssp_is_that_of_its_toml(tmp_path, built_fmus):
-    from bridgelift.master import ssp
-
     fmu_dir = built_fmus["Mechanics"].parent
     sc = builtin_models.load(_scenario(tmp_path, built_fmus), fmu_dir=fmu_dir)
     ssp_writer.export_ssp(sc, tmp_path / "lift.ssp")

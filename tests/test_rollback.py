@@ -1,7 +1,5 @@
 """master.rollback: a restored snapshot continues bit-identically, on toy slaves and on our FMUs."""
 
-import pytest
-
 from bridgelift.master.algorithms import GaussSeidel
 from bridgelift.master.rollback import Snapshot, enable_rollback, missing_state_support
 from builtin_models import load
