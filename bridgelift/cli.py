@@ -1,5 +1,6 @@
 """The `bridgelift` command line: `run` a scenario, solve its monolithic `reference`, `compare` two runs,
-`study` the coupling error, `sweep` parameters, regenerate `fidelity`, build the `fmus`, `export-ssp`."""
+`study` the coupling error, `sweep` parameters, regenerate `fidelity`, build the `fmus`, `export-ssp`,
+`export-fmu`."""
 from __future__ import annotations
 
 import argparse
@@ -21,7 +22,7 @@ from bridgelift.master.interrupts import Interrupts, ignore_until_exit
 from bridgelift.master.results import OutputError, describe_os_error
 from bridgelift.master.outputs import OutputFolder, OutputPathError, check_output_file
 
-# The other subcommands (fmus, compare, study, sweep, fidelity, export-ssp) import their
+# The other subcommands (fmus, compare, study, sweep, fidelity, export-ssp, export-fmu) import their
 # modules when they run, for start-up time: `bridgelift run` does not pay for them.
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -422,6 +423,27 @@ def cmd_export_ssp(args):
     return EXIT_OK
 
 
+def cmd_export_fmu(args):
+    """Write a scenario (TOML or SSP) as one FMI 2.0 co-simulation FMU (FMPy's container FMU)."""
+    from bridgelift.master import container
+
+    try:
+        sc = _load_scenario(args)
+    except scenario_mod.ScenarioError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    problems = container.export_problems(sc)
+    if problems:
+        print(f"error: {container.ExportError(sc.path, problems)}", file=sys.stderr)
+        return EXIT_USAGE
+    output = check_output_file(args.output, "-o", ".fmu")  # OutputPathError: main says why, exit 2
+    container.export_fmu(sc, output, generation_tool=f"bridgelift {__version__}")
+    print(f"wrote {output}: {len(sc.instances)} FMUs in one FMI 2.0 co-simulation FMU (FMPy's container), "
+          f"jacobi step {sc.step:g} s, {sc.start:g} s to {sc.stop:g} s; its description gives the "
+          f"exchange order", file=sys.stderr)
+    return EXIT_OK
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, with the values its error messages echo cut short (an argument can be huge)."""
 
@@ -571,6 +593,17 @@ def build_parser():
     export.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
     export.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
     export.set_defaults(func=cmd_export_ssp)
+
+    fmu = sub.add_parser("export-fmu", help="write a scenario as one FMI 2.0 co-simulation FMU (FMPy's container "
+                                            "FMU) for tools that cannot co-simulate")
+    fmu.add_argument("scenario", help="TOML scenario file, or an SSP archive")
+    fmu.add_argument("-o", "--output", required=True, help="the .fmu file to write")
+    fmu.add_argument("--step", type=_seconds, help="communication step [s] (overrides the scenario)")
+    fmu.add_argument("--algorithm", choices=sorted(ALGORITHMS),
+                     help="coupling algorithm (overrides the scenario); the container steps as jacobi")
+    fmu.add_argument("--stop", type=_seconds, help="stop time [s] of its default experiment (overrides the scenario)")
+    fmu.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
+    fmu.set_defaults(func=cmd_export_fmu)
     return parser
 
 

@@ -87,7 +87,9 @@ def export_problems(sc) -> list[str]:
     if sc.substeps:
         problems.append(f"substeps ({', '.join(sc.substeps)}): the container steps every FMU with the "
                         f"same step (no multirate)")
-    extrapolating = [c for c in sc.connections if sc.connection_extrapolation.get(c, sc.extrapolation)]
+    # Other types than Real are exchanged at communication points only, whatever the order.
+    extrapolating = [c for c in sc.connections if sc.connection_extrapolation.get(c, sc.extrapolation)
+                     and sc.instances[c[2]].variables[c[3]].type in ("Real", "Float64")]
     if extrapolating:
         problems.append(f"extrapolation > 0 ({', '.join(f'{a}.{b} -> {c}.{d}' for a, b, c, d in extrapolating)}): "
                         f"the container holds every input over a step (order 0)")
@@ -145,24 +147,30 @@ def _literal(value) -> str:
 
 
 def _container_variable(sc, name, var, connected) -> ModelVariable:
-    """The container's variable for `name.var`: a parameter, input or output, with the scenario's
-    value (else the FMU's start) as its start where it has one."""
+    """The container's variable for `name.var`, of the FMU variable's causality, with the
+    scenario's value (else the FMU's start) as its start where it may have one.
+
+    A start value of a local variable (a state) or of a connected input becomes a fixed
+    parameter: set once, before initialization, as `bridgelift run` sets it.
+    """
     inst = sc.instances[name]
     v = inst.variables[var]
     t = _type_of(inst, v)
     value = inst.parameters.get(var, inst.start.get(var))
+    start = _literal(value) if value is not None else v.start
     if v.causality == "parameter":
-        causality, variability, initial = "parameter", v.variability if v.variability == "tunable" else "fixed", "exact"
+        kind = ("parameter", "tunable" if v.variability == "tunable" else "fixed", "exact", start)
     elif v.causality == "input" and (name, var) not in connected:
-        causality, variability, initial = "input", v.variability, None
+        kind = ("input", v.variability, None, start)
+    elif v.causality == "output":
+        # An output whose start the scenario sets is an output with that exact start.
+        kind = ("output", v.variability, "exact", start) if var in inst.start else (
+            "output", v.variability, None, None)
     elif var in inst.start:
-        # A start value of a state or a connected input: set once, before initialization.
-        causality, variability, initial = "parameter", "fixed", "exact"
-    else:
-        causality, variability, initial = "output", v.variability, None
-    start = None
-    if causality != "output":
-        start = _literal(value) if value is not None else v.start
+        kind = ("parameter", "fixed", "exact", start)
+    else:  # a recorded local variable
+        kind = ("output", v.variability, None, None)
+    causality, variability, initial, start = kind
     where = f"{inst.fmu.name}'s {v.name}"
     return ModelVariable(name=f"{name}.{var}", type=_FMI2_TYPE.get(t, t), causality=causality,
                          variability=variability, initial=initial, start=start, unit=declared_unit(v),
@@ -238,7 +246,7 @@ def export_fmu(sc, output, generation_tool: str | None = None) -> Path:
             unitDefinitions=_units(sc, variables.values()),
             modelVariables=[time, *variables.values()],
             outputs=[Unknown(variable=v) for v in outputs],
-            initialUnknowns=[Unknown(variable=v) for v in outputs])
+            initialUnknowns=[Unknown(variable=v) for v in outputs if v.initial != "exact"])
         config = Configuration(
             parallelDoStep=False, modelDescription=md, components=list(components.values()),
             connections=[ContainerConnection(
