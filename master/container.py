@@ -200,7 +200,7 @@ def step_description(sc, connections) -> str:
     """The container's step and exchange order, for its model description."""
     exchange = ", ".join(f"{si}.{sv} -> {di}.{dv}" for si, sv, di, dv in connections) or "none"
     return (f"bridgelift scenario {sc.path.stem} as one FMU ({sc.description or 'no description'}). "
-            f"Jacobi with step h = {sc.step:g} s (fixedInternalStepSize; doStep takes whole multiples): "
+            f"Jacobi with step h = {sc.step!r} s (doStep takes whole multiples of h): "
             f"per step {', '.join(sc.instances)} each do one step from t with their inputs held at "
             f"their values at t, then the connections are exchanged in this order, each output read "
             f"after the inputs it depends on are set: {exchange}. Before initialization mode ends the "
