@@ -64,6 +64,8 @@ def _type_of(inst, var) -> str | None:
     the container exchanges but our FMI 2.0 container cannot expose.
     """
     t = var.type
+    if var.dimensions:  # an FMI 3.0 array: an FMI 2.0 variable is a scalar
+        return None
     if t == "Enumeration" and inst.model_description.fmiMajorVersion == 2:
         t = "Integer"
     return _CONTAINER_TYPE.get(t)
@@ -100,7 +102,8 @@ def export_problems(sc) -> list[str]:
         inst = sc.instances[name]
         if _type_of(inst, inst.variables[var]) is None:
             problems.append(f"{name}.{var}: an FMI {inst.model_description.fmiVersion} "
-                            f"{inst.variables[var].type} the FMI 2.0 container cannot expose")
+                            f"{inst.variables[var].type} the FMI 2.0 container cannot expose"
+                            + (" (leave it out of [record])" if (name, var) in sc.record else ""))
     for si, sv, di, dv in sc.connections:
         if _connection_type(sc.instances[si], sc.instances[si].variables[sv]) is None:
             problems.append(f"connection {si}.{sv} -> {di}.{dv}: the container cannot exchange "
@@ -126,14 +129,16 @@ def exchange_order(sc) -> list[tuple]:
 
 def _exposed(sc) -> list[tuple[str, str]]:
     """(instance, variable) of every variable the container shows: parameters, start values,
-    unconnected inputs, recorded variables; each once, in that order."""
+    unconnected inputs, recorded variables; each once, in that order. A parameter or input the
+    scenario leaves alone is left out if the container cannot show its type (it keeps the
+    FMU's default); what the scenario sets or records is in, and refused if it cannot be."""
     connected = {(c[2], c[3]) for c in sc.connections}
     names = []
     for name, inst in sc.instances.items():
-        names += [(name, v.name) for v in inst.model_description.modelVariables if v.causality == "parameter"]
-        names += [(name, var) for var in inst.start]
         names += [(name, v.name) for v in inst.model_description.modelVariables
-                  if v.causality == "input" and (name, v.name) not in connected]
+                  if (v.causality == "parameter" or v.causality == "input" and (name, v.name) not in connected)
+                  and (_type_of(inst, v) is not None or v.name in inst.parameters)]
+        names += [(name, var) for var in inst.start]
     names += list(sc.record)
     return list(dict.fromkeys(names))
 

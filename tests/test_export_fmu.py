@@ -135,6 +135,22 @@ def test_the_scenarios_parameters_travel_inside_and_can_be_changed(lift, tmp_pat
     assert from_default > 1e-4  # the parameters matter: a container ignoring them would fail
 
 
+def test_an_explicit_order_is_the_containers_exchange_order(tmp_path, fmu_dir):
+    """With order = [hydraulics, mechanics], F_n goes first (from psi at t) and Hydraulics gets the
+    new psi after: the container does the same, and says so."""
+    scenario = tmp_path / "ordered.toml"
+    scenario.write_text(LIFT.read_text().replace("[simulation]\n", '[simulation]\norder = ["hydraulics", "mechanics"]\n'))
+    fmu = export(scenario, tmp_path / "ordered.fmu", fmu_dir)
+    ours = bridgelift_run(scenario, tmp_path / "run", fmu_dir)
+    assert "this order, each output read after the inputs it depends on are set: hydraulics.F_n -> mechanics.F_n, " \
+        in fmpy.read_model_description(fmu).description
+    theirs = fmpy.simulate_fmu(fmu, stop_time=STOP, output_interval=STEP)
+    column, difference = worst(ours, theirs, [n for n in ours if n != "time"])
+    print(f"\nexplicit order hydraulics, mechanics: exported vs bridgelift run: max relative difference "
+          f"{difference:.1e} ({column})")
+    assert difference <= ROUND_OFF, column
+
+
 def test_model_description_documents_the_step_and_the_exchange_order(lift):
     md = fmpy.read_model_description(lift[0])
     assert md.fmiVersion == "2.0" and md.coSimulation.modelIdentifier == "container_fmu"
@@ -205,6 +221,47 @@ def test_reference_fmus_with_every_type_connected_and_start_values(tmp_path):
     assert (md["d.x"].causality, md["d.x"].start) == ("output", "3.0")
     assert (md["ft1.Int32_input"].causality, md["ft1.Int32_input"].start) == ("input", "7")
     assert "ft1.Float64_continuous_input" not in md  # connected: the container feeds it
+
+
+def test_fmi3_fmus_export_what_an_fmi2_container_can_show(tmp_path, capsys):
+    """FMI 3.0 Reference FMUs: Float64, Int32, Boolean and String variables are shown; a recorded
+    UInt16 is refused with the fix; unset parameters and inputs of such types are left out."""
+    fmu = lambda name: reference_fmu(3, name).as_posix()
+    text = f"""
+[simulation]
+step = 0.125
+stop = 1.0
+[fmus.ft]
+fmu = "{fmu('Feedthrough')}"
+[fmus.ft.start]
+Float64_continuous_input = 1.5
+[fmus.d]
+fmu = "{fmu('Dahlquist')}"
+[fmus.d.parameters]
+k = 0.5
+[[connections]]
+from = "d.x"
+to = "ft.Float64_discrete_input"
+"""
+    scenario = tmp_path / "fmi3.toml"
+    scenario.write_text(text)
+    assert cli.main(["export-fmu", str(scenario), "-o", str(tmp_path / "all.fmu")]) == 2
+    assert ("ft.UInt16_output: an FMI 3.0 UInt16 the FMI 2.0 container cannot expose (leave it out of "
+            "[record])") in capsys.readouterr().err
+    scenario.write_text(text + '[record]\nvariables = ["ft.Float64*", "ft.Int32_output", "ft.Boolean_output", "d.x"]\n')
+    assert cli.main(["export-fmu", str(scenario), "-o", str(tmp_path / "fmi3.fmu")]) == 0
+    assert cli.main(["run", str(scenario), "--out", str(tmp_path / "run"), "--no-plots"]) == 0
+    ours = read_results(tmp_path / "run" / "results.csv")
+    theirs = fmpy.simulate_fmu(tmp_path / "fmi3.fmu", stop_time=1.0, output_interval=0.125)
+    names = list(theirs.dtype.names[1:])
+    assert {"d.x", "ft.Float64_discrete_output", "ft.Int32_output", "ft.Boolean_output"} <= set(names)
+    column, difference = worst(ours, theirs, names)
+    print(f"\nFMI 3.0 Reference FMUs in the FMI 2.0 container vs bridgelift run: max relative "
+          f"difference {difference:.1e} ({column})")
+    assert difference <= ROUND_OFF, column
+    causality = {v.name: v.causality for v in fmpy.read_model_description(tmp_path / "fmi3.fmu").modelVariables}
+    assert causality["ft.Float64_continuous_input"] == "input" and causality["d.k"] == "parameter"
+    assert "ft.UInt8_input" not in causality  # left to the FMU's default
 
 
 def test_fmpys_builder_types_fmi2_connections_real_which_its_container_cannot_read(tmp_path):
