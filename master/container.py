@@ -9,7 +9,7 @@ initialization mode. Listing the connections in the order of `Jacobi`'s exchange
 in the scenario's dependency order) makes the container's step that of `bridgelift run`
 with jacobi.
 
-Three things the builder leaves to us (FMPy 0.3.32):
+What the builder leaves to us (FMPy 0.3.32):
 
 - Connections are typed by their FMUs' variables, so those of FMI 2.0 FMUs come out as
   `Real` or `Integer`, which the container's JSON reader does not know (it wants `Float64`,
@@ -18,6 +18,8 @@ Three things the builder leaves to us (FMPy 0.3.32):
 - It carries no parameter binding or start value of a scenario. They become start values of
   the container's own variables (parameters, inputs), which the container sets on its FMUs
   when it is instantiated (and reset).
+- It defines no units, so that FMPy's own validation refuses the container: the FMUs' unit
+  definitions are copied (`_units`).
 - It writes no step or exchange order: the model description's `description` says both.
 
 What its step cannot do is refused (`export_problems`): error control, iterative coupling,
@@ -204,12 +206,14 @@ def _as_container_type(inst, var) -> ModelVariable:
 def step_description(sc, connections) -> str:
     """The container's step and exchange order, for its model description."""
     exchange = ", ".join(f"{si}.{sv} -> {di}.{dv}" for si, sv, di, dv in connections) or "none"
+    how = ("each output read after the inputs it depends on are set" if sc.order is None else
+           f"by source in the scenario's order {', '.join(sc.order)}")
     return (f"bridgelift scenario {sc.path.stem} as one FMU ({sc.description or 'no description'}). "
             f"Jacobi with step h = {sc.step!r} s (doStep takes whole multiples of h): "
             f"per step {', '.join(sc.instances)} each do one step from t with their inputs held at "
-            f"their values at t, then the connections are exchanged in this order, each output read "
-            f"after the inputs it depends on are set: {exchange}. Before initialization mode ends the "
-            f"same exchange runs once. Parameters and start values are the scenario's.")
+            f"their values at t, then the connections are exchanged in this order, {how}: {exchange}. "
+            f"Before initialization mode ends the same exchange runs once. Parameters and start "
+            f"values are the scenario's.")
 
 
 def export_fmu(sc, output, generation_tool: str | None = None) -> Path:

@@ -142,8 +142,8 @@ def test_an_explicit_order_is_the_containers_exchange_order(tmp_path, fmu_dir):
     scenario.write_text(LIFT.read_text().replace("[simulation]\n", '[simulation]\norder = ["hydraulics", "mechanics"]\n'))
     fmu = export(scenario, tmp_path / "ordered.fmu", fmu_dir)
     ours = bridgelift_run(scenario, tmp_path / "run", fmu_dir)
-    assert "this order, each output read after the inputs it depends on are set: hydraulics.F_n -> mechanics.F_n, " \
-        in fmpy.read_model_description(fmu).description
+    assert ("exchanged in this order, by source in the scenario's order hydraulics, mechanics: "
+            "hydraulics.F_n -> mechanics.F_n, mechanics.psi -> hydraulics.psi, ") in fmpy.read_model_description(fmu).description
     theirs = fmpy.simulate_fmu(fmu, stop_time=STOP, output_interval=STEP)
     column, difference = worst(ours, theirs, [n for n in ours if n != "time"])
     print(f"\nexplicit order hydraulics, mechanics: exported vs bridgelift run: max relative difference "
@@ -344,3 +344,14 @@ def test_what_the_container_cannot_carry_is_refused_with_the_reason(tmp_path, ca
     assert cli.main(["export-fmu", str(LIFT), "-o", str(output), "--fmu-dir", str(fmu_dir)]) == 2
     assert "algorithm = 'gauss-seidel': the container steps every FMU from the inputs at t" in capsys.readouterr().err
     assert not output.exists()
+
+
+@pytest.mark.parametrize("output, says", [("/proc/bridgelift/lift.fmu", "cannot write into /proc/bridgelift"),
+                                          ("lift.ssp", "the file name must end in .fmu"),
+                                          (".", "the file name must end in .fmu")])
+def test_an_output_that_cannot_be_written_is_one_line_and_exit_2(output, says, tmp_path, capsys, fmu_dir):
+    # An absolute `output` replaces tmp_path.
+    assert cli.main(["export-fmu", str(LIFT), "-o", str(tmp_path / output), *flags(fmu_dir)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: -o: ") and says in err and err.count("\n") == 1, err
+    assert list(tmp_path.iterdir()) == []
