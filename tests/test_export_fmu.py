@@ -130,7 +130,7 @@ def test_the_scenarios_parameters_travel_inside_and_can_be_changed(lift, tmp_pat
     _, from_default = worst(ours, lift[1], ["mechanics.psi"])
     print(f"\nnon-default parameters {OTHER}: exported FMU vs bridgelift run: max relative difference "
           f"{inside:.1e} ({column}); default export with them as start values: {set_by_tool:.1e} "
-          f"({set_column}); the default run is {from_default:.1e} off in psi")
+          f"({set_column}); the default run differs from it by {from_default:.1e} (relative) in psi")
     assert inside <= ROUND_OFF and set_by_tool <= ROUND_OFF
     assert from_default > 1e-4  # the parameters matter: a container ignoring them would fail
 
