@@ -22,6 +22,7 @@ application adds its own observers (`runner`'s `monitors=`).
   with other settings and parameter values; `runner`: running one into a folder.
 - `ssp`, `ssp_writer`, `ssp_reader`: SSP 1.0 archives: `export_ssp` writes a scenario as one,
   `load_ssp` reads one (ours or another tool's) into the same `Scenario`.
+- `container`: `export_fmu` writes a scenario as one FMI 2.0 co-simulation FMU (FMPy's container FMU).
 - `engine`: many runs on Dask (local cluster, scheduler, or serial); `interrupts`: SIGINT and
   SIGTERM ending a run at a communication point; `outputs`: output folders.
 """
