@@ -210,7 +210,7 @@ def test_reference_fmus_with_every_type_connected_and_start_values(tmp_path):
     assert cli.main(["run", str(scenario), "--out", str(tmp_path / "run"), "--no-plots"]) == 0
     ours = read_results(tmp_path / "run" / "results.csv")
     theirs = fmpy.simulate_fmu(tmp_path / "ref.fmu", stop_time=2.0, output_interval=0.125)
-    names = [n for n in theirs.dtype.names[1:]]
+    names = list(theirs.dtype.names[1:])
     assert {"d.x", "ft2.Int32_output", "ft2.Boolean_output", "ft2.Enumeration_output"} <= set(names)
     column, difference = worst(ours, theirs, names)
     print(f"\nReference FMUs (Dahlquist, 2 Feedthrough), exported vs bridgelift run: max relative "
