@@ -109,6 +109,10 @@ _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 #: Namespace of the FMUs' content-derived GUIDs (uuid5 of the content hash).
 _GUID_NAMESPACE = uuid.uuid5(uuid.NAMESPACE_DNS, "fmus.bridgelift")
 
+#: fmus/ modules that run only in the user's Python: the builders and the oscillator's
+#: analytic solution (numpy, scipy), which no FMU may import.
+_NOT_EMBEDDED = {"build.py", "cbuild.py", "oscillator.py"}
+
 _PACKAGE_PREFIX = "bridgelift_fmu_"
 _HASH_LENGTH = 16
 
@@ -124,7 +128,7 @@ def source_files() -> List[Tuple[str, Path]]:
     files = [("__init__.py", root / "__init__.py"), ("parameters.py", root / "parameters.py")]
     for sub in ("mechanics", "hydraulics", "fmus"):
         for path in sorted(_package_dir(f"bridgelift.{sub}").glob("*.py")):
-            if sub == "fmus" and path.name == "build.py":
+            if sub == "fmus" and path.name in _NOT_EMBEDDED:
                 continue
             files.append((f"{sub}/{path.name}", path))
     return files
