@@ -12,11 +12,34 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
-__all__ = ["DEFAULTS", "system_matrix", "analytic", "alone"]
+__all__ = ["DEFAULTS", "PARAMETERS", "parameter_problems", "system_matrix", "analytic", "alone"]
 
 #: Parameter defaults of both FMUs [kg, N/m, N s/m, m, m/s], as in their model descriptions.
 DEFAULTS = {"m1": 1.0, "c1": 10.0, "d1": 0.1, "x1_0": 0.1, "v1_0": 0.0,
             "m2": 1.0, "c2": 10.0, "d2": 0.1, "c12": 100.0, "d12": 1.0, "x2_0": 0.0, "v2_0": 0.0}
+
+
+#: Each FMU's parameters.
+PARAMETERS = {"Oscillator1": ("m1", "c1", "d1", "x1_0", "v1_0"),
+              "Oscillator2": ("m2", "c2", "d2", "c12", "d12", "x2_0", "v2_0")}
+
+
+def parameter_problems(model: str, values) -> list[str]:
+    """Why FMU `model` cannot run with parameter `values` [SI]: a mass not > 0 kg, a stiffness or
+    damping < 0, a value not finite; one message per parameter, starting with its name."""
+    problems = []
+    for name in PARAMETERS.get(model, ()):
+        if name not in values:
+            continue
+        x = values[name]
+        if not np.isfinite(x):
+            problems.append(f"{name}: {x!r}; expected a finite number")
+        elif name.startswith("m") and x <= 0:
+            problems.append(f"{name}: {x!r} kg; expected a mass > 0 kg")
+        elif name[0] in "cd" and x < 0:
+            unit = "N/m" if name[0] == "c" else "N s/m"
+            problems.append(f"{name}: {x!r} {unit}; expected a {'stiffness' if name[0] == 'c' else 'damping'} >= 0")
+    return problems
 
 
 def _parameters(parameters) -> dict:
