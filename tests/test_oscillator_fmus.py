@@ -14,7 +14,7 @@ from fmpy.validation import validate_fmu
 from bridgelift import api
 from bridgelift.catalogue import BUILTIN
 from bridgelift.cli import main
-from bridgelift.fmus import cbuild, oscillator
+from bridgelift.fmus import build, cbuild, oscillator
 from bridgelift.master import loader
 from bridgelift.master.scenario import ScenarioError
 
@@ -122,6 +122,12 @@ def test_builder_caches_by_sources_and_rebuilds_when_they_change(tmp_path, monke
     monkeypatch.setattr(cbuild, "SOURCE_DIR", sources)
     rebuilt = fmpy.read_model_description(str(cbuild.ensure_built("Oscillator1", tmp_path))).guid
     assert rebuilt == cbuild.guid("Oscillator1") != original
+
+
+def test_pythonfmu_fmus_do_not_carry_the_c_builder_or_the_exact_solution():
+    # oscillator.py imports numpy and scipy, which an FMU's embedded copy may not.
+    rels = {rel for rel, _ in build.source_files()}
+    assert "fmus/base.py" in rels and not {"fmus/cbuild.py", "fmus/oscillator.py"} & rels
 
 
 def test_builder_says_gcc_is_missing(tmp_path, monkeypatch):
