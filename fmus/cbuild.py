@@ -4,15 +4,14 @@ Co-Simulation in one binary each) with gcc and FMPy's FMI headers.
 Each FMU is fmus/c/<name>.c and the shared fmi2_common.c compiled into
 binaries/linux64/<name>.so, its fmus/c/<name>.xml as modelDescription.xml and its sources in
 sources/. The guid is a uuid5 of a SHA-256 over everything that goes into the FMU (sources,
-model description, this builder, the compiler's version line and FMPy's headers): a cached FMU
-whose guid is the current one is up to date.
+model description, this builder and FMPy's headers): a cached FMU whose guid is the current
+one is up to date.
 
 Not embedded in the pythonfmu FMUs (fmus/build.py leaves it out): it runs only in the user's
 Python.
 """
 from __future__ import annotations
 
-import functools
 import hashlib
 import logging
 import os
@@ -68,20 +67,16 @@ def _compiler() -> str:
     return gcc
 
 
-@functools.lru_cache(maxsize=None)
-def _compiler_version(gcc: str) -> str:
-    return subprocess.run([gcc, "--version"], capture_output=True, text=True, check=True).stdout
-
-
 def source_hash(name: str) -> str:
-    """SHA-256 (hex) of everything that determines FMU `name`'s content."""
-    version = _compiler_version(_compiler())
+    """SHA-256 (hex) of the sources of FMU `name`: its C files and model description, FMPy's
+    headers, this builder. Not the compiler's version: an FMU built once stays usable where
+    gcc is missing."""
     digest = hashlib.sha256()
     files = [*_sources(name), SOURCE_DIR / f"{name}.xml", Path(__file__),
              *sorted(INCLUDE_DIR.glob("fmi2*.h"))]
     for path in files:
         digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
-    digest.update(version.splitlines()[0].encode() + b"\0" + " ".join(_CFLAGS).encode())
+    digest.update(" ".join(_CFLAGS).encode())
     return digest.hexdigest()
 
 

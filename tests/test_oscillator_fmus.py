@@ -130,10 +130,11 @@ def test_pythonfmu_fmus_do_not_carry_the_c_builder_or_the_exact_solution():
     assert "fmus/base.py" in rels and not {"fmus/cbuild.py", "fmus/oscillator.py"} & rels
 
 
-def test_builder_says_gcc_is_missing(tmp_path, monkeypatch):
+def test_builder_says_gcc_is_missing_and_keeps_using_a_current_fmu(tmp_path, fmu_dir, monkeypatch):
     monkeypatch.setenv("PATH", str(tmp_path))
     with pytest.raises(cbuild.BuildError, match="gcc not found on PATH"):
         cbuild.ensure_built("Oscillator2", tmp_path)
+    assert cbuild.ensure_built("Oscillator2", fmu_dir) == fmu_dir / "Oscillator2.fmu"
 
 
 def test_catalogue_checks_the_oscillators_parameters_and_inputs(tmp_path, fmu_dir):
