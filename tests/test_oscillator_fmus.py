@@ -169,6 +169,9 @@ def test_coupled_scenario_converges_to_the_analytic_solution(fmu_dir):
     assert fine["mass1.x1"] < 2.2e-3 and fine["mass2.x2"] < 2.2e-3 and fine["mass2.F"] < 2.5e-2
     for column in COLUMNS:
         assert 1.8 < coarse[column] / fine[column] < 2.2, column
+    # Quadratic extrapolation of the inputs: 3.3e-6 m and 2.9e-4 N at 1e-3 s, measured.
+    extrapolated = _max_errors(api.simulate(SCENARIO, step=1e-3, extrapolation=2, fmu_dir=fmu_dir).data)
+    assert extrapolated["mass1.x1"] < 1e-5 and extrapolated["mass2.F"] < 1e-3
 
 
 def test_cli_runs_the_scenario_without_the_bridges_figures_or_monitors(tmp_path, fmu_dir, capsys):
