@@ -57,13 +57,13 @@ def _sources(name: str) -> list[Path]:
 
 
 def _compiler() -> str:
+    if not (sys.platform.startswith("linux") and platform.machine() == "x86_64"):
+        raise BuildError(f"the C FMUs {', '.join(C_FMUS)} are built for linux64 only; "
+                         f"this is {sys.platform} {platform.machine()}")
     gcc = shutil.which("gcc")
     if gcc is None:
         raise BuildError(f"gcc not found on PATH: the C FMUs {', '.join(C_FMUS)} are compiled from "
                          f"{SOURCE_DIR} with gcc (Debian/Ubuntu: apt-get install gcc)")
-    if not (sys.platform.startswith("linux") and platform.machine() in ("x86_64", "AMD64")):
-        raise BuildError(f"the C FMUs {', '.join(C_FMUS)} are built for linux64 only; "
-                         f"this is {sys.platform} {platform.machine()}")
     return gcc
 
 
