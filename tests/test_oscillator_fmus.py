@@ -2,6 +2,7 @@
 FMU alone (ME with CVode, CS) against its exact solution, their FMU state, the builder's cache,
 and the coupled scenario run by the master against `fmus.oscillator.analytic`."""
 import shutil
+import subprocess
 import zipfile
 from pathlib import Path
 
@@ -181,3 +182,23 @@ def test_cli_runs_the_scenario_without_the_bridges_figures_or_monitors(tmp_path,
     assert "completed: 1000 steps" in err and "warning" not in err
     assert sorted(p.name for p in out.iterdir()) == ["results.csv", "summary.json"]
     assert (out / "results.csv").read_text().splitlines()[0] == "time," + ",".join(COLUMNS)
+
+
+def test_a_c_host_runs_the_cs_fmu_without_python(fmu_dir, tmp_path):
+    # tests/c_host/fmi2_host.c: a process that is not Python loads the binary as any tool would.
+    host = tmp_path / "fmi2_host"
+    subprocess.run(["gcc", "-O2", "-I", str(cbuild.INCLUDE_DIR), "-o", str(host),
+                    str(Path(__file__).resolve().parent / "c_host" / "fmi2_host.c"), "-ldl"], check=True)
+    fmu = fmu_dir / "Oscillator1.fmu"
+    with zipfile.ZipFile(fmu) as zf:
+        zf.extractall(tmp_path / "unzipped")
+    md = fmpy.read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    done = subprocess.run([str(host), str(tmp_path / "unzipped"), "Oscillator1", md.guid, "2000000", "500",
+                           str(vr["x1"]), f"{vr['F']}=1.5", f"{vr['x1_0']}=-0.05"],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    t, x1 = np.array([[float(x) for x in line.split()] for line in done.stdout.splitlines()]).T
+    assert len(t) == 501 and t[-1] == pytest.approx(1.0)
+    exact = oscillator.alone("Oscillator1", t, {"F": 1.5}, x1_0=-0.05)["x1"]
+    assert np.max(np.abs(x1 - exact)) < 1e-10  # RK4 at 1e-3 s: 2.9e-13 measured
