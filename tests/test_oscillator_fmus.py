@@ -52,15 +52,15 @@ def test_model_description_is_valid_and_declares_what_the_master_needs(fmu_dir, 
     assert parameters == {k: oscillator.DEFAULTS[k] for k in oscillator.PARAMETERS[name]}
 
 
-#: Largest difference from the exact solution, measured: ME (CVode, rtol 1e-10) about 2e-8 m/s
-#: on the states and 4e-7 N on F; CS (RK4 at 1e-3 s, output every 1e-2 s) about 4e-10 m/s and
-#: 4e-9 N. The bounds are a few times those.
-BOUNDS = {"ModelExchange": 2e-6, "CoSimulation": 2e-8}
+#: Largest difference from the exact solution over 5 s, measured: ME (FMPy's CVode, rtol 1e-10)
+#: 4.3e-8 m/s on the states and 2.8e-7 N on F; CS (RK4 at 1e-3 s) 7.4e-11 m/s and 4.8e-10 N.
+#: The bounds are several times those.
+BOUNDS = {"ModelExchange": 2e-6, "CoSimulation": 5e-9}
 
 
 @pytest.mark.parametrize("fmi_type", BOUNDS)
 @pytest.mark.parametrize("name, inputs, parameters", [
-    ("Oscillator1", {"F": 2.0}, {"x1_0": 0.2, "d1": 0.5}),
+    ("Oscillator1", {"F": 1.0}, {"x1_0": 0.2, "d1": 0.5}),  # equilibrium x1 = 0.1 m
     ("Oscillator2", {"x1": 0.05, "v1": 0.2}, {"v2_0": -0.3, "c12": 50.0}),
 ])
 def test_fmu_alone_matches_its_exact_solution(fmu_dir, name, inputs, parameters, fmi_type):
