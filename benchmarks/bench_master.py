@@ -70,7 +70,7 @@ from pathlib import Path
 
 from bridgelift.fmus import build
 from bridgelift.catalogue import BUILTIN
-from bridgelift.master import loader
+from bridgelift.master import fmucheck, loader
 from bridgelift.master.timegrid import TimeGrid
 from bridgelift.master.algorithms import Connection, JacobiLibcosimOrder, dependency_order
 from bridgelift.master.execution import Execution
@@ -518,7 +518,7 @@ def run_bare(sc, order) -> Sample:
         plan, late = [], []
         for name in order:
             inst = sc.instances[name]
-            md = fmpy.read_model_description(str(inst.fmu))
+            md = fmucheck.read_checked(inst.fmu)  # as the master reads it
             refs = {v.name: v for v in md.modelVariables}
             folders.append(tempfile.mkdtemp(prefix="bridgelift_bare_"))
             fmpy.extract(str(inst.fmu), unzipdir=folders[-1])

@@ -17,10 +17,10 @@ from collections import deque
 from pathlib import Path
 from typing import Any
 
-import fmpy
 from fmpy.fmi1 import FMICallException
 
 from . import extraction
+from .fmucheck import FmuFileError, read_checked
 from .slave import FmuError, UnknownVariableError, Variable, feedthrough
 
 _ERROR, _FATAL = 3, 4
@@ -104,11 +104,22 @@ def _c_function(dll, name: str, *argtypes):
 
 
 def read_model_description(path: str | Path):
-    """fmpy's reading of the modelDescription.xml of the FMU at `path`; ValueError naming the file if it cannot."""
+    """The model description of the FMU at `path`, read as the scenario check reads it
+    (`fmucheck.read_checked`: leniently); FmuFileError (a ValueError) naming the file if it cannot run here."""
     try:
-        return fmpy.read_model_description(str(path))
-    except Exception as e:
-        raise ValueError(f"{path}: cannot read modelDescription.xml: {e}") from e
+        return read_checked(path)
+    except FmuFileError as e:
+        raise FmuFileError(f"{path} cannot run here: {e}") from None
+
+
+def lenient_start(convert, fmi_type: str, text: str | None):
+    """`convert(fmi_type, text)`, a start value from its text, or None when the text is not of
+    the type: the scenario check refuses it where the scenario uses it, and it must not stop an
+    instantiation where it does not."""
+    try:
+        return convert(fmi_type, text)
+    except ValueError:
+        return None
 
 
 class FmiSlave:

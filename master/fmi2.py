@@ -29,7 +29,7 @@ from fmpy.fmi2 import (
     fmi2Terminated,
 )
 
-from .fmi import FmiSlave, ValueRefs, _c_function
+from .fmi import FmiSlave, ValueRefs, _c_function, lenient_start
 from .slave import STATUS_NAMES, FmuError, TerminateRequest, Variable, declared_unit, log_entry, typed_start
 
 _DISCARD = 2
@@ -77,7 +77,7 @@ _TO_C = {"Real": float, "Boolean": lambda x: 1 if x else 0, "String": lambda x: 
 def _variable(v) -> Variable:
     nominal = getattr(v, "nominal", None)
     return Variable(v.name, v.valueReference, v.type, v.causality, v.variability,
-                    v.initial, declared_unit(v), typed_start(v.type, v.start), v.description,
+                    v.initial, declared_unit(v), lenient_start(typed_start, v.type, v.start), v.description,
                     float(nominal) if nominal is not None else None)
 
 

@@ -34,7 +34,7 @@ from typing import Any, Iterable
 
 from fmpy.fmi3 import FMU3Slave
 
-from .fmi import FmiSlave, ValueRefs, _c_function
+from .fmi import FmiSlave, ValueRefs, _c_function, lenient_start
 from .slave import FmuError, TerminateRequest, Variable, declared_unit, log_entry
 
 STATUS_NAMES = ("fmi3OK", "fmi3Warning", "fmi3Discard", "fmi3Error", "fmi3Fatal")
@@ -202,7 +202,8 @@ def _variable(v, element: ArrayElement | None) -> Variable3:
     # By keyword: Variable may gain fields.
     return Variable3(name=v.name, value_reference=v.valueReference, type=master_type(v.type),
                      causality=v.causality, variability=v.variability, initial=v.initial,
-                     unit=declared_unit(v), start=typed_start3(v.type, v.start), description=v.description,
+                     unit=declared_unit(v), start=lenient_start(typed_start3, v.type, v.start),
+                     description=v.description,
                      nominal=float(v.nominal) if getattr(v, "nominal", None) is not None else None,
                      fmi_type=v.type, offset=offset, size=size)
 

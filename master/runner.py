@@ -137,6 +137,7 @@ def execute(sc, observers, progress=None, interrupts=None,
         where = f"instantiating {name}" if name not in slaves else "setting up the execution"
         result = RunResult(status="failed", reason=f"{where}: {err}", start=sc.start, stop=sc.stop,
                            t_end=sc.start, step=sc.step, algorithm=sc.algorithm, n_steps=0, wall_time=0.0)
+        result.warnings[:0] = sc.warnings  # a strict-validation warning may say why it failed
         return result, extra
     if interrupts is not None:
         with interrupts.deferred():

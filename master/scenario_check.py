@@ -16,7 +16,8 @@ from types import SimpleNamespace
 from . import rules
 from .algorithms import Connection, dependency_order
 from .registry import ALGORITHMS
-from .fmucheck import FmuFileError, read_checked
+from .fmucheck import (FmuFileError, interface, read_checked, shared_value_references, validation_problems,
+                       validation_warning)
 from .iterative import IterativeCoupling
 from .rules import did_you_mean, is_number, shown, shown_path, type_name
 from .scenario import ITERATION_KEYS, STEP_CONTROL_KEYS, Instance, Scenario, ScenarioError
@@ -58,6 +59,8 @@ def unknown_keys(where, table, allowed, problems):
 
 def value_problem(var, value):
     """Why `value` cannot be set on model variable `var`, or None."""
+    if var.type in INACCESSIBLE_TYPES:
+        return f"the master cannot write {var.type} variables; expected a variable of a number, Boolean or String type"
     # FMI 3.0's other number types take the values of the FMI 2.0 type they resemble.
     kind = "Real" if var.type in NUMBER_TYPES else "Integer" if var.type in INTEGER_TYPES else var.type
     expected = {"Real": "a number", "Integer": "an integer", "Enumeration": "an integer",
@@ -70,6 +73,22 @@ def value_problem(var, value):
     return f"expected {expected} ({var.type}{', ' + var.unit if var.unit else ''}), got {type_name(value)} {shown(value)}"
 
 
+def start_problem(var):
+    """Why the start value that model variable `var` declares is not a value of its type, or None."""
+    kind = "Real" if var.type in NUMBER_TYPES else "Integer" if var.type in INTEGER_TYPES else var.type
+    if var.start is None or kind not in ("Real", "Integer", "Boolean"):
+        return None
+    try:
+        readable = var.start in ("true", "false", "1", "0") if kind == "Boolean" else \
+            (float if kind == "Real" else int)(var.start) is not None
+    except ValueError:
+        readable = False
+    if readable:
+        return None
+    expected = {"Real": "a number", "Integer": "an integer", "Boolean": "true, false, 1 or 0"}[kind]
+    return f"declares start=\"{var.start[:40]}\", which is not a {var.type} value; expected {expected}"
+
+
 def fmi_problem(md, version=None):
     """Why the master cannot run the FMU of model description `md` (or, with `version`, why it
     is not that FMI version), or None. FMI 3.0 descriptions are renamed to the master's types
@@ -77,7 +96,7 @@ def fmi_problem(md, version=None):
     found = fmi_version(md) if str(md.fmiVersion) in ("2.0", "3.0") else None
     if version is not None and found != version:
         return f"is FMI {md.fmiVersion}; fmi_version = {version} expects FMI {version}.0"
-    if found == 2 and md.coSimulation is not None:
+    if found == 2 and interface(md) is not None:
         return None
     if found == 3:
         problems = unsupported_features(md)
@@ -85,11 +104,50 @@ def fmi_problem(md, version=None):
             return "is FMI 3.0 and " + "; ".join(problems)
         as_master_types(md)
         return None
-    return (f"is FMI {md.fmiVersion}{'' if md.coSimulation else ' without co-simulation'}; "
+    return (f"is FMI {md.fmiVersion}{'' if interface(md) else ' without co-simulation'}; "
             f"expected FMI 2.0 or 3.0 co-simulation")
 
 
 # --------------------------------------------------------------------------- checks across sections
+
+def used_variable_problems(instances, shared, connections, events, record, power_bond) -> list[str]:
+    """What makes a variable the scenario uses impossible to exchange: a type the master cannot read
+    or write, a start value not of its type (inputs' too: an unconnected one holds it), or a value
+    reference shared with another variable in use (`shared`: instance -> fmucheck.shared_value_references),
+    one of them set by the master or of another type."""
+    written = {n: set(i.parameters) | set(i.start) for n, i in instances.items()}
+    read = {n: set() for n in instances}
+    for a, x, b, y in connections:
+        read[a].add(x)
+        written[b].add(y)
+    for _, n, v, _ in events:
+        written[n].add(v)
+    for n, v in [*record, *(power_bond or ())]:
+        read[n].add(v)
+    problems = []
+    for n, inst in instances.items():
+        where, used, variables = f"[fmus.{n}] fmu: {inst.fmu.name}", written[n] | read[n], inst.variables
+        inputs = {name for name, v in variables.items() if v.causality == "input"}
+        for name in sorted((used | inputs) & set(variables)):
+            var = variables[name]
+            if var.type in INACCESSIBLE_TYPES and name in used:
+                problems.append(f"{where}: variable '{name}' is of type {var.type}, which the master cannot "
+                                f"read or write; expected a variable of a number, Boolean or String type")
+            elif (p := start_problem(var)) is not None:
+                problems.append(f"{where}: variable '{name}' {p}")
+        pairs = {tuple(sorted((a, b))) for a in used for b in shared.get(n, {}).get(a, ()) if b in used}
+        for a, b in sorted(pairs):
+            ta, tb, vr = variables[a].type, variables[b].type, variables[a].valueReference
+            if ta != tb:
+                problems.append(f"{where}: '{a}' ({ta}) and '{b}' ({tb}) share value reference {vr}; "
+                                f"expected a value reference of its own for each variable the scenario uses")
+            elif a in written[n] or b in written[n]:
+                w, other = (a, b) if a in written[n] else (b, a)
+                problems.append(f"{where}: '{a}' and '{b}' share value reference {vr}, so setting '{w}' would "
+                                f"set '{other}' too; expected a value reference of its own for each variable "
+                                f"the scenario uses")
+    return problems
+
 
 def state_support(instances, algorithm, key) -> list[str]:
     """An iterative algorithm repeats steps from saved FMU states: every FMU must offer them."""
@@ -160,7 +218,8 @@ def unconnected_inputs(instances, connected, events, catalogue):
         model = inst.model_description.modelName
         for var in inst.model_description.modelVariables:
             ref = (name, var.name)
-            if var.causality != "input" or ref in connected or var.name in inst.start or ref in evented:
+            if (var.causality != "input" or ref in connected or var.name in inst.start or ref in evented
+                    or start_problem(var)):  # refused by used_variable_problems
                 continue
             if catalogue is not None and catalogue.needs_inputs_driven(model):
                 problems.append(
@@ -266,6 +325,7 @@ class _Fmus:
         self.tables, self.fmu_dir, self.catalogue = tables, fmu_dir, catalogue
         self.problems = tables.problems
         self.instances, self.substeps = {}, {}
+        self.shared, self.warnings, self.validated = {}, [], set()
         self.builtin = ", ".join(catalogue.names) if catalogue is not None else ""
         fmus = tables.table("fmus", "of [fmus.<instance>] tables")
         if not fmus:
@@ -297,10 +357,13 @@ class _Fmus:
         md, fmu = self.model_description(where, ref, version)
         if md is None:
             return
+        shared = shared_value_references(md)  # before fmi_problem expands FMI 3.0 arrays
         if (p := fmi_problem(md, version)) is not None:
             self.problems.append(f"{where} fmu: {fmu} {p}")
             return
         inst = self.instances[name] = Instance(name, fmu, md)
+        self.shared[name] = shared
+        self.validate(fmu)
         if "substeps" in spec:
             if (p := rules.substeps(spec["substeps"], f"{where} substeps")):
                 self.problems += p
@@ -310,6 +373,13 @@ class _Fmus:
         self.values(inst, spec, "start", lambda v: v.causality != "parameter" and
                     (v.causality == "input" or v.initial in ("exact", "approx")),
                     "an input or a variable with an exact/approx start value")
+
+    def validate(self, fmu):
+        """fmpy's strict validation of FMU file `fmu`, once per file: what it finds is one warning."""
+        if fmu not in self.validated:
+            self.validated.add(fmu)
+            if (warning := validation_warning(fmu, validation_problems(fmu))) is not None:
+                self.warnings.append(warning)
 
     def resolve(self, ref, version):
         """Path of the .fmu `ref` names: a catalogue's model (built when stale) or a path relative to the file."""
@@ -559,9 +629,11 @@ class _Checker:
         problems += rules.error_indicator(settings["error_indicator"], where["error_indicator"],
                                           settings["power_bond"])
         power_bond = refs.power_bond(settings["power_bond"], where["power_bond"])
+        problems += used_variable_problems(instances, fmus.shared, connections, events, record, power_bond)
         missing, warnings = (unconnected_inputs(instances, refs.connected_inputs, events, self.catalogue)
                              if connections_ok else ([], []))
         problems += missing
+        warnings[:0] = fmus.warnings
         if problems:
             raise ScenarioError(tables.path, problems)
         sc = Scenario(path=tables.path, description=description, instances=instances,

@@ -16,12 +16,12 @@ import zipfile
 from pathlib import Path
 from urllib.parse import unquote, urlparse
 
-import fmpy
 from lxml import etree
 
 from . import rules
 from .rules import did_you_mean
 from .scenario import Scenario, ScenarioError
+from .fmucheck import FmuFileError, read_checked
 from .scenario_check import check, fmi_problem
 from .fmi3 import ssp_value_type
 from .ssp import (BL, BL_ANNOTATION, FMU_MIME, KIND_OF, OSP, OSP_ANNOTATION, PARAMETER_SET_MIME, SSC, SSD,
@@ -152,9 +152,9 @@ class _Components:
         if fmu is None:
             return
         try:
-            md = fmpy.read_model_description(str(fmu), validate=False)
-        except Exception as err:  # fmpy raises many kinds for broken archives
-            self.doc.problem(el, f"source {el.get('source')!r} is not a readable FMU: {err}")
+            md = read_checked(fmu)  # as the scenario check and instantiation read it
+        except FmuFileError as err:
+            self.doc.problem(el, f"source {el.get('source')!r} cannot run here: {err}")
             return
         # FMI 3.0 variables come back as the FMI 2.0 types of SSP 1.0 connectors (Real <-> Float64).
         if (problem := fmi_problem(md)) is not None:

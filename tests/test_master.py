@@ -637,7 +637,7 @@ def test_fmu_slave_refuses_what_it_cannot_run(gain_fmu, tmp_path):
     cases = {"me.fmu": (re.sub(r"<CoSimulation [^>]*/>", '<ModelExchange modelIdentifier="Gain"/>', md),
                         "does not support CoSimulation"),
              "v1.fmu": (md.replace('fmiVersion="2.0"', 'fmiVersion="1.0"'),
-                        "cannot read modelDescription.xml")}
+                        "cannot run here: modelDescription.xml says fmiVersion")}
     for name, (text, message) in cases.items():
         with zipfile.ZipFile(tmp_path / name, "w") as z:
             z.writestr("modelDescription.xml", text)
