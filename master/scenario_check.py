@@ -86,7 +86,7 @@ def start_problem(var):
     if readable:
         return None
     expected = {"Real": "a number", "Integer": "an integer", "Boolean": "true, false, 1 or 0"}[kind]
-    return f"declares start=\"{var.start[:40]}\", which is not a {var.type} value; expected {expected}"
+    return f"declares start=\"{var.start[:40]}\", not a value of type {var.type}; expected {expected}"
 
 
 def fmi_problem(md, version=None):
