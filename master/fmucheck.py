@@ -119,7 +119,7 @@ def validation_warning(fmu, problems: list[str]) -> str | None:
     the first few and how many there are; None when there are none."""
     if not problems:
         return None
-    quoted = "; ".join(p.splitlines()[0][:160] for p in problems[:WARNING_PROBLEMS])
+    quoted = "; ".join(p.splitlines()[0][:160].rstrip(".") for p in problems[:WARNING_PROBLEMS])
     more = f"; and {len(problems) - WARNING_PROBLEMS} more" if len(problems) > WARNING_PROBLEMS else ""
     return (f"{fmu.name}: read without strict validation: its modelDescription.xml has "
             f"{len(problems)} problem(s) (fmpy validate {fmu.name} lists them all): {quoted}{more}")

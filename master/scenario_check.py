@@ -113,8 +113,8 @@ def fmi_problem(md, version=None):
 def used_variable_problems(instances, shared, connections, events, record, power_bond) -> list[str]:
     """What makes a variable the scenario uses impossible to exchange: a type the master cannot read
     or write, a start value not of its type (inputs' too: an unconnected one holds it), or a value
-    reference shared with another variable in use (`shared`: instance -> fmucheck.shared_value_references),
-    one of them set by the master or of another type."""
+    reference shared with another variable in use (`shared`: instance -> fmucheck.shared_value_references):
+    FMI 2.0 aliases that the scenario sets both of, FMI 3.0 duplicates."""
     written = {n: set(i.parameters) | set(i.start) for n, i in instances.items()}
     read = {n: set() for n in instances}
     for a, x, b, y in connections:
@@ -135,17 +135,14 @@ def used_variable_problems(instances, shared, connections, events, record, power
                                 f"read or write; expected a variable of a number, Boolean or String type")
             elif (p := start_problem(var)) is not None:
                 problems.append(f"{where}: variable '{name}' {p}")
+        fmi2 = str(inst.model_description.fmiVersion) == "2.0"
         pairs = {tuple(sorted((a, b))) for a in used for b in shared.get(n, {}).get(a, ()) if b in used}
         for a, b in sorted(pairs):
-            ta, tb, vr = variables[a].type, variables[b].type, variables[a].valueReference
-            if ta != tb:
-                problems.append(f"{where}: '{a}' ({ta}) and '{b}' ({tb}) share value reference {vr}; "
-                                f"expected a value reference of its own for each variable the scenario uses")
-            elif a in written[n] or b in written[n]:
-                w, other = (a, b) if a in written[n] else (b, a)
-                problems.append(f"{where}: '{a}' and '{b}' share value reference {vr}, so setting '{w}' would "
-                                f"set '{other}' too; expected a value reference of its own for each variable "
-                                f"the scenario uses")
+            if fmi2 and not {a, b} <= written[n]:
+                continue  # FMI 2.0 aliases: one value, set through one of them and read through any
+            why = "and the scenario sets both" if fmi2 else "which FMI 3.0 allows an <Alias> only"
+            problems.append(f"{where}: '{a}' and '{b}' share value reference {variables[a].valueReference}, "
+                            f"{why}; expected a value reference of its own for each variable the scenario uses")
     return problems
 
 

@@ -153,7 +153,7 @@ class _Components:
             return
         try:
             md = read_checked(fmu)  # as the scenario check and instantiation read it
-        except FmuFileError as err:
+        except (FmuFileError, OSError) as err:
             self.doc.problem(el, f"source {el.get('source')!r} cannot run here: {err}")
             return
         # FMI 3.0 variables come back as the FMI 2.0 types of SSP 1.0 connectors (Real <-> Float64).

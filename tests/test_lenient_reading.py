@@ -13,6 +13,7 @@ import json
 import re
 import zipfile
 
+import fmpy
 import pytest
 
 from bridgelift import cli
@@ -77,7 +78,6 @@ def test_a_cosmetic_defect_runs_with_one_warning(version, defect, expected, tmp_
     src = reference_fmu(version, "BouncingBall")
     fmu = patched(src, tmp_path / "BouncingBall.fmu", defect)
     with pytest.raises(Exception):  # what the strict reading of issue 19 did
-        import fmpy
         fmpy.read_model_description(str(fmu), validate=True, validate_model_structure=True)
 
     code, err = run(scenario(tmp_path, fmu), tmp_path / "out", capsys)
@@ -101,7 +101,7 @@ def test_the_warning_quotes_the_first_problems_and_counts_the_rest(tmp_path):
     assert len(problems) == 6, problems
     warning = fmucheck.validation_warning(fmu, problems)
     assert "has 6 problem(s)" in warning and warning.endswith("; and 3 more")
-    assert all(p in warning for p in problems[:fmucheck.WARNING_PROBLEMS])
+    assert all(p.rstrip(".") in warning for p in problems[:fmucheck.WARNING_PROBLEMS])
     assert problems[3] not in warning
     assert fmucheck.validation_problems(reference_fmu(2, "BouncingBall")) == []
 
@@ -177,20 +177,31 @@ def test_an_unconnected_input_with_an_unreadable_start_is_refused(tmp_path, caps
             "of type Integer; expected an integer") in err, err
 
 
-def test_a_value_reference_shared_by_a_variable_set_and_one_used_is_refused(tmp_path, capsys):
-    # v gets g's value reference 5: setting the parameter g would set the recorded v.
+def test_an_fmi2_alias_set_twice_is_refused(tmp_path, capsys):
+    # v gets g's value reference 5: the scenario's parameter g and start value of v would both set it.
     fmu = patched(reference_fmu(2, "BouncingBall"), tmp_path / "BouncingBall.fmu",
                   lambda xml: xml.replace('name="v" valueReference="3"', 'name="v" valueReference="5"'))
-    err = refused(tmp_path, capsys, scenario(tmp_path, fmu, extra="[fmus.ball.parameters]\ng = -9.0\n"))
-    assert ("[fmus.ball] fmu: BouncingBall.fmu: 'g' and 'v' share value reference 5, so setting 'g' would set "
-            "'v' too; expected a value reference of its own for each variable the scenario uses") in err, err
+    err = refused(tmp_path, capsys, scenario(tmp_path, fmu, extra="[fmus.ball.parameters]\ng = -9.0\n"
+                                                                 "[fmus.ball.start]\nv = 1.0\n"))
+    assert ("[fmus.ball] fmu: BouncingBall.fmu: 'g' and 'v' share value reference 5, and the scenario sets "
+            "both; expected a value reference of its own for each variable the scenario uses") in err, err
 
 
-def test_a_value_reference_shared_by_variables_only_read_is_an_alias_and_runs(tmp_path, capsys):
-    # FMI 2.0: variables of one type with one value reference are aliases, read alike.
+def test_an_fmi3_value_reference_used_twice_is_refused(tmp_path, capsys):
+    # FMI 3.0 value references are unique but for <Alias>: v_min takes h's.
+    fmu = patched(reference_fmu(3, "BouncingBall"), tmp_path / "BouncingBall.fmu",
+                  lambda xml: xml.replace('name="v_min" valueReference="7"', 'name="v_min" valueReference="1"'))
+    err = refused(tmp_path, capsys, scenario(tmp_path, fmu, record=("ball.h", "ball.v_min")))
+    assert ("[fmus.ball] fmu: BouncingBall.fmu: 'h' and 'v_min' share value reference 1, which FMI 3.0 allows "
+            "an <Alias> only; expected a value reference of its own for each variable the scenario uses") in err, err
+
+
+def test_an_fmi2_alias_set_through_one_name_and_read_through_another_runs(tmp_path, capsys):
+    # FMI 2.0: variables of one type with one value reference are aliases of one value.
     fmu = patched(reference_fmu(2, "BouncingBall"), tmp_path / "BouncingBall.fmu",
                   lambda xml: xml.replace('name="v" valueReference="3"', 'name="v" valueReference="1"'))
-    code, err = run(scenario(tmp_path, fmu), tmp_path / "out", capsys)
+    code, err = run(scenario(tmp_path, fmu, extra="[fmus.ball.start]\nh = 2.0\n"), tmp_path / "out", capsys)
     assert code == 0, err
     header, *rows = (tmp_path / "out" / "results.csv").read_text().splitlines()
     assert header == "time,ball.h,ball.v" and all(r.split(",")[1] == r.split(",")[2] for r in rows)
+    assert rows[0].split(",")[1] == "2.0"
