@@ -73,20 +73,27 @@ def value_problem(var, value):
     return f"expected {expected} ({var.type}{', ' + var.unit if var.unit else ''}), got {type_name(value)} {shown(value)}"
 
 
+def _xs_boolean(text):
+    if text not in ("true", "false", "1", "0"):
+        raise ValueError(text)
+
+
+#: kind of a start value -> (what reads its text, raising ValueError, and what it expects).
+_START_READERS = {"Real": (float, "a number"), "Integer": (int, "an integer"),
+                  "Boolean": (_xs_boolean, "true, false, 1 or 0")}
+
+
 def start_problem(var):
     """Why the start value that model variable `var` declares is not a value of its type, or None."""
     kind = "Real" if var.type in NUMBER_TYPES else "Integer" if var.type in INTEGER_TYPES else var.type
-    if var.start is None or kind not in ("Real", "Integer", "Boolean"):
+    if var.start is None or kind not in _START_READERS:
         return None
+    read, expected = _START_READERS[kind]
     try:
-        readable = var.start in ("true", "false", "1", "0") if kind == "Boolean" else \
-            (float if kind == "Real" else int)(var.start) is not None
-    except ValueError:
-        readable = False
-    if readable:
+        read(var.start)
         return None
-    expected = {"Real": "a number", "Integer": "an integer", "Boolean": "true, false, 1 or 0"}[kind]
-    return f"declares start=\"{var.start[:40]}\", not a value of type {var.type}; expected {expected}"
+    except ValueError:
+        return f"declares start=\"{var.start[:40]}\", not a value of type {var.type}; expected {expected}"
 
 
 def fmi_problem(md, version=None):

@@ -205,3 +205,14 @@ def test_an_fmi2_alias_set_through_one_name_and_read_through_another_runs(tmp_pa
     header, *rows = (tmp_path / "out" / "results.csv").read_text().splitlines()
     assert header == "time,ball.h,ball.v" and all(r.split(",")[1] == r.split(",")[2] for r in rows)
     assert rows[0].split(",")[1] == "2.0"
+
+
+def test_a_run_that_fails_at_instantiation_keeps_the_warning(tmp_path, capsys):
+    # Another GUID than the binary's: BouncingBall's fmi2Instantiate refuses it.
+    fmu = patched(reference_fmu(2, "BouncingBall"), tmp_path / "BouncingBall.fmu",
+                  lambda xml: no_unit_definitions(xml.replace('guid="{1AE5E10D', 'guid="{0AE5E10D')))
+    code, err = run(scenario(tmp_path, fmu), tmp_path / "out", capsys)
+    assert code == 1, err
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["status"] == "failed" and summary["reason"].startswith("instantiating ball: ")
+    assert [w for w in summary["warnings"] if 'The unit "m" of variable "h"' in w]
