@@ -7,7 +7,7 @@ application adds its own observers (`runner`'s `monitors=`).
 - `slave`: the `Slave` protocol (what the master uses of a slave), variables and errors;
   `fmi2`, `fmi3`: FMI 2.0 and 3.0 slaves (`FmuSlave`, `Fmu3Slave`), siblings over `fmi`;
   `slaves.open_slave` choosing by the FMU's version; `extraction`, `fmucheck`: unpacking
-  and checking an FMU file.
+  an FMU file, and reading (leniently, the one way) and checking it.
 - `algorithms`: connections and coupling algorithms (`Jacobi`, `GaussSeidel`), with input
   extrapolation of order 0, 1 or 2; `iterative`, `acceleration`: the iterative ones; `registry`: all by name.
 - `events`: timed events applied between steps.
