@@ -3,12 +3,16 @@ container FMU), run in FMPy's simulate_fmu and in libcosim against `bridgelift r
 
 The figures are printed: `python -m pytest tests/test_export_fmu.py -s -q`.
 """
+import ctypes
 import re
 import shutil
 import zipfile
 from pathlib import Path
 
 import fmpy
+import fmpy.fmi1
+import fmpy.fmi2
+import fmpy.logging
 import numpy as np
 import pytest
 from fmpy.container_fmu.cli import create_container_fmu
@@ -264,6 +268,22 @@ to = "ft.Float64_discrete_input"
     assert "ft.UInt8_input" not in causality  # left to the FMU's default
 
 
+#: A logger that lives as long as the process, for fmpy's native log proxy (see below).
+_LIVING_CALLBACKS = fmpy.fmi2.fmi2CallbackFunctions()
+_LIVING_CALLBACKS.logger = fmpy.fmi2.fmi2CallbackLoggerTYPE(fmpy.fmi1.printLogMessage)
+
+
+def _restore_fmpys_logger() -> None:
+    """Point fmpy's log proxy at a living logger again.
+
+    fmpy's proxy keeps the last logger given to it in one native global; simulate_fmu(logger=f)
+    hands it a ctypes thunk that dies when simulate_fmu returns, and the next FMU that logs
+    through fmpy's default callbacks (the oscillator tests' simulate_fmu) then calls freed code
+    and the process dies of a segmentation fault.
+    """
+    fmpy.logging.addLoggerProxy(ctypes.byref(_LIVING_CALLBACKS))
+
+
 def test_fmpys_builder_types_fmi2_connections_real_which_its_container_cannot_read(tmp_path):
     """Why master/container.py retypes the connections: given the FMUs' own variables, FMPy 0.3.32
     writes "Real" into container.json and the container FMU fails to instantiate. Should FMPy
@@ -290,9 +310,12 @@ def test_fmpys_builder_types_fmi2_connections_real_which_its_container_cannot_re
     json = zipfile.ZipFile(tmp_path / "raw.fmu").read("resources/container.json").decode()
     assert '"variableType": "Real"' in json
     messages = []
-    with pytest.raises(Exception, match="Failed to instantiate model"):
-        fmpy.simulate_fmu(tmp_path / "raw.fmu", stop_time=0.2,
-                          logger=lambda env, name, status, category, message: messages.append(message))
+    try:
+        with pytest.raises(Exception, match="Failed to instantiate model"):
+            fmpy.simulate_fmu(tmp_path / "raw.fmu", stop_time=0.2,
+                              logger=lambda env, name, status, category, message: messages.append(message))
+    finally:
+        _restore_fmpys_logger()
     assert any(b"unknown variant `Real`" in m for m in messages), messages
     print("\n" + next(m.decode() for m in messages if b"unknown variant" in m))
 
