@@ -56,6 +56,7 @@ from math import factorial
 from operator import itemgetter
 from typing import Iterable, Mapping, Sequence
 
+from .loops import ITERATION_TOLERANCE, MAX_ITERATIONS, Loop, find_loops, loop_counters
 from .slave import ConfigurationError
 
 
@@ -165,85 +166,84 @@ def substep_problems(slaves: Mapping, substeps: Mapping) -> list[str]:
     return problems
 
 
-def dependency_order(slaves: Mapping, connections: Sequence[Connection]) -> list[str]:
-    """Instance names sorted so that every algebraic connection goes forward.
+def dependency_order(slaves: Mapping, connections: Sequence[Connection],
+                     loops: Sequence[Sequence[Connection]] | None = None) -> list[str]:
+    """Instance names sorted so that every algebraic connection outside a loop goes forward.
 
     A connection is algebraic when its input feeds through to some output of
     its destination (per `slave.feedthrough`): the destination's outputs are
-    only right once that input is. Ties keep the order of `slaves`. When no
-    order fits them all, the connections whose input reaches only outputs that
-    feed nothing further (their values are re-read for recording, see
-    `_set_late_inputs`) are left out. A cycle through variables (an output
-    that depends, through connections and direct feedthrough, on itself: an
-    algebraic loop) raises ConfigurationError naming its connections.
+    only right once that input is. The instances of an algebraic loop (`loops`,
+    by default `loops.find_loops`; an output that depends, through connections
+    and direct feedthrough, on itself) stay together, so that the loop is solved
+    once all of them are read, before anyone after them reads their outputs.
+    Ties keep the order of `slaves`. When no order fits them all, the
+    connections whose input reaches only outputs that feed nothing further
+    (their values are re-read for recording, see `_set_late_inputs`) are left
+    out; when still none fits, ConfigurationError.
     """
     names = list(slaves)
-    algebraic = [c for c in connections if _feeds(slaves[c.dst_instance], c.dst_variable)]
-    order = _topological(names, algebraic)
-    if order is None:
-        connected = {(c.src_instance, c.src_variable) for c in connections}
-        order = _topological(names, [c for c in algebraic if any(
-            (c.dst_instance, o) in connected for o in _feeds(slaves[c.dst_instance], c.dst_variable))])
-    if order is None:
-        loop = _variable_loop(slaves, connections)
-        if loop is None:
-            raise ConfigurationError([
-                "no stepping order of the instances lets every algebraic connection go forward, "
-                f"although no variable depends on itself ({', '.join(map(str, algebraic))}); "
-                "give an explicit order"])
-        links = ", ".join(
-            f"{c} (feeds {', '.join(_feeds(slaves[c.dst_instance], c.dst_variable))})" for c in loop)
-        raise ConfigurationError([f"algebraic loop: {links}; break it or give an explicit order"])
-    return order
+    loops = find_loops(slaves, connections) if loops is None else loops
+    in_loop = {c for loop in loops for c in loop}
+    group = {n: n for n in names}  # instance -> its group's first instance in `names`
+
+    def root(n: str) -> str:
+        while group[n] != n:
+            n = group[n]
+        return n
+
+    for loop in loops:
+        first, *rest = sorted({root(i) for c in loop for i in (c.src_instance, c.dst_instance)}, key=names.index)
+        for r in rest:
+            group[r] = first
+    members = {r: [n for n in names if root(n) == r] for r in names if root(r) == r}
+    algebraic = [c for c in connections if c not in in_loop and _feeds(slaves[c.dst_instance], c.dst_variable)]
+    connected = {(c.src_instance, c.src_variable) for c in connections}
+    reaching = [c for c in algebraic if any(
+        (c.dst_instance, o) in connected for o in _feeds(slaves[c.dst_instance], c.dst_variable))]
+    for edges in (algebraic, reaching):
+        across = [(root(c.src_instance), root(c.dst_instance)) for c in edges
+                  if root(c.src_instance) != root(c.dst_instance)]
+        groups = _topological(list(members), across)
+        if groups is not None:
+            order = []
+            for r in groups:
+                inside = [(c.src_instance, c.dst_instance) for c in edges
+                          if root(c.src_instance) == root(c.dst_instance) == r]
+                order += _topological(members[r], inside) or members[r]
+            return order
+    where = "outside the algebraic loops, which are solved, " if loops else ""
+    raise ConfigurationError([
+        f"no stepping order of the instances lets every algebraic connection {where}go forward, "
+        f"although no variable {'outside them ' if loops else ''}depends on itself "
+        f"({', '.join(map(str, algebraic))}); give an explicit order"])
 
 
-def _topological(names: list[str], edges: list[Connection]) -> list[str] | None:
-    """Instance names with every edge going forward, ties in the order of `names`; None if cyclic."""
+def iteration_problems(iteration_tolerance, max_iterations) -> list[str]:
+    """What is wrong with the tolerance [1] and the most iterations of coupling iterations and loops."""
+    problems = []
+    if isinstance(iteration_tolerance, bool) or not isinstance(iteration_tolerance, (int, float)) \
+            or not 0 < iteration_tolerance < 1:
+        problems.append(f"iteration tolerance: expected a number between 0 and 1, got {iteration_tolerance!r}")
+    if isinstance(max_iterations, bool) or not isinstance(max_iterations, int) or max_iterations < 1:
+        problems.append(f"max iterations: expected a whole number >= 1, got {max_iterations!r}")
+    return problems
+
+
+def _topological(names: list[str], edges: list[tuple[str, str]]) -> list[str] | None:
+    """`names` with every edge (source, destination) going forward, ties in the order of `names`; None if cyclic."""
     indegree = {n: 0 for n in names}
-    for c in edges:
-        indegree[c.dst_instance] += 1
+    for _, dst in edges:
+        indegree[dst] += 1
     order = []
     while len(order) < len(names):
         ready = [n for n in names if indegree[n] == 0 and n not in order]
         if not ready:
             return None
         order.append(ready[0])
-        for c in edges:
-            if c.src_instance == ready[0]:
-                indegree[c.dst_instance] -= 1
+        for src, dst in edges:
+            if src == ready[0]:
+                indegree[dst] -= 1
     return order
-
-
-def _variable_loop(slaves: Mapping, connections: Sequence[Connection]) -> list[Connection] | None:
-    """The connections of a cycle output -> input -(feedthrough)-> output -> ..., or None."""
-    # Graph on outputs: (instance, output) -> connections out of it, each reaching the
-    # outputs its destination input feeds through to.
-    out_of: dict[tuple[str, str], list[Connection]] = {}
-    for c in connections:
-        out_of.setdefault((c.src_instance, c.src_variable), []).append(c)
-    state: dict[tuple[str, str], int] = {}  # 1 on the current path, 2 done
-    path: list[Connection] = []
-
-    def visit(node) -> list[Connection] | None:
-        state[node] = 1
-        for c in out_of.get(node, ()):
-            for o in _feeds(slaves[c.dst_instance], c.dst_variable):
-                nxt = (c.dst_instance, o)
-                path.append(c)
-                if state.get(nxt) == 1:
-                    start = next(i for i, p in enumerate(path)
-                                 if (p.src_instance, p.src_variable) == nxt)
-                    return path[start:]
-                if nxt not in state and (found := visit(nxt)) is not None:
-                    return found
-                path.pop()
-        state[node] = 2
-        return None
-
-    for node in list(out_of):
-        if node not in state and (found := visit(node)) is not None:
-            return found
-    return None
 
 
 class _Inputs:
@@ -290,13 +290,15 @@ class _Node:
     `time` [s] is when it was read, and `history` keeps the values of the
     previous communication points that extrapolating connections need.
     `early_x` and `late_x` are the subsets of `early` and `late` that
-    extrapolate over a step, `early_0` the rest of `early`.
+    extrapolate over a step, `early_0` the rest of `early`. `closes` lists the
+    algebraic loops solved once this node, their last member, is read: (loop,
+    member nodes in order, the source (node, output index) of each connection).
     """
 
     __slots__ = ("name", "slave", "out_names", "read_names", "out_handle", "values", "time", "history",
                  "early", "late", "early_x", "late_x", "early_0", "late_feeds_through", "early_x_feeds_through",
                  "early_feeds_through", "substeps", "d_out_names", "d_handle", "d_values",
-                 "incoming", "given", "held")
+                 "incoming", "given", "held", "closes")
 
     def __init__(self, name: str, slave):
         self.name, self.slave = name, slave
@@ -322,6 +324,7 @@ class _Node:
         self.incoming: list[Connection] = []  # the Real connections into this node
         self.given: list[float] = []  # latest value set on each of them
         self.held: list[float] = []   # what they held during the latest do_step
+        self.closes: list = []
 
 
 class CouplingAlgorithm:
@@ -331,7 +334,8 @@ class CouplingAlgorithm:
 
     def __init__(self, slaves: Mapping, connections: Iterable[Connection],
                  order: Sequence[str] | None = None, extrapolation: int = 0, *,
-                 substeps: Mapping[str, int] | None = None):
+                 substeps: Mapping[str, int] | None = None,
+                 iteration_tolerance: float = ITERATION_TOLERANCE, max_iterations: int = MAX_ITERATIONS):
         self.slaves = slaves
         self.connections = list(connections)
         self.extrapolation = extrapolation
@@ -344,15 +348,26 @@ class CouplingAlgorithm:
         if order is not None and sorted(order) != sorted(slaves):
             problems.append(f"order {list(order)} is not a permutation of {list(slaves)}")
         problems += substep_problems(slaves, substeps or {})
+        problems += iteration_problems(iteration_tolerance, max_iterations)
         if problems:
             raise ConfigurationError(problems)
-        # An explicit order is trusted as given, which is how a loop that is
-        # only declared (e.g. pythonfmu writes no output dependencies, so every
-        # output "depends" on every input) can be run.
-        self.order = list(order) if order is not None else dependency_order(slaves, self.connections)
+        self.iteration_tolerance, self.max_iterations = float(iteration_tolerance), max_iterations
+        # An explicit order is trusted as given: it breaks the loops explicitly (the
+        # values fed backwards lag by one exchange), and none is solved.
+        self.explicit_order = order is not None
+        loops = find_loops(slaves, self.connections) if order is None else []
+        self.loops = [Loop(slaves, cs, self.iteration_tolerance, max_iterations) for cs in loops]
+        """The algebraic loops, solved at every exchange (master/loops.py)."""
+        self.order = list(order) if order is not None else dependency_order(slaves, self.connections, loops)
         self.nodes = self._plan()
+        by_name = {node.name: node for node in self.nodes}
         for node in self.nodes:
             node.substeps = (substeps or {}).get(node.name, 1)
+        for loop in self.loops:
+            members = [by_name[n] for n in self.order if n in loop.instances]
+            members[-1].closes.append((loop, members, [(by_name[c.src_instance],
+                                                        by_name[c.src_instance].out_names.index(c.src_variable))
+                                                       for c in loop.connections]))
         self.extrapolating = any(n.early_x or n.late_x for n in self.nodes)
         self._now = 0.0  # time [s] the outputs being read belong to
         self.n_steps = self.n_do_step_calls = self.n_get = self.n_set = 0
@@ -540,12 +555,25 @@ class CouplingAlgorithm:
         """Make all inputs consistent with outputs, respecting feedthrough.
 
         In the order, each slave gets its early inputs (from slaves already
-        read) before its outputs are read; late inputs are set at the end.
+        read) before its outputs are read, and a loop is solved once its last
+        member is read; late inputs are set at the end.
         """
         for node in self.nodes:
             self._set_inputs(node.early)
             self._read(node)
+            if node.closes:
+                self._close_loops(node)
         self._set_late_inputs()
+
+    def _close_loops(self, node: _Node) -> None:
+        """Solve the loops `node` closes at the current time (master/loops.py), from the sources'
+        latest values; then give the members, in order, their early inputs again and re-read
+        them, so that their other outputs are consistent with the solution too."""
+        for loop, members, sources in node.closes:
+            loop.solve(self._now, [src.values[i] for src, i in sources])
+            for member in members:
+                self._set_inputs(member.early)
+                self._read(member)
 
     # -- public -------------------------------------------------------------
 
@@ -633,7 +661,8 @@ class CouplingAlgorithm:
     def counters(self) -> dict[str, int]:
         """Cost so far: steps, do_step calls and batched get/set calls."""
         return {"n_steps": self.n_steps, "n_do_step_calls": self.n_do_step_calls,
-                "n_get": self.n_get, "n_set": self.n_set}
+                "n_get": self.n_get + sum(lp.n_get for lp in self.loops),
+                "n_set": self.n_set + sum(lp.n_set for lp in self.loops), **loop_counters(self.loops)}
 
 
 class Jacobi(CouplingAlgorithm):
@@ -689,6 +718,8 @@ class GaussSeidel(CouplingAlgorithm):
                 self._set_inputs(node.early)
             self._do_step(node, t, h)
             self._read(node)
+            if node.closes:
+                self._close_loops(node)
         if self.extrapolating:
             self._restore_consistency()
         self._set_late_inputs()

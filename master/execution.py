@@ -21,6 +21,7 @@ from . import rules
 from .algorithms import Connection, CouplingAlgorithm
 from .registry import ALGORITHMS
 from .events import Event, Events, Manipulator
+from .loops import initial_exchange
 from .results import BlockObserver, Observer, OutputError, RunResult
 from .rollback import CouplingNotConverged
 from .slave import ConfigurationError, FmuError, TerminateRequest, UnknownVariableError, format_time
@@ -225,7 +226,12 @@ class Execution:
         self._values: list = []
         self.time = self.start
         """Current communication point [s]: the one the observers are told about."""
-        self.warnings: list[str] = []
+        self.warnings: list[str] = [
+            f"algebraic loop {', '.join(map(str, loop.connections))}: solved at every communication point; "
+            f"{loop.note}" for loop in self.algorithm.loops if loop.note]
+        self.initialization: dict = {}
+        """What initialization mode gave the connected inputs (`inputs`) and its loops (loops.initial_exchange)."""
+        self._connections = connections
         self.policy = step_policy(step_control, grid, slaves, self.algorithm, self._sampler.sample, self.warn,
                                   [m.next_tick for m in self.manipulators])
         """How the run steps (stepcontrol.FixedStep or ErrorControlled)."""
@@ -283,13 +289,27 @@ class Execution:
                     self.slaves[inst].set(name, value)
         for slave in self.slaves.values():
             slave.enter_initialization_mode()
-        # Exchanged inside initialization mode, so that an FMU whose initial
-        # unknowns depend on its inputs initializes from its sources' values,
-        # and once more after it, since exiting may move the outputs.
-        self.algorithm.initialize(self.start)
+        # Exchanged inside initialization mode, before any FMU leaves it, so that an FMU whose
+        # initial unknowns depend on its inputs initializes from its sources' values (in the
+        # order of the InitialUnknowns, loops solved), and once more after it, since exiting
+        # may move the outputs. An explicit order is kept here too, loops unsolved.
+        if not self.algorithm.explicit_order:
+            self.initialization = initial_exchange(self.slaves, self._connections, self.start,
+                                                   self.algorithm.iteration_tolerance,
+                                                   self.algorithm.max_iterations)
+        else:
+            self.algorithm.initialize(self.start)
+            self.initialization = {"inputs": self._connected_inputs(), "loops": []}
         for slave in self.slaves.values():
             slave.exit_initialization_mode()
         self.algorithm.initialize(self.start)
+
+    def _connected_inputs(self) -> dict:
+        """Every connected input -> its source's value as the algorithm read it last."""
+        return {f"{c.dst_instance}.{c.dst_variable}": value
+                for inst, names, values in self.algorithm.connected_outputs()
+                for name, value in zip(names, values)
+                for c in self._connections if (c.src_instance, c.src_variable) == (inst, name)}
 
     def run(self) -> RunResult:
         """Run from start to stop; the result says whether it completed and, if not, why."""

@@ -27,18 +27,10 @@ from typing import Mapping
 import numpy as np
 
 from .acceleration import ACCELERATIONS
-from .algorithms import CouplingAlgorithm, _Inputs, _Node, derivative_weights
+from .algorithms import CouplingAlgorithm, _Inputs, _Node, derivative_weights, iteration_problems
+from .loops import ITERATION_TOLERANCE, MAX_ITERATIONS, nominal
 from .rollback import CouplingNotConverged, Snapshot, enable_rollback, missing_state_support
 from .slave import ConfigurationError
-
-ITERATION_TOLERANCE = 1e-8
-MAX_ITERATIONS = 20
-
-
-def nominal(slave, name: str) -> float:
-    """The declared nominal value of variable `name` of `slave` (its unit), 1.0 when none."""
-    declared = getattr(slave.variable(name), "nominal", None)
-    return abs(float(declared)) or 1.0 if declared is not None else 1.0
 
 
 @lru_cache(maxsize=64)
@@ -61,24 +53,20 @@ class IterativeCoupling(CouplingAlgorithm):
     def __init__(self, slaves: Mapping, connections, order=None, extrapolation: int = 0, *,
                  iteration_tolerance: float = ITERATION_TOLERANCE, max_iterations: int = MAX_ITERATIONS,
                  acceleration: str = "none", **options):
-        super().__init__(slaves, connections, order, extrapolation, **options)
         problems = []
         missing = missing_state_support(slaves)
         if missing:
             problems.append(f"{self.name} repeats each step from saved FMU states, but "
                             f"{', '.join(missing)} declare{'s' if len(missing) == 1 else ''} no "
                             f"canGetAndSetFMUstate; use jacobi or gauss-seidel")
-        if isinstance(iteration_tolerance, bool) or not isinstance(iteration_tolerance, (int, float)) \
-                or not 0 < iteration_tolerance < 1:
-            problems.append(f"iteration tolerance: expected a number between 0 and 1, got {iteration_tolerance!r}")
-        if isinstance(max_iterations, bool) or not isinstance(max_iterations, int) or max_iterations < 1:
-            problems.append(f"max iterations: expected a whole number >= 1, got {max_iterations!r}")
+        problems += iteration_problems(iteration_tolerance, max_iterations)
         if acceleration not in ACCELERATIONS:
             problems.append(f"acceleration: expected one of {', '.join(ACCELERATIONS)}, got {acceleration!r}")
         if problems:
             raise ConfigurationError(problems)
+        super().__init__(slaves, connections, order, extrapolation, iteration_tolerance=iteration_tolerance,
+                         max_iterations=max_iterations, **options)
         enable_rollback(slaves)
-        self.iteration_tolerance, self.max_iterations = float(iteration_tolerance), max_iterations
         self.acceleration = ACCELERATIONS[acceleration]()
         # One flat vector of every connected output; `_where` maps an input batch to its entries.
         self._flat = [(node, i) for node in self.nodes for i in range(len(node.out_names))]
@@ -136,9 +124,17 @@ class IterativeCoupling(CouplingAlgorithm):
                 self.n_set += 1
         if node.out_handle is not None:
             self._read(node)
-            k0 = self._offset[node.name]
-            n = len(node.out_names)  # the values read along (read_along) follow these
-            self._end[k0:k0 + n] = node.values[:n]
+            self._take_end(node)
+        if node.closes:  # the loops it closes solved at t + h, with the members' latest values
+            self._close_loops(node)
+            for _, members, _ in node.closes:
+                for member in members:
+                    self._take_end(member)
+
+    def _take_end(self, node: _Node) -> None:
+        k0 = self._offset[node.name]
+        n = len(node.out_names)  # the values read along (read_along) follow these
+        self._end[k0:k0 + n] = node.values[:n]
 
     def _sweep(self, t: float, h: float) -> None:
         """Step every slave once from t over h with the current end values; read them at t + h."""

@@ -147,6 +147,7 @@ def execute(sc, observers, progress=None, interrupts=None,
     result.warnings[:0] = sc.warnings
     for name, values in snapshot.values.items():
         extra["instances"][name]["parameters"] = values
+    extra["initialization"] = execution.initialization
     extra["events"] = _events(sc, grid, result)
     extra["regions"] = [r for o in everyone for r in getattr(o, "regions", [])]
     return result, extra

@@ -102,7 +102,8 @@ def state_support(instances, algorithm, key) -> list[str]:
 
 
 def algebraic_loops(instances, connections) -> list[str]:
-    """A cycle of direct-feedthrough connections, which no stepping order can resolve."""
+    """Direct-feedthrough connections that no stepping order serves, outside the algebraic loops
+    (which the algorithms solve, master/loops.py)."""
     if any(c[0] not in instances or c[2] not in instances for c in connections):
         return []
     stubs = {n: SimpleNamespace(feedthrough=feedthrough(i.model_description)) for n, i in instances.items()}

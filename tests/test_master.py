@@ -21,6 +21,7 @@ from bridgelift.master import (
     ConfigurationError, Connection, CsvRecorder, Event, Execution, FmuError, GaussSeidel,
     Jacobi, Observer, write_summary)
 from bridgelift.master.algorithms import dependency_order, derivative_weights, mean_weights
+from bridgelift.master.loops import find_loops
 from bridgelift.master.events import Manipulator
 from bridgelift.master.interrupts import Interrupts, StopOnSignal
 from toy_slaves import Clock, EchoSlave, InterpolatingIntegrator, LinearSlave, NanAfter, RaiseAt
@@ -248,14 +249,12 @@ def test_ties_keep_the_given_slave_order():
     assert dependency_order({"b": b, "a": a}, connections) == ["b", "a"]
 
 
-def test_algebraic_loop_is_an_error_naming_the_variables():
+def test_an_algebraic_loop_is_found_and_an_explicit_order_breaks_it():
     both_feed_through = dict(A=[[-1.0]], B=[[1.0]], C=[[1.0]], D=[[0.5]], inputs=["u"], outputs=["y"])
     slaves = {"a": LinearSlave("a", **both_feed_through), "b": LinearSlave("b", **both_feed_through)}
     connections = [Connection("a", "y", "b", "u"), Connection("b", "y", "a", "u")]
-    with pytest.raises(ConfigurationError, match="algebraic loop") as info:
-        GaussSeidel(slaves, connections)
-    assert "a.y -> b.u" in str(info.value) and "b.y -> a.u" in str(info.value)
-    assert GaussSeidel(slaves, connections, order=["a", "b"]).order == ["a", "b"]
+    assert [lp.connections for lp in GaussSeidel(slaves, connections).loops] == [connections]
+    assert GaussSeidel(slaves, connections, order=["a", "b"]).loops == []
 
 
 def test_loops_are_found_per_variable_not_per_instance():
@@ -268,11 +267,10 @@ def test_loops_are_found_per_variable_not_per_instance():
     connections = [Connection("a", "y1", "b", "u"), Connection("b", "y", "a", "u2")]
     assert dependency_order(slaves, connections) == ["a", "b"]
     assert Jacobi(slaves, connections).order == ["a", "b"]
-    # Fed back into a.u1, which reaches a.y1: a loop, named by its two connections.
-    with pytest.raises(ConfigurationError) as info:
-        dependency_order(slaves, [Connection("a", "y1", "b", "u"), Connection("b", "y", "a", "u1")])
-    assert str(info.value) == ("algebraic loop: a.y1 -> b.u (feeds y), b.y -> a.u1 (feeds y1); "
-                               "break it or give an explicit order")
+    # Fed back into a.u1, which reaches a.y1: a loop, of its two connections.
+    looped = [Connection("a", "y1", "b", "u"), Connection("b", "y", "a", "u1")]
+    assert find_loops(slaves, looped) == [looped]
+    assert dependency_order(slaves, looped) == ["b", "a"]
     # No variable depends on itself, but a -> b and b -> a both reach connected outputs: no
     # order of the instances serves both, and none is guessed.
     b2 = LinearSlave("b", A=[[-1.0]], B=[[0.0, 0.0]], C=[[1.0], [1.0]], D=[[1.0, 0.0], [0.0, 1.0]],
@@ -305,10 +303,10 @@ def test_cost_counters(algorithm):
     n = 50
     result, _ = run(bridge_like(), algorithm, 0.01, n * 0.01)
     # Per exchange: one get per slave with connected outputs (mech: x, v;
-    # hyd: F), one set per slave with connected inputs. Plus the two initial ones,
-    # inside and after initialization mode.
+    # hyd: F), one set per slave with connected inputs. Plus the initial one after
+    # initialization mode (the one inside it is loops.initial_exchange's, variable by variable).
     assert result.counters == {"n_steps": n, "n_do_step_calls": 2 * n,
-                               "n_get": 2 * (n + 2), "n_set": 2 * (n + 2)}
+                               "n_get": 2 * (n + 1), "n_set": 2 * (n + 1)}
     assert result.n_steps == n
 
 
@@ -687,4 +685,6 @@ def test_initial_exchange_happens_inside_initialization_mode():
     calls = slaves["hyd"].calls
     enter, leave = calls.index("enter"), calls.index("exit")
     sets = [i for i, c in enumerate(calls) if isinstance(c, tuple) and c[0] == "set_reals"]
-    assert enter < sets[0] < leave < sets[1], calls
+    # Each input once inside initialization mode, from its source's value; then again after it.
+    assert sorted(calls[i][1] for i in sets if enter < i < leave) == [("v",), ("x",)], calls
+    assert enter < sets[0] < leave < sets[-1], calls

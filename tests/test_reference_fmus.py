@@ -182,20 +182,20 @@ def test_no_loop_between_variables_runs(tmp_path):
     assert at["ft1.Float64_discrete_output"] == x0
 
 
-def test_a_real_loop_between_variables_is_refused(tmp_path):
+def test_a_real_loop_between_variables_is_solved(tmp_path):
     path = tmp_path / "loop.toml"
     path.write_text(LOOP_FREE + ('[[connections]]\nfrom = "ft2.Float64_continuous_output"\n'
                                  'to = "ft1.Float64_tunable_parameter"\n'))
     with pytest.raises(scenario.ScenarioError):  # a parameter is no input
         builtin_models.load(path)
     text = LOOP_FREE.replace('from = "vdp.x0"', 'from = "ft2.Float64_continuous_output"')
-    path.write_text(text)
-    with pytest.raises(scenario.ScenarioError) as info:
-        builtin_models.load(path)
-    message = str(info.value)
-    assert "algebraic loop" in message
-    assert "ft2.Float64_continuous_output -> ft1.Float64_continuous_input" in message
-    assert "ft1.Float64_continuous_output -> ft2.Float64_continuous_input" in message
+    # ft1 and ft2 feed each other through: a loop, solved at every point. Any u1 = u2 solves
+    # it (singular); Newton's least-squares step finds one at once.
+    result, header, rows, summary = run(tmp_path, text, "loop")
+    assert result.status == "completed", result.reason
+    at = dict(zip(header, rows[-1]))
+    assert at["ft1.Float64_continuous_output"] == at["ft2.Float64_continuous_output"]
+    assert summary["counters"]["loops"] == 1 and summary["counters"]["loop_residual_max"] <= 1e-8
 
 
 def test_a_fixed_step_fmu_refuses_a_step_that_does_not_fit(tmp_path):

@@ -163,8 +163,9 @@ def test_scenario_path_that_is_a_folder(tmp_path):
         builtin_models.load(tmp_path)
 
 
-def test_algebraic_loop_is_bad_input(write, built_fmus):
-    # Two cylinders driving each other's inputs through direct feedthrough.
+def test_an_algebraic_loop_is_no_bad_input(write, built_fmus):
+    # Two cylinders driving each other's inputs through direct feedthrough: a loop the
+    # algorithms solve (tests/test_algebraic_loops.py), so only the unconnected inputs are refused.
     text = GOOD.split("[fmus.mechanics]")[0] + """
 [fmus.a]
 fmu = "{hyd}"
@@ -179,8 +180,7 @@ to = "a.psi"
 """
     with pytest.raises(scenario.ScenarioError) as info:
         builtin_models.load(write(text))
-    assert "[[connections]]: algebraic loop: a.F_n -> b.psi" in str(info.value) or \
-        "[[connections]]: algebraic loop: b.F_n -> a.psi" in str(info.value), str(info.value)
+    assert "algebraic loop" not in str(info.value) and "psi_dot': not connected" in str(info.value)
 
 
 def test_the_documented_example_is_valid(built_fmus, tmp_path):
