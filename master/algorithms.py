@@ -298,7 +298,7 @@ class _Node:
     __slots__ = ("name", "slave", "out_names", "read_names", "out_handle", "values", "time", "history",
                  "early", "late", "early_x", "late_x", "early_0", "late_feeds_through", "early_x_feeds_through",
                  "early_feeds_through", "substeps", "d_out_names", "d_handle", "d_values",
-                 "incoming", "given", "held", "closes")
+                 "incoming", "given", "held", "closes", "refresh")
 
     def __init__(self, name: str, slave):
         self.name, self.slave = name, slave
@@ -325,6 +325,7 @@ class _Node:
         self.given: list[float] = []  # latest value set on each of them
         self.held: list[float] = []   # what they held during the latest do_step
         self.closes: list = []
+        self.refresh: _Inputs | None = None  # non-loop inputs from the members of its loops
 
 
 class CouplingAlgorithm:
@@ -365,9 +366,11 @@ class CouplingAlgorithm:
             node.substeps = (substeps or {}).get(node.name, 1)
         for loop in self.loops:
             members = [by_name[n] for n in self.order if n in loop.instances]
-            members[-1].closes.append((loop, members, [(by_name[c.src_instance],
-                                                        by_name[c.src_instance].out_names.index(c.src_variable))
-                                                       for c in loop.connections]))
+            sources = [(by_name[c.src_instance], by_name[c.src_instance].out_names.index(c.src_variable))
+                       for c in loop.connections]
+            targets = [(by_name[c.dst_instance], by_name[c.dst_instance].incoming.index(c))
+                       for c in loop.connections]
+            members[-1].closes.append((loop, members, sources, targets))
         self.extrapolating = any(n.early_x or n.late_x for n in self.nodes)
         self._now = 0.0  # time [s] the outputs being read belong to
         self.n_steps = self.n_do_step_calls = self.n_get = self.n_set = 0
@@ -380,6 +383,8 @@ class CouplingAlgorithm:
 
     def _plan(self) -> list[_Node]:
         nodes = {n: _Node(n, self.slaves[n]) for n in self.order}
+        looped = {c for loop in self.loops for c in loop.connections}
+        grouped = {n: set(loop.instances) for loop in self.loops for n in loop.instances}
         position = {n: i for i, n in enumerate(self.order)}
         for c in self.connections:
             src = nodes[c.src_instance]
@@ -398,11 +403,16 @@ class CouplingAlgorithm:
             node.incoming = [c for c in incoming if c not in self.discrete]
             node.given, node.held = [math.nan] * len(node.incoming), [math.nan] * len(node.incoming)
             early = [c for c in incoming if position[c.src_instance] < position[node.name]]
-            late = [c for c in incoming if c not in early]
+            late_all = [c for c in incoming if c not in early]
+            # A loop's connections fed backwards hold its solution (set by _close_loops), not a
+            # source's latest value: re-set, they would take one more fixed-point pass.
+            late = [c for c in late_all if c not in looped]
             node.early, node.late = (self._inputs(node, cs, nodes) for cs in (early, late))
             node.early_x, node.late_x = (self._inputs(node, [c for c in cs if self.order_of(c)], nodes)
-                                         for cs in (early, late))
+                                         for cs in (early, late_all))
             node.early_0 = self._inputs(node, [c for c in early if not self.order_of(c)], nodes)
+            node.refresh = self._inputs(node, [c for c in incoming if c not in looped
+                                               and c.src_instance in grouped.get(node.name, ())], nodes)
             node.late_feeds_through = any(_feeds(node.slave, c.dst_variable) for c in late)
             node.early_x_feeds_through = any(_feeds(node.slave, c.dst_variable) for c in early
                                              if self.order_of(c))
@@ -567,12 +577,14 @@ class CouplingAlgorithm:
 
     def _close_loops(self, node: _Node) -> None:
         """Solve the loops `node` closes at the current time (master/loops.py), from the sources'
-        latest values; then give the members, in order, their early inputs again and re-read
-        them, so that their other outputs are consistent with the solution too."""
-        for loop, members, sources in node.closes:
-            loop.solve(self._now, [src.values[i] for src, i in sources])
+        latest values; then give the members, in order, their other inputs from each other
+        again and re-read them, so that their other outputs are consistent with the solution too."""
+        for loop, members, sources, targets in node.closes:
+            u, _, _ = loop.solve(self._now, [src.values[i] for src, i in sources])
+            for (dst, position), value in zip(targets, u.tolist()):
+                dst.given[position] = value  # as _given does (module docstring, 6)
             for member in members:
-                self._set_inputs(member.early)
+                self._set_inputs(member.refresh)
                 self._read(member)
 
     # -- public -------------------------------------------------------------

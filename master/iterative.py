@@ -127,7 +127,7 @@ class IterativeCoupling(CouplingAlgorithm):
             self._take_end(node)
         if node.closes:  # the loops it closes solved at t + h, with the members' latest values
             self._close_loops(node)
-            for _, members, _ in node.closes:
+            for _, members, _, _ in node.closes:
                 for member in members:
                     self._take_end(member)
 

@@ -315,6 +315,7 @@ def initial_exchange(slaves: Mapping, connections: Sequence, t: float, tolerance
     values: dict[tuple[str, str], float] = {}
     solved = []
     given: dict = {}  # connection -> the value its input was given last
+    looped: set = set()  # connections of the loops solved: their inputs keep the solution
 
     def give(c) -> None:
         value = values[(c.src_instance, c.src_variable)]
@@ -344,6 +345,7 @@ def initial_exchange(slaves: Mapping, connections: Sequence, t: float, tolerance
                 guess.append(values[(c.src_instance, c.src_variable)])
             u, n, residual = loop.solve(t, guess)
             given.update(zip(inside, u.tolist()))
+            looped.update(inside)
             for inst, name in component:
                 read(inst, name)
             solved.append({"connections": [str(c) for c in inside], "iterations": n, "residual": residual})
@@ -353,7 +355,8 @@ def initial_exchange(slaves: Mapping, connections: Sequence, t: float, tolerance
     for c in real:
         if (c.src_instance, c.src_variable) not in values:
             read(c.src_instance, c.src_variable)
-        give(c)
+        if c not in looped:
+            give(c)
     for c in connections:
         if c not in real:
             given[c] = slaves[c.src_instance].get(c.src_variable)

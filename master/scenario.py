@@ -112,8 +112,10 @@ class Scenario:
                            self.power_bond, self.check_every)
 
     def algorithm_options(self) -> dict:
-        """Keyword arguments of the algorithm: `substeps`, and an iterative algorithm's settings that are set."""
+        """Keyword arguments of the algorithm: `substeps`, and the iteration settings that are set
+        (every algorithm solves algebraic loops to the tolerance; acceleration is the iterative ones')."""
         options = {"substeps": dict(self.substeps)} if self.substeps else {}
-        if issubclass(ALGORITHMS[self.algorithm], IterativeCoupling):
-            options.update({k: getattr(self, k) for k in ITERATION_KEYS if getattr(self, k) is not None})
+        keys = ITERATION_KEYS if issubclass(ALGORITHMS[self.algorithm], IterativeCoupling) else \
+            ("iteration_tolerance", "max_iterations")
+        options.update({k: getattr(self, k) for k in keys if getattr(self, k) is not None})
         return options
