@@ -110,6 +110,11 @@ class FmuSlave(FmiSlave):
         """The variables of model description `md` that the master addresses, by name."""
         return {v.name: _variable(v) for v in md.modelVariables}
 
+    def _describe(self, md, variables: dict) -> None:
+        super()._describe(md, variables)
+        self.provides_directional_derivative = bool(md.coSimulation.providesDirectionalDerivative)
+        """True if `directional_derivative` works (master/loops.py uses it for a loop's Jacobian)."""
+
     def _bind(self, dll) -> None:
         """The ctypes function pointers of the hot path, from the loaded library `dll`."""
         self._c_do_step = _c_function(dll, "fmi2DoStep", ctypes.c_void_p, ctypes.c_double,
@@ -238,6 +243,16 @@ class FmuSlave(FmiSlave):
         orders = (ctypes.c_int * handle.size.value)(*[order] * handle.size.value)
         buffer = (ctypes.c_double * handle.size.value)(*values)
         self._call("fmi2SetRealInputDerivatives", handle.refs, handle.size, orders, buffer)
+
+    def directional_derivative(self, unknowns: list[str], knowns: list[str], seed: list[float]) -> list[float]:
+        """fmi2GetDirectionalDerivative: per output in `unknowns`, the sum over the inputs `knowns`
+        of its partial derivative times `seed` [unit of the output]; for FMUs that
+        declare providesDirectionalDerivative (`provides_directional_derivative`)."""
+        refs = [[self.variable(n).value_reference for n in names] for names in (unknowns, knowns)]
+        try:
+            return self._fmu.getDirectionalDerivative(*refs, list(seed))
+        except FMICallException as e:
+            raise self._fail("fmi2GetDirectionalDerivative", e.status) from None
 
     def do_step(self, t: float, h: float) -> None:
         """fmi2DoStep from communication point `t` [s] over `h` [s]."""

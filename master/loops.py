@@ -217,6 +217,7 @@ class Loop:
         self.iterations_total = self.iterations_max = self.solves = 0
         self.residual_max = 0.0
         self.n_get = self.n_set = 0  # batched FMI calls, as the algorithms count theirs
+        self.n_directional = 0  # fmi2GetDirectionalDerivative calls
 
     def _evaluate(self, u: np.ndarray) -> np.ndarray:
         """y(u): every loop input set to u, every loop output read."""
@@ -240,6 +241,7 @@ class Loop:
                 if directional:
                     column = slave.directional_derivative(out_names, [in_names[j]], [1.0])
                     D[outs, k] = [column[i] for i in where]
+                    self.n_directional += 1
                     continue
                 delta = DIFFERENCE * scale[k]
                 shifted = u[ins].tolist()

@@ -123,3 +123,123 @@ def declare(fmu: Path, out: Path, outputs: dict[str, list[str]],
         for name, data in entries.items():
             z.writestr(name, data)
     return out
+
+
+# -- a C FMU that provides fmi2GetDirectionalDerivative ------------------------------------
+# On the Reference FMUs' framework (fmi2Functions.c, cosimulation.c, model.h, BSD-2-Clause,
+# read from the vendored tests/data/reference-fmus/fmi2/Feedthrough.fmu) and fmpy's headers.
+
+REFERENCE_FRAMEWORK = Path(__file__).parent / "data" / "reference-fmus" / "fmi2" / "Feedthrough.fmu"
+
+C_CUBIC_CONFIG = r'''
+#ifndef config_h
+#define config_h
+#include <stddef.h>
+#include <stdbool.h>
+#include <inttypes.h>
+#define MODEL_IDENTIFIER CCubic
+#define INSTANTIATION_TOKEN "{8c4e810f-3df3-4a00-8276-176fa3c8fff0}"
+#define CO_SIMULATION
+#define GET_FLOAT64
+#define SET_FLOAT64
+#define GET_PARTIAL_DERIVATIVE
+#define FIXED_SOLVER_STEP 0.1
+#define DEFAULT_STOP_TIME 1
+typedef enum { vr_time, vr_u1, vr_y2, vr_y1 } ValueReference;
+typedef struct { double u1; double y2; } ModelData;
+#endif
+'''
+
+C_CUBIC_MODEL = r'''
+#include "config.h"
+#include "model.h"
+
+Status setStartValues(ModelInstance *comp) {
+    M(u1) = 0.0;
+    M(y2) = 0.0;
+    return OK;
+}
+
+Status calculateValues(ModelInstance *comp) {
+    UNUSED(comp);
+    return OK;
+}
+
+Status getFloat64(ModelInstance* comp, ValueReference vr, double values[], size_t nValues, size_t* index) {
+    ASSERT_NVALUES(1);
+    switch (vr) {
+        case vr_time: values[(*index)++] = comp->time; return OK;
+        case vr_u1: values[(*index)++] = M(u1); return OK;
+        case vr_y2: values[(*index)++] = M(y2); return OK;
+        case vr_y1: values[(*index)++] = M(u1) - 0.5 * M(y2) * M(y2) * M(y2); return OK;
+        default: logError(comp, "Get Float64 is not allowed for value reference %u.", vr); return Error;
+    }
+}
+
+Status setFloat64(ModelInstance* comp, ValueReference vr, const double values[], size_t nValues, size_t* index) {
+    ASSERT_NVALUES(1);
+    switch (vr) {
+        case vr_u1: M(u1) = values[(*index)++]; return OK;
+        case vr_y2: M(y2) = values[(*index)++]; return OK;
+        default: logError(comp, "Set Float64 is not allowed for value reference %u.", vr); return Error;
+    }
+}
+
+Status getPartialDerivative(ModelInstance *comp, ValueReference unknown, ValueReference known, double *partialDerivative) {
+    if (unknown != vr_y1) {
+        logError(comp, "Unknown %u has no partial derivatives.", unknown);
+        return Error;
+    }
+    *partialDerivative = known == vr_u1 ? 1.0 : known == vr_y2 ? -1.5 * M(y2) * M(y2) : 0.0;
+    return OK;
+}
+
+Status eventUpdate(ModelInstance *comp) {
+    UNUSED(comp);
+    return OK;
+}
+'''
+
+C_CUBIC_DESCRIPTION = '''<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="CCubic" guid="{8c4e810f-3df3-4a00-8276-176fa3c8fff0}"
+  generationTool="bridgelift tests" variableNamingConvention="structured" numberOfEventIndicators="0">
+  <CoSimulation modelIdentifier="CCubic" canHandleVariableCommunicationStepSize="true"
+    canGetAndSetFMUstate="false" providesDirectionalDerivative="true"/>
+  <ModelVariables>
+    <ScalarVariable name="time" valueReference="0" causality="independent" variability="continuous"><Real/></ScalarVariable>
+    <ScalarVariable name="u1" valueReference="1" causality="input"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="y2" valueReference="2" causality="input"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="y1" valueReference="3" causality="output"><Real/></ScalarVariable>
+  </ModelVariables>
+  <ModelStructure>
+    <Outputs><Unknown index="4" dependencies="2 3"/></Outputs>
+    <InitialUnknowns><Unknown index="4" dependencies="2 3"/></InitialUnknowns>
+  </ModelStructure>
+</fmiModelDescription>
+'''
+
+
+def build_c_cubic(folder: Path) -> Path:
+    """CCubic.fmu (y1 = u1 - 0.5 y2^3 with its partial derivatives), compiled with gcc into `folder`."""
+    import subprocess
+
+    import fmpy
+
+    src = folder / "ccubic"
+    (src / "sources").mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(REFERENCE_FRAMEWORK) as z:
+        for name in ("fmi2Functions.c", "cosimulation.c", "cosimulation.h", "model.h"):
+            (src / "sources" / name).write_bytes(z.read(f"sources/{name}"))
+    (src / "sources" / "config.h").write_text(C_CUBIC_CONFIG)
+    (src / "sources" / "model.c").write_text(C_CUBIC_MODEL)
+    (src / "sources" / "all.c").write_text('#define FMI_VERSION 2\n#include "fmi2Functions.c"\n'
+                                           '#include "model.c"\n#include "cosimulation.c"\n')
+    library = src / "CCubic.so"
+    subprocess.run(["gcc", "-shared", "-fPIC", "-O1", "-I", str(src / "sources"),
+                    "-I", str(Path(fmpy.__file__).parent / "c-code"), "-o", str(library),
+                    str(src / "sources" / "all.c"), "-lm"], check=True, capture_output=True)
+    fmu = folder / "CCubic.fmu"
+    with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("modelDescription.xml", C_CUBIC_DESCRIPTION)
+        z.write(library, "binaries/linux64/CCubic.so")
+    return fmu

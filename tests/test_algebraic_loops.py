@@ -198,3 +198,40 @@ def test_newton_on_the_fmus_directly(fmus):
     finally:
         for s in slaves.values():
             s.free()
+
+
+@pytest.fixture(scope="module")
+def c_cubic(tmp_path_factory):
+    return loop_fmus.build_c_cubic(tmp_path_factory.mktemp("ccubic"))
+
+
+def test_the_jacobian_from_fmi2_get_directional_derivative(tmp_path, fmus, c_cubic):
+    """The nonlinear loop with y1 = u1 - 0.5 y2^3 in C, which provides its partial derivatives:
+    Newton takes them (no difference quotients for it) and reaches the same solution."""
+    from bridgelift.master.loops import Loop
+
+    slaves = {"cubic": open_slave(c_cubic, "cubic"), "b": open_slave(fmus["AffineDeclared"], "b")}
+    try:
+        assert slaves["cubic"].provides_directional_derivative
+        assert not slaves["b"].provides_directional_derivative
+        for s in slaves.values():
+            s.setup(0.0, 1.0)
+        slaves["b"].set("b", 1.0)
+        slaves["cubic"].set("u1", 1.0)
+        for s in slaves.values():
+            s.enter_initialization_mode()
+        assert slaves["cubic"].directional_derivative(["y1"], ["y2"], [2.0]) == [0.0]  # y2 = 0
+        loop = Loop(slaves, [Connection("cubic", "y1", "b", "u"), Connection("b", "y", "cubic", "y2")])
+        u, n, residual = loop.solve(0.0, [5.0, -5.0])
+        exact = brentq(lambda y: y + 0.5 * (y + 1) ** 3 - 1.0, -1.0, 1.0, xtol=1e-15)
+        assert u == pytest.approx([exact, exact + 1], rel=1e-9) and residual <= 1e-8
+        assert loop.n_directional == n  # one column (y2) of cubic per Newton iteration
+        print(f"with directional derivatives, from (5, -5): {n} Newton iterations, residual {residual:.2e}")
+    finally:
+        for s in slaves.values():
+            s.free()
+    instances = {"cubic": ("CCubic", {}, {"u1": 1.0}), "b": ("AffineDeclared", {"a": 1.0, "b": 1.0}, {})}
+    result, rows, summary = run(tmp_path, scenario(tmp_path, {**fmus, "CCubic": c_cubic}, instances,
+                                                   ["cubic.y1 -> b.u", "b.y -> cubic.y2"]))
+    assert result.status == "completed", result.reason
+    assert [row["cubic.y1"] for row in rows] == pytest.approx([exact] * 11, rel=1e-8)
