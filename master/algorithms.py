@@ -5,17 +5,22 @@ A coupling algorithm is a strategy object. The contract, for a subclass of
 
 1. The constructor takes `slaves` (instance name -> slave), `connections` and
    an optional explicit `order`. The base class validates the connections,
+   finds the algebraic loops (master/loops.py; none with an explicit order),
    fixes the order (see `dependency_order`) and builds the exchange plan: per
    slave one batched get of its connected outputs and at most two batched sets
    of its connected inputs, "early" ones (whose source comes before it in the
-   order) and "late" ones (source after it, or itself).
+   order) and "late" ones (source after it, or itself; a loop's connections fed
+   backwards are not among them: they hold the loop's solution).
 2. A subclass implements `_step_impl(t, h)`: call `self._do_step(node, t, h)`
    for every node of `self.nodes` and, when it returns, every connected input
    must hold a value consistent with the outputs at t + h. The building blocks
-   are `_set_inputs(node.early | node.late)`, `_read(node)` and `_exchange()`.
+   are `_set_inputs(node.early | node.late)`, `_read(node)` and `_exchange()`;
+   after `_read(node)` of a node whose `closes` is not empty, `_close_loops(node)`
+   solves the loops it closes (`_exchange` does).
 3. The public `initialize()` (initial exchange) and `step(t, h)` own the
    bookkeeping: `n_steps`, `n_do_step_calls`, `n_get`, `n_set` (batched FMI
-   get/set calls, the initial exchange included).
+   get/set calls, the loops' and the exchange after initialization mode included;
+   the one in it is loops.initial_exchange's) and the loops' `loop_*` counters.
 4. At a communication point every input holds its source's latest output
    value (`_input_values`), so that recorded outputs that feed through are
    consistent. Over a step, a connection of extrapolation order k > 0 is
