@@ -307,60 +307,59 @@ def initial_exchange(slaves: Mapping, connections: Sequence, t: float, tolerance
     """Set every connected input from its source, in initialization mode at `t` [s] (module docstring).
 
     Outputs are read in dependency order (InitialUnknowns), each after the inputs it depends
-    on are set; a loop among them is solved as `Loop.solve` does. Returns what summary.json
-    records: `inputs` (every connected input -> the value it was given) and, per loop that
-    closed, its connections, Newton iterations and residual. Non-Real connections are
-    exchanged by value, not solved.
+    on are set; a loop among them is solved as `Loop.solve` does (one through a non-Real
+    connection is passed once, in order, and not solved). Returns what summary.json records:
+    `inputs` (every connected input -> the value it was given) and, per loop solved, its
+    connections, Newton iterations and residual.
     """
     dependencies = {n: initial_dependencies(s) for n, s in slaves.items()}
-    real = [c for c in connections if slaves[c.dst_instance].variable(c.dst_variable).type == "Real"]
-    values: dict[tuple[str, str], float] = {}
+    values: dict[tuple[str, str], object] = {}
     solved = []
     given: dict = {}  # connection -> the value its input was given last
     looped: set = set()  # connections of the loops solved: their inputs keep the solution
 
+    def real(inst: str, name: str) -> bool:
+        return slaves[inst].variable(name).type == "Real"
+
     def give(c) -> None:
-        value = values[(c.src_instance, c.src_variable)]
-        if given.get(c) != value:
-            slave = slaves[c.dst_instance]
-            slave.set_reals(slave.real_refs([c.dst_variable]), [value])
+        value, slave = values[(c.src_instance, c.src_variable)], slaves[c.dst_instance]
+        if c not in given or given[c] != value:
+            if real(c.dst_instance, c.dst_variable):
+                slave.set_reals(slave.real_refs([c.dst_variable]), [value])
+            else:
+                slave.set(c.dst_variable, value)
             given[c] = value
 
     def read(inst: str, name: str) -> None:
-        values[(inst, name)] = slaves[inst].get_reals(slaves[inst].real_refs([name]))[0]
+        slave = slaves[inst]
+        values[(inst, name)] = slave.get_reals(slave.real_refs([name]))[0] if real(inst, name) else slave.get(name)
 
-    for component in components(slaves, real, dependencies):
-        inside = loop_connections(component, real, dependencies)
+    for component in components(slaves, connections, dependencies):
+        inside = loop_connections(component, connections, dependencies)
         members = {inst for inst, _ in component}
-        # Inputs from outside the component that its outputs depend on: their sources are done.
-        for c in real:
+        # The inputs from outside the component that its outputs depend on: their sources are read.
+        for c in connections:
             if c.dst_instance in members and c not in inside and (c.src_instance, c.src_variable) in values \
                     and any((c.dst_instance, o) in component for o in _feeds(dependencies[c.dst_instance],
                                                                              c.dst_variable)):
                 give(c)
-        if inside:
+        for c in inside:
+            if (c.src_instance, c.src_variable) not in values:
+                read(c.src_instance, c.src_variable)
+        if inside and all(real(c.dst_instance, c.dst_variable) for c in inside):
             loop = Loop(slaves, inside, tolerance, max_iterations)
-            guess = []
-            for c in inside:
-                if (c.src_instance, c.src_variable) not in values:
-                    read(c.src_instance, c.src_variable)
-                guess.append(values[(c.src_instance, c.src_variable)])
-            u, n, residual = loop.solve(t, guess)
+            u, n, residual = loop.solve(t, [values[(c.src_instance, c.src_variable)] for c in inside])
             given.update(zip(inside, u.tolist()))
             looped.update(inside)
-            for inst, name in component:
-                read(inst, name)
             solved.append({"connections": [str(c) for c in inside], "iterations": n, "residual": residual})
         else:
-            for inst, name in component:
-                read(inst, name)
-    for c in real:
+            for c in inside:
+                give(c)
+        for inst, name in component:
+            read(inst, name)
+    for c in connections:
         if (c.src_instance, c.src_variable) not in values:
             read(c.src_instance, c.src_variable)
         if c not in looped:
             give(c)
-    for c in connections:
-        if c not in real:
-            given[c] = slaves[c.src_instance].get(c.src_variable)
-            slaves[c.dst_instance].set(c.dst_variable, given[c])
     return {"inputs": {f"{c.dst_instance}.{c.dst_variable}": given[c] for c in connections}, "loops": solved}

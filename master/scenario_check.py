@@ -17,6 +17,7 @@ from . import rules
 from .algorithms import Connection, dependency_order
 from .registry import ALGORITHMS
 from .fmucheck import FmuFileError, read_checked
+from .loops import find_loops
 from .iterative import IterativeCoupling
 from .rules import did_you_mean, is_number, shown, shown_path, type_name
 from .scenario import ITERATION_KEYS, STEP_CONTROL_KEYS, Instance, Scenario, ScenarioError
@@ -103,15 +104,24 @@ def state_support(instances, algorithm, key) -> list[str]:
 
 def algebraic_loops(instances, connections) -> list[str]:
     """Direct-feedthrough connections that no stepping order serves, outside the algebraic loops
-    (which the algorithms solve, master/loops.py)."""
+    (which the algorithms solve, master/loops.py), and loops through non-Real connections (which
+    they cannot)."""
     if any(c[0] not in instances or c[2] not in instances for c in connections):
         return []
     stubs = {n: SimpleNamespace(feedthrough=feedthrough(i.model_description)) for n, i in instances.items()}
+    connections = [Connection(*c) for c in connections]
+    problems = []
+    for loop in find_loops(stubs, connections):
+        discrete = [c for c in loop if instances[c.dst_instance].variables[c.dst_variable].type != "Real"]
+        if discrete:
+            problems.append(f"[[connections]]: algebraic loop {', '.join(map(str, loop))}: "
+                            f"{', '.join(map(str, discrete))} not Real, so the loop cannot be solved; "
+                            f"break it or give an explicit order")
     try:
-        dependency_order(stubs, [Connection(*c) for c in connections])
+        dependency_order(stubs, connections)
     except ConfigurationError as err:
-        return [f"[[connections]]: {p}" for p in err.problems]
-    return []
+        problems += [f"[[connections]]: {p}" for p in err.problems]
+    return problems
 
 
 def builtin_parameters(instances, catalogue) -> list[str]:

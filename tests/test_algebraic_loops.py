@@ -235,3 +235,24 @@ def test_the_jacobian_from_fmi2_get_directional_derivative(tmp_path, fmus, c_cub
                                                    ["cubic.y1 -> b.u", "b.y -> cubic.y2"]))
     assert result.status == "completed", result.reason
     assert [row["cubic.y1"] for row in rows] == pytest.approx([exact] * 11, rel=1e-8)
+
+
+def test_a_loop_through_an_integer_connection_is_bad_input(tmp_path):
+    """Newton needs Real values: the scenario check refuses such a loop (exit 2), naming it."""
+    from conftest import reference_fmu
+    from bridgelift.master.scenario import ScenarioError
+
+    feedthrough = reference_fmu(2, "Feedthrough")
+    path = tmp_path / "ints.toml"
+    path.write_text(f'[simulation]\nstep = 0.1\nstop = 1.0\n[fmus.a]\nfmu = "{feedthrough}"\n'
+                    f'[fmus.b]\nfmu = "{feedthrough}"\n'
+                    '[[connections]]\nfrom = "a.Int32_output"\nto = "b.Int32_input"\n'
+                    '[[connections]]\nfrom = "b.Int32_output"\nto = "a.Int32_input"\n')
+    with pytest.raises(ScenarioError) as info:
+        loader.load(path)
+    assert ("[[connections]]: algebraic loop a.Int32_output -> b.Int32_input, b.Int32_output -> "
+            "a.Int32_input: a.Int32_output -> b.Int32_input, b.Int32_output -> a.Int32_input not Real, "
+            "so the loop cannot be solved; break it or give an explicit order") in str(info.value)
+    text = path.read_text().replace("stop = 1.0\n", 'stop = 1.0\norder = ["a", "b"]\n')
+    path.write_text(text)
+    assert loader.load(path).order == ["a", "b"]
