@@ -89,21 +89,31 @@ def test_an_explicit_order_breaks_the_loop(tmp_path, fmus):
     assert rows[-1]["a.y"] != pytest.approx((7 + 1.0) / 4, rel=1e-3)
 
 
+NONLINEAR = {"src": ("AffineDeclared", {"a": 0.0, "b": 1.0, "c": 1.0}, {}),  # u1 = 1 + t
+             "cubic": ("CubicDeclared", {}, {}), "b": ("AffineDeclared", {"a": 1.0, "b": 1.0}, {})}
+NONLINEAR_LOOP = ["src.y -> cubic.u1", "cubic.y1 -> b.u", "b.y -> cubic.y2"]
+
+
+def cubic_root(u1: float) -> float:
+    """The y1 of the nonlinear loop: y1 + 0.5 (y1 + 1)^3 = u1."""
+    return brentq(lambda y: y + 0.5 * (y + 1) ** 3 - u1, -2.0, 2.0, xtol=1e-15)
+
+
 def test_the_nonlinear_loop(tmp_path, fmus):
-    """y1 = u1 - 0.5 y2^3 against y2 = u2 + 1: y1 + 0.5 (y1 + 1)^3 = u1 (plain iteration diverges)."""
-    instances = {"cubic": ("CubicDeclared", {}, {"u1": 1.0}), "b": ("AffineDeclared", {"a": 1.0, "b": 1.0}, {})}
-    sc = scenario(tmp_path, fmus, instances, ["cubic.y1 -> b.u", "b.y -> cubic.y2"])
+    """y1 = u1 - 0.5 y2^3 against y2 = u2 + 1, with u1 = 1 + t from a third FMU: plain iteration
+    diverges (|dy1/du2| = 1.5 (y1 + 1)^2 > 1); Newton meets the root at every point."""
+    sc = scenario(tmp_path, fmus, NONLINEAR, NONLINEAR_LOOP)
     result, rows, summary = run(tmp_path, sc)
     assert result.status == "completed", result.reason
-    exact = brentq(lambda y: y + 0.5 * (y + 1) ** 3 - 1.0, -1.0, 1.0, xtol=1e-15)
     for row in rows:
+        exact = cubic_root(1 + row["time"])
         assert row["cubic.y1"] == pytest.approx(exact, rel=1e-8)
         assert row["b.y"] == pytest.approx(exact + 1, rel=1e-8)
     counters = summary["counters"]
     assert counters["loop_residual_max"] <= 1e-8
-    # After the first solve each point starts from the last solution: no iteration left.
+    assert counters["loop_solves"] == 11 and 1 <= counters["loop_iterations_max"] <= 4
     init = summary["initialization"]["loops"][0]
-    assert 2 <= init["iterations"] <= 8, init
+    assert init["connections"] == ["cubic.y1 -> b.u", "b.y -> cubic.y2"] and 2 <= init["iterations"] <= 8
     print(f"nonlinear loop: initialization {init['iterations']} Newton iterations, residual {init['residual']:.2e}; "
           f"steps {counters['loop_iterations_total']} iterations in {counters['loop_solves']} solves, "
           f"largest residual {counters['loop_residual_max']:.2e}")
@@ -188,7 +198,7 @@ def test_newton_on_the_fmus_directly(fmus):
             s.enter_initialization_mode()
         loop = Loop(slaves, [Connection("cubic", "y1", "b", "u"), Connection("b", "y", "cubic", "y2")])
         u, n, residual = loop.solve(0.0, [5.0, -5.0])
-        exact = brentq(lambda y: y + 0.5 * (y + 1) ** 3 - 1.0, -1.0, 1.0, xtol=1e-15)
+        exact = cubic_root(1.0)
         assert u == pytest.approx([exact, exact + 1], rel=1e-9)
         assert residual <= 1e-8 and 1 <= n <= 20
         print(f"from (5, -5): {n} Newton iterations, residual {residual:.2e}")
@@ -223,18 +233,18 @@ def test_the_jacobian_from_fmi2_get_directional_derivative(tmp_path, fmus, c_cub
         assert slaves["cubic"].directional_derivative(["y1"], ["y2"], [2.0]) == [0.0]  # y2 = 0
         loop = Loop(slaves, [Connection("cubic", "y1", "b", "u"), Connection("b", "y", "cubic", "y2")])
         u, n, residual = loop.solve(0.0, [5.0, -5.0])
-        exact = brentq(lambda y: y + 0.5 * (y + 1) ** 3 - 1.0, -1.0, 1.0, xtol=1e-15)
+        exact = cubic_root(1.0)
         assert u == pytest.approx([exact, exact + 1], rel=1e-9) and residual <= 1e-8
         assert loop.n_directional == n  # one column (y2) of cubic per Newton iteration
         print(f"with directional derivatives, from (5, -5): {n} Newton iterations, residual {residual:.2e}")
     finally:
         for s in slaves.values():
             s.free()
-    instances = {"cubic": ("CCubic", {}, {"u1": 1.0}), "b": ("AffineDeclared", {"a": 1.0, "b": 1.0}, {})}
-    result, rows, summary = run(tmp_path, scenario(tmp_path, {**fmus, "CCubic": c_cubic}, instances,
-                                                   ["cubic.y1 -> b.u", "b.y -> cubic.y2"]))
+    instances = {**NONLINEAR, "cubic": ("CCubic", {}, {})}
+    result, rows, summary = run(tmp_path, scenario(tmp_path, {**fmus, "CCubic": c_cubic}, instances, NONLINEAR_LOOP))
     assert result.status == "completed", result.reason
-    assert [row["cubic.y1"] for row in rows] == pytest.approx([exact] * 11, rel=1e-8)
+    assert [row["cubic.y1"] for row in rows] == pytest.approx([cubic_root(1 + row["time"]) for row in rows],
+                                                              rel=1e-8)
 
 
 def test_a_loop_through_an_integer_connection_is_bad_input(tmp_path):
