@@ -9,7 +9,8 @@ application adds its own observers (`runner`'s `monitors=`).
   `slaves.open_slave` choosing by the FMU's version; `extraction`, `fmucheck`: unpacking
   and checking an FMU file.
 - `algorithms`: connections and coupling algorithms (`Jacobi`, `GaussSeidel`), with input
-  extrapolation of order 0, 1 or 2; `iterative`, `acceleration`: the iterative ones; `registry`: all by name.
+  extrapolation of order 0, 1 or 2; `iterative`, `acceleration`: the iterative ones; `registry`: all by name;
+  `loops`: algebraic loops solved by Newton, and initialization mode's exchange.
 - `events`: timed events applied between steps.
 - `execution`: the loop from start to stop (`Execution`); `timegrid`: time in integer ns ticks;
   `stepcontrol`, `indicators`: the error-controlled step; `rollback`: saved states.

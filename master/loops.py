@@ -16,7 +16,8 @@ time. The loop has converged when
 
     max_i |y_i(u) - u_i| / (nominal_i + |u_i|) <= tolerance
 
-(`nominal_i` the source output's declared nominal, 1 when none): the measure of the
+(`nominal_i` the source output's declared nominal, 1 when none, and u_i in the scale the first
+guess, the sources' latest values): the measure of the
 iterative algorithms (master/iterative.py), with the same tolerance setting. A loop that has
 not converged after `max_iterations` Newton steps raises `LoopNotConverged`, naming its
 connections and the residual.
@@ -28,7 +29,7 @@ loops that close there, which may differ from those of the steps.
 from __future__ import annotations
 
 import math
-from typing import Callable, Mapping, Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -98,7 +99,7 @@ def undeclared(slave) -> list[str]:
     return [o for o in slave.outputs if o not in declared]
 
 
-def components(slaves: Mapping, connections: Sequence, dependencies: Mapping[str, Mapping[str, set]]):
+def components(connections: Sequence, dependencies: Mapping[str, Mapping[str, set]]):
     """The strongly connected components of the graph on outputs (module docstring), sources first.
 
     Each is a list of (instance, output); `dependencies` maps each instance to its output ->
@@ -117,7 +118,9 @@ def components(slaves: Mapping, connections: Sequence, dependencies: Mapping[str
     on_stack: set = set()
     found: list[list[tuple[str, str]]] = []
 
-    def visit(v) -> None:  # Tarjan's algorithm; the graphs are small, recursion is fine
+    # Tarjan's algorithm, for the components in dependency order (scipy's connected_components
+    # labels them, unordered); the graphs are small, so recursion is fine.
+    def visit(v) -> None:
         index[v] = low[v] = len(index)
         stack.append(v)
         on_stack.add(v)
@@ -150,40 +153,32 @@ def loop_connections(component, connections: Sequence, dependencies) -> list:
             and any((c.dst_instance, o) in nodes for o in _feeds(dependencies[c.dst_instance], c.dst_variable))]
 
 
-def find_loops(slaves: Mapping, connections: Sequence, dependencies=None) -> list[list]:
-    """The algebraic loops among `connections`: per loop its connections, sources first.
-
-    `dependencies` (instance -> output -> inputs) defaults to every slave's `feedthrough`.
-    """
-    dependencies = dependencies or {n: s.feedthrough for n, s in slaves.items()}
+def find_loops(slaves: Mapping, connections: Sequence) -> list[list]:
+    """The algebraic loops among `connections` by the slaves' `feedthrough`: per loop its
+    connections (in the order of `connections`), the loops in dependency order."""
+    dependencies = {n: s.feedthrough for n, s in slaves.items()}
     loops = []
-    for component in components(slaves, connections, dependencies):
+    for component in components(connections, dependencies):
         inside = loop_connections(component, connections, dependencies)
         if inside:
             loops.append(inside)
     return loops
 
 
-def assumed(slaves: Mapping, connections: Sequence) -> list[str]:
-    """The instances of a loop whose outputs in it declare no dependencies (the loop may not be real)."""
-    return sorted({c.src_instance for c in connections if c.src_variable in undeclared(slaves[c.src_instance])})
-
-
 def describe(slaves: Mapping, connections: Sequence) -> str:
     """Where dependencies are only assumed, why the loop of `connections` may not be real ('' if not)."""
-    who = assumed(slaves, connections)
-    text = ""
-    if who:
-        text += (f"{', '.join(who)} declare{'s' if len(who) == 1 else ''} no output dependencies "
-                 f"(PythonFMU 0.7 writes none), so by FMI every output depends on every input and the "
-                 f"loop may come only from the missing declarations: declare them in modelDescription.xml, "
-                 f"<ModelStructure><Outputs><Unknown index=\"...\" dependencies=\"...\"/> (dependencies=\"\" "
-                 f"for an output that depends on no input)")
-    return text
+    who = sorted({c.src_instance for c in connections if c.src_variable in undeclared(slaves[c.src_instance])})
+    if not who:
+        return ""
+    return (f"{', '.join(who)} declare{'s' if len(who) == 1 else ''} no output dependencies "
+            f"(PythonFMU 0.7 writes none), so by FMI every output depends on every input and the "
+            f"loop may come only from the missing declarations: declare them in modelDescription.xml, "
+            f"<ModelStructure><Outputs><Unknown index=\"...\" dependencies=\"...\"/> (dependencies=\"\" "
+            f"for an output that depends on no input)")
 
 
 class Loop:
-    """One algebraic loop: its Real `connections`, solved by `solve(t)` (module docstring).
+    """One algebraic loop: its Real `connections`, solved by `solve(t, u)` (module docstring).
 
     `tolerance` [1] and `max_iterations` as in the module docstring. `iterations_total`,
     `iterations_max`, `solves` and `residual_max` (the largest residual accepted) count its work.
@@ -235,8 +230,6 @@ class Loop:
         """dy/du at u (every input set to u, outputs y), block by block; inputs left at u."""
         D = np.zeros((len(u), len(u)))
         for slave, ins, in_handle, outs, out_handle, where, in_names, out_names, directional in self.members:
-            if not outs:
-                continue
             for j, k in enumerate(ins):
                 if directional:
                     column = slave.directional_derivative(out_names, [in_names[j]], [1.0])
@@ -274,7 +267,7 @@ class Loop:
             n += 1
             J = self._jacobian(u, y, scale) - np.eye(len(u))
             step = np.linalg.lstsq(J, u - y, rcond=None)[0]
-            # Backtracking: halve the Newton step while the residual grows, a few times.
+            # Backtracking: halve the Newton step, a few times at most, until the residual falls.
             for _ in range(4):
                 trial = u + step
                 y_trial = self._evaluate(trial)
@@ -334,7 +327,7 @@ def initial_exchange(slaves: Mapping, connections: Sequence, t: float, tolerance
         slave = slaves[inst]
         values[(inst, name)] = slave.get_reals(slave.real_refs([name]))[0] if real(inst, name) else slave.get(name)
 
-    for component in components(slaves, connections, dependencies):
+    for component in components(connections, dependencies):
         inside = loop_connections(component, connections, dependencies)
         members = {inst for inst, _ in component}
         # The inputs from outside the component that its outputs depend on: their sources are read.
