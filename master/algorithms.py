@@ -735,8 +735,13 @@ class GaussSeidel(CouplingAlgorithm):
                 self._set_inputs(node.early)
             self._do_step(node, t, h)
             self._read(node)
-            if node.closes:
+            if node.closes and not self.extrapolating:
                 self._close_loops(node)
+        if self.extrapolating and self.loops:
+            # The members were read with step means as inputs: the loops are solved in a
+            # whole exchange at t + h, from every source's own value.
+            self._exchange()
+            return
         if self.extrapolating:
             self._restore_consistency()
         self._set_late_inputs()

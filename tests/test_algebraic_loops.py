@@ -99,10 +99,12 @@ def cubic_root(u1: float) -> float:
     return brentq(lambda y: y + 0.5 * (y + 1) ** 3 - u1, -2.0, 2.0, xtol=1e-15)
 
 
-def test_the_nonlinear_loop(tmp_path, fmus):
+@pytest.mark.parametrize("simulation", ['algorithm = "jacobi"', 'algorithm = "gauss-seidel"\nextrapolation = 2'])
+def test_the_nonlinear_loop(tmp_path, fmus, simulation):
     """y1 = u1 - 0.5 y2^3 against y2 = u2 + 1, with u1 = 1 + t from a third FMU: plain iteration
-    diverges (|dy1/du2| = 1.5 (y1 + 1)^2 > 1); Newton meets the root at every point."""
-    sc = scenario(tmp_path, fmus, NONLINEAR, NONLINEAR_LOOP)
+    diverges (|dy1/du2| = 1.5 (y1 + 1)^2 > 1); Newton meets the root at every point (also when
+    the members step with extrapolated inputs: the loop is solved from the sources' own values)."""
+    sc = scenario(tmp_path, fmus, NONLINEAR, NONLINEAR_LOOP, simulation)
     result, rows, summary = run(tmp_path, sc)
     assert result.status == "completed", result.reason
     for row in rows:
