@@ -180,8 +180,9 @@ def describe(slaves: Mapping, connections: Sequence) -> str:
 class Loop:
     """One algebraic loop: its Real `connections`, solved by `solve(t, u)` (module docstring).
 
-    `tolerance` [1] and `max_iterations` as in the module docstring. `iterations_total`,
-    `iterations_max`, `solves` and `residual_max` (the largest residual accepted) count its work.
+    `tolerance` [1] and `max_iterations` as in the module docstring. `iterations_total` and
+    `iterations_max` (Newton steps, a failed solve's too), `solves` (those that converged) and
+    `residual_max` (the largest residual accepted) count its work.
     """
 
     def __init__(self, slaves: Mapping, connections: Sequence, tolerance: float = ITERATION_TOLERANCE,
@@ -263,6 +264,8 @@ class Loop:
         n = 0
         while not residual <= self.tolerance:  # NaN too
             if n == self.max_iterations or not math.isfinite(residual):
+                self.iterations_total += n  # the work counts, the residual is not accepted
+                self.iterations_max = max(self.iterations_max, n)
                 raise LoopNotConverged(t, self.connections, n, residual, self.note)
             n += 1
             J = self._jacobian(u, y, scale) - np.eye(len(u))

@@ -158,6 +158,8 @@ def test_a_loop_that_cannot_converge_fails_there(tmp_path, fmus):
         c = -0.5 + row["time"]
         assert row["sq.y"] == pytest.approx((1 - math.sqrt(1 - 4 * c)) / 2, rel=1e-7)
     assert summary["status"] == "failed" and summary["t_end"] == pytest.approx(0.7)
+    # The failed solve's 20 Newton steps count; the point before it converged below tolerance.
+    assert summary["counters"]["loop_iterations_max"] == 20 and summary["counters"]["loop_residual_max"] <= 1e-8
 
 
 def test_the_cli_exits_1_and_keeps_the_rows(tmp_path, fmus, capsys):
