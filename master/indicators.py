@@ -54,6 +54,18 @@ from .algorithms import CouplingAlgorithm, _unit_mean_weights
 from .timegrid import TICKS_PER_SECOND, to_ticks
 
 
+CHECK_EVERY = 10
+"""Steps between two step-doubling checks of a calibrated run (`CalibratedDoubling`)."""
+TRACK_UNDER = 2.0
+"""A check agrees when the calibrated cheap estimate is no more than this many times below doubling's..."""
+TRACK_OVER = 10.0
+"""... and no more than this many times above it (too high costs steps, too low costs accuracy)."""
+AGREEMENTS = 2
+"""Checks in a row that must agree before the cheap estimate is used."""
+STEP_DRIFT = 2.0
+"""A step more than this many times longer or shorter than the latest check's is a check."""
+
+
 class ConnectionDefect:
     """The defect of every connection over the latest step (see the module docstring).
 
@@ -240,6 +252,7 @@ class StepDoubling:
         self.order = self.p
         """Order in h of the indicator (local error per unit step): the controller's exponent."""
         self.worst = None
+        self.whole_values, self.full = None, False
 
     def start(self, t: float) -> None:
         """Note the magnitudes of the outputs at the start time `t` [s]."""
@@ -253,8 +266,14 @@ class StepDoubling:
                 if abs(values[i]) > peaks[i]:
                     peaks[i] = abs(values[i])
 
+    def _full(self) -> bool:
+        # Until every extrapolation has its points (the first steps) the scheme is not yet of
+        # order p, the whole step's error does not scale as assumed: judge the halves taken.
+        return all(n.history is None or len(n.history) == n.history.maxlen for n in self.algorithm.nodes)
+
     def attempt(self, t: float, h: float, snapshot) -> float:
-        """Step from `t` over `h` [s] as one step and as two halves; the indicator."""
+        """Step from `t` over `h` [s] as one step and as two halves; the indicator. Leaves the
+        whole step's connected outputs in `whole_values` and whether the scheme had its order in `full`."""
         algorithm = self.algorithm
         algorithm.step(t, h)
         whole = [list(values) for _, _, values in self.outputs]
@@ -265,9 +284,8 @@ class StepDoubling:
         algorithm.step(t, half / TICKS_PER_SECOND)
         algorithm.step((tick + half) / TICKS_PER_SECOND, (ticks - half) / TICKS_PER_SECOND)
         largest, worst = 0.0, None
-        # Until every extrapolation has its points (the first steps) the scheme is not yet of
-        # order p, the whole step's error does not scale as assumed: judge the halves taken.
-        full = all(n.history is None or len(n.history) == n.history.maxlen for n in algorithm.nodes)
+        self.whole_values = whole
+        full = self.full = self._full()
         per = max(h, self.h_ref) / self.span
         factor = (2 ** self.p if self.whole and full else 1.0) / ((2 ** self.p - 1) * per)
         for (inst, names, values), big, nominals, peaks in zip(self.outputs, whole, self.nominals, self.peaks):
@@ -279,6 +297,105 @@ class StepDoubling:
                     largest, worst = e, f"{inst}.{names[i]}"
         self.worst = worst
         return largest
+
+
+class CalibratedDoubling:
+    """Step doubling on every `every`-th step, a cheap estimate calibrated against it between.
+
+    The cheap estimate of a step of h from t needs no extra FMU step: the largest relative
+    change of a connected output over the step, v = max |y(t + h) - y(t)| / (nominal + |y|),
+    times (h / T)^(p - 1), which scales in h as step doubling's indicator does (a held input
+    that drifts by v over the step makes a local error of order h v per unit step, summed
+    over the stiffer dynamics: the factor `ratio` calibrates for those). Every check (a
+    step-doubling step) measures the ratio of doubling's indicator to the cheap one on the
+    same whole step; the cheap estimate between checks is the larger of the last two ratios
+    times it. A check's prediction agrees when it is at most TRACK_UNDER times below
+    doubling and TRACK_OVER times above; the cheap estimate is used only after two
+    checks in a row agreed (`calibrated`). Otherwise every step is a check: a run whose
+    cheap estimate does not track doubling is a step-doubling run. A check is also taken
+    when the step left [1/STEP_DRIFT, STEP_DRIFT] times the last check's, and on the retry
+    of a rejected step. With `whole` the indicator is that of the whole step (as
+    `StepDoubling`'s, for runs that keep the whole step between checks), else of the halves.
+    `checks` lists (t [s], h [s], doubling's indicator, the calibrated prediction or None).
+    """
+
+    name = "doubling"
+
+    def __init__(self, algorithm: CouplingAlgorithm, span: float, h_ref: float = 0.0,
+                 every: int = CHECK_EVERY, whole: bool = False):
+        self.algorithm, self.span, self.every = algorithm, span, max(int(every), 1)
+        self.doubling = StepDoubling(algorithm, span, whole=whole, h_ref=h_ref)
+        self.order = self.doubling.order
+        """Order in h of the indicator, step doubling's."""
+        self.outputs = self.doubling.outputs
+        self.previous = None  # the connected outputs at the last accepted point
+        self.ratios = deque(maxlen=2)  # doubling / cheap at the latest checks
+        self.agreed = 0  # checks in a row whose prediction agreed
+        self.since = 0  # accepted steps since the latest check
+        self.h_check = None  # the latest check's step [s]
+        self.t_tried = None  # start of the latest attempt [s], to see a retry
+        self.checked = False  # the latest attempt was a check
+        self.checks: list[tuple] = []
+        self.worst = None
+
+    @property
+    def calibrated(self) -> bool:
+        """The cheap estimate is used between checks."""
+        return self.agreed >= AGREEMENTS
+
+    def start(self, t: float) -> None:
+        """Note the outputs at the start time `t` [s]."""
+        self.doubling.start(t)
+        self.previous = [list(values) for _, _, values in self.outputs]
+
+    def accept(self, t: float) -> None:
+        """The step to `t` [s] is accepted."""
+        self.doubling.accept(t)
+        self.previous = [list(values) for _, _, values in self.outputs]
+        if not self.checked:
+            self.since += 1
+        self.t_tried = None
+
+    def _cheap(self, h: float, values_now) -> tuple[float, str | None]:
+        # The largest relative change of a connected output over the step, scaled to order p.
+        largest, worst = 0.0, None
+        for (inst, names, _), now, old, nominals, peaks in zip(self.outputs, values_now, self.previous,
+                                                               self.doubling.nominals, self.doubling.peaks):
+            for i in range(len(names)):
+                y = now[i]
+                nominal = nominals[i] if nominals[i] is not None else max(peaks[i], abs(y))
+                v = abs(y - old[i]) / (nominal + abs(y))
+                if not v <= largest:
+                    largest, worst = v, f"{inst}.{names[i]}"
+        return largest * (h / self.span) ** (self.order - 1), worst
+
+    def _check_due(self, h: float) -> bool:
+        return (not self.calibrated or self.since + 1 >= self.every
+                or not self.h_check / STEP_DRIFT <= h <= self.h_check * STEP_DRIFT)
+
+    def attempt(self, t: float, h: float, snapshot) -> float:
+        """Step from `t` over `h` [s], as step doubling or as one plain step; the indicator."""
+        # A cheap estimate's rejection is checked; a check's was just calibrated where it stands.
+        doubt, self.t_tried = t == self.t_tried and not self.checked, t
+        if not doubt and not self._check_due(h):
+            self.algorithm.step(t, h)
+            cheap, self.worst = self._cheap(h, [values for _, _, values in self.outputs])
+            self.checked = False
+            return max(self.ratios) * cheap
+        e = self.doubling.attempt(t, h, snapshot)
+        self.worst, self.checked, self.since = self.doubling.worst, True, 0
+        cheap, _ = self._cheap(h, self.doubling.whole_values)
+        if not (self.doubling.full and cheap > 0.0 and e > 0.0):
+            self.agreed = 0
+            self.ratios.clear()
+            return e
+        predicted = max(self.ratios) * cheap if self.ratios else None
+        agrees = predicted is not None and e / TRACK_UNDER <= predicted <= e * TRACK_OVER
+        self.agreed = self.agreed + 1 if agrees else 0
+        self.checks.append((t, h, e, predicted))
+        self.ratios.append(e / cheap)
+        self.h_check = h
+        return e
 
 
 def single_attempt(indicator, algorithm: CouplingAlgorithm):

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 from typing import Callable, Mapping, Sequence
 
-from .indicators import ConnectionDefect, EnergyResidual, StepDoubling, single_attempt
+from .indicators import CalibratedDoubling, ConnectionDefect, EnergyResidual, StepDoubling, single_attempt
 from . import rules
 from .rollback import CouplingNotConverged, Snapshot, enable_rollback, missing_state_support
 from .slave import ConfigurationError, UnknownVariableError, format_time
@@ -321,8 +321,9 @@ def step_policy(control: StepControl | None, grid: TimeGrid, slaves: Mapping, al
         indicator = EnergyResidual(slaves, control.power_bond, span, indicator.order)
     elif control.indicator == "doubling":
         if not missing_state_support(slaves):
-            indicator = StepDoubling(algorithm, span, whole=control.check_every > 1,
-                                     h_ref=grid.step / TICKS_PER_SECOND)
+            # check_every n > 1: doubling on every n-th step; else doubling calibrates a cheap estimate.
+            indicator = (StepDoubling(algorithm, span, whole=True, h_ref=grid.step / TICKS_PER_SECOND)
+                         if control.check_every > 1 else CalibratedDoubling(algorithm, span, grid.step / TICKS_PER_SECOND))
         else:
             warn(f"step doubling needs every FMU's state ({', '.join(missing_state_support(slaves))} "
                  f"cannot save it): the connection-defect indicator is used instead")
