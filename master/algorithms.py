@@ -102,7 +102,24 @@ def mean_weights(times: Sequence[float], t: float, h: float) -> list[float]:
 
 @lru_cache(maxsize=64)
 def _unit_mean_weights(positions: tuple[float, ...]) -> list[float]:
+    # Up to three points (extrapolation 2) unrolled with mean_weights' own operations, in its
+    # order (bit-identical): variable steps miss the cache at every step, and the general
+    # loop took about 30 us a call, a third of an error-controlled run's time on the lift.
+    n = len(positions)
+    if n == 3:
+        a, b, c = positions
+        return [_mean3(a, b, c), _mean3(b, a, c), _mean3(c, a, b)]
+    if n == 2:
+        a, b = positions
+        return [(0.0 - b * 1.0) / (1.0 * (a - b)) + (1.0 / (1.0 * (a - b))) / 2,
+                (0.0 - a * 1.0) / (1.0 * (b - a)) + (1.0 / (1.0 * (b - a))) / 2]
     return mean_weights(positions, 0.0, 1.0)
+
+
+def _mean3(sj: float, s1: float, s2: float) -> float:
+    # The mean over [0, 1] of the Lagrange basis polynomial of sj through (sj, s1, s2).
+    d = 1.0 * (sj - s1) * (sj - s2)
+    return (0.0 - s2 * (0.0 - s1 * 1.0)) / d + (((0.0 - s1 * 1.0) - s2 * 1.0) / d) / 2 + ((1.0 - s2 * 0.0) / d) / 3
 
 
 def derivative_weights(times: Sequence[float], t: float) -> list[list[float]]:
