@@ -14,7 +14,11 @@ and prints, per run, the wall time, its ratio to the rtol 1e-10 reference, the m
 error over the run against that reference (solved at the run's own communication points),
 steps, rejected steps, coupling iterations and fmi2DoStep calls (with the wall time per call:
 where the time goes); then, per scenario, the fastest run whose
-error is at most TARGET (1e-4 rad).
+error is at most TARGET (1e-4 rad), and issue 21's target: `--tolerance 1e-4 --extrapolation 2`
+(the calibrated step doubling, master/indicators.CalibratedDoubling) against the fixed
+Gauss-Seidel, extrapolation 2, 10 ms step of the same run, in wall and CPU time (the CPU time
+of the process over `run_scenario`, FMU instantiation included: fairer on a shared machine),
+with its max psi error in tolerances (the target: at most 1.5x, at most 2 tolerances).
 
 A wall time is the summary's `wall_time` (`bridgelift run`: initialization, stepping,
 recording results.csv; `bridgelift reference`: the solve and writing results.csv), the
@@ -30,6 +34,7 @@ import math
 import platform
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +44,7 @@ sys.path.insert(0, str(ROOT))
 
 from bridgelift import coupled, monolithic  # noqa: E402
 from bridgelift.catalogue import BUILTIN  # noqa: E402
-from bridgelift.master import loader, runner  # noqa: E402
+from bridgelift.master import indicators, loader, runner  # noqa: E402
 from bridgelift.master.registry import ALGORITHMS  # noqa: E402
 from bridgelift.master.resultsfile import read_results  # noqa: E402
 from bridgelift.study import iterations  # noqa: E402
@@ -48,14 +53,22 @@ TARGET = 1e-4
 """Max abs psi error [rad] a configuration must reach."""
 SCENARIOS = ("tmm3m_lift.toml", "tmm3m_lift_variable_flow.toml", "tmm3m_lift_relief_valve.toml")
 REFERENCE_RTOLS = (1e-5, 1e-6, 1e-7, 1e-8)
-#: (label, algorithm, extrapolation, step [s], tolerance or None, error indicator or None[, other
-#: loader.load settings: check_every, the iterative algorithms' acceleration ...])
+TARGET_RUN = "--tolerance 1e-4 --extrapolation 2"
+"""Issue 21's target run: the scenario's algorithm and first step, the default indicator."""
+TARGET_FIXED = "fixed GS x2 10 ms"
+"""The fixed step it is measured against."""
+TARGET_RATIO, TARGET_TOLERANCES = 1.5, 2.0
+#: (label, algorithm, extrapolation, step [s] or None (the file's), tolerance or None, error indicator
+#: or None[, other loader.load settings: check_every, the iterative algorithms' acceleration ...;
+#: `doubling_every`: CalibratedDoubling's check interval, 1 for step doubling on every step])
 FIXED = [(f"fixed GS x2 {h * 1e3:g} ms", "gauss-seidel", 2, h, None, None) for h in (0.004, 0.006, 0.008, 0.010)] + [
     ("fixed GS x1 8 ms", "gauss-seidel", 1, 0.008, None, None),
     ("fixed Jacobi x2 4 ms", "jacobi", 2, 0.004, None, None),
 ]
 ADAPTIVE = [(f"adaptive GS x2 tol {tol:g} doubling", "gauss-seidel", 2, 0.004, tol, "doubling")
             for tol in (1e-3, 2e-4, 1e-4)] + [
+    (TARGET_RUN, None, 2, None, 1e-4, None),
+    ("adaptive GS x2 tol 1e-4 doubling every step", "gauss-seidel", 2, 0.004, 1e-4, "doubling", {"doubling_every": 1}),
     ("adaptive GS x2 tol 2e-4 doubling every 8th", "gauss-seidel", 2, 0.004, 2e-4, "doubling", {"check_every": 8}),
     ("adaptive Jacobi x2 tol 1e-4 doubling", "jacobi", 2, 0.004, 1e-4, "doubling"),
     ("adaptive GS x2 tol 1e-5 connections", "gauss-seidel", 2, 0.004, 1e-5, "connections"),
@@ -83,18 +96,29 @@ def _set_indicator(sc, indicator):
 
 
 def run_configuration(path, config, stop, work, repeat):
-    """One configuration: best wall time [s], the last run's results and summary."""
+    """One configuration: best wall time [s], the last run's results and summary, the scenario and
+    the best CPU time [s] of the process over run_scenario."""
     label, algorithm, order, step, tolerance, indicator, *options = config
-    best, summary = None, None
+    options = dict(options[0]) if options else {}
+    every = options.pop("doubling_every", None)
+    best, best_cpu, summary = None, None, None
     for k in range(repeat):
         sc = _set_indicator(loader.load(path, catalogue=BUILTIN, algorithm=algorithm, extrapolation=order, step=step,
-                                              stop=stop, tolerance=tolerance, **(options[0] if options else {})),
-                            indicator)
-        out = work / f"{label.replace(' ', '_')}_{k}"
-        runner.run_scenario(sc, out)
+                                              stop=stop, tolerance=tolerance, **options), indicator)
+        out = work / f"{label.replace(' ', '_').replace('-', '')}_{k}"
+        # No scenario key selects the check interval: the module's default, for this run only.
+        saved = indicators.CHECK_EVERY
+        indicators.CHECK_EVERY = every or saved
+        try:
+            cpu = time.process_time()
+            runner.run_scenario(sc, out)
+            cpu = time.process_time() - cpu
+        finally:
+            indicators.CHECK_EVERY = saved
         summary = json.loads((out / "summary.json").read_text())
         best = summary["wall_time"] if best is None else min(best, summary["wall_time"])
-    return best, read_results(out / "results.csv"), summary, sc
+        best_cpu = cpu if best_cpu is None else min(best_cpu, cpu)
+    return best, read_results(out / "results.csv"), summary, sc, best_cpu
 
 
 def psi_error(sc, results, rtol=1e-10):
@@ -133,9 +157,9 @@ def bench_scenario(name, stop, repeat, work, show):
     show("|---|---|---|---|---|---|---|---|---|---|")
     rows = []
     for config in FIXED + ADAPTIVE + iterative_configurations():
-        wall, results, summary, sc = run_configuration(path, config, stop, work, repeat)
+        wall, results, summary, sc, cpu = run_configuration(path, config, stop, work, repeat)
         err = psi_error(sc, results) if summary["status"] == "completed" else float("nan")
-        row = {"configuration": config[0], "wall_time": wall, "ratio": wall / ref_wall, "max_psi": err,
+        row = {"configuration": config[0], "wall_time": wall, "cpu_time": cpu, "ratio": wall / ref_wall, "max_psi": err,
                "status": summary["status"], "steps": summary.get("steps_accepted"),
                "rejected": summary.get("steps_rejected"), "step_mean": summary.get("step_mean"),
                "iterations": iterations(summary.get("counters") or {}), "counters": summary.get("counters")}
@@ -152,9 +176,25 @@ def bench_scenario(name, stop, repeat, work, show):
              f"reference ({best['wall_time']:.3f} s against {ref_wall:.3f} s), {best['max_psi']:.2e} rad")
     else:
         show(f"no configuration within {TARGET:g} rad")
+    target = target_figures(rows)
+    show(f"issue 21 target: {TARGET_RUN}: {target['wall_ratio']:.2f}x the wall time of {TARGET_FIXED} "
+         f"({target['cpu_ratio']:.2f}x in CPU time; target {TARGET_RATIO:g}x), max psi error "
+         f"{target['tolerances']:.2f} tolerances (target {TARGET_TOLERANCES:g}): "
+         + ("met" if target["met"] else "not met"))
     return {"scenario": name, "reference_wall_time": ref_wall,
             "reference_coarse": [{"rtol": r, "wall_time": w, "psi_error": e} for r, w, e in coarse],
-            "runs": rows, "best": best}
+            "runs": rows, "best": best, "target": target}
+
+
+def target_figures(rows):
+    """Issue 21's target from a scenario's rows: the ratios of TARGET_RUN to TARGET_FIXED, its error
+    in tolerances (1e-4) and whether both are within TARGET_RATIO and TARGET_TOLERANCES."""
+    by = {r["configuration"]: r for r in rows}
+    run, fixed = by[TARGET_RUN], by[TARGET_FIXED]
+    wall, cpu = run["wall_time"] / fixed["wall_time"], run["cpu_time"] / fixed["cpu_time"]
+    tolerances = run["max_psi"] / 1e-4
+    return {"wall_ratio": wall, "cpu_ratio": cpu, "tolerances": tolerances,
+            "met": wall <= TARGET_RATIO and tolerances <= TARGET_TOLERANCES}
 
 
 def main(argv=None):
@@ -173,9 +213,11 @@ def main(argv=None):
             figures.append(bench_scenario(name, args.stop, args.repeat, Path(tmp), lambda line: print(line, flush=True)))
     print("\n## summary: fastest configuration within the target, wall time against the rtol 1e-10 reference")
     for f in figures:
-        b = f["best"]
+        b, t = f["best"], f["target"]
         print(f"{f['scenario']}: " + (f"{b['ratio']:.2f}x ({b['configuration']}, {b['max_psi']:.2e} rad)" if b
-                                      else "none within the target"))
+                                      else "none within the target")
+              + f"; {TARGET_RUN}: {t['wall_ratio']:.2f}x {TARGET_FIXED} ({t['cpu_ratio']:.2f}x CPU), "
+                f"{t['tolerances']:.2f} tolerances")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2, default=str) + "\n")
     return 0

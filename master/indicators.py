@@ -62,6 +62,8 @@ TRACK_OVER = 10.0
 """... and no more than this many times above it (too high costs steps, too low costs accuracy)."""
 AGREEMENTS = 2
 """Checks in a row that must agree before the cheap estimate is used."""
+RATIOS_KEPT = 2
+"""The cheap estimate is scaled by the largest ratio of the latest this many checks."""
 STEP_DRIFT = 2.0
 """A step more than this many times longer or shorter than the latest check's is a check."""
 
@@ -322,14 +324,15 @@ class CalibratedDoubling:
     name = "doubling"
 
     def __init__(self, algorithm: CouplingAlgorithm, span: float, h_ref: float = 0.0,
-                 every: int = CHECK_EVERY, whole: bool = False):
-        self.algorithm, self.span, self.every = algorithm, span, max(int(every), 1)
+                 every: int | None = None, whole: bool = False):
+        self.algorithm, self.span = algorithm, span
+        self.every = max(int(CHECK_EVERY if every is None else every), 1)
         self.doubling = StepDoubling(algorithm, span, whole=whole, h_ref=h_ref)
         self.order = self.doubling.order
         """Order in h of the indicator, step doubling's."""
         self.outputs = self.doubling.outputs
         self.previous = None  # the connected outputs at the last accepted point
-        self.ratios = deque(maxlen=2)  # doubling / cheap at the latest checks
+        self.ratios = deque(maxlen=RATIOS_KEPT)  # doubling / cheap at the latest checks
         self.agreed = 0  # checks in a row whose prediction agreed
         self.since = 0  # accepted steps since the latest check
         self.h_check = None  # the latest check's step [s]
