@@ -24,7 +24,7 @@ connection's defect, whatever the number of connections (an RMS over n connectio
 one of them reach sqrt(n) times the tolerance while the others are exact, which is the
 common case: in a Gauss-Seidel step the interpolated connections have no defect at all).
 
-`StepDoubling` (selectable, the default of error-controlled runs): each step H is taken
+`StepDoubling` (`doubling`, with `check_every` n > 1 on every n-th step): each step H is taken
 twice from the same saved state, once whole and once as two halves; the connected outputs
 y at its end differ by (2^p - 1) times the local error of the halves, for a coupling of
 global order p in the step (1 with zero-order hold, 2 with extrapolation or converged
@@ -38,6 +38,11 @@ something about the outputs themselves: the two indicators above look only at th
 inputs' means over a step, and miss what an FMU holding its inputs constant does
 within the step (measured on the bridge: docs/scenarios.md). It costs three steps per
 two and needs canGetAndSetFMUstate.
+
+`CalibratedDoubling` (`doubling`, the default of error-controlled runs): step doubling on
+every CHECK_EVERY-th step, and between those checks a cheap estimate that needs no extra
+FMU step (the outputs' change over the step), scaled by the ratio doubling/cheap the latest
+checks measured; step doubling on every step where that ratio does not hold (its docstring).
 
 `EnergyResidual` (selectable): on a power bond, two work outputs W_a, W_b that are equal in
 the exact coupled solution (the bridge's W_n and W_psi), the residual of one step
@@ -54,14 +59,14 @@ from .algorithms import CouplingAlgorithm, _unit_mean_weights
 from .timegrid import TICKS_PER_SECOND, to_ticks
 
 
-CHECK_EVERY = 10
+CHECK_EVERY = 12
 """Steps between two step-doubling checks of a calibrated run (`CalibratedDoubling`)."""
 TRACK_UNDER = 2.0
 """A check agrees when the calibrated cheap estimate is no more than this many times below doubling's..."""
 TRACK_OVER = 10.0
 """... and no more than this many times above it (too high costs steps, too low costs accuracy)."""
-AGREEMENTS = 2
-"""Checks in a row that must agree before the cheap estimate is used."""
+AGREEMENTS = 1
+"""Checks in a row that must agree before the cheap estimate is used (again, after one that did not)."""
 RATIOS_KEPT = 2
 """The cheap estimate is scaled by the largest ratio of the latest this many checks."""
 STEP_DRIFT = 2.0
@@ -302,32 +307,36 @@ class StepDoubling:
 
 
 class CalibratedDoubling:
-    """Step doubling on every `every`-th step, a cheap estimate calibrated against it between.
+    """Step doubling on every CHECK_EVERY-th step, a cheap estimate calibrated on it between.
 
-    The cheap estimate of a step of h from t needs no extra FMU step: the largest relative
-    change of a connected output over the step, v = max |y(t + h) - y(t)| / (nominal + |y|),
-    times (h / T)^(p - 1), which scales in h as step doubling's indicator does (a held input
-    that drifts by v over the step makes a local error of order h v per unit step, summed
-    over the stiffer dynamics: the factor `ratio` calibrates for those). Every check (a
-    step-doubling step) measures the ratio of doubling's indicator to the cheap one on the
-    same whole step; the cheap estimate between checks is the larger of the last two ratios
-    times it. A check's prediction agrees when it is at most TRACK_UNDER times below
-    doubling and TRACK_OVER times above; the cheap estimate is used only after two
-    checks in a row agreed (`calibrated`). Otherwise every step is a check: a run whose
-    cheap estimate does not track doubling is a step-doubling run. A check is also taken
-    when the step left [1/STEP_DRIFT, STEP_DRIFT] times the last check's, and on the retry
-    of a rejected step. With `whole` the indicator is that of the whole step (as
-    `StepDoubling`'s, for runs that keep the whole step between checks), else of the halves.
-    `checks` lists (t [s], h [s], doubling's indicator, the calibrated prediction or None).
+    `span` [s] is the run's length, `h_ref` [s] the first step (as for StepDoubling).
+
+    The cheap estimate of a step of h needs no extra FMU step: the largest relative change of
+    a connected output over the step, v = max |y(t + h) - y(t)| / (nominal + |y|), times
+    (h / T)^(p - 1), which scales in h as step doubling's indicator does (a held input that
+    drifts by v over a step makes a local error of order h v per unit step; how much of it
+    reaches the outputs depends on the FMUs' dynamics, which the calibration measures). A
+    check (a step-doubling step) measures the ratio doubling / cheap on the same whole step;
+    between checks the indicator is the cheap estimate times the largest ratio of the latest
+    RATIOS_KEPT checks. A check agrees when that prediction was at most TRACK_UNDER times
+    below doubling and TRACK_OVER times above; the cheap estimate is used only once AGREEMENTS
+    checks in a row agreed (`calibrated`), so that a run whose cheap estimate does not track
+    doubling, or where doubling sees no error to calibrate on, is a step-doubling run. A check
+    is also taken when the step is more than STEP_DRIFT times off the latest check's, and to
+    retry a step the cheap estimate rejected (the retry of a check's rejection uses the ratio
+    that check just measured). The calibration is to doubling's estimate of the halves (what
+    a step-doubling run accepts), not of the whole step taken between checks: on the 20 s lift
+    at 1e-4, 1.8 tolerances of psi error in 6142 do_step calls; calibrated to the whole step
+    (StepDoubling's `whole`), 0.5 tolerances in 9560 calls (docs/scenarios.md).
+    `checks` lists the checks that measured a ratio: (t [s], h [s], doubling's indicator, the
+    prediction or None).
     """
 
     name = "doubling"
 
-    def __init__(self, algorithm: CouplingAlgorithm, span: float, h_ref: float = 0.0,
-                 every: int | None = None, whole: bool = False):
-        self.algorithm, self.span = algorithm, span
-        self.every = max(int(CHECK_EVERY if every is None else every), 1)
-        self.doubling = StepDoubling(algorithm, span, whole=whole, h_ref=h_ref)
+    def __init__(self, algorithm: CouplingAlgorithm, span: float, h_ref: float = 0.0):
+        self.algorithm, self.span, self.every = algorithm, span, max(int(CHECK_EVERY), 1)
+        self.doubling = StepDoubling(algorithm, span, h_ref=h_ref)
         self.order = self.doubling.order
         """Order in h of the indicator, step doubling's."""
         self.outputs = self.doubling.outputs

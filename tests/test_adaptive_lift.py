@@ -81,7 +81,7 @@ def test_tolerance_1e4_needs_far_fewer_steps_than_the_fixed_step_of_the_same_acc
     # The fixed step as accurate: the largest of 2 and 1 ms whose error is at most the adaptive run's.
     fixed = [h for h in (0.002, 0.001) if tolerances[("step", h)][1] <= err]
     assert fixed, {h: tolerances[("step", h)][1] for h in (0.002, 0.001)}
-    # Measured: 413 steps against the 2 ms step's 1000 (step doubling on every step: 320, but three
+    # Measured: 448 steps against the 2 ms step's 1000 (step doubling on every step: 320, but three
     # FMU steps each; the calibrated cheap estimate takes whole steps between its checks).
     assert summary["steps_accepted"] * 2 < tolerances[("step", fixed[0])][0]["steps_accepted"]
     assert summary["steps_rejected"] >= 1 and summary["step_max_used"] > 4 * summary["step_min_used"]

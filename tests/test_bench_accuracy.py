@@ -23,5 +23,13 @@ def test_bench_accuracy_prints_every_configuration_and_the_ratio(built_fmus, tmp
     for r in scenario["runs"]:
         assert r["status"] == "completed" and 0 <= r["max_psi"] < 1e-3 and r["ratio"] > 0
         assert f"| {r['configuration']} |" in run.stdout
-    adaptive = {r["configuration"]: r for r in scenario["runs"]}["adaptive GS x2 tol 0.0001 doubling"]
+    by = {r["configuration"]: r for r in scenario["runs"]}
+    adaptive = by["adaptive GS x2 tol 0.0001 doubling"]
     assert adaptive["rejected"] is not None and adaptive["steps"] > 0
+    # Issue 21's target, from the same rows: the tolerance run against the fixed 10 ms step.
+    target, tol, fixed = scenario["target"], by["--tolerance 1e-4 --extrapolation 2"], by["fixed GS x2 10 ms"]
+    assert target["wall_ratio"] == tol["wall_time"] / fixed["wall_time"] and target["cpu_ratio"] > 0
+    assert target["tolerances"] == tol["max_psi"] / 1e-4 and "issue 21 target:" in run.stdout
+    # Step doubling on every step costs three steps per accepted one (two FMUs: 6 calls).
+    every = by["adaptive GS x2 tol 1e-4 doubling every step"]
+    assert every["counters"]["n_do_step_calls"] == 6 * (every["steps"] + every["rejected"])

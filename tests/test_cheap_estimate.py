@@ -52,10 +52,10 @@ def test_the_cheap_estimate_tracks_doubling_within_its_calibration_on_the_lift(l
     checks = [(e, predicted) for _, _, e, predicted in indicator.checks if predicted is not None]
     ratio = np.array([predicted / e for e, predicted in checks])
     agreed = (ratio >= 1 / indicators.TRACK_UNDER) & (ratio <= indicators.TRACK_OVER)
-    # Measured: 437 checks, 74 % agreed, median prediction 1.1 times doubling's, 5 % below 0.14.
+    # Measured: 311 checks with a prediction, 76 % agreed, median 1.02 times doubling's, 5 % below 0.17.
     assert len(checks) > 200 and agreed.mean() > 0.65
     assert 0.5 < np.median(ratio) < 2
-    # The cheap estimate stood in for doubling on most steps (2092 accepted, 437 checks).
+    # The cheap estimate stood in for doubling on most steps (2413 accepted, 312 checks).
     assert len(indicator.checks) < 0.3 * summary["steps_accepted"]
     assert indicator.calibrated and summary["steps_over_tolerance"] == 0
 
@@ -63,7 +63,7 @@ def test_the_cheap_estimate_tracks_doubling_within_its_calibration_on_the_lift(l
 def test_the_error_stays_within_two_tolerances_on_the_lift(lift):
     summary, results, sc, _ = lift
     assert summary["status"] == "completed" and results["time"][-1] == 20.0
-    # Measured: 1.77e-4 rad (step doubling on every step: 6.3e-5 rad, in 1.8 times the FMU steps).
+    # Measured: 1.59e-4 rad in 6248 do_step calls (step doubling on every step: 6.3e-5 rad in 10 884).
     assert psi_error(sc, results) <= 2 * TOL
     calls = summary["counters"]["n_do_step_calls"]
     assert calls < 4 * summary["steps_accepted"]  # step doubling costs 6 per step (two FMUs)
@@ -74,7 +74,7 @@ def test_where_no_prediction_agrees_it_is_step_doubling_step_for_step(built_fmus
     fmu_dir = built_fmus["Mechanics"].parent
     monkeypatch.setattr(indicators, "CHECK_EVERY", 1)
     doubling, doubled, _, _ = run(tmp_path, "doubling", lift_2s, fmu_dir, extrapolation=2, stop=2.0)
-    monkeypatch.setattr(indicators, "CHECK_EVERY", 10)
+    monkeypatch.setattr(indicators, "CHECK_EVERY", 12)
     monkeypatch.setattr(indicators, "TRACK_OVER", 1e-9)  # no prediction can agree
     never, rows, _, indicator = run(tmp_path, "never", lift_2s, fmu_dir, extrapolation=2, stop=2.0)
     assert not indicator.calibrated and len(indicator.checks) >= never["steps_accepted"]
