@@ -178,8 +178,8 @@ def bench_scenario(name, stop, repeat, work, show):
         show(f"no configuration within {TARGET:g} rad")
     target = target_figures(rows)
     show(f"issue 21 target: {TARGET_RUN}: {target['wall_ratio']:.2f}x the wall time of {TARGET_FIXED} "
-         f"({target['cpu_ratio']:.2f}x in CPU time; target {TARGET_RATIO:g}x), max psi error "
-         f"{target['tolerances']:.2f} tolerances (target {TARGET_TOLERANCES:g}): "
+         f"({target['cpu_ratio']:.2f}x in CPU time, {target['calls_ratio']:.2f}x the do_step calls; target "
+         f"{TARGET_RATIO:g}x), max psi error {target['tolerances']:.2f} tolerances (target {TARGET_TOLERANCES:g}): "
          + ("met" if target["met"] else "not met"))
     return {"scenario": name, "reference_wall_time": ref_wall,
             "reference_coarse": [{"rtol": r, "wall_time": w, "psi_error": e} for r, w, e in coarse],
@@ -188,12 +188,13 @@ def bench_scenario(name, stop, repeat, work, show):
 
 def target_figures(rows):
     """Issue 21's target from a scenario's rows: the ratios of TARGET_RUN to TARGET_FIXED, its error
-    in tolerances (1e-4) and whether both are within TARGET_RATIO and TARGET_TOLERANCES."""
+    in tolerances (1e-4) and whether both are within TARGET_RATIO and TARGET_TOLERANCES (the wall ratio)."""
     by = {r["configuration"]: r for r in rows}
     run, fixed = by[TARGET_RUN], by[TARGET_FIXED]
     wall, cpu = run["wall_time"] / fixed["wall_time"], run["cpu_time"] / fixed["cpu_time"]
     tolerances = run["max_psi"] / 1e-4
-    return {"wall_ratio": wall, "cpu_ratio": cpu, "tolerances": tolerances,
+    calls = run["counters"]["n_do_step_calls"] / fixed["counters"]["n_do_step_calls"]
+    return {"wall_ratio": wall, "cpu_ratio": cpu, "calls_ratio": calls, "tolerances": tolerances,
             "met": wall <= TARGET_RATIO and tolerances <= TARGET_TOLERANCES}
 
 

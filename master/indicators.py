@@ -306,7 +306,7 @@ class StepDoubling:
         return largest
 
 
-class CalibratedDoubling:
+class CalibratedDoubling(StepDoubling):
     """Step doubling on every CHECK_EVERY-th step, a cheap estimate calibrated on it between.
 
     `span` [s] is the run's length, `h_ref` [s] the first step (as for StepDoubling).
@@ -335,11 +335,8 @@ class CalibratedDoubling:
     name = "doubling"
 
     def __init__(self, algorithm: CouplingAlgorithm, span: float, h_ref: float = 0.0):
-        self.algorithm, self.span, self.every = algorithm, span, max(int(CHECK_EVERY), 1)
-        self.doubling = StepDoubling(algorithm, span, h_ref=h_ref)
-        self.order = self.doubling.order
-        """Order in h of the indicator, step doubling's."""
-        self.outputs = self.doubling.outputs
+        super().__init__(algorithm, span, h_ref=h_ref)
+        self.every = max(int(CHECK_EVERY), 1)
         self.previous = None  # the connected outputs at the last accepted point
         self.ratios = deque(maxlen=RATIOS_KEPT)  # doubling / cheap at the latest checks
         self.agreed = 0  # checks in a row whose prediction agreed
@@ -348,7 +345,6 @@ class CalibratedDoubling:
         self.t_tried = None  # start of the latest attempt [s], to see a retry
         self.checked = False  # the latest attempt was a check
         self.checks: list[tuple] = []
-        self.worst = None
 
     @property
     def calibrated(self) -> bool:
@@ -357,12 +353,12 @@ class CalibratedDoubling:
 
     def start(self, t: float) -> None:
         """Note the outputs at the start time `t` [s]."""
-        self.doubling.start(t)
+        super().start(t)
         self.previous = [list(values) for _, _, values in self.outputs]
 
     def accept(self, t: float) -> None:
         """The step to `t` [s] is accepted."""
-        self.doubling.accept(t)
+        super().accept(t)
         self.previous = [list(values) for _, _, values in self.outputs]
         if not self.checked:
             self.since += 1
@@ -372,7 +368,7 @@ class CalibratedDoubling:
         # The largest relative change of a connected output over the step, scaled to order p.
         largest, worst = 0.0, None
         for (inst, names, _), now, old, nominals, peaks in zip(self.outputs, values_now, self.previous,
-                                                               self.doubling.nominals, self.doubling.peaks):
+                                                               self.nominals, self.peaks):
             for i in range(len(names)):
                 y = now[i]
                 nominal = nominals[i] if nominals[i] is not None else max(peaks[i], abs(y))
@@ -394,10 +390,10 @@ class CalibratedDoubling:
             cheap, self.worst = self._cheap(h, [values for _, _, values in self.outputs])
             self.checked = False
             return max(self.ratios) * cheap
-        e = self.doubling.attempt(t, h, snapshot)
-        self.worst, self.checked, self.since = self.doubling.worst, True, 0
-        cheap, _ = self._cheap(h, self.doubling.whole_values)
-        if not (self.doubling.full and cheap > 0.0 and e > 0.0):
+        e = super().attempt(t, h, snapshot)
+        self.checked, self.since = True, 0
+        cheap, _ = self._cheap(h, self.whole_values)
+        if not (self.full and cheap > 0.0 and e > 0.0):
             self.agreed = 0
             self.ratios.clear()
             return e

@@ -30,8 +30,9 @@ from dataclasses import dataclass
 
 from typing import Callable, Mapping, Sequence
 
-from .indicators import CalibratedDoubling, ConnectionDefect, EnergyResidual, StepDoubling, single_attempt
+from .indicators import ConnectionDefect, EnergyResidual, StepDoubling, single_attempt
 from . import rules
+from .indicators import CalibratedDoubling
 from .rollback import CouplingNotConverged, Snapshot, enable_rollback, missing_state_support
 from .slave import ConfigurationError, UnknownVariableError, format_time
 from .timegrid import TICKS_PER_SECOND, NonFiniteError, TimeGrid, to_ticks

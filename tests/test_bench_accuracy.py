@@ -29,6 +29,7 @@ def test_bench_accuracy_prints_every_configuration_and_the_ratio(built_fmus, tmp
     # Issue 21's target, from the same rows: the tolerance run against the fixed 10 ms step.
     target, tol, fixed = scenario["target"], by["--tolerance 1e-4 --extrapolation 2"], by["fixed GS x2 10 ms"]
     assert target["wall_ratio"] == tol["wall_time"] / fixed["wall_time"] and target["cpu_ratio"] > 0
+    assert target["calls_ratio"] == tol["counters"]["n_do_step_calls"] / fixed["counters"]["n_do_step_calls"]
     assert target["tolerances"] == tol["max_psi"] / 1e-4 and "issue 21 target:" in run.stdout
     # Step doubling on every step costs three steps per accepted one (two FMUs: 6 calls).
     every = by["adaptive GS x2 tol 1e-4 doubling every step"]
