@@ -326,8 +326,8 @@ class CalibratedDoubling(StepDoubling):
     retry a step the cheap estimate rejected (the retry of a check's rejection uses the ratio
     that check just measured). The calibration is to doubling's estimate of the halves (what
     a step-doubling run accepts), not of the whole step taken between checks: on the 20 s lift
-    at 1e-4, 1.8 tolerances of psi error in 6142 do_step calls; calibrated to the whole step
-    (StepDoubling's `whole`), 0.5 tolerances in 9560 calls (docs/scenarios.md).
+    at 1e-4, 1.6 tolerances of psi error in 6248 do_step calls; calibrated to the whole step
+    (StepDoubling's `whole`), 0.5 tolerances in about 9600 (docs/performance.md).
     `checks` lists the checks that measured a ratio: (t [s], h [s], doubling's indicator, the
     prediction or None).
     """

@@ -322,9 +322,10 @@ def step_policy(control: StepControl | None, grid: TimeGrid, slaves: Mapping, al
         indicator = EnergyResidual(slaves, control.power_bond, span, indicator.order)
     elif control.indicator == "doubling":
         if not missing_state_support(slaves):
+            h_ref = grid.step / TICKS_PER_SECOND
             # check_every n > 1: doubling on every n-th step; else doubling calibrates a cheap estimate.
-            indicator = (StepDoubling(algorithm, span, whole=True, h_ref=grid.step / TICKS_PER_SECOND)
-                         if control.check_every > 1 else CalibratedDoubling(algorithm, span, grid.step / TICKS_PER_SECOND))
+            indicator = (StepDoubling(algorithm, span, whole=True, h_ref=h_ref) if control.check_every > 1
+                         else CalibratedDoubling(algorithm, span, h_ref))
         else:
             warn(f"step doubling needs every FMU's state ({', '.join(missing_state_support(slaves))} "
                  f"cannot save it): the connection-defect indicator is used instead")
