@@ -24,7 +24,7 @@ connection's defect, whatever the number of connections (an RMS over n connectio
 one of them reach sqrt(n) times the tolerance while the others are exact, which is the
 common case: in a Gauss-Seidel step the interpolated connections have no defect at all).
 
-`StepDoubling` (selectable, the default of error-controlled runs): each step H is taken
+`StepDoubling` (`doubling`, with `check_every` n > 1 on every n-th step): each step H is taken
 twice from the same saved state, once whole and once as two halves; the connected outputs
 y at its end differ by (2^p - 1) times the local error of the halves, for a coupling of
 global order p in the step (1 with zero-order hold, 2 with extrapolation or converged
@@ -39,6 +39,11 @@ inputs' means over a step, and miss what an FMU holding its inputs constant does
 within the step (measured on the bridge: docs/scenarios.md). It costs three steps per
 two and needs canGetAndSetFMUstate.
 
+`CalibratedDoubling` (`doubling`, the default of error-controlled runs): step doubling on
+every CHECK_EVERY-th step, and between those checks a cheap estimate that needs no extra
+FMU step (the outputs' change over the step), scaled by the ratio doubling/cheap the latest
+checks measured; step doubling on every step where that ratio does not hold (its docstring).
+
 `EnergyResidual` (selectable): on a power bond, two work outputs W_a, W_b that are equal in
 the exact coupled solution (the bridge's W_n and W_psi), the residual of one step
 |delta(W_a - W_b)| / (|delta W_a| + |delta W_b| + E h / T), with E the work's nominal (as
@@ -52,6 +57,20 @@ from typing import Sequence
 
 from .algorithms import CouplingAlgorithm, _unit_mean_weights
 from .timegrid import TICKS_PER_SECOND, to_ticks
+
+
+CHECK_EVERY = 12
+"""Steps between two step-doubling checks of a calibrated run (`CalibratedDoubling`)."""
+TRACK_UNDER = 2.0
+"""A check agrees when the calibrated cheap estimate is no more than this many times below doubling's..."""
+TRACK_OVER = 10.0
+"""... and no more than this many times above it (too high costs steps, too low costs accuracy)."""
+AGREEMENTS = 1
+"""Checks in a row that must agree before the cheap estimate is used (again, after one that did not)."""
+RATIOS_KEPT = 2
+"""The cheap estimate is scaled by the largest ratio of the latest this many checks."""
+STEP_DRIFT = 2.0
+"""A step more than this many times longer or shorter than the latest check's is a check."""
 
 
 class ConnectionDefect:
@@ -240,6 +259,7 @@ class StepDoubling:
         self.order = self.p
         """Order in h of the indicator (local error per unit step): the controller's exponent."""
         self.worst = None
+        self.whole_values, self.full = None, False
 
     def start(self, t: float) -> None:
         """Note the magnitudes of the outputs at the start time `t` [s]."""
@@ -253,8 +273,14 @@ class StepDoubling:
                 if abs(values[i]) > peaks[i]:
                     peaks[i] = abs(values[i])
 
+    def _full(self) -> bool:
+        # Until every extrapolation has its points (the first steps) the scheme is not yet of
+        # order p, the whole step's error does not scale as assumed: judge the halves taken.
+        return all(n.history is None or len(n.history) == n.history.maxlen for n in self.algorithm.nodes)
+
     def attempt(self, t: float, h: float, snapshot) -> float:
-        """Step from `t` over `h` [s] as one step and as two halves; the indicator."""
+        """Step from `t` over `h` [s] as one step and as two halves; the indicator. Leaves the
+        whole step's connected outputs in `whole_values` and whether the scheme had its order in `full`."""
         algorithm = self.algorithm
         algorithm.step(t, h)
         whole = [list(values) for _, _, values in self.outputs]
@@ -265,9 +291,8 @@ class StepDoubling:
         algorithm.step(t, half / TICKS_PER_SECOND)
         algorithm.step((tick + half) / TICKS_PER_SECOND, (ticks - half) / TICKS_PER_SECOND)
         largest, worst = 0.0, None
-        # Until every extrapolation has its points (the first steps) the scheme is not yet of
-        # order p, the whole step's error does not scale as assumed: judge the halves taken.
-        full = all(n.history is None or len(n.history) == n.history.maxlen for n in algorithm.nodes)
+        self.whole_values = whole
+        full = self.full = self._full()
         per = max(h, self.h_ref) / self.span
         factor = (2 ** self.p if self.whole and full else 1.0) / ((2 ** self.p - 1) * per)
         for (inst, names, values), big, nominals, peaks in zip(self.outputs, whole, self.nominals, self.peaks):
@@ -279,6 +304,106 @@ class StepDoubling:
                     largest, worst = e, f"{inst}.{names[i]}"
         self.worst = worst
         return largest
+
+
+class CalibratedDoubling(StepDoubling):
+    """Step doubling on every CHECK_EVERY-th step, a cheap estimate calibrated on it between.
+
+    `span` [s] is the run's length, `h_ref` [s] the first step (as for StepDoubling).
+
+    The cheap estimate of a step of h needs no extra FMU step: the largest relative change of
+    a connected output over the step, v = max |y(t + h) - y(t)| / (nominal + |y|), times
+    (h / T)^(p - 1), which scales in h as step doubling's indicator does (a held input that
+    drifts by v over a step makes a local error of order h v per unit step; how much of it
+    reaches the outputs depends on the FMUs' dynamics, which the calibration measures). A
+    check (a step-doubling step) measures the ratio doubling / cheap on the same whole step;
+    between checks the indicator is the cheap estimate times the largest ratio of the latest
+    RATIOS_KEPT checks. A check agrees when that prediction was at most TRACK_UNDER times
+    below doubling and TRACK_OVER times above; the cheap estimate is used only once AGREEMENTS
+    checks in a row agreed (`calibrated`), so that a run whose cheap estimate does not track
+    doubling, or where doubling sees no error to calibrate on, is a step-doubling run. A check
+    is also taken when the step is more than STEP_DRIFT times off the latest check's, and to
+    retry a step the cheap estimate rejected (the retry of a check's rejection uses the ratio
+    that check just measured). The calibration is to doubling's estimate of the halves (what
+    a step-doubling run accepts), not of the whole step taken between checks: on the 20 s lift
+    at 1e-4, 1.6 tolerances of psi error in 6248 do_step calls; calibrated to the whole step
+    (StepDoubling's `whole`), 0.5 tolerances in about 9600 (docs/performance.md).
+    `checks` lists the checks that measured a ratio: (t [s], h [s], doubling's indicator, the
+    prediction or None).
+    """
+
+    name = "doubling"
+
+    def __init__(self, algorithm: CouplingAlgorithm, span: float, h_ref: float = 0.0):
+        super().__init__(algorithm, span, h_ref=h_ref)
+        self.every = max(int(CHECK_EVERY), 1)
+        self.previous = None  # the connected outputs at the last accepted point
+        self.ratios = deque(maxlen=RATIOS_KEPT)  # doubling / cheap at the latest checks
+        self.agreed = 0  # checks in a row whose prediction agreed
+        self.since = 0  # accepted steps since the latest check
+        self.h_check = None  # the latest check's step [s]
+        self.t_tried = None  # start of the latest attempt [s], to see a retry
+        self.checked = False  # the latest attempt was a check
+        self.checks: list[tuple] = []
+
+    @property
+    def calibrated(self) -> bool:
+        """The cheap estimate is used between checks."""
+        return self.agreed >= AGREEMENTS
+
+    def start(self, t: float) -> None:
+        """Note the outputs at the start time `t` [s]."""
+        super().start(t)
+        self.previous = [list(values) for _, _, values in self.outputs]
+
+    def accept(self, t: float) -> None:
+        """The step to `t` [s] is accepted."""
+        super().accept(t)
+        self.previous = [list(values) for _, _, values in self.outputs]
+        if not self.checked:
+            self.since += 1
+        self.t_tried = None
+
+    def _cheap(self, h: float, values_now) -> tuple[float, str | None]:
+        # The largest relative change of a connected output over the step, scaled to order p.
+        largest, worst = 0.0, None
+        for (inst, names, _), now, old, nominals, peaks in zip(self.outputs, values_now, self.previous,
+                                                               self.nominals, self.peaks):
+            for i in range(len(names)):
+                y = now[i]
+                nominal = nominals[i] if nominals[i] is not None else max(peaks[i], abs(y))
+                v = abs(y - old[i]) / (nominal + abs(y))
+                if not v <= largest:
+                    largest, worst = v, f"{inst}.{names[i]}"
+        return largest * (h / self.span) ** (self.order - 1), worst
+
+    def _check_due(self, h: float) -> bool:
+        return (not self.calibrated or self.since + 1 >= self.every
+                or not self.h_check / STEP_DRIFT <= h <= self.h_check * STEP_DRIFT)
+
+    def attempt(self, t: float, h: float, snapshot) -> float:
+        """Step from `t` over `h` [s], as step doubling or as one plain step; the indicator."""
+        # A cheap estimate's rejection is checked; a check's was just calibrated where it stands.
+        doubt, self.t_tried = t == self.t_tried and not self.checked, t
+        if not doubt and not self._check_due(h):
+            self.algorithm.step(t, h)
+            cheap, self.worst = self._cheap(h, [values for _, _, values in self.outputs])
+            self.checked = False
+            return max(self.ratios) * cheap
+        e = super().attempt(t, h, snapshot)
+        self.checked, self.since = True, 0
+        cheap, _ = self._cheap(h, self.whole_values)
+        if not (self.full and cheap > 0.0 and e > 0.0):
+            self.agreed = 0
+            self.ratios.clear()
+            return e
+        predicted = max(self.ratios) * cheap if self.ratios else None
+        agrees = predicted is not None and e / TRACK_UNDER <= predicted <= e * TRACK_OVER
+        self.agreed = self.agreed + 1 if agrees else 0
+        self.checks.append((t, h, e, predicted))
+        self.ratios.append(e / cheap)
+        self.h_check = h
+        return e
 
 
 def single_attempt(indicator, algorithm: CouplingAlgorithm):
