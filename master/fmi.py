@@ -132,6 +132,8 @@ class FmiSlave:
     UNLOAD_AFTER_FATAL = True
     #: The Variable field and value of what `real_refs` batches, and its name in errors.
     REAL_TYPE = ("type", "Real", "Real")
+    #: The model description's interface this class instantiates (me.py's classes: "modelExchange").
+    INTERFACE = "coSimulation"
 
     def __init__(self, path: str | Path, instance_name: str, *, model_description=None):
         """`model_description`: fmpy's reading of `path`'s, when the caller has it (`slaves.open_slave`)."""
@@ -151,7 +153,7 @@ class FmiSlave:
         self._unzipdir = extraction.extract(self.path)
         try:
             self._fmu = self.FMPY_CLASS(guid=md.guid, unzipDirectory=self._unzipdir,
-                                        modelIdentifier=md.coSimulation.modelIdentifier,
+                                        modelIdentifier=getattr(md, self.INTERFACE).modelIdentifier,
                                         instanceName=instance_name)
             _LOADED[id(self._fmu.dll)] = self._fmu.dll
             self._instantiate()
@@ -188,9 +190,11 @@ class FmiSlave:
         self.inputs, self.outputs = by_causality("input"), by_causality("output")
         self.parameters = by_causality("parameter")
         self.feedthrough = feedthrough(md)
-        self.can_get_set_state = md.coSimulation.canGetAndSetFMUstate
-        self.can_interpolate_inputs = md.coSimulation.canInterpolateInputs
-        self.fixed_step = not md.coSimulation.canHandleVariableCommunicationStepSize
+        interface = getattr(md, self.INTERFACE)
+        self.can_get_set_state = interface.canGetAndSetFMUstate
+        # Model Exchange declares neither (me.py): the master integrates it, at any step.
+        self.can_interpolate_inputs = getattr(interface, "canInterpolateInputs", False)
+        self.fixed_step = not getattr(interface, "canHandleVariableCommunicationStepSize", True)
         """True if the FMU needs one constant communication step (canHandleVariableCommunicationStepSize false)."""
         self.rolls_back = False
         """True while a master may restore an earlier state (DoStep's noSetFMUStatePriorToCurrentPoint false)."""

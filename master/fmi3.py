@@ -80,14 +80,16 @@ def fmi_version(model_description) -> int:
     return int(str(model_description.fmiVersion).split(".")[0])
 
 
-def unsupported_features(md) -> list[str]:
-    """What the FMI 3.0 model description `md` needs that this master does not do, one line each."""
+def unsupported_features(md, interface: str = "coSimulation") -> list[str]:
+    """What the FMI 3.0 model description `md`, run through `interface` ("coSimulation" or
+    "modelExchange", me.py), needs that this master does not do, one line each."""
     problems = []
-    if md.coSimulation is None:
-        kinds = [k for k, i in (("Scheduled Execution", md.scheduledExecution),
+    if getattr(md, interface) is None:
+        kinds = [k for k, i in (("Co-Simulation", md.coSimulation), ("Scheduled Execution", md.scheduledExecution),
                                 ("Model Exchange", md.modelExchange)) if i is not None]
-        problems.append(f"it offers {' and '.join(kinds) or 'no interface'} but not Co-Simulation; "
-                        f"Scheduled Execution and Model Exchange are not supported")
+        wanted = "Co-Simulation or Model Exchange" if interface == "coSimulation" else "Model Exchange"
+        problems.append(f"it offers {' and '.join(kinds) or 'no interface'} but not {wanted}; "
+                        f"Scheduled Execution is not supported")
     clocks = [v.name for v in md.modelVariables if v.type == "Clock" or v.clocks]
     if clocks:
         problems.append(f"clocks (and the event mode they need) are not supported: "

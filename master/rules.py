@@ -32,6 +32,10 @@ hours between the communication points, where a run can be stopped."""
 ERROR_INDICATORS = ("doubling", "connections", "energy")
 #: The FMI versions the master runs.
 FMI_VERSIONS = (2, 3)
+#: How an instance may be run: the FMU's own solver, or integrated by the master (master/groups.py).
+INTERFACES = ("co-simulation", "model-exchange")
+#: The solvers of ME instances and groups (master/integrators.py): FMPy's CVode or a solve_ivp method.
+SOLVERS = ("cvode", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 
 _reprs = reprlib.Repr()
 _reprs.maxlevel, _reprs.maxstring, _reprs.maxother = 3, SHOWN_LENGTH, SHOWN_LENGTH
@@ -204,6 +208,28 @@ def fmi_version(value, key) -> list[str]:
     if value is None or (is_integer(value) and value in FMI_VERSIONS):
         return []
     return [f"{key}: expected {' or '.join(map(str, FMI_VERSIONS))}, got {shown(value)}"]
+
+
+def interface(value, key) -> list[str]:
+    """How an instance runs: "co-simulation" or "model-exchange"."""
+    if value is None or value in INTERFACES:
+        return []
+    return [f"{key}: expected one of {', '.join(map(repr, INTERFACES))}, got {shown(value)}"]
+
+
+def solver(value, key) -> list[str]:
+    """The solver of an ME instance or group: one of SOLVERS."""
+    if value is None or (isinstance(value, str) and value in SOLVERS):
+        return []
+    return [f"{key}: expected one of {', '.join(SOLVERS)}{did_you_mean(str(value), SOLVERS)}, got {shown(value)}"]
+
+
+def rtol(value, key) -> list[str]:
+    """The relative tolerance [1] of an ME instance's or group's solver: 0 < value < 1."""
+    if value is None:
+        return []
+    return _finite_number(value, key) or ([] if 0 < value < 1 else [
+        f"{key}: expected a relative tolerance between 0 and 1, got {value!r}"])
 
 
 # --------------------------------------------------------------------------- error control

@@ -4,13 +4,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable, Sequence
 
+from . import groups
 from .events import Event
 from .execution import Execution
 from .interrupts import StopOnSignal
 from .monitors import DivergenceMonitor
 from .results import CsvRecorder, EveryInterval, Observer, OutputError, RunResult, write_summary
 from .slave import format_time
-from .slaves import open_slave
 
 MonitorFactory = Callable[..., Sequence[Observer]]
 """`factory(sc, slaves) -> list of observers`: monitors an application adds to every run,
@@ -109,14 +109,14 @@ def execute(sc, observers, progress=None, interrupts=None,
     }
     grid = sc.grid  # built once, with the scenario (and rebuilt by variant)
     try:
-        for name, inst in sc.instances.items():
-            slaves[name] = open_slave(inst.fmu, name)
+        for name, open_ in groups.openers(sc):  # ME instances and groups: master/groups.py
+            slaves.update(open_())
         watching = [DivergenceMonitor(), *(m for factory in monitors for m in factory(sc, slaves))]
         everyone = [snapshot, *observers, *watching]
         execution = Execution(
             slaves,
-            sc.master_connections(),
-            algorithm=sc.algorithm, grid=grid, order=sc.order,
+            groups.master_connections(sc),
+            algorithm=sc.algorithm, grid=grid, order=groups.slave_order(sc),
             extrapolation=sc.extrapolation,
             parameters={n: i.parameters for n, i in sc.instances.items()},
             start_values={n: i.start for n, i in sc.instances.items()},
@@ -146,7 +146,8 @@ def execute(sc, observers, progress=None, interrupts=None,
     _interrupted(result, interrupts)
     result.warnings[:0] = sc.warnings
     for name, values in snapshot.values.items():
-        extra["instances"][name]["parameters"] = values
+        if name in extra["instances"]:  # not a group: its members are listed
+            extra["instances"][name]["parameters"] = values
     extra["events"] = _events(sc, grid, result)
     extra["regions"] = [r for o in everyone for r in getattr(o, "regions", [])]
     return result, extra

@@ -47,6 +47,19 @@ class Instance:
     model_description: object
     parameters: dict = field(default_factory=dict)
     start: dict = field(default_factory=dict)
+    interface: str | None = None
+    """"model-exchange" or "co-simulation" as the file says; None: co-simulation if the FMU offers it."""
+    solver: str | None = None
+    """An ME instance's solver (master/integrators.py SOLVERS; None: cvode)."""
+    rtol: float | None = None
+    """An ME instance's relative tolerance [1] (None: integrators.DEFAULT_RTOL)."""
+
+    @property
+    def model_exchange(self) -> bool:
+        """True if the master integrates this instance through Model Exchange (master/groups.py)."""
+        if self.interface is not None:
+            return self.interface == "model-exchange"
+        return self.model_description.coSimulation is None
 
     @cached_property
     def variables(self):
@@ -56,7 +69,23 @@ class Instance:
     @property
     def fixed_step(self) -> bool:
         """True if the FMU cannot change its communication step (canHandleVariableCommunicationStepSize false)."""
+        if self.model_exchange:
+            return False  # the master integrates it, at any step
         return not self.model_description.coSimulation.canHandleVariableCommunicationStepSize
+
+
+@dataclass
+class GroupSpec:
+    """A strongly coupled group of ME instances ([[groups]]): integrated as one ODE (master/groups.py)."""
+
+    name: str
+    instances: list
+    solver: str | None = None
+    """master/integrators.py SOLVERS; None: cvode."""
+    rtol: float | None = None
+    """Relative tolerance [1]; None: integrators.DEFAULT_RTOL."""
+    lone: bool = False
+    """A lone ME instance (a group of one under its own name, its variables unprefixed)."""
 
 
 @dataclass
@@ -89,6 +118,7 @@ class Scenario:
     check_every: int = 1  # step doubling on every n-th step only
     warnings: list = field(default_factory=list)  # what the check noticed but allows (an unconnected input)
     catalogue: object = None  # the master.catalogue.Catalogue it was loaded with (variant checks with it)
+    groups: list = field(default_factory=list)  # of GroupSpec: strongly coupled ME instances
     grid: TimeGrid = field(init=False, repr=False, compare=False)
     """The communication points from start to stop, in 1 ns ticks."""
 

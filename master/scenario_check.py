@@ -19,16 +19,18 @@ from .registry import ALGORITHMS
 from .fmucheck import FmuFileError, read_checked
 from .iterative import IterativeCoupling
 from .rules import did_you_mean, is_number, shown, shown_path, type_name
-from .scenario import ITERATION_KEYS, STEP_CONTROL_KEYS, Instance, Scenario, ScenarioError
+from .scenario import ITERATION_KEYS, STEP_CONTROL_KEYS, GroupSpec, Instance, Scenario, ScenarioError
 from .slave import ConfigurationError, feedthrough, typed_start
 from .fmi3 import (INACCESSIBLE_TYPES, INTEGER_TYPES, NUMBER_TYPES, as_master_types, fmi_version,
                      unsupported_features)
 from .stepcontrol import DEFAULT_STEP_MIN
 from .timegrid import TimeGrid
 
-TOP_KEYS = {"description", "simulation", "fmus", "connections", "record", "events", "sweep"}  # sweep: sweep.py
+TOP_KEYS = {"description", "simulation", "fmus", "connections", "record", "events", "sweep", "groups"}  # sweep: sweep.py
 SIM_KEYS = {"algorithm", "step", "start", "stop", "order", "extrapolation", *ITERATION_KEYS, *STEP_CONTROL_KEYS}
-_FMU_KEYS = {"fmu", "parameters", "start", "substeps", "fmi_version"}
+_FMU_KEYS = {"fmu", "parameters", "start", "substeps", "fmi_version", "interface", "solver", "rtol"}
+_ME_KEYS = ("solver", "rtol")  # of an ME instance, and of a [[groups]] entry
+_GROUP_KEYS = {"name", "instances", *_ME_KEYS}
 _CONNECTION_KEYS = {"from", "to", "extrapolation", "nominal"}
 _RECORD_KEYS = {"variables"}
 _EVENT_KEYS = {"time", "variable", "value"}
@@ -70,23 +72,28 @@ def value_problem(var, value):
     return f"expected {expected} ({var.type}{', ' + var.unit if var.unit else ''}), got {type_name(value)} {shown(value)}"
 
 
-def fmi_problem(md, version=None):
+def fmi_problem(md, version=None, interface=None):
     """Why the master cannot run the FMU of model description `md` (or, with `version`, why it
-    is not that FMI version), or None. FMI 3.0 descriptions are renamed to the master's types
-    (`fmi3.as_master_types`)."""
+    is not that FMI version; with `interface`, "co-simulation" or "model-exchange", why it does
+    not offer that), or None. An FMU without co-simulation runs through Model Exchange when it
+    offers that. FMI 3.0 descriptions are renamed to the master's types (`fmi3.as_master_types`)."""
     found = fmi_version(md) if str(md.fmiVersion) in ("2.0", "3.0") else None
     if version is not None and found != version:
         return f"is FMI {md.fmiVersion}; fmi_version = {version} expects FMI {version}.0"
-    if found == 2 and md.coSimulation is not None:
+    me = interface == "model-exchange" or (interface is None and md.coSimulation is None)
+    if found is not None and me and md.modelExchange is None:
+        offered = "co-simulation" if md.coSimulation is not None else "neither co-simulation nor"
+        return f"is FMI {md.fmiVersion} and offers {offered} model exchange; expected model exchange"
+    if found == 2 and (md.coSimulation is not None or me):
         return None
     if found == 3:
-        problems = unsupported_features(md)
+        problems = unsupported_features(md, "modelExchange" if me else "coSimulation")
         if problems:
             return "is FMI 3.0 and " + "; ".join(problems)
         as_master_types(md)
         return None
     return (f"is FMI {md.fmiVersion}{'' if md.coSimulation else ' without co-simulation'}; "
-            f"expected FMI 2.0 or 3.0 co-simulation")
+            f"expected FMI 2.0 or 3.0 co-simulation or model exchange")
 
 
 # --------------------------------------------------------------------------- checks across sections
@@ -98,7 +105,53 @@ def state_support(instances, algorithm, key) -> list[str]:
         return []
     return [f"{key}: {algorithm} repeats each step from saved FMU states, but [fmus.{name}] {inst.fmu.name} "
             f"does not declare canGetAndSetFMUstate; use jacobi or gauss-seidel"
-            for name, inst in instances.items() if not inst.model_description.coSimulation.canGetAndSetFMUstate]
+            for name, inst in instances.items() if not _interface(inst).canGetAndSetFMUstate]
+
+
+def _interface(inst):
+    """The model description's interface that instance `inst` runs through."""
+    md = inst.model_description
+    return md.modelExchange if inst.model_exchange else md.coSimulation
+
+
+def group_problems(tables, instances, declared) -> list:
+    """The [[groups]] entries as GroupSpecs (their members set to run through Model Exchange);
+    problems go to tables.problems: names, members that exist, offer ME and are in one group only."""
+    groups, member_of = [], {}
+    for where, g in tables.array_of_tables("groups", _GROUP_KEYS):
+        name, members = g.get("name"), g.get("instances")
+        if not isinstance(name, str) or not name or "." in name:
+            tables.problems.append(f"{where} name: expected a non-empty name without '.', got {shown(name)}")
+            continue
+        if name in declared or any(x.name == name for x in groups):
+            tables.problems.append(f"{where} name: {name!r} is already an instance's or a group's name")
+            continue
+        if not (isinstance(members, list) and members and all(isinstance(m, str) for m in members)):
+            tables.problems.append(f"{where} instances: expected a list of instance names, got {shown(members)}")
+            continue
+        found = []
+        for key in _ME_KEYS:
+            found += getattr(rules, key)(g.get(key), f"{where} {key}")
+        for m in members:
+            if m not in declared:
+                found.append(f"{where} instances: no FMU instance {m!r}{did_you_mean(m, declared)}")
+            elif m in member_of:
+                found.append(f"{where} instances: {m!r} is already in group {member_of[m]!r}; an instance "
+                             f"belongs to one group at most")
+            elif m in instances and instances[m].interface == "co-simulation":
+                found.append(f"{where} instances: [fmus.{m}] says interface = 'co-simulation'; a group "
+                             f"integrates its members through Model Exchange")
+            elif m in instances and instances[m].model_description.modelExchange is None:
+                found.append(f"{where} instances: {instances[m].fmu.name} ({m}) does not offer Model Exchange")
+            else:
+                member_of[m] = name
+        tables.problems += found
+        if not found:
+            for m in members:
+                if m in instances:
+                    instances[m].interface = "model-exchange"
+            groups.append(GroupSpec(name, list(members), g.get("solver"), g.get("rtol")))
+    return groups
 
 
 def algebraic_loops(instances, connections) -> list[str]:
@@ -294,13 +347,20 @@ class _Fmus:
         if (p := rules.fmi_version(version, f"{where} fmi_version")):
             self.problems += p
             return
+        found = []
+        for key, rule in (("interface", rules.interface), *((k, getattr(rules, k)) for k in _ME_KEYS)):
+            found += rule(spec.get(key), f"{where} {key}")
+        if found:
+            self.problems += found
+            return
         md, fmu = self.model_description(where, ref, version)
         if md is None:
             return
-        if (p := fmi_problem(md, version)) is not None:
+        if (p := fmi_problem(md, version, spec.get("interface"))) is not None:
             self.problems.append(f"{where} fmu: {fmu} {p}")
             return
-        inst = self.instances[name] = Instance(name, fmu, md)
+        inst = self.instances[name] = Instance(name, fmu, md, interface=spec.get("interface"),
+                                               solver=spec.get("solver"), rtol=spec.get("rtol"))
         if "substeps" in spec:
             if (p := rules.substeps(spec["substeps"], f"{where} substeps")):
                 self.problems += p
@@ -535,6 +595,14 @@ class _Checker:
         settings, where = _settings(tables, overrides)
         fmus = _Fmus(tables, self.fmu_dir, self.catalogue)
         instances = fmus.instances
+        groups = group_problems(tables, instances, fmus.declared)
+        grouped = {m for g in groups for m in g.instances}
+        for name, inst in instances.items():
+            for key in _ME_KEYS:
+                if getattr(inst, key) is not None and (name in grouped or not inst.model_exchange):
+                    problems.append(f"[fmus.{name}] {key}: " + (
+                        "its group's solver integrates it; set it in the [[groups]] entry" if name in grouped else
+                        "only for an instance the master integrates (interface = 'model-exchange')"))
         problems += state_support(instances, settings["algorithm"], where["algorithm"])
         reported = len(problems)
         refs = _References(tables, fmus)
@@ -575,7 +643,7 @@ class _Checker:
                       step_max=settings["step_max"], error_indicator=settings["error_indicator"],
                       power_bond=power_bond, check_every=settings["check_every"],
                       substeps=fmus.substeps, **{k: settings[k] for k in ITERATION_KEYS},
-                      warnings=warnings, catalogue=self.catalogue)
+                      warnings=warnings, catalogue=self.catalogue, groups=groups)
         problems += step_control_problems(sc, where)
         if problems:
             raise ScenarioError(tables.path, problems)

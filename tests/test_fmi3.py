@@ -317,8 +317,8 @@ def test_fmi_version_key_is_checked(built_fmus, tmp_path):
 
 
 @pytest.mark.parametrize("name, message", [
-    ("Clocks", "is FMI 3.0 and it offers Scheduled Execution but not Co-Simulation; Scheduled "
-               "Execution and Model Exchange are not supported; clocks (and the event mode they "
+    ("Clocks", "is FMI 3.0 and it offers Scheduled Execution but not Co-Simulation or Model "
+               "Exchange; Scheduled Execution is not supported; clocks (and the event mode they "
                "need) are not supported: inClock1, inClock2, inClock3, outClock"),
 ])
 def test_unsupported_fmi3_features_are_refused_by_name(tmp_path, name, message):
