@@ -381,7 +381,9 @@ class Group:
             self._iterate_events(t)
         self._input_event = False
         solver, t_end, time, events = self._solver, t + h, t, 0
-        if self._restart:
+        # Under rollback every step starts the solver afresh, so that a step retried from a
+        # saved state is the same step; else the solver goes on as FMPy's loop does.
+        if self._restart or self.rolls_back:
             solver.reset(t)
             self._restart = False
         try:
