@@ -141,21 +141,35 @@ class ScipySolver:
         nominals = np.ones_like(x)
         if self.system.nx:
             self.system.get_nominals(nominals.ctypes.data)
+        z0 = self._z(t, x).copy() if self.events else None
         sol = self.solve_ivp(self._f, (t, t_next), x, method=self.method, rtol=self.rtol,
                              atol=self.rtol * np.abs(nominals), max_step=self.max_step,
-                             events=self.events or None)
+                             events=self.events or None, dense_output=bool(self.events))
         if sol.status < 0:
             raise SolverFailure(f"solve_ivp ({self.method}): {sol.message}")
         if sol.status == 1:
-            hits = [(te[0], i, ye[0]) for i, (te, ye) in enumerate(zip(sol.t_events, sol.y_events)) if len(te)]
-            time = min(h[0] for h in hits)
+            hits = [(te[0], i) for i, te in enumerate(sol.t_events) if len(te)]
+            time, first = min(hits)
             roots = np.zeros(self.system.nz, dtype=np.int32)
-            for te, i, _ in hits:
+            for te, i in hits:
                 roots[i] = te == time
-            self._load(time, next(h[2] for h in hits if h[0] == time))
+            time, y = self._past_root(sol.sol, time, t_next, first, z0[first])
+            self._load(time, y)
             return True, roots, time
         self._load(sol.t[-1], sol.y[:, -1])
         return False, None, sol.t[-1]
+
+    def _past_root(self, dense, time, t_next, i, before):
+        """(time, states) just past the root of indicator i at `time` [s], where its sign is no
+        longer `before`'s: solve_ivp locates the root on either side, and the FMU handles the
+        event only once the indicator has changed sign (CVode returns the far side itself)."""
+        t, delta = time, 1e-15 * max(1.0, abs(time))
+        for _ in range(40):
+            y = dense(t)
+            if np.sign(self._z(t, y)[i]) != np.sign(before) or t >= t_next:
+                break
+            t, delta = min(time + delta, t_next), delta * 4
+        return t, y
 
     def reset(self, time):
         """Nothing to reset: each step starts afresh."""
