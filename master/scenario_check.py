@@ -80,10 +80,10 @@ def fmi_problem(md, version=None, interface=None):
     found = fmi_version(md) if str(md.fmiVersion) in ("2.0", "3.0") else None
     if version is not None and found != version:
         return f"is FMI {md.fmiVersion}; fmi_version = {version} expects FMI {version}.0"
-    me = interface == "model-exchange" or (interface is None and md.coSimulation is None)
-    if found is not None and me and md.modelExchange is None:
-        offered = "co-simulation" if md.coSimulation is not None else "neither co-simulation nor"
-        return f"is FMI {md.fmiVersion} and offers {offered} model exchange; expected model exchange"
+    if found is not None and interface == "model-exchange" and md.modelExchange is None:
+        return f"is FMI {md.fmiVersion} without model exchange; interface = 'model-exchange' expects it"
+    me = interface == "model-exchange" or (interface is None and md.coSimulation is None
+                                           and md.modelExchange is not None)
     if found == 2 and (md.coSimulation is not None or me):
         return None
     if found == 3:
