@@ -46,8 +46,10 @@ class _ModelExchange:
         """True if the FMU wants completedIntegratorStep after every accepted solver step."""
 
     def _bind(self, dll) -> None:
-        super()._bind(dll)
+        # Not the co-simulation binding: an ME-only library has no DoStep.
         c = self.ME_CALLS
+        self._c_get_real = _c_function(dll, c["get_real"])
+        self._c_set_real = _c_function(dll, c["set_real"])
         self._c_set_time = _c_function(dll, c["set_time"], ctypes.c_void_p, ctypes.c_double)
         self._c_set_x = _c_function(dll, c["set_x"], ctypes.c_void_p, ctypes.c_void_p, _SIZE)
         self._c_get_dx = _c_function(dll, c["get_dx"], ctypes.c_void_p, ctypes.c_void_p, _SIZE)
@@ -94,9 +96,7 @@ class _ModelExchange:
 
     def completed_integrator_step(self) -> tuple[bool, bool]:
         """completedIntegratorStep: (enter event mode, terminate simulation)."""
-        enter, terminate = ctypes.c_int(), ctypes.c_int()  # fmi2Boolean; fmi3's bool fits in it
-        if self.BOOL is ctypes.c_bool:
-            enter, terminate = ctypes.c_bool(), ctypes.c_bool()
+        enter, terminate = self.BOOL(), self.BOOL()
         self._call(self.ME_CALLS["completed"], self.BOOL(not self.rolls_back),
                    ctypes.byref(enter), ctypes.byref(terminate))
         return bool(enter.value), bool(terminate.value)
@@ -106,12 +106,13 @@ class Me2Model(_ModelExchange, FmuSlave):
     """One instance of an FMI 2.0 Model Exchange FMU (states, derivatives, events); see the module."""
 
     FMPY_CLASS = FMU2Model
-    BOOL = ctypes.c_int
+    BOOL = ctypes.c_int  # fmi2Boolean
     ME_CALLS = {"set_time": "fmi2SetTime", "set_x": "fmi2SetContinuousStates",
                 "get_dx": "fmi2GetDerivatives", "get_z": "fmi2GetEventIndicators",
                 "get_x": "fmi2GetContinuousStates", "nominals": "fmi2GetNominalsOfContinuousStates",
                 "event_mode": "fmi2EnterEventMode", "continuous_mode": "fmi2EnterContinuousTimeMode",
-                "completed": "fmi2CompletedIntegratorStep", "update": "fmi2NewDiscreteStates"}
+                "completed": "fmi2CompletedIntegratorStep",
+                "get_real": "fmi2GetReal", "set_real": "fmi2SetReal"}
 
     def _check(self, md) -> None:
         if md.fmiVersion != "2.0":
@@ -142,7 +143,8 @@ class Me3Model(_ModelExchange, Fmu3Slave):
                 "get_dx": "fmi3GetContinuousStateDerivatives", "get_z": "fmi3GetEventIndicators",
                 "get_x": "fmi3GetContinuousStates", "nominals": "fmi3GetNominalsOfContinuousStates",
                 "event_mode": "fmi3EnterEventMode", "continuous_mode": "fmi3EnterContinuousTimeMode",
-                "completed": "fmi3CompletedIntegratorStep", "update": "fmi3UpdateDiscreteStates"}
+                "completed": "fmi3CompletedIntegratorStep",
+                "get_real": "fmi3GetFloat64", "set_real": "fmi3SetFloat64"}
 
     def _check(self, md) -> None:
         if fmi_version(md) != 3:

@@ -2,11 +2,14 @@
 simulate_fmu, solvers, rollback under error control, mixed with co-simulation, and the errors.
 
 The ME-only FMUs are copies of the vendored Reference FMUs with <CoSimulation> taken out of
-their modelDescription.xml, made here; the two-mass oscillator FMUs are built from fmus/c/.
+their modelDescription.xml, made here; the two-mass oscillator FMUs are built from fmus/c/,
+the Switch FMU (events that chatter, fail or terminate) from tests/data/me-switch.
 """
 from __future__ import annotations
 
 import csv
+import shutil
+import subprocess
 import re
 import zipfile
 from pathlib import Path
@@ -231,17 +234,6 @@ def _toml(tmp_path, body, simulation="step = 0.01\nstop = 3.0\n"):
 
 # --------------------------------------------------------------------------- errors, not tracebacks
 
-def test_chattering_events_end_the_run_with_the_instance_and_time(tmp_path, monkeypatch):
-    # The ball bounces about 7 times in the first 3 s; allow 2 events per step of 3 s.
-    monkeypatch.setattr(groups, "MAX_EVENTS_PER_STEP", 2)
-    fmu = me_only(reference_fmu(2, "BouncingBall"), tmp_path / "BouncingBall.fmu")
-    result, _, rows = _run(tmp_path, f'[fmus.ball]\nfmu = "{fmu}"\n', simulation="step = 3.0\n")
-    assert result.status == "failed"
-    assert re.fullmatch(r"ball: more than 2 events in one communication step \(chattering.*\) at t=[0-9.]+ s",
-                        result.reason), result.reason
-    assert len(rows) == 1  # the start row is kept
-
-
 def test_a_solver_that_gives_up_ends_the_run_with_the_instance_and_time(tmp_path):
     # x' = -k x with k = 1e300: the derivatives overflow and CVode's error test fails.
     fmu = me_only(reference_fmu(2, "Dahlquist"), tmp_path / "Dahlquist.fmu")
@@ -270,3 +262,51 @@ def test_me_keys_are_checked(tmp_path):
     assert any(p.startswith("[fmus.d] fmu: ") and p.endswith("expected FMI 2.0 or 3.0 co-simulation or model "
                                                                "exchange") for p in problems), problems
     assert "[fmus.c] rtol: only for an instance the master integrates (interface = 'model-exchange')" in problems
+
+
+SWITCH = Path(__file__).resolve().parent / "data" / "me-switch"
+
+
+@pytest.fixture(scope="module")
+def switch_fmu(tmp_path_factory):
+    """tests/data/me-switch built into an ME-only FMI 2.0 FMU (gcc, FMPy's headers)."""
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        pytest.fail("gcc is needed to build the Switch test FMU")
+    out = tmp_path_factory.mktemp("switch")
+    binary = out / "Switch.so"
+    subprocess.run([gcc, "-shared", "-fPIC", "-O1", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
+                    str(SWITCH / "Switch.c"), "-o", str(binary)], check=True, capture_output=True)
+    fmu = out / "Switch.fmu"
+    with zipfile.ZipFile(fmu, "w") as zf:
+        zf.write(SWITCH / "modelDescription.xml", "modelDescription.xml")
+        zf.write(binary, f"binaries/{fmpy.platform}/Switch.so")
+        zf.write(SWITCH / "Switch.c", "sources/Switch.c")
+    return fmu
+
+
+def _switch(tmp_path, fmu, mode):
+    return _run(tmp_path, f'[fmus.sw]\nfmu = "{fmu}"\n[fmus.sw.parameters]\nmode = {mode}\n', name=f"mode{mode}")
+
+
+def test_a_chattering_state_event_ends_the_run(tmp_path, switch_fmu):
+    result, _, rows = _switch(tmp_path, switch_fmu, 0.0)
+    assert result.status == "failed"
+    assert re.fullmatch(r"sw: more than 1000 events in one communication step \(chattering.*\) at t=1(\.0*\d*)? s",
+                        result.reason), result.reason
+    assert len(rows) == 101  # every point up to t = 1 s kept
+
+
+def test_an_fmu_failing_in_its_event_handling_ends_the_run(tmp_path, switch_fmu):
+    result, _, rows = _switch(tmp_path, switch_fmu, 1.0)
+    assert result.status == "failed"
+    assert re.fullmatch(r"sw: fmi2NewDiscreteStates returned fmi2Error at t=1(\.0*\d*)? s; "
+                        r"FMU log: \[fmi2Error\] cannot handle the event", result.reason), result.reason
+    assert len(rows) == 101
+
+
+def test_a_terminate_request_at_an_event_ends_the_run_as_terminated(tmp_path, switch_fmu):
+    result, _, rows = _switch(tmp_path, switch_fmu, 2.0)
+    assert result.status == "terminated"
+    assert result.reason.startswith("sw requested termination at t=1"), result.reason
+    assert len(rows) == 101
