@@ -392,8 +392,11 @@ class Group:
                 time_event = self._next_event is not None and self._next_event < t_end + _CLOSE * max(1.0, abs(t_end))
                 if time_event:
                     t_next = max(self._next_event, time)
-                state_event, _, time = solver.step(time, t_next)
-                time_event = time_event and _close(time, t_next)
+                if time_event and _close(t_next, time):  # due now (an FMU announcing the time it is at)
+                    state_event = False
+                else:
+                    state_event, _, time = solver.step(time, t_next)
+                    time_event = time_event and _close(time, t_next)
                 self.set_time(time)
                 self._apply_inputs(time)
                 self._resolve()

@@ -114,7 +114,7 @@ def _interface(inst):
     return md.modelExchange if inst.model_exchange else md.coSimulation
 
 
-def group_problems(tables, instances, declared) -> list:
+def read_groups(tables, instances, declared) -> list:
     """The [[groups]] entries as GroupSpecs (their members set to run through Model Exchange);
     problems go to tables.problems: names, members that exist, offer ME and are in one group only."""
     groups, member_of = [], {}
@@ -595,7 +595,7 @@ class _Checker:
         settings, where = _settings(tables, overrides)
         fmus = _Fmus(tables, self.fmu_dir, self.catalogue)
         instances = fmus.instances
-        groups = group_problems(tables, instances, fmus.declared)
+        groups = read_groups(tables, instances, fmus.declared)
         grouped = {m for g in groups for m in g.instances}
         for name, inst in instances.items():
             for key in _ME_KEYS:
