@@ -61,12 +61,14 @@ class MeTerminateRequest(TerminateRequest):
 
 
 class _Refs:
-    """A group's batch of variables: per member (model, the member's own handle, positions)."""
+    """A group's batch of variables: per member (model, the member's own handle, positions);
+    `continuous` the same for the continuous ones, which can be set at any time, `others`
+    (position, name) of the rest; `inputs` (position, name) of the inputs."""
 
-    __slots__ = ("names", "parts", "inputs")
+    __slots__ = ("names", "parts", "continuous", "others", "inputs")
 
-    def __init__(self, names, parts, inputs):
-        self.names, self.parts, self.inputs = names, parts, inputs
+    def __init__(self, names, parts, continuous, others, inputs):
+        self.names, self.parts, self.continuous, self.others, self.inputs = names, parts, continuous, others, inputs
 
 
 @dataclasses.dataclass
@@ -92,7 +94,7 @@ class _State:
     members: list
     inputs: dict
     next_event: float | None
-    pending: list
+    discrete: dict
 
 
 class Group:
@@ -141,7 +143,7 @@ class Group:
         self._z_parts = _parts(self.models.values(), "nz")
         self._inputs: dict[str, _Input] = {}
         self._moving: list[_Input] = []
-        self._pending: list = []  # (model, value handle, values) to set in the next event mode
+        self._discrete: dict = {}  # name -> the value set last of each variable set in event mode
         self._running = False
         self._next_event = None
         self._restart = False  # the solver must start afresh (states, inputs or mode changed)
@@ -166,9 +168,9 @@ class Group:
         return self._where[name]
 
     def _settable_now(self, name: str) -> bool:
-        # In continuous-time mode FMI lets only continuous Real inputs change; the rest waits
-        # for the event mode at the next step.
-        v = self.variables[name]
+        # In continuous-time mode FMI lets only continuous Real inputs change; the rest is set
+        # in event mode.
+        v = self.variable(name)
         return not self._running or (v.type == "Real" and v.causality == "input" and v.variability == "continuous")
 
     def get(self, name: str):
@@ -178,28 +180,46 @@ class Group:
         return model.get(own)
 
     def set(self, name: str, value) -> None:
-        """Set variable `name` (a discrete one or a parameter waits for the next step's event mode)."""
-        model, own = self._own(name)
+        """Set variable `name` (a discrete one or a parameter, once running, in an event iteration)."""
         if self._settable_now(name):
-            model.set(own, value)
-            if name in self._inputs:
-                self._held(name, float(value))
-        else:
-            self._pending.append((model, model.value_refs([own]), [value]))
-            self._input_event = True
-        self._restart = True
-
-    def _batch(self, names: Iterable[str], make: str) -> _Refs:
-        names = list(names)
-        by_model: dict[int, tuple] = {}
-        for k, name in enumerate(names):
             model, own = self._own(name)
+            model.set(own, value)
+            self._restart = True
+        else:
+            self._set_in_event_mode([(name, value)])
+
+    def _set_in_event_mode(self, items: Sequence[tuple]) -> None:
+        """Set discrete variables and parameters (name, value) in an event iteration at the current
+        time, as a co-simulation FMU takes them at once; unchanged values cause none."""
+        changed = [(n, v) for n, v in items if n not in self._discrete or self._discrete[n] != v]
+        if not changed:
+            return
+        for m in self.models.values():
+            m.enter_event_mode()
+        for name, value in changed:
+            model, own = self._own(name)
+            model.set(own, value)
+            self._discrete[name] = value
+        self._iterate_events(self.time, enter=False)
+
+    def _parts(self, names: list[str], positions: Iterable[int], make: str) -> list:
+        by_model: dict[int, tuple] = {}
+        for k in positions:
+            model, own = self._own(names[k])
             by_model.setdefault(id(model), (model, [], []))
             by_model[id(model)][1].append(own)
             by_model[id(model)][2].append(k)
-        parts = [(m, getattr(m, make)(owns), positions) for m, owns, positions in by_model.values()]
-        inputs = [(k, name) for k, name in enumerate(names) if self.variables[name].causality == "input"]
-        return _Refs(names, parts, inputs)
+        return [(m, getattr(m, make)(owns), ks) for m, owns, ks in by_model.values()]
+
+    def _batch(self, names: Iterable[str], make: str) -> _Refs:
+        names = list(names)
+        for name in names:
+            self.variable(name)
+        continuous = [k for k, n in enumerate(names) if self.variables[n].type == "Real"
+                      and self.variables[n].causality == "input" and self.variables[n].variability == "continuous"]
+        return _Refs(names, self._parts(names, range(len(names)), make), self._parts(names, continuous, make),
+                     [(k, n) for k, n in enumerate(names) if k not in continuous],
+                     [(k, names[k]) for k in continuous])
 
     def real_refs(self, names: Iterable[str]) -> _Refs:
         """A reusable handle on the Real variables `names`."""
@@ -225,17 +245,23 @@ class Group:
         """The values of the handle's variables, in its order, as the Python types of their FMI types."""
         return self._gather(handle, "get_values")
 
-    def set_reals(self, handle: _Refs, values: Sequence[float]) -> None:
-        """Set the handle's Real variables (inputs are then held until derivatives are given)."""
-        for model, own, positions in handle.parts:
-            model.set_reals(own, [values[k] for k in positions])
+    def set_reals(self, handle: _Refs, values: Sequence[float], setter: str = "set_reals") -> None:
+        """Set the handle's Real variables (continuous inputs are then held until derivatives are
+        given; discrete ones and parameters in one event iteration, as `set` says)."""
+        for model, own, positions in handle.continuous:
+            getattr(model, setter)(own, [values[k] for k in positions])
         for k, name in handle.inputs:
             self._held(name, values[k])
+        if handle.others:
+            if self._running:
+                self._set_in_event_mode([(name, values[k]) for k, name in handle.others])
+            else:
+                for k, name in handle.others:
+                    self.set(name, values[k])
 
     def set_values(self, handle: _Refs, values: Sequence) -> None:
-        """Set the handle's variables; discrete ones wait for the next step's event mode."""
-        for name, value in zip(handle.names, values):
-            self.set(name, value)
+        """Set the handle's variables (discrete ones in one event iteration, as `set` says)."""
+        self.set_reals(handle, values, "set_values")
 
     def _held(self, name: str, value: float) -> None:
         entry = self._inputs.get(name)
@@ -249,7 +275,8 @@ class Group:
         entry.t0, entry.value, entry.derivatives = self.time, value, [0.0, 0.0]
 
     def set_real_input_derivatives(self, handle: _Refs, order: int, values: Sequence[float]) -> None:
-        """The `order`-th (1 or 2) time derivatives [unit/s^order] of the handle's inputs at the current time."""
+        """The `order`-th (1 or 2) time derivatives [unit/s^order] of the handle's continuous inputs
+        at the current time."""
         if order not in (1, 2):
             raise IntegrationError(self.name, self.time, f"input derivatives of order {order} (expected 1 or 2)")
         for k, name in handle.inputs:
@@ -342,9 +369,6 @@ class Group:
         if enter:
             for m in self.models.values():
                 m.enter_event_mode()
-        for model, handle, values in self._pending:
-            model.set_values(handle, values)
-        self._pending = []
         updates = {}
         for _ in range(MAX_EVENT_ITERATIONS):
             self._resolve_all()
@@ -377,7 +401,7 @@ class Group:
                                                  f"t={format_time(self.time)} s")
         for m in self.models.values():
             m.rolls_back = self.rolls_back
-        if self._input_event and (self.nz or self._pending):
+        if self._input_event and self.nz:
             self._iterate_events(t)
         self._input_event = False
         solver, t_end, time, events = self._solver, t + h, t, 0
@@ -433,7 +457,7 @@ class Group:
         """Every member's FMU state, the time, the inputs and the next time event."""
         inputs = {n: (e.t0, e.value, list(e.derivatives), e in self._moving) for n, e in self._inputs.items()}
         return _State(self.time, [m.get_state() for m in self.models.values()], inputs,
-                      self._next_event, list(self._pending))
+                      self._next_event, dict(self._discrete))
 
     def set_state(self, state: _State) -> None:
         """Back (or forward) to a saved `state`; the solver starts afresh from it."""
@@ -446,7 +470,7 @@ class Group:
             entry.t0, entry.value, entry.derivatives = t0, value, list(derivatives)
             if moving:
                 self._moving.append(entry)
-        self._next_event, self._pending = state.next_event, list(state.pending)
+        self._next_event, self._discrete = state.next_event, dict(state.discrete)
         self._restart = True
 
     def free_state(self, state: _State) -> None:

@@ -310,3 +310,30 @@ def test_a_terminate_request_at_an_event_ends_the_run_as_terminated(tmp_path, sw
     assert result.status == "terminated"
     assert result.reason.startswith("sw requested termination at t=1"), result.reason
     assert len(rows) == 101
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_events_set_continuous_and_discrete_inputs_of_an_me_instance_as_of_co_simulation(tmp_path, version):
+    # [[events]] set Feedthrough's inputs at 1 s: the continuous one at once, the discrete ones
+    # (Float64 discrete, Int32, Boolean) in the event mode of the next step; the outputs follow
+    # exactly as the co-simulation FMU's do.
+    cs = reference_fmu(version, "Feedthrough")
+    me = me_only(cs, tmp_path / "Feedthrough_me.fmu")
+    events = "".join(f'[[events]]\ntime = 1.0\nvariable = "f.{n}"\nvalue = {v}\n' for n, v in (
+        ("Float64_continuous_input", 2.5), ("Float64_discrete_input", 3.5), ("Int32_input", 4),
+        ("Boolean_input", "true")))
+    # g takes f's outputs through connections (set_reals and set_values at communication points).
+    chain = "".join(f'[[connections]]\nfrom = "f.{n}_output"\nto = "g.{n}_input"\n' for n in (
+        "Float64_continuous", "Float64_discrete", "Int32", "Boolean"))
+    runs = {}
+    for name, fmu in (("cs", cs), ("me", me)):
+        result, header, rows = _run(tmp_path, f'[fmus.f]\nfmu = "{fmu}"\n[fmus.g]\nfmu = "{fmu}"\n{events}{chain}',
+                                    name=name)
+        assert result.status == "completed", result.reason
+        runs[name] = (header, rows)
+    assert runs["me"] == runs["cs"]
+    header, rows = runs["me"]
+    last = dict(zip(header, rows[-1]))
+    for i in "fg":
+        assert (last[f"{i}.Float64_continuous_output"], last[f"{i}.Float64_discrete_output"],
+                last[f"{i}.Int32_output"], last[f"{i}.Boolean_output"]) == ("2.5", "3.5", "4", "1")
