@@ -145,6 +145,19 @@ def test_me_instances_mixed_with_co_simulation_match_the_all_co_simulation_run(t
     assert abs(errors["mixed"] - errors["cs"]) < 0.05 * errors["cs"]
 
 
+def test_me_inputs_follow_the_extrapolation_polynomial(tmp_path):
+    # Extrapolation 2: the master hands the ME instances the polynomial's derivatives
+    # (set_real_input_derivatives) and the solver evaluates it at every right-hand side.
+    errors = {}
+    for order in (0, 2):
+        sc = _oscillator(tmp_path, f"x{order}", simulation=f"extrapolation = {order}\n", mass1=ME, mass2=ME, stop=0.5)
+        result = runner.run_scenario(sc, tmp_path / f"x{order}")
+        assert result.status == "completed", result.reason
+        errors[order] = _error(*_results(tmp_path / f"x{order}"))
+    print(f"ME instances, Gauss-Seidel 1 ms, error against the analytic solution by extrapolation order: {errors}")
+    assert errors[2] < 0.01 * errors[0]
+
+
 def test_me_instances_roll_back_under_error_control(tmp_path):
     # Step doubling restores every slave's saved state twice per checked step: the ME
     # instances' FMU states, time and inputs; rejected steps are rolled back too.
