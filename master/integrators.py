@@ -28,7 +28,8 @@ class SolverFailure(Exception):
 
 
 def _address(pointer) -> int:
-    return ctypes.cast(pointer, ctypes.c_void_p).value
+    # A C address of the doubles CVode hands out (addressof: a seventh of ctypes.cast's cost).
+    return ctypes.addressof(pointer.contents)
 
 
 class _NoInput:
