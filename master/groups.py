@@ -184,7 +184,7 @@ class Group:
         if self._settable_now(name):
             model, own = self._own(name)
             model.set(own, value)
-            self._restart = True
+            self._restart = self._input_event = True
         else:
             self._set_in_event_mode([(name, value)])
 

@@ -15,6 +15,7 @@ from bridgelift.catalogue import BUILTIN
 from bridgelift.fmus import oscillator
 from bridgelift.master import groups, loader, runner
 from bridgelift.master.scenario import ScenarioError
+from bridgelift.master.slave import Slave
 from conftest import reference_fmu
 from test_model_exchange import me_only
 
@@ -153,3 +154,21 @@ def test_groups_are_checked(tmp_path, built_fmus):
         "[fmus.c] solver: its group's solver integrates it; set it in the [[groups]] entry",
     ]
     assert problems == expected, "\n".join(problems)
+
+
+def test_groups_and_member_views_are_slaves(tmp_path):
+    sc = _oscillator(tmp_path, PAIR)
+    slaves = {}
+    try:
+        for _, open_ in groups.openers(sc):
+            slaves.update(open_())
+        assert sorted(slaves) == ["mass1", "mass2", "pair"]
+        assert all(isinstance(s, Slave) for s in slaves.values())
+        pair = slaves["pair"]
+        assert pair.inputs == [] and sorted(pair.outputs) == ["mass1.v1", "mass1.x1", "mass2.F", "mass2.v2", "mass2.x2"]
+        # F feeds through x1, v1, which mass1 drives inside the group: no external dependency.
+        assert pair.feedthrough["mass2.F"] == set()
+        assert groups.master_connections(sc) == []
+    finally:
+        for s in slaves.values():
+            s.free()
