@@ -318,6 +318,14 @@ def test_an_fmu_failing_in_its_event_handling_ends_the_run(tmp_path, switch_fmu)
     assert len(rows) == 101
 
 
+def test_an_event_iteration_that_does_not_converge_ends_the_run(tmp_path, switch_fmu):
+    result, _, rows = _switch(tmp_path, switch_fmu, 3.0)
+    assert result.status == "failed"
+    assert re.fullmatch(r"sw: the event iteration did not converge in 100 rounds of the discrete-state update "
+                        r"at t=1(\.0*\d*)? s", result.reason), result.reason
+    assert len(rows) == 101
+
+
 def test_a_terminate_request_at_an_event_ends_the_run_as_terminated(tmp_path, switch_fmu):
     result, _, rows = _switch(tmp_path, switch_fmu, 2.0)
     assert result.status == "terminated"

@@ -5,7 +5,8 @@
  * At an event (x crosses 0), by the parameter `mode`:
  *   0  s := sign(x): a sliding mode, x turns back at once and crosses 0 again (chattering);
  *   1  fmi2NewDiscreteStates fails with fmi2Error ("cannot handle the event");
- *   2  terminateSimulation = true.
+ *   2  terminateSimulation = true;
+ *   3  newDiscreteStatesNeeded stays true: the event iteration never converges.
  * Value references: 0 x, 1 der(x), 2 mode, 3 s. Public domain (written for this repository). */
 #include <stdlib.h>
 #include <string.h>
@@ -96,6 +97,7 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info)
     memset(info, 0, sizeof(*info));
     if (m->time > 0.0 && m->r[2] == 1.0) return fail(m, "cannot handle the event");
     if (m->time > 0.0 && m->r[2] == 2.0) { info->terminateSimulation = fmi2True; return fmi2OK; }
+    if (m->time > 0.0 && m->r[2] == 3.0) { info->newDiscreteStatesNeeded = fmi2True; return fmi2OK; }
     m->r[3] = m->r[0] >= 0.0 ? 1.0 : -1.0;
     derivatives(m);
     return fmi2OK;
