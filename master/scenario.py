@@ -130,7 +130,8 @@ class Scenario:
         return [n for n, i in self.instances.items() if i.fixed_step]
 
     def master_connections(self) -> list:
-        """The connections as the master's `Connection`s, each with its own extrapolation order."""
+        """The connections as the master's `Connection`s, each with its own extrapolation order, as
+        the file names them (`groups.master_connections`: as the slaves of a run with groups name them)."""
         return [Connection(*c, self.connection_extrapolation.get(c), self.connection_nominal.get(c))
                 for c in self.connections]
 
