@@ -326,6 +326,16 @@ def test_an_event_iteration_that_does_not_converge_ends_the_run(tmp_path, switch
     assert len(rows) == 101
 
 
+def test_an_fmu_error_inside_the_solver_ends_the_run(tmp_path, switch_fmu):
+    # Raised inside CVode's right-hand side (a ctypes callback): kept, CVode stopped, reported.
+    result, _, rows = _switch(tmp_path, switch_fmu, 4.0)
+    assert result.status == "failed"
+    assert re.fullmatch(r"sw: fmi2GetDerivatives returned fmi2Error at t=0\.5\d* s; "
+                        r"FMU log: \[fmi2Error\] no derivatives past 0\.5 s", result.reason), result.reason
+    # CVode's steps reach past the communication points: it asked at t >= 0.5 s from an earlier step.
+    assert 40 < len(rows) <= 51 and float(rows[-1][0]) < 0.5
+
+
 def test_a_terminate_request_at_an_event_ends_the_run_as_terminated(tmp_path, switch_fmu):
     result, _, rows = _switch(tmp_path, switch_fmu, 2.0)
     assert result.status == "terminated"

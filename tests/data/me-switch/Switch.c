@@ -7,6 +7,7 @@
  *   1  fmi2NewDiscreteStates fails with fmi2Error ("cannot handle the event");
  *   2  terminateSimulation = true;
  *   3  newDiscreteStatesNeeded stays true: the event iteration never converges.
+ * Mode 4: fmi2GetDerivatives fails from t = 0.5 s on (inside the solver's right-hand side).
  * Value references: 0 x, 1 der(x), 2 mode, 3 s. Public domain (written for this repository). */
 #include <stdlib.h>
 #include <string.h>
@@ -109,7 +110,14 @@ fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSet, fmi2B
 fmi2Status fmi2SetTime(fmi2Component c, fmi2Real t) { ((Model *)c)->time = t; return fmi2OK; }
 fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) { ((Model *)c)->r[0] = x[0]; return fmi2OK; }
 fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) { x[0] = ((Model *)c)->r[0]; return fmi2OK; }
-fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real dx[], size_t nx) { derivatives(c); dx[0] = ((Model *)c)->r[1]; return fmi2OK; }
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real dx[], size_t nx)
+{
+    Model *m = c;
+    if (m->r[2] == 4.0 && m->time >= 0.5) return fail(m, "no derivatives past 0.5 s");
+    derivatives(m);
+    dx[0] = m->r[1];
+    return fmi2OK;
+}
 fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real z[], size_t nz) { z[0] = ((Model *)c)->r[0]; return fmi2OK; }
 fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) { x[0] = 1.0; return fmi2OK; }
 
