@@ -7,6 +7,7 @@ from typing import Callable, Sequence
 from . import groups
 from .events import Event
 from .execution import Execution
+from .integrators import DEFAULT_RTOL, DEFAULT_SOLVER
 from .interrupts import StopOnSignal
 from .monitors import DivergenceMonitor
 from .results import CsvRecorder, EveryInterval, Observer, OutputError, RunResult, write_summary
@@ -105,8 +106,12 @@ def execute(sc, observers, progress=None, interrupts=None,
         "description": sc.description,
         "extrapolation": sc.extrapolation,
         "algorithm_options": sc.algorithm_options(),
-        "instances": {n: {"fmu": str(i.fmu.resolve())} for n, i in sc.instances.items()},
+        "instances": {n: {"fmu": str(i.fmu.resolve()), **({"interface": "model-exchange"} if i.model_exchange else {})}
+                      for n, i in sc.instances.items()},
     }
+    if sc.groups:
+        extra["groups"] = [{"name": g.name, "instances": g.instances, "solver": g.solver or DEFAULT_SOLVER,
+                            "rtol": g.rtol if g.rtol is not None else DEFAULT_RTOL} for g in sc.groups]
     grid = sc.grid  # built once, with the scenario (and rebuilt by variant)
     try:
         for name, open_ in groups.openers(sc):  # ME instances and groups: master/groups.py

@@ -5,6 +5,7 @@ an analytic solution (fmus/oscillator.py)."""
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 
 import fmpy
@@ -56,8 +57,10 @@ def test_group_solves_the_two_mass_oscillator_as_one_ode(tmp_path):
     error = _error(header, data)
     print(f"group at rtol 1e-10 against the analytic solution: {error:.3g}")
     assert error < 1e-6  # against 0.047 N of Gauss-Seidel co-simulation at 1 ms
-    summary = (tmp_path / "out" / "summary.json").read_text()
-    assert '"mass1"' in summary and '"pair"' not in summary
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert sorted(summary["instances"]) == ["mass1", "mass2"]
+    assert summary["instances"]["mass1"]["interface"] == "model-exchange"
+    assert summary["groups"] == [{"name": "pair", "instances": ["mass1", "mass2"], "solver": "cvode", "rtol": 1e-10}]
 
 
 def test_whole_scenario_is_the_monolithic_reference_with_the_same_columns(tmp_path):
