@@ -15,9 +15,9 @@ time, the inputs and the next time event, so rollback and the iterative algorith
 
 A named group (`[[groups]]`, docs/scenarios.md) also gets a `MemberView` per member, under the
 member's name, through which parameters, start values, events and recorded columns keep their
-`<instance>.<variable>` names; the views have no inputs or outputs and do not step.
-`openers`, `master_connections` and `slave_order` turn a Scenario into what the Execution
-needs; `all_model_exchange` and `whole_scenario` give the monolithic reference of a scenario.
+`<instance>.<variable>` names; the views have no inputs or outputs and do not step
+(slaves.py opens a scenario's slaves so). `all_model_exchange` and `whole_scenario` give the
+monolithic reference of a scenario.
 """
 
 from __future__ import annotations
@@ -26,12 +26,9 @@ import dataclasses
 import math
 from typing import Any, Callable, Iterable, Sequence
 
-from .algorithms import Connection
 from .integrators import DEFAULT_RTOL, DEFAULT_SOLVER, SolverFailure, solver as make_solver
-from .me import open_model
 from .scenario import GroupSpec
 from .slave import ConfigurationError, FmuError, TerminateRequest, UnknownVariableError, format_time
-from .slaves import open_slave
 
 MAX_EVENT_ITERATIONS = 100
 """Most rounds of the discrete-state update at one event before the event iteration is a failure."""
@@ -642,86 +639,7 @@ class MemberView:
         """Nothing: the group frees its members."""
 
 
-# --------------------------------------------------------------------------- a scenario's slaves
-
-def _layout(sc) -> list[GroupSpec]:
-    """Every group of `sc`: its [[groups]], then each other ME instance as a group of one (its name)."""
-    groups = list(getattr(sc, "groups", ()))
-    grouped = {n for g in groups for n in g.instances}
-    for name, inst in sc.instances.items():
-        if name not in grouped and inst.model_exchange:
-            groups.append(GroupSpec(name, [name], inst.solver, inst.rtol, lone=True))
-    return groups
-
-
-def _member_of(layout) -> dict:
-    return {n: g for g in layout for n in g.instances}
-
-
-def openers(sc) -> list[tuple[str, Callable[[], dict]]]:
-    """(name, open) per slave of `sc` to open: `open()` returns the slaves it made by their names
-    (a co-simulation FMU; a group and its member views)."""
-    layout = _layout(sc)
-    member_of = _member_of(layout)
-    result = [(name, lambda name=name, inst=inst: {name: open_slave(inst.fmu, name)})
-              for name, inst in sc.instances.items() if name not in member_of]
-    for g in layout:
-        result.append((g.instances[0] if g.lone else g.name, lambda g=g: _open_group(sc, g)))
-    return result
-
-
-def _open_group(sc, spec: GroupSpec) -> dict:
-    models = {}
-    try:
-        for n in spec.instances:
-            models[n] = open_model(sc.instances[n].fmu, n)
-        members = set(spec.instances)
-        internal = [c for c in sc.connections if c[0] in members and c[2] in members]
-        group = Group(spec.name, models, internal, spec.solver or DEFAULT_SOLVER, spec.rtol, prefixed=not spec.lone)
-    except BaseException:
-        for m in models.values():
-            m.free()
-        raise
-    if spec.lone:
-        return {spec.name: group}
-    return {spec.name: group, **{n: MemberView(group, n) for n in spec.instances}}
-
-
-def master_connections(sc) -> list[Connection]:
-    """The connections the master exchanges: those inside a group left out (the group resolves
-    them), an end in a named group named `<instance>.<variable>` on the group."""
-    member_of = _member_of(_layout(sc))
-
-    def end(inst, var):
-        g = member_of.get(inst)
-        return (inst, var) if g is None or g.lone else (g.name, f"{inst}.{var}")
-
-    result = []
-    for c in sc.connections:
-        gs, gd = member_of.get(c[0]), member_of.get(c[2])
-        if gs is not None and gs is gd:
-            continue
-        result.append(Connection(*end(c[0], c[1]), *end(c[2], c[3]), sc.connection_extrapolation.get(c),
-                                 sc.connection_nominal.get(c)))
-    return result
-
-
-def slave_order(sc) -> list[str] | None:
-    """The scenario's explicit stepping order with each named group in its first member's place
-    and the member views last; None when the scenario gives none."""
-    if sc.order is None:
-        return None
-    member_of = _member_of(_layout(sc))
-    order, views = [], []
-    for name in sc.order:
-        g = member_of.get(name)
-        key = name if g is None or g.lone else g.name
-        if key not in order:
-            order.append(key)
-        if g is not None and not g.lone:
-            views.append(name)
-    return order + views
-
+# --------------------------------------------------------------------------- the monolithic reference
 
 def all_model_exchange(sc) -> bool:
     """True if every instance of scenario `sc` offers Model Exchange."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable, Sequence
 
-from . import groups
+from . import slaves as opening
 from .events import Event
 from .execution import Execution
 from .integrators import DEFAULT_RTOL, DEFAULT_SOLVER
@@ -114,14 +114,14 @@ def execute(sc, observers, progress=None, interrupts=None,
                             "rtol": g.rtol if g.rtol is not None else DEFAULT_RTOL} for g in sc.groups]
     grid = sc.grid  # built once, with the scenario (and rebuilt by variant)
     try:
-        for name, open_ in groups.openers(sc):  # ME instances and groups: master/groups.py
+        for name, open_ in opening.openers(sc):  # ME instances and groups: master/slaves.py
             slaves.update(open_())
         watching = [DivergenceMonitor(), *(m for factory in monitors for m in factory(sc, slaves))]
         everyone = [snapshot, *observers, *watching]
         execution = Execution(
             slaves,
-            groups.master_connections(sc),
-            algorithm=sc.algorithm, grid=grid, order=groups.slave_order(sc),
+            opening.master_connections(sc),
+            algorithm=sc.algorithm, grid=grid, order=opening.slave_order(sc),
             extrapolation=sc.extrapolation,
             parameters={n: i.parameters for n, i in sc.instances.items()},
             start_values={n: i.start for n, i in sc.instances.items()},

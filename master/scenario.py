@@ -131,7 +131,7 @@ class Scenario:
 
     def master_connections(self) -> list:
         """The connections as the master's `Connection`s, each with its own extrapolation order, as
-        the file names them (`groups.master_connections`: as the slaves of a run with groups name them)."""
+        the file names them (`slaves.master_connections`: as the slaves of a run with groups name them)."""
         return [Connection(*c, self.connection_extrapolation.get(c), self.connection_nominal.get(c))
                 for c in self.connections]
 

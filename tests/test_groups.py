@@ -15,6 +15,7 @@ import pytest
 from bridgelift.catalogue import BUILTIN
 from bridgelift.fmus import oscillator
 from bridgelift.master import groups, loader, runner
+from bridgelift.master import slaves as opening
 from bridgelift.master.scenario import ScenarioError
 from bridgelift.master.slave import Slave
 from conftest import reference_fmu
@@ -163,7 +164,7 @@ def test_groups_and_member_views_are_slaves(tmp_path):
     sc = _oscillator(tmp_path, PAIR)
     slaves = {}
     try:
-        for _, open_ in groups.openers(sc):
+        for _, open_ in opening.openers(sc):
             slaves.update(open_())
         assert sorted(slaves) == ["mass1", "mass2", "pair"]
         assert all(isinstance(s, Slave) for s in slaves.values())
@@ -171,7 +172,7 @@ def test_groups_and_member_views_are_slaves(tmp_path):
         assert pair.inputs == [] and sorted(pair.outputs) == ["mass1.v1", "mass1.x1", "mass2.F", "mass2.v2", "mass2.x2"]
         # F feeds through x1, v1, which mass1 drives inside the group: no external dependency.
         assert pair.feedthrough["mass2.F"] == set()
-        assert groups.master_connections(sc) == []
+        assert opening.master_connections(sc) == []
     finally:
         for s in slaves.values():
             s.free()

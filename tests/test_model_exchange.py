@@ -20,7 +20,8 @@ import pytest
 
 from bridgelift.catalogue import BUILTIN
 from bridgelift.fmus import oscillator
-from bridgelift.master import groups, loader, runner
+from bridgelift.master import loader, runner
+from bridgelift.master import slaves as opening
 from bridgelift.master.groups import Group
 from bridgelift.master.me import Me2Model, open_model
 from bridgelift.master.scenario import ScenarioError
@@ -221,12 +222,10 @@ def test_group_state_restores_to_the_same_trajectory(tmp_path):
 
 
 def test_next_event_time_is_the_announced_time_event(tmp_path):
-    # Stair counts up once a second through time events (nextEventTime).
-    sc = loader.load(_toml(tmp_path, f'[fmus.m]\nfmu = "{me_only(reference_fmu(2, "Stair"), tmp_path / "S.fmu")}"\n'))
-    slaves = {}
-    for _, open_ in groups.openers(sc):
-        slaves.update(open_())
-    stair = slaves["m"]
+    # Stair counts up once a second through time events (nextEventTime). open_slave opens an
+    # ME-only FMU as a group of one.
+    stair = opening.open_slave(me_only(reference_fmu(2, "Stair"), tmp_path / "S.fmu"), "m")
+    assert isinstance(stair, Group) and stair.inputs == [] and "counter" in stair.outputs
     try:
         stair.setup(0.0, 3.0)
         stair.enter_initialization_mode()
