@@ -1,4 +1,4 @@
-"""Model Exchange instances as slaves: `Group`, one ODE of one or more ME FMUs, and its place in a scenario.
+"""Model Exchange instances as slaves: `Group`, one ODE of one or more ME FMUs, and its member views.
 
 A `Group` integrates its members (me.Me2Model / me.Me3Model) between communication points as
 one ODE: their continuous states side by side, the connections between members resolved at
