@@ -3,7 +3,7 @@
 Both offer what FMPy's ME loop (fmpy.simulation.simulateME) uses of its solver:
 `step(t, t_next) -> (state event, roots found, time reached [s])`, which integrates until
 `t_next` or the first root of the event indicators, and `reset(t)` after the states jumped.
-The system is the group's `OdeSystem` protocol: `nx`, `nz`, and the calls `set_time(t)`,
+The system they integrate (a groups.Group) has `nx`, `nz`, and the calls `set_time(t)`,
 `get_x(address)`, `set_x(address)`, `get_dx(address)`, `get_z(address)`, `get_nominals(address)`
 on C addresses of doubles, the form CVode hands out.
 """
