@@ -25,6 +25,7 @@ from bridgelift.master import slaves as opening
 from bridgelift.master.groups import Group
 from bridgelift.master.me import Me2Model, open_model
 from bridgelift.master.scenario import ScenarioError
+from bridgelift.master.ssp_writer import export_ssp
 from conftest import reference_fmu
 
 NAMES = ("BouncingBall", "Dahlquist", "VanDerPol", "Stair", "Feedthrough")
@@ -367,3 +368,16 @@ def test_events_set_continuous_and_discrete_inputs_of_an_me_instance_as_of_co_si
     for i in "fg":
         assert (last[f"{i}.Float64_continuous_output"], last[f"{i}.Float64_discrete_output"],
                 last[f"{i}.Int32_output"], last[f"{i}.Boolean_output"]) == ("2.5", "3.5", "4", "1")
+
+
+def test_an_me_only_fmu_in_an_ssp_runs_as_a_lone_me_instance(tmp_path):
+    fmu = me_only(reference_fmu(2, "BouncingBall"), tmp_path / "BouncingBall.fmu")
+    result, header, rows = _run(tmp_path, f'[fmus.ball]\nfmu = "{fmu}"\n', name="toml")
+    assert result.status == "completed", result.reason
+    sc = loader.load(tmp_path / "toml.toml")
+    export_ssp(sc, tmp_path / "ball.ssp")
+    from_ssp = loader.load(tmp_path / "ball.ssp")
+    assert from_ssp.instances["ball"].model_exchange
+    assert runner.run_scenario(from_ssp, tmp_path / "out_ssp").status == "completed"
+    with open(tmp_path / "out_ssp" / "results.csv") as f:
+        assert list(csv.reader(f)) == [header, *rows]
