@@ -40,9 +40,10 @@ WARNING_PROBLEMS = 3
 
 
 def interface(md):
-    """The interface (fmpy's element of model description `md`) the master runs the FMU through,
-    or None when the FMU declares none the master runs: the one place that says which are usable."""
-    return md.coSimulation
+    """The interface (fmpy's element of model description `md`) the master runs the FMU through by
+    default: co-simulation, else Model Exchange (master/groups.py integrates it), or None when the
+    FMU declares neither; the one place that says which are usable."""
+    return md.coSimulation or md.modelExchange
 
 
 def read_checked(path):
