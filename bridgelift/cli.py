@@ -217,11 +217,24 @@ def cmd_compare(args):
     from bridgelift.master import compare
 
     out = Path(args.out) if args.out else Path(args.run_dir) / "compare"
+    folder = None
     try:
-        columns = compare.check_folders(args.run_dir, args.reference_dir)
-        OutputFolder(out, "--out")
-        stats, grid = compare.compare(args.run_dir, args.reference_dir, out, columns)
+        mapping = compare.parse_map(args.map)
+        if Path(args.reference).is_file():
+            columns = compare.check_external(args.run_dir, args.reference, time=args.time or "time",
+                                             mapping=mapping, skip=args.skip or 0)
+        else:
+            given = [f for f, v in (("--time", args.time), ("--map", args.map), ("--skip", args.skip)) if v]
+            if given:
+                raise compare.CompareError(f"{', '.join(given)}: for a reference CSV file from elsewhere; "
+                                           f"REFERENCE {args.reference} is not a file (a folder's results.csv "
+                                           f"is read as a run's)")
+            columns = compare.check_folders(args.run_dir, args.reference)
+        folder = OutputFolder(out, "--out")
+        stats, grid = compare.compare(args.run_dir, args.reference, out, columns, mapping=mapping)
     except compare.CompareError as err:
+        if folder is not None:  # no time in common: found once the folder was made
+            folder.discard()
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
     print(f"compared {grid}")
@@ -450,6 +463,16 @@ def _iteration_arguments(parser):
                         help="iterative algorithms: acceleration of the iterations (default none)")
 
 
+def _external_reference_arguments(parser):
+    """How a reference CSV file from elsewhere is read (master/compare.py `read_reference`)."""
+    parser.add_argument("--time", metavar="COLUMN", help="reference file: its time column [s] (default: time)")
+    parser.add_argument("--map", action="append", metavar="RUN_COLUMN=REFERENCE_COLUMN",
+                        help="reference file: compare the run's column with the reference's column of "
+                             "another name, values as given (e.g. mass1.x1=pos_7); repeat for each column")
+    parser.add_argument("--skip", type=_number(int, "a whole number"), metavar="N",
+                        help="reference file: header lines to skip above its line of column names (default 0)")
+
+
 def build_parser():
     """The argument parser of the `bridgelift` command."""
     parser = _Parser(prog="bridgelift", description=__doc__)
@@ -495,8 +518,11 @@ def build_parser():
     cmp = sub.add_parser("compare", help="difference between a run and its reference (or any two runs), "
                                          "per variable, on the coarser file's times, and a figure of it")
     cmp.add_argument("run_dir", help="output folder of `bridgelift run` (with results.csv)")
-    cmp.add_argument("reference_dir", help="output folder of `bridgelift reference` (default out/<name>/reference)")
+    cmp.add_argument("reference", help="output folder of `bridgelift reference` (default out/<name>/reference), "
+                                       "or a CSV file from elsewhere (another tool, a paper), compared at the "
+                                       "run's times with --time, --map and --skip")
     cmp.add_argument("--out", help="where compare.csv, compare.json and differences.png go (default: RUN_DIR/compare)")
+    _external_reference_arguments(cmp)
     cmp.set_defaults(func=cmd_compare)
 
     st = sub.add_parser("study", help="coupling error of every algorithm, extrapolation and step against the reference")

@@ -7,6 +7,12 @@ reference's when the reference has fewer of them there (a coarser step or --reco
 the finer file is interpolated linearly onto the coarser one's times, so that the interpolation
 of a coarse file does not show up as error. When both have the same times nothing is
 interpolated. `grid` (printed, and in compare.json) says which times were used.
+
+A reference from elsewhere (another tool, a paper) is a CSV file read by `read_reference`:
+its time column may have another name, its columns are mapped onto the run's, header lines
+above its column names are skipped, and its values are taken as given (no unit conversion).
+It is compared at the run's own times, the reference interpolated linearly onto them
+(`differences_at_run`), so that a variable-step run's long steps do not count as error.
 """
 from __future__ import annotations
 
@@ -73,6 +79,109 @@ def check_folders(run_dir, reference_dir):
     return _results(run_dir, "RUN_DIR"), _results(reference_dir, "REFERENCE_DIR")
 
 
+def parse_map(items, option="--map"):
+    """{run column: reference column} of `items` ('RUN_COLUMN=REFERENCE_COLUMN' each);
+    CompareError naming the item that is not of that form or maps a run column twice."""
+    mapping = {}
+    for item in items or ():
+        run_name, sep, ref_name = (part.strip() for part in str(item).partition("="))
+        if not sep or not run_name or not ref_name:
+            raise CompareError(f"{option} {item!r}: expected RUN_COLUMN=REFERENCE_COLUMN, "
+                               f"for example mass1.x1=pos_7")
+        if run_name in mapping:
+            raise CompareError(f"{option} {item!r}: {run_name} is already mapped to {mapping[run_name]!r}")
+        mapping[run_name] = ref_name
+    return mapping
+
+
+def _delimiter(line):
+    """The delimiter of a CSV header line: the first of , ; and tab it has (comma when none)."""
+    return next((d for d in ",;\t" if d in line), ",")
+
+
+def _ordinal(n):
+    return f"{n}{'th' if 10 <= n % 100 <= 20 else {1: 'st', 2: 'nd', 3: 'rd'}.get(n % 10, 'th')}"
+
+
+def read_reference(path, run_names, *, time="time", mapping=None, skip=0):
+    """The columns of a reference CSV from elsewhere that the run's columns `run_names` are
+    compared with: {"time": t [s], <run column>: values as given}.
+
+    The file's first `skip` lines are passed over, the next non-blank one names its columns
+    (delimiter , ; or tab); `time` names its time column, which must increase; `mapping`
+    ({run column: reference column}) pairs columns whose names differ, and a column with a
+    run column's name is paired with it unless mapped. Only the paired columns are read (the
+    others may hold text). CompareError naming the file, the line and the column otherwise.
+    """
+    path, mapping = Path(path), dict(mapping or {})
+    try:
+        with open(path, newline="") as fh:
+            text = fh.read().splitlines()
+    except (OSError, UnicodeDecodeError) as err:
+        raise CompareError(f"REFERENCE {path}: cannot be read: {getattr(err, 'strerror', None) or err}") from None
+    if skip < 0:
+        raise CompareError(f"--skip {skip}: expected 0 or more header lines to skip")
+    lines = [(n, line) for n, line in enumerate(text, start=1) if n > skip and line.strip()]
+    if not lines:
+        raise CompareError(f"{path}: no header line after the {skip} skipped (the file has {len(text)} lines); "
+                           f"expected a line of column names, then rows")
+    n_header, header_line = lines[0]
+    delimiter = _delimiter(header_line)
+    header = [name.strip() for name in next(csv.reader([header_line], delimiter=delimiter))]
+    where = f"{path}, line {n_header} (the header)"
+    shown = ", ".join(repr(h) for h in header)
+    if time not in header:
+        raise CompareError(f"{where}: no {time!r} column; the columns are {shown}; name the time "
+                           f"column with --time COLUMN (or --skip the lines above the header)")
+    for run_name, ref_name in mapping.items():
+        if run_name not in run_names:
+            raise CompareError(f"--map {run_name}={ref_name}: the run has no column {run_name!r}; its "
+                               f"columns are {', '.join(n for n in run_names if n != 'time')}")
+        if ref_name not in header:
+            raise CompareError(f"--map {run_name}={ref_name}: {where} has no column {ref_name!r}; "
+                               f"the columns are {shown}")
+    mapped = set(mapping.values())
+    pairs = {"time": time, **{n: n for n in run_names if n != "time" and n in header and n not in mapped
+                              and n not in mapping}, **mapping}
+    if len(pairs) == 1:
+        raise CompareError(f"{path}: no variable column in common with the run: the run has "
+                           f"{', '.join(n for n in run_names if n != 'time')}, the reference {shown}; "
+                           f"pair them with --map RUN_COLUMN=REFERENCE_COLUMN")
+    for ref_name in set(pairs.values()):
+        if header.count(ref_name) > 1:
+            raise CompareError(f"{where}: column {ref_name!r} appears {header.count(ref_name)} times")
+    index = {run_name: header.index(ref_name) for run_name, ref_name in pairs.items()}
+    values = {run_name: [] for run_name in pairs}
+    rows = csv.reader((line for _, line in lines[1:]), delimiter=delimiter)
+    for (n, _), row in zip(lines[1:], rows):
+        for run_name, i in index.items():
+            if i >= len(row):
+                raise CompareError(f"{path}, line {n}: {len(row)} values; column {pairs[run_name]!r} is "
+                                   f"the {_ordinal(i + 1)}")
+            try:
+                value = float(row[i])
+            except ValueError:
+                value = None
+            if value is None or not np.isfinite(value):
+                raise CompareError(f"{path}, line {n}, column {pairs[run_name]!r}: {row[i].strip()!r} is not "
+                                   f"a finite number")
+            values[run_name].append(value)
+        t = values["time"]
+        if len(t) > 1 and not t[-1] > t[-2]:
+            raise CompareError(f"{path}, line {n}: time {t[-1]!r} (column {time!r}) does not follow "
+                               f"{t[-2]!r} of the row before; the time column must increase")
+    if not values["time"]:
+        raise CompareError(f"{path}: only a header (line {n_header}), no rows of values")
+    return {name: np.array(column) for name, column in values.items()}
+
+
+def check_external(run_dir, reference_file, *, time="time", mapping=None, skip=0):
+    """The columns of run_dir/results.csv and of the reference CSV `reference_file` from elsewhere
+    (`read_reference`, keyed by the run's column names); CompareError unless both are readable."""
+    run = _results(run_dir, "RUN_DIR")
+    return run, read_reference(reference_file, list(run), time=time, mapping=mapping, skip=skip)
+
+
 def _on(t, columns, name):
     """Column `name` of `columns` at the times t [s]: as it is when its times are t, else
     interpolated linearly."""
@@ -104,6 +213,14 @@ def differences(run, ref):
         else:
             grid = (f"on the run's {len(t)} times in {t[0]:g}-{t[-1]:g} s; the reference's {len(in_ref)} "
                     f"there interpolated linearly onto them")
+    stats, diffs = _stats(t, run, ref)
+    if not stats:
+        raise CompareError("the two results.csv have no variable column in common")
+    return stats, (t, diffs), grid
+
+
+def _stats(t, run, ref):
+    """Per variable both have, in the run's order: its statistics of run - ref on the times t [s], and run - ref."""
     stats, diffs = {}, {}
     for name in run:
         if name == "time" or name not in ref:
@@ -113,8 +230,28 @@ def differences(run, ref):
         stats[name] = {"max": float(abs(d[k])), "t_max": float(t[k]),
                        "rms": float(np.sqrt(np.mean(d * d))), "end": float(d[-1])}
         diffs[name] = d
-    if not stats:
-        raise CompareError("the two results.csv have no variable column in common")
+    return stats, diffs
+
+
+def differences_at_run(run, ref):
+    """As `differences`, but always at the run's own times within the time both cover, the
+    reference interpolated linearly onto them (the run never is): for a reference from
+    elsewhere, and a variable-step run whose long steps are not error."""
+    t_run, t_ref = run["time"], ref["time"]
+    lo, hi = max(t_run[0], t_ref[0]), min(t_run[-1], t_ref[-1])
+    if lo > hi:
+        raise CompareError(f"no common time: the run covers {t_run[0]:g}-{t_run[-1]:g} s, the reference "
+                           f"{t_ref[0]:g}-{t_ref[-1]:g} s")
+    t = t_run[(t_run >= lo) & (t_run <= hi)]
+    in_ref = t_ref[(t_ref >= lo) & (t_ref <= hi)]
+    if len(t) == 0:
+        raise CompareError(f"no time of the run within the reference's {t_ref[0]:g}-{t_ref[-1]:g} s")
+    if len(in_ref) == len(t) and np.array_equal(in_ref, t):
+        grid = f"on the {len(t)} times in {t[0]:g}-{t[-1]:g} s both files have; nothing interpolated"
+    else:
+        grid = (f"on the run's {len(t)} times in {t[0]:g}-{t[-1]:g} s; the reference's {len(in_ref)} "
+                f"there interpolated linearly onto them")
+    stats, diffs = _stats(t, run, ref)
     return stats, (t, diffs), grid
 
 
@@ -141,12 +278,17 @@ def plot_differences(t, diffs, path, title):
     plt.close(fig)
 
 
-def compare(run_dir, reference_dir, out_dir, columns=None):
+def compare(run_dir, reference_dir, out_dir, columns=None, mapping=None):
     """Compare run_dir/results.csv with reference_dir/results.csv; write out_dir/compare.csv,
     compare.json and differences.png; returns the per-variable statistics and the `grid`
-    sentence of `differences`. `columns` is what `check_folders` returned, if it was called."""
-    run, ref = columns or check_folders(run_dir, reference_dir)
-    stats, (t, diffs), grid = differences(run, ref)
+    sentence of `differences`. `columns` is what `check_folders` returned, if it was called,
+    or what `check_external` returned for a reference file from elsewhere, which is then
+    compared at the run's times (`differences_at_run`); `mapping` is the latter's --map,
+    written into compare.json."""
+    external = Path(reference_dir).is_file()
+    run, ref = columns or (check_external(run_dir, reference_dir, mapping=mapping) if external
+                           else check_folders(run_dir, reference_dir))
+    stats, (t, diffs), grid = (differences_at_run if external else differences)(run, ref)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "compare.csv", "w", newline="") as fh:
@@ -157,6 +299,7 @@ def compare(run_dir, reference_dir, out_dir, columns=None):
     (out / "compare.json").write_text(json.dumps({"run": str(run_dir), "reference": str(reference_dir),
                                                   "t_start": float(t[0]), "t_end": float(t[-1]),
                                                   "grid": grid,
+                                                  **({"map": dict(mapping or {})} if external else {}),
                                                   "variables": stats}, indent=2) + "\n")
     plot_differences(t, diffs, out / "differences.png", f"{run_dir} against {reference_dir}")
     return stats, grid
