@@ -262,6 +262,7 @@ def _list(kind, allowed=None):
 def cmd_study(args):
     """Run a coupling-error study of a scenario against its monolithic reference."""
     from bridgelift import study
+    from bridgelift.master.compare import CompareError, parse_map
     from bridgelift.master.engine import EngineError, SchedulerLost
 
     _quiet_dask()
@@ -278,30 +279,48 @@ def cmd_study(args):
     if args.jobs is not None and args.jobs < 1:
         print(f"error: --jobs: expected at least 1 process, got {args.jobs}", file=sys.stderr)
         return EXIT_USAGE
+    if args.reference is None:
+        given = [f for f, v in (("--time", args.time), ("--map", args.map), ("--skip", args.skip)) if v]
+        if given:
+            print(f"error: {', '.join(given)}: for a reference file (--reference FILE)", file=sys.stderr)
+            return EXIT_USAGE
     folder = OutputFolder(out, "--out")
     try:
+        reference = None if args.reference is None else study.ReferenceFile(
+            Path(args.reference), args.time or "time", tuple(parse_map(args.map).items()), args.skip or 0)
         rows, pairs = study.run_study(args.scenario, steps=args.steps, algorithms=args.algorithms,
                                       orders=args.extrapolation, out=out, stop=args.stop, jobs=args.jobs,
                                       fmu_dir=args.fmu_dir, progress=lambda line: print(line, file=sys.stderr),
-                                      scheduler=args.scheduler, tolerances=args.tolerances or ())
+                                      scheduler=args.scheduler, tolerances=args.tolerances or (),
+                                      reference=reference)
     except SchedulerLost as err:  # the cluster's fault, not the input's: its one line, no traceback
         print(f"error: {err}", file=sys.stderr)
         return EXIT_FAILED
-    except (scenario_mod.ScenarioError, EngineError) as err:
+    except (scenario_mod.ScenarioError, EngineError, CompareError) as err:
         folder.discard()
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
-    print("| algorithm | extrapolation | observed order (psi) | observed order (p1) | largest stable step [s] |"
-          "\n|---|---|---|---|---|")
+    written = json.loads((out / "study.json").read_text())
+    _study_table(pairs, written["headline"])
+    figures = len([p for p in out.glob("*.png")])
+    print(f"wrote {out / 'study.csv'}, {out / 'study.json'} and {_plural(figures, 'figure')}", file=sys.stderr)
+    interrupted = written["interrupted"]
+    return EXIT_OK if not interrupted and all(r["status"] != "error" for r in rows) else EXIT_FAILED
+
+
+def _study_table(pairs, headline):
+    """Print a study's observed orders (of each `headline` variable) and largest stable steps, in Markdown."""
     def show(x, fmt):
         return "-" if x is None else format(x, fmt)
 
-    for s in pairs:
-        print(f"| {s['algorithm']} | {s['extrapolation']} | {show(s['order_psi'], '.2f')} | "
-              f"{show(s['order_p1'], '.2f')} | {show(s['largest_stable_step'], 'g')} |")
-    print(f"wrote {out / 'study.csv'}, {out / 'study.json'} and 3 figures", file=sys.stderr)
-    interrupted = json.loads((out / "study.json").read_text())["interrupted"]
-    return EXIT_OK if not interrupted and all(r["status"] != "error" for r in rows) else EXIT_FAILED
+    interfaces = any("interface" in p for p in pairs)
+    print(f"|{' interface |' if interfaces else ''} algorithm | extrapolation | "
+          + "".join(f"observed order ({h}) | " for h in headline) + "largest stable step [s] |\n|"
+          + "---|" * (3 + len(headline) + interfaces))
+    for p in pairs:
+        print(f"|{' ' + p['interface'] + ' |' if interfaces else ''} {p['algorithm']} | {p['extrapolation']} | "
+              + "".join(f"{show(p[f'order_{h}'], '.2f')} | " for h in headline)
+              + f"{show(p['largest_stable_step'], 'g')} |")
 
 
 def _quiet_dask():
@@ -542,6 +561,10 @@ def build_parser():
                                         "default: a local cluster of --jobs processes")
     st.add_argument("--out", help="output folder (default: out/<scenario name>_study)")
     st.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
+    st.add_argument("--reference", metavar="FILE", help="compare the runs with this reference CSV from elsewhere "
+                                                        "(another tool, a paper) at their own times, instead of "
+                                                        "solving the monolithic reference")
+    _external_reference_arguments(st)
     st.set_defaults(func=cmd_study)
 
     sw = sub.add_parser("sweep", help="run a scenario for many parameter values on Dask and tabulate metrics")

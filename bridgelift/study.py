@@ -17,6 +17,13 @@ and writes:
 An error-controlled run (a tolerance; its step is then the first step) has non-uniform
 communication points: it is compared with the reference solved at its own times.
 
+The reference is the built-in bridge's Python functions solved as one ODE
+(`bridgelift.monolithic`); or, with `reference=ReferenceFile(...)`, a CSV from elsewhere
+(another tool, a paper: `master.compare.read_reference`), which every run is compared with at
+its own points, the reference interpolated linearly onto them. Its table then has the errors
+of each compared column (`max_<instance>.<variable>`, ...) and the orders are fitted on the
+first two (`headline` in study.json).
+
 A run is stable when it completed without the master's divergence warning (see
 `monitors.DivergenceMonitor`). A failed or diverging run is a row of the table, never an
 abort of the study.
@@ -40,6 +47,7 @@ from bridgelift.api import simulate
 from bridgelift.catalogue import BUILTIN
 from bridgelift.master import loader
 from bridgelift.master.engine import Engine, materialize, pack
+from bridgelift.master.compare import CompareError, differences_at_run, read_reference
 from bridgelift.master.interrupts import Interrupts
 from bridgelift.master.resultsfile import read_results
 from bridgelift.master.variant import variant
@@ -47,10 +55,33 @@ from bridgelift.master.variant import variant
 #: Compared variables: (column suffix, which instance role).
 VARIABLES = (("psi", "mechanics"), ("psi_dot", "mechanics"), ("F_n", "hydraulics"),
              ("p1", "hydraulics"), ("q", "mechanics"), ("y", "mechanics"), ("phi", "mechanics"))
-COLUMNS = (["algorithm", "extrapolation", "step", "tolerance", "status", "stable", "steps", "steps_rejected",
-            "step_mean", "iterations", "error_indicator_max", "wall_time"]
-           + [f"{kind}_{v}" for v, _ in VARIABLES for kind in ("max", "rms", "end")]
-           + ["energy_residual_max", "energy_residual_end", "work_end", "t_end", "compared_to", "reason"])
+#: The bridge's headline variables: the orders are fitted on their max errors, the figures show the first.
+BRIDGE_HEADLINE = ("psi", "p1")
+
+
+def table_columns(keys, energy=True, interfaces=False):
+    """study.csv's columns for the compared `keys` (max_<key>, rms_<key>, end_<key>), with the
+    interface energy residual's when `energy`, and an `interface` column when `interfaces`."""
+    return (["algorithm", *(["interface"] if interfaces else []), "extrapolation", "step", "tolerance", "status",
+             "stable", "steps", "steps_rejected", "step_mean", "iterations", "error_indicator_max", "wall_time"]
+            + [f"{kind}_{v}" for v in keys for kind in ("max", "rms", "end")]
+            + (["energy_residual_max", "energy_residual_end", "work_end"] if energy else [])
+            + ["t_end", "compared_to", "reason"])
+
+
+#: study.csv's columns for the bridge against its own reference.
+COLUMNS = table_columns([v for v, _ in VARIABLES])
+
+
+@dataclass(frozen=True)
+class ReferenceFile:
+    """A reference CSV from elsewhere: its path, its time column [s], {run column: its column}
+    for columns named otherwise, and the header lines above its column names."""
+
+    path: Path
+    time: str = "time"
+    mapping: tuple = ()  # ((run column, reference column), ...)
+    skip: int = 0
 
 
 @dataclass(frozen=True)
@@ -62,12 +93,14 @@ class Combination:
     extrapolation: int
     step: float
     tolerance: float | None = None
+    interface: str | None = None  # every instance's, when set; else as the scenario says
 
     @property
     def folder(self) -> str:
         """Name of the run's output folder."""
         tol = "" if self.tolerance is None else f"_tol{self.tolerance!r}"
-        return f"{self.algorithm}_x{self.extrapolation}_h{self.step!r}{tol}"
+        interface = "" if self.interface is None else f"_{self.interface}"
+        return f"{self.algorithm}_x{self.extrapolation}_h{self.step!r}{tol}{interface}"
 
 
 def _run_one(shipped, combination):
@@ -97,12 +130,78 @@ def compare(results, ref, roles):
         err = np.abs(results[column][:n] - ref[var][:n])
         row.update({f"max_{var}": float(np.max(err)), f"rms_{var}": float(np.sqrt(np.mean(err ** 2))),
                     f"end_{var}": float(err[-1])})
+    return {**row, **energy_residual(results, roles, n)}
+
+
+def energy_residual(results, roles, n=None):
+    """The bridge's interface energy residual W_n - W_psi [J] over a run's first n rows (all when
+    None): {energy_residual_max, energy_residual_end, work_end}, {} without the two works."""
     w_n, w_psi = (f"{roles['hydraulics']}.W_n", f"{roles['mechanics']}.W_psi")
-    if w_n in results and w_psi in results and n:
-        residual = results[w_n][:n] - results[w_psi][:n]
-        row.update(energy_residual_max=float(np.max(np.abs(residual))),
-                   energy_residual_end=float(residual[-1]), work_end=float(results[w_n][n - 1]))
+    n = len(results["time"]) if n is None else n
+    if w_n not in results or w_psi not in results or not n:
+        return {}
+    residual = results[w_n][:n] - results[w_psi][:n]
+    return {"energy_residual_max": float(np.max(np.abs(residual))),
+            "energy_residual_end": float(residual[-1]), "work_end": float(results[w_n][n - 1])}
+
+
+def compare_columns(results, ref):
+    """Errors of a run's results (columns) against reference columns of the same names at the
+    run's own points within the time both cover, the reference interpolated linearly onto them:
+    a row dict of max_<name>, rms_<name>, end_<name> (absolute) and compared_to [s]."""
+    try:
+        stats, (t, _), _ = differences_at_run(results, ref)
+    except CompareError:  # no time in common (a run that failed at once): nothing compared
+        return {"compared_to": None}
+    row = {"compared_to": float(t[-1])}
+    for name, s in stats.items():
+        row.update({f"max_{name}": s["max"], f"rms_{name}": s["rms"], f"end_{name}": abs(s["end"])})
     return row
+
+
+class BridgeReference:
+    """The built-in bridge's monolithic reference (its Python functions, scipy), solved at each
+    step's communication points (once per step) or at an error-controlled run's own times."""
+
+    keys = [v for v, _ in VARIABLES]
+    headline = BRIDGE_HEADLINE
+    energy = True
+
+    def __init__(self, base, rtol, progress):
+        self.base, self.rtol, self.progress = base, rtol, progress
+        self.instances = monolithic.problem(base).instances  # ScenarioError for another scenario
+        self.by_step = {}
+        self.description = f"monolithic (the bridge's equations, scipy, rtol {rtol:g})"
+
+    def row(self, c, results):
+        """The errors of combination c's results against the reference: a row dict."""
+        if c.tolerance is not None:  # its own communication points
+            ref = _reference(self.base, c.step, self.rtol, self.progress, times=results["time"])
+        else:
+            if c.step not in self.by_step:
+                self.by_step[c.step] = _reference(self.base, c.step, self.rtol, self.progress)
+            ref = self.by_step[c.step]
+        return compare(results, ref, self.instances)
+
+
+class FileReference:
+    """A reference CSV from elsewhere (`ReferenceFile`), read once; every run is compared with it
+    at the run's own points (`compare_columns`)."""
+
+    def __init__(self, base, reference):
+        names = ["time"] + [f"{i}.{v}" for i, v in base.record]
+        self.columns = read_reference(reference.path, names, time=reference.time,
+                                      mapping=dict(reference.mapping), skip=reference.skip)
+        self.keys = [n for n in names if n in self.columns and n != "time"]
+        self.headline = tuple(self.keys[:2])
+        self.roles, problems = monolithic.roles(base)
+        self.energy = not problems  # a bridge: its energy residual is the run's own
+        self.description = f"the file {reference.path}"
+
+    def row(self, c, results):
+        """The errors of combination c's results against the file: a row dict."""
+        row = compare_columns(results, self.columns)
+        return {**row, **(energy_residual(results, self.roles) if self.energy else {})}
 
 
 def fit_order(steps, errors):
@@ -122,63 +221,79 @@ def iterations(counters):
     return None
 
 
-def summarize_adaptive(rows):
-    """Per (algorithm, extrapolation) of the error-controlled rows: tolerances, errors, monotone or not."""
+def _pair(r):
+    """A row's (algorithm, extrapolation) and, in a study of interfaces, its interface first."""
+    return (r["algorithm"], r["extrapolation"]) if r.get("interface") is None else (
+        r["interface"], r["algorithm"], r["extrapolation"])
+
+
+def _pair_keys(key):
+    return dict(zip(("algorithm", "extrapolation") if len(key) == 2 else ("interface", "algorithm", "extrapolation"),
+                    key))
+
+
+def summarize_adaptive(rows, headline=BRIDGE_HEADLINE):
+    """Per (algorithm, extrapolation) of the error-controlled rows: tolerances, max errors of
+    headline[0], monotone or not."""
+    h = f"max_{headline[0]}"
     pairs = {}
     for r in rows:
-        if r.get("tolerance") is not None and "max_psi" in r:
-            pairs.setdefault((r["algorithm"], r["extrapolation"]), []).append(r)
+        if r.get("tolerance") is not None and h in r:
+            pairs.setdefault(_pair(r), []).append(r)
     out = []
-    for (alg, k), rs in sorted(pairs.items()):
+    for key, rs in sorted(pairs.items()):
         rs = sorted(rs, key=lambda r: -r["tolerance"])
-        out.append({"algorithm": alg, "extrapolation": k, "tolerances": [r["tolerance"] for r in rs],
-                    "max_psi": [r["max_psi"] for r in rs], "steps": [r.get("steps") for r in rs],
-                    "monotone": all(a["max_psi"] > b["max_psi"] for a, b in zip(rs, rs[1:]))})
+        out.append({**_pair_keys(key), "tolerances": [r["tolerance"] for r in rs],
+                    h: [r[h] for r in rs], "steps": [r.get("steps") for r in rs],
+                    "monotone": all(a[h] > b[h] for a, b in zip(rs, rs[1:]))})
     return out
 
 
-def summarize(rows):
-    """Per (algorithm, extrapolation): observed order on the stable steps and the largest stable step."""
+def summarize(rows, headline=BRIDGE_HEADLINE):
+    """Per (algorithm, extrapolation): observed order of each headline variable's max error
+    (order_<name>) on the stable steps, and the largest stable step."""
     pairs = {}
     for r in rows:
         if r.get("tolerance") is None:
-            pairs.setdefault((r["algorithm"], r["extrapolation"]), []).append(r)
+            pairs.setdefault(_pair(r), []).append(r)
+    first = f"max_{headline[0]}"
     out = []
-    for (alg, k), rs in sorted(pairs.items()):
+    for key, rs in sorted(pairs.items()):
         rs = sorted(rs, key=lambda r: r["step"])
         # Only runs compared over their whole time span are fitted (the reference may have stopped early).
-        fitted = [r for r in rs if r["stable"] and "max_psi" in r and r["compared_to"] == r["t_end"]]
-        out.append({"algorithm": alg, "extrapolation": k,
-                    "order_psi": fit_order([r["step"] for r in fitted], [r["max_psi"] for r in fitted]),
-                    "order_p1": fit_order([r["step"] for r in fitted], [r["max_p1"] for r in fitted]),
+        fitted = [r for r in rs if r["stable"] and first in r and r["compared_to"] == r["t_end"]]
+        out.append({**_pair_keys(key),
+                    **{f"order_{h}": fit_order([r["step"] for r in fitted], [r[f"max_{h}"] for r in fitted])
+                       for h in headline},
                     "fitted_steps": [r["step"] for r in fitted],
                     "largest_stable_step": max((r["step"] for r in rs if r["stable"]), default=None),
                     "unstable_steps": [r["step"] for r in rs if not r["stable"]],
-                    "monotone": all(a["max_psi"] < b["max_psi"] for a, b in zip(fitted, fitted[1:]))})
+                    "monotone": all(a[first] < b[first] for a, b in zip(fitted, fitted[1:]))})
     return out
 
 
 class _Table:
     """study.csv, one row appended (and flushed) per finished run."""
 
-    def __init__(self, path):
-        self.path = path
+    def __init__(self, path, columns=COLUMNS):
+        self.path, self.columns = path, columns
         self.rows = []
         with open(path, "w", newline="") as fh:
-            csv.writer(fh).writerow(COLUMNS)
+            csv.writer(fh).writerow(columns)
 
     def add(self, row):
         self.rows.append(row)
         with open(self.path, "a", newline="") as fh:
-            csv.writer(fh).writerow([_cell(row.get(c)) for c in COLUMNS])
+            csv.writer(fh).writerow([_cell(row.get(c)) for c in self.columns])
 
     def rewrite_sorted(self):
-        self.rows.sort(key=lambda r: (r["algorithm"], r["extrapolation"], r.get("tolerance") or 0.0, r["step"]))
+        self.rows.sort(key=lambda r: (r.get("interface") or "", r["algorithm"], r["extrapolation"],
+                                      r.get("tolerance") or 0.0, r["step"]))
         with open(self.path, "w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(COLUMNS)
+            w.writerow(self.columns)
             for row in self.rows:
-                w.writerow([_cell(row.get(c)) for c in COLUMNS])
+                w.writerow([_cell(row.get(c)) for c in self.columns])
 
 
 def _cell(value):
@@ -196,9 +311,11 @@ def _keep_files(outcome, folder):
         (folder / name).write_bytes(blob)
 
 
-def _row(c, outcome, out, reference_for, instances):
-    """The study.csv row of combination c from its task's outcome; never raises for a bad run."""
-    row = {"algorithm": c.algorithm, "extrapolation": c.extrapolation, "step": c.step, "tolerance": c.tolerance}
+def _row(c, outcome, out, reference):
+    """The study.csv row of combination c from its task's outcome, compared with `reference`
+    (a BridgeReference, FileReference, ...); never raises for a bad run."""
+    row = {"algorithm": c.algorithm, "extrapolation": c.extrapolation, "step": c.step, "tolerance": c.tolerance,
+           "interface": c.interface}
     if isinstance(outcome, BaseException):  # the worker process itself died (KilledWorker, ...)
         summary, error = None, f"{type(outcome).__name__}: {outcome}"
     else:
@@ -218,7 +335,7 @@ def _row(c, outcome, out, reference_for, instances):
         results = read_results(out / "runs" / c.folder / "results.csv")
     except (OSError, ValueError, StopIteration):  # failed before its first row: nothing to compare
         return row
-    row.update(compare(results, reference_for(c, results["time"]), instances))
+    row.update(reference.row(c, results))
     return row
 
 
@@ -235,7 +352,7 @@ def _reference(base, step, rtol, progress, times=None):
 
 
 def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu_dir=None, rtol=1e-10,
-              progress=print, scheduler=None, tolerances=(), engine=None):
+              progress=print, scheduler=None, tolerances=(), engine=None, reference=None):
     """Run every combination of `algorithms` x `orders` x `steps` [s] of scenario `path` into `out`,
     and, for each tolerance in `tolerances`, every `algorithms` x `orders` error-controlled
     from the first of `steps`.
@@ -244,15 +361,17 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
     of the local cluster (default: the CPUs), `scheduler` the address of an existing Dask
     cluster to run on instead; `engine`, a started `master.engine.Engine`, runs them instead
     of one started (and closed) here, so that studies in a row start their cluster once;
-    `rtol` is the reference's tolerance.
-    Returns (rows, summary). The scenario is checked first (ScenarioError, nothing run) and
-    must be a bridge of built-in models, which the reference can solve. SIGINT (Ctrl-C) or
+    `rtol` is the reference's tolerance; `reference`, a `ReferenceFile`, is a reference CSV
+    from elsewhere to compare with instead (CompareError, nothing run, if it cannot be read).
+    Returns (rows, summary). The scenario is checked first (ScenarioError, nothing run) and,
+    without `reference`, must be a bridge of built-in models, which the reference can solve. SIGINT (Ctrl-C) or
     SIGTERM once the scenario is checked stops it: no new run starts, the rows so far are
     kept and study.json says `interrupted`.
     """
     out = Path(out)
     base = loader.load(path, fmu_dir, catalogue=BUILTIN, stop=stop)  # also builds the built-in FMUs, once
-    rp = monolithic.problem(base)
+    compared = (FileReference(base, reference) if reference is not None else
+                BridgeReference(base, rtol, progress))
     # SIGINT and SIGTERM from here on only set `received` (nothing is cut half-way, the
     # cluster's start included); the loop then stops and the rows so far are kept.
     with Interrupts() as interrupts, interrupts.deferred():
@@ -260,15 +379,15 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
         own = engine is None
         engine = Engine(scheduler, jobs or os.cpu_count() or 1).start() if own else engine
         try:
-            return _run_combinations(path, base, rp, steps, algorithms, orders, out, rtol, progress, tolerances,
-                                     interrupts, engine)
+            return _run_combinations(path, base, compared, steps, algorithms, orders, out, rtol, progress,
+                                     tolerances, interrupts, engine)
         finally:
             if own:
                 engine.close()
 
 
-def _run_combinations(path, base, rp, steps, algorithms, orders, out, rtol, progress, tolerances, interrupts,
-                      engine):
+def _run_combinations(path, base, reference, steps, algorithms, orders, out, rtol, progress, tolerances,
+                      interrupts, engine):
     """run_study's runs, table, summary and figures on the started `engine` once the scenario is checked."""
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("study.csv", "study.json", "error_vs_step.png", "error_vs_wall.png", "energy_residual.png"):
@@ -277,16 +396,10 @@ def _run_combinations(path, base, rp, steps, algorithms, orders, out, rtol, prog
     combinations = list(dict.fromkeys(
         [Combination(a, k, h) for a in algorithms for k in orders for h in steps]
         + [Combination(a, k, steps[0], tol) for a in algorithms for k in orders for tol in tolerances]))
-    table = _Table(out / "study.csv")
-    references = {}
-
-    def reference_for(c, times):
-        if c.tolerance is not None:  # its own communication points
-            return _reference(base, c.step, rtol, progress, times=times)
-        if c.step not in references:
-            references[c.step] = _reference(base, c.step, rtol, progress)
-        return references[c.step]
-
+    interfaces = any(c.interface is not None for c in combinations)
+    table = _Table(out / "study.csv", table_columns(reference.keys, reference.energy, interfaces))
+    headline = reference.headline
+    first = f"max_{headline[0]}"
     t0 = wallclock.perf_counter()
     progress(f"study of {base.path}: {len(combinations)} runs {engine.describe()} -> {out}")
     # Workers get the FMUs with the scenario; each run's files come back into its folder.
@@ -297,40 +410,42 @@ def _run_combinations(path, base, rp, steps, algorithms, orders, out, rtol, prog
         for done, (index, outcome) in enumerate(outcomes, 1):
             c = combinations[index]
             _keep_files(outcome, out / "runs" / c.folder)
-            row = _row(c, outcome, out, reference_for, rp.instances)
+            row = _row(c, outcome, out, reference)
             table.add(row)
-            err = row.get("max_psi")
+            err = row.get(first)
             how = f"h={c.step:<8g}" if c.tolerance is None else f"tol={c.tolerance:<6g}"
             progress(f"  [{done}/{len(combinations)}] {c.algorithm:12s} x{c.extrapolation} {how} "
+                     f"{'' if c.interface is None else c.interface + ' '}"
                      f"{row['status']:9s} {'stable' if row['stable'] else 'UNSTABLE':8s} "
-                     f"max psi err {'-' if err is None else f'{err:.2e}'} rad, "
-                     f"{row.get('wall_time') or 0:.2f} s")
+                     f"max {headline[0]} err {'-' if err is None else f'{err:.2e}'}"
+                     f"{' rad' if headline == BRIDGE_HEADLINE else ''}, {row.get('wall_time') or 0:.2f} s")
     except KeyboardInterrupt:  # a second signal
         interrupted = True
     finally:
         outcomes.close()
     table.rewrite_sorted()
-    summary = summarize(table.rows)
-    plot_study(table.rows, out, title=base.path.stem)
+    summary = summarize(table.rows, headline)
+    plot_study(table.rows, out, title=base.path.stem, headline=headline[0], energy=reference.energy)
     # A signal up to here (the figures included) is this study's interruption, never lost.
     if interrupted or interrupts.received is not None:
         interrupted = True
         progress(f"  interrupted ({interrupts.name or 'SIGINT (Ctrl-C)'}): {len(table.rows)} of "
                  f"{len(combinations)} runs in the table; the rest cancelled")
     (out / "study.json").write_text(json.dumps(
-        {"scenario": str(path), "reference_rtol": rtol, "wall_time": wallclock.perf_counter() - t0,
-         "interrupted": interrupted, "pairs": summary, "adaptive": summarize_adaptive(table.rows)},
+        {"scenario": str(path), "reference": reference.description, "reference_rtol": rtol,
+         "headline": list(headline), "wall_time": wallclock.perf_counter() - t0,
+         "interrupted": interrupted, "pairs": summary, "adaptive": summarize_adaptive(table.rows, headline)},
         indent=2) + "\n")
     return table.rows, summary
 
 
-def pareto_front(rows):
-    """The rows no other row beats in both wall time and max psi error, by wall time."""
+def pareto_front(rows, key="max_psi"):
+    """The rows no other row beats in both wall time and `key` (an error), by wall time."""
     front, best = [], math.inf
-    for r in sorted(rows, key=lambda r: (r["wall_time"], r["max_psi"])):
-        if r["max_psi"] < best:
+    for r in sorted(rows, key=lambda r: (r["wall_time"], r[key])):
+        if r[key] < best:
             front.append(r)
-            best = r["max_psi"]
+            best = r[key]
     return front
 
 
@@ -338,6 +453,12 @@ def pareto_front(rows):
 #: markers of falling size, so that orders whose curves coincide (the iterative algorithms
 #: converge to one) all stay visible.
 ORDER_STYLES = {0: ("-", "o", 9, True), 1: ("--", "s", 6.5, True), 2: (":", "^", 4.5, False)}
+
+
+def _series(r):
+    """What a row's curve is named by in the figures: its algorithm, and its interface in a
+    study of interfaces."""
+    return r["algorithm"] if r.get("interface") is None else f"{r['algorithm']}, {r['interface']}"
 
 
 def _algorithm_colours(algorithms):
@@ -385,7 +506,7 @@ def error_figure(rows, xkey, ykey, ylabel, title=""):
     for r in rows:
         if ykey in r and r.get(ykey) is not None and r.get(xkey):
             (pairs if r.get("tolerance") is None else adaptive).setdefault(
-                (r["algorithm"], r["extrapolation"]), []).append(r)
+                (_series(r), r["extrapolation"]), []).append(r)
     pairs = {key: sorted(rs, key=lambda r: r["step"]) for key, rs in sorted(pairs.items())}
     algorithms = sorted({alg for alg, _ in pairs} | {alg for alg, _ in adaptive})
     colours = _algorithm_colours(algorithms)
@@ -424,9 +545,9 @@ def error_figure(rows, xkey, ykey, ylabel, title=""):
             tolerances = ", ".join(format(r["tolerance"], "g") for r in rs)
             ax.loglog([r["wall_time"] for r in rs], [r[ykey] for r in rs], "P-.", color=colours[alg], ms=8,
                       label=f"{alg}, extrapolation {k}, tolerance {tolerances}")
-        front = pareto_front([r for r in rows if "max_psi" in r and r.get("wall_time") and r["stable"]])
+        front = pareto_front([r for r in rows if ykey in r and r.get("wall_time") and r["stable"]], ykey)
         if front:
-            ax.step([r["wall_time"] for r in front], [r["max_psi"] for r in front], "k-", where="post",
+            ax.step([r["wall_time"] for r in front], [r[ykey] for r in front], "k-", where="post",
                     lw=2, alpha=0.4, label="Pareto front (stable runs)")
     for a in list(axes.flat)[len(panels):]:
         a.set_visible(False)
@@ -450,12 +571,15 @@ def error_figure(rows, xkey, ykey, ylabel, title=""):
     return fig
 
 
-def plot_study(rows, out, title=""):
-    """Log-log figures of a study (`error_figure`): max psi error against step and against wall
-    time, energy residual against step; their paths."""
-    figures = [("error_vs_step.png", "step", "max_psi", "max |psi error| [rad]"),
-               ("error_vs_wall.png", "wall_time", "max_psi", "max |psi error| [rad]"),
-               ("energy_residual.png", "step", "energy_residual_max", "max |W_n - W_psi| [J]")]
+def plot_study(rows, out, title="", headline="psi", energy=True):
+    """Log-log figures of a study (`error_figure`): the max error of `headline` (a compared
+    key) against step and against wall time, and the energy residual against step when
+    `energy`; their paths."""
+    label = "max |psi error| [rad]" if headline == "psi" else f"max |{headline} error| [SI]"
+    figures = [("error_vs_step.png", "step", f"max_{headline}", label),
+               ("error_vs_wall.png", "wall_time", f"max_{headline}", label)]
+    if energy:
+        figures.append(("energy_residual.png", "step", "energy_residual_max", "max |W_n - W_psi| [J]"))
     written = []
     for name, xkey, ykey, ylabel in figures:
         fig = error_figure(rows, xkey, ykey, ylabel, title)
