@@ -114,15 +114,20 @@ def simulate(scenario, *, step=None, stop=None, algorithm=None, extrapolation=No
 
 
 def reference(scenario, *, step=None, stop=None, parameters=None, rtol=1e-10, atol=1e-10, out=None,
-              fmu_dir=None) -> Result:
-    """Solve `scenario`'s coupled equations as one system (scipy DOP853; Radau for
-    HydraulicsCounterbalance): the same rows as `simulate`.
+              fmu_dir=None, progress=None, interrupts=None) -> Result:
+    """Solve `scenario`'s coupled equations as one system: the same rows as `simulate`.
 
-    `step` [s] is the output interval (default: the scenario's communication step), `rtol`
-    and `atol` the solver's tolerances; the rest as for `simulate`. The scenario must be a
-    bridge of the built-in models (ScenarioError otherwise).
+    A bridge of the built-in models is solved from their Python functions (scipy DOP853;
+    Radau for HydraulicsCounterbalance; `rtol`, `atol`); a scenario whose instances all offer
+    Model Exchange is integrated by the master as one strongly coupled group (CVode at `rtol`;
+    `progress` and `interrupts` as for `simulate`); any other raises ScenarioError.
+    `step` [s] is the output interval (default: the scenario's communication step); the rest
+    as for `simulate`.
     """
     sc = prepare(scenario, fmu_dir, parameters, step=step, stop=stop)
+    if monolithic.reference_kind(sc) == monolithic.MODEL_EXCHANGE:
+        result, data, extra = monolithic.solve_model_exchange(sc, rtol, out, progress, interrupts)
+        return Result(data, _as_json(result, extra), result)
     result, data, extra = monolithic.solve_scenario(sc, rtol, atol, out)
     if out is not None:
         monolithic.write_reference(out, result, data, extra)

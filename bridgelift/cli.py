@@ -13,9 +13,10 @@ from pathlib import Path
 
 from bridgelift import __version__, api, plots
 from bridgelift.catalogue import BUILTIN
-from bridgelift.monolithic import method_of
+from bridgelift import monolithic
 from bridgelift.master import loader, rules, scenario as scenario_mod
 from bridgelift.master.acceleration import ACCELERATIONS
+from bridgelift.master.integrators import DEFAULT_SOLVER
 from bridgelift.master.registry import ALGORITHMS, EXTRAPOLATION_ORDERS
 from bridgelift.master.interrupts import Interrupts, ignore_until_exit
 from bridgelift.master.results import OutputError, describe_os_error
@@ -197,10 +198,17 @@ def cmd_reference(args):
             if loaded is None:
                 return EXIT_USAGE
             sc, out, folder = loaded
-            print(f"  monolithic reference (scipy {method_of(sc)}, rtol {args.rtol:g}), output every {sc.step:g} s, "
-                  f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
             try:
-                result = api.reference(sc, out=out, rtol=args.rtol).run_result
+                kind = monolithic.reference_kind(sc)
+                how = (f"scipy {monolithic.method_of(sc)}" if kind == monolithic.BRIDGE else
+                       f"{', '.join(sc.instances)} as one Model Exchange group, {DEFAULT_SOLVER}")
+                print(f"  monolithic reference ({how}, rtol {args.rtol:g}), output every {sc.step:g} s, "
+                      f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
+                progress = Progress() if kind == monolithic.MODEL_EXCHANGE else None
+                result = api.reference(sc, out=out, rtol=args.rtol, progress=progress,
+                                       interrupts=interrupts).run_result
+                if progress is not None:
+                    progress.done()
             except scenario_mod.ScenarioError as err:
                 folder.discard()
                 print(f"error: {err}", file=sys.stderr)
@@ -523,8 +531,10 @@ def build_parser():
     run.add_argument("--no-plots", action="store_true", help="write no figures (for sweeps and scripts)")
     run.set_defaults(func=cmd_run)
 
-    ref = sub.add_parser("reference", help="solve a scenario's coupled equations as one system (scipy)")
-    ref.add_argument("scenario", help="TOML scenario file of the built-in bridge models")
+    ref = sub.add_parser("reference", help="solve a scenario's coupled equations as one system (scipy for the "
+                                           "bridge; one Model Exchange group when every FMU offers it)")
+    ref.add_argument("scenario", help="TOML scenario file of the built-in bridge models, or one whose FMUs "
+                                      "all offer Model Exchange")
     ref.add_argument("--rtol", type=_positive, default=1e-10, help="relative tolerance (default 1e-10)")
     ref.add_argument("--step", type=_seconds, help="output interval [s] (default: the scenario's step)")
     ref.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")

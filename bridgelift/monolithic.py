@@ -1,4 +1,9 @@
-"""The monolithic reference of a scenario: the same system as one ODE, solved by scipy.
+"""The monolithic reference of a scenario: the same system as one ODE.
+
+`reference_kind(sc)` decides how: a bridge of the built-in models is solved from their Python
+functions by scipy; a scenario whose instances all offer Model Exchange is integrated by the
+master as one strongly coupled group (`solve_model_exchange`: master/groups.py's
+`whole_scenario`, CVode at rtol 1e-10 by default, through the runner); any other has none.
 
 `problem(sc)` maps a scenario of the built-in bridge models (one `Mechanics` instance and one
 hydraulic instance whose model is in `coupled.PRESSURE_RATES`, connected by psi, psi_dot
@@ -19,7 +24,9 @@ import numpy as np
 from bridgelift import coupled
 from bridgelift.hydraulics import cylinder, models
 from bridgelift.validity import RegionCheck
-from bridgelift.master.results import RunResult, records, write_summary
+from bridgelift.master import groups, runner
+from bridgelift.master.integrators import DEFAULT_SOLVER
+from bridgelift.master.results import ArrayRecorder, CsvRecorder, RunResult, records, write_summary
 from bridgelift.master.scenario import ScenarioError
 from bridgelift.master.slave import typed_start
 
@@ -76,6 +83,53 @@ def roles(sc) -> tuple[dict, list[str]]:
             problems.append(f"[[connections]]: {c[0]}.{c[1]} -> {c[2]}.{c[3]} is not part of the "
                             f"monolithic model")
     return found, problems
+
+
+BRIDGE, MODEL_EXCHANGE = "bridge", "model-exchange"
+
+
+def reference_kind(sc) -> str:
+    """How scenario `sc` gets its monolithic reference: BRIDGE (a bridge of the built-in models,
+    from their Python functions) or MODEL_EXCHANGE (every instance offers Model Exchange: one
+    strongly coupled group); ScenarioError, saying why and what else to do, for any other."""
+    _, problems = roles(sc)
+    if not problems:
+        return BRIDGE
+    if groups.all_model_exchange(sc):
+        return MODEL_EXCHANGE
+    cs_only = [n for n, i in sc.instances.items() if i.model_description.modelExchange is None]
+    raise ScenarioError(sc.path, [
+        *(f"[fmus.{n}]: {sc.instances[n].fmu.name} offers no Model Exchange, so the scenario cannot be "
+          f"solved as one system" for n in cs_only),
+        f"nor is it a bridge of the built-in models ({problems[0]})",
+        "no monolithic reference: compare the co-simulation with a reference from elsewhere instead "
+        "(`bridgelift compare RUN_DIR FILE.csv`, `bridgelift study SCENARIO --reference FILE.csv`)"])
+
+
+def solve_model_exchange(sc, rtol=1e-10, out_dir=None, progress=None, interrupts=None):
+    """Integrate scenario `sc`, whose instances all offer Model Exchange, as one strongly coupled
+    group at `rtol` (`groups.whole_scenario`): (RunResult, rows, the summary's other keys), the
+    rows at the scenario's communication points with the columns `bridgelift run` records.
+
+    With `out_dir`, results.csv (as a run writes it) and summary.json go there. A solver that
+    gives up keeps the rows before it and says where and why, as a co-simulation does.
+    """
+    whole = groups.whole_scenario(sc, rtol)
+    memory = ArrayRecorder(whole.record)
+    recorders = [memory]
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        for stale in ("results.csv", "summary.json"):
+            (out / stale).unlink(missing_ok=True)
+        recorders.append(CsvRecorder(out / "results.csv", whole.record))
+    result, extra = runner.execute(whole, recorders, progress, interrupts)
+    result.algorithm = "monolithic"
+    extra["solver"] = {"method": f"one Model Exchange group of {', '.join(sc.instances)} ({DEFAULT_SOLVER})",
+                       "rtol": rtol}
+    if out_dir is not None:
+        write_summary(Path(out_dir) / "summary.json", result, extra)
+    return result, memory.data(), extra
 
 
 def method_of(sc) -> str:
