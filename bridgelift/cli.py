@@ -300,7 +300,7 @@ def cmd_study(args):
                                       orders=args.extrapolation, out=out, stop=args.stop, jobs=args.jobs,
                                       fmu_dir=args.fmu_dir, progress=lambda line: print(line, file=sys.stderr),
                                       scheduler=args.scheduler, tolerances=args.tolerances or (),
-                                      reference=reference)
+                                      reference=reference, interfaces=args.interfaces)
     except SchedulerLost as err:  # the cluster's fault, not the input's: its one line, no traceback
         print(f"error: {err}", file=sys.stderr)
         return EXIT_FAILED
@@ -555,7 +555,8 @@ def build_parser():
     cmp.set_defaults(func=cmd_compare)
 
     st = sub.add_parser("study", help="coupling error of every algorithm, extrapolation and step against the reference")
-    st.add_argument("scenario", help="TOML scenario file of the built-in bridge models")
+    st.add_argument("scenario", help="TOML scenario file of the built-in bridge models, or one whose FMUs all "
+                                     "offer Model Exchange (or any, with --reference)")
     st.add_argument("--steps", type=_list(float), default=[0.25e-3, 0.5e-3, 1e-3, 2e-3, 4e-3, 8e-3],
                     help="communication steps [s], comma-separated (default 0.25e-3,...,8e-3)")
     st.add_argument("--algorithms", type=_list(str, sorted(ALGORITHMS)), default=sorted(ALGORITHMS),
@@ -571,6 +572,10 @@ def build_parser():
                                         "default: a local cluster of --jobs processes")
     st.add_argument("--out", help="output folder (default: out/<scenario name>_study)")
     st.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
+    st.add_argument("--interfaces", type=_list(str, rules.INTERFACES),
+                    help="run every combination through these, comma-separated: co-simulation (the FMUs' own "
+                         "solvers), model-exchange (each instance integrated by the master on its own) "
+                         "(default: both when every FMU offers both, else as the scenario says)")
     st.add_argument("--reference", metavar="FILE", help="compare the runs with this reference CSV from elsewhere "
                                                         "(another tool, a paper) at their own times, instead of "
                                                         "solving the monolithic reference")

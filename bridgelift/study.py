@@ -17,12 +17,16 @@ and writes:
 An error-controlled run (a tolerance; its step is then the first step) has non-uniform
 communication points: it is compared with the reference solved at its own times.
 
-The reference is the built-in bridge's Python functions solved as one ODE
-(`bridgelift.monolithic`); or, with `reference=ReferenceFile(...)`, a CSV from elsewhere
-(another tool, a paper: `master.compare.read_reference`), which every run is compared with at
-its own points, the reference interpolated linearly onto them. Its table then has the errors
-of each compared column (`max_<instance>.<variable>`, ...) and the orders are fitted on the
-first two (`headline` in study.json).
+The reference (`bridgelift.monolithic.reference_kind`) is the built-in bridge's Python
+functions solved as one ODE; for a scenario whose FMUs all offer Model Exchange, the master's
+integration of them as one strongly coupled group at `rtol` (`ModelExchangeReference`); or,
+with `reference=ReferenceFile(...)`, a CSV from elsewhere (another tool, a paper:
+`master.compare.read_reference`). Against the latter two every run is compared at its own
+points, the reference interpolated linearly onto them; the table then has the errors of each
+compared column (`max_<instance>.<variable>`, ...) and the orders are fitted on the first two
+(`headline` in study.json). When every FMU offers both Co-Simulation and Model Exchange, each
+combination runs both ways (`interfaces`): the FMUs' own solvers, and each instance integrated
+by the master on its own (master/groups.py), so the study shows the coupling error of both.
 
 A run is stable when it completed without the master's divergence warning (see
 `monitors.DivergenceMonitor`). A failed or diverging run is a row of the table, never an
@@ -37,6 +41,8 @@ import os
 import tempfile
 import time as wallclock
 import traceback
+import dataclasses
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,6 +56,7 @@ from bridgelift.master.engine import Engine, materialize, pack
 from bridgelift.master.compare import CompareError, differences_at_run, read_reference
 from bridgelift.master.interrupts import Interrupts
 from bridgelift.master.resultsfile import read_results
+from bridgelift.master.rules import INTERFACES
 from bridgelift.master.variant import variant
 
 #: Compared variables: (column suffix, which instance role).
@@ -103,10 +110,11 @@ class Combination:
         return f"{self.algorithm}_x{self.extrapolation}_h{self.step!r}{tol}{interface}"
 
 
-def _run_one(shipped, combination):
-    """Task: run one combination of the shipped scenario; (summary dict, {file name: bytes}) or (None, error text)."""
+def _run_one(shipped, combination, rtol=None):
+    """Task: run one combination of the shipped scenario, ME instances at `rtol` unless they set
+    theirs; (summary dict, {file name: bytes}) or (None, error text)."""
     try:
-        sc = materialize(shipped)
+        sc = with_interface(materialize(shipped), combination.interface, rtol)
         with tempfile.TemporaryDirectory(prefix="bridgelift-study-") as tmp:
             simulate(sc, step=combination.step, algorithm=combination.algorithm,
                      extrapolation=combination.extrapolation, tolerance=combination.tolerance, out=tmp)
@@ -114,6 +122,25 @@ def _run_one(shipped, combination):
         return json.loads(files["summary.json"]), files
     except Exception:  # reported in the table, with its traceback's last line
         return None, traceback.format_exc(limit=3).strip().splitlines()[-1]
+
+
+def with_interface(sc, interface, rtol=None):
+    """Scenario `sc` with every instance run through `interface` ("co-simulation", or
+    "model-exchange": each integrated by the master on its own, no groups, at its own rtol or
+    else `rtol`); `sc` itself for None."""
+    if interface is None:
+        return sc
+    instances = {n: dataclasses.replace(i, interface=interface, rtol=i.rtol if i.rtol is not None else rtol)
+                 for n, i in sc.instances.items()}
+    return dataclasses.replace(sc, instances=instances, groups=[])
+
+
+def default_interfaces(sc):
+    """Both interfaces when every FMU of `sc` offers Co-Simulation and Model Exchange, else
+    (None,): the runs as the scenario says."""
+    both = all(i.model_description.coSimulation is not None and i.model_description.modelExchange is not None
+               for i in sc.instances.values())
+    return tuple(INTERFACES) if both else (None,)
 
 
 def compare(results, ref, roles):
@@ -182,6 +209,40 @@ class BridgeReference:
                 self.by_step[c.step] = _reference(self.base, c.step, self.rtol, self.progress)
             ref = self.by_step[c.step]
         return compare(results, ref, self.instances)
+
+
+class ModelExchangeReference:
+    """The monolithic reference of a scenario whose FMUs all offer Model Exchange: them as one
+    strongly coupled group at `rtol` (`monolithic.solve_model_exchange`), at each step's
+    communication points (once per step); an error-controlled run is compared with the one at
+    the finest step, interpolated linearly at its points (`compare_columns`)."""
+
+    energy = False
+
+    def __init__(self, base, rtol, progress, steps):
+        self.base, self.rtol, self.progress, self.finest = base, rtol, progress, min(steps)
+        self.keys = [f"{i}.{v}" for i, v in base.record
+                     if base.instances[i].variables[v].type in ("Real", "Float64", "Float32")]
+        self.headline = tuple(self.keys[:2])
+        self.by_step = {}
+        self.description = f"monolithic (every FMU through Model Exchange as one group, rtol {rtol:g})"
+        self.wall_time = 0.0
+
+    def columns(self, step):
+        """The reference's columns at the communication points of `step` [s] (up to where it got)."""
+        if step not in self.by_step:
+            t0 = wallclock.perf_counter()
+            result, data, _ = monolithic.solve_model_exchange(variant(self.base, step=step), self.rtol)
+            self.wall_time += wallclock.perf_counter() - t0
+            if not result.ok:
+                self.progress(f"  reference for step {step:g} s: {result.reason}; runs are compared up to "
+                              f"t={result.t_end:g} s")
+            self.by_step[step] = {name: np.asarray(data[name], float) for name in ["time", *self.keys]}
+        return self.by_step[step]
+
+    def row(self, c, results):
+        """The errors of combination c's results against the reference: a row dict."""
+        return compare_columns(results, self.columns(c.step if c.tolerance is None else self.finest))
 
 
 class FileReference:
@@ -352,7 +413,7 @@ def _reference(base, step, rtol, progress, times=None):
 
 
 def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu_dir=None, rtol=1e-10,
-              progress=print, scheduler=None, tolerances=(), engine=None, reference=None):
+              progress=print, scheduler=None, tolerances=(), engine=None, reference=None, interfaces=None):
     """Run every combination of `algorithms` x `orders` x `steps` [s] of scenario `path` into `out`,
     and, for each tolerance in `tolerances`, every `algorithms` x `orders` error-controlled
     from the first of `steps`.
@@ -362,16 +423,23 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
     cluster to run on instead; `engine`, a started `master.engine.Engine`, runs them instead
     of one started (and closed) here, so that studies in a row start their cluster once;
     `rtol` is the reference's tolerance; `reference`, a `ReferenceFile`, is a reference CSV
-    from elsewhere to compare with instead (CompareError, nothing run, if it cannot be read).
+    from elsewhere to compare with instead (CompareError, nothing run, if it cannot be read);
+    `interfaces` ("co-simulation", "model-exchange") runs every combination with each
+    (default: both when every FMU offers both, else as the scenario says).
     Returns (rows, summary). The scenario is checked first (ScenarioError, nothing run) and,
-    without `reference`, must be a bridge of built-in models, which the reference can solve. SIGINT (Ctrl-C) or
+    without `reference`, must have a monolithic reference (`monolithic.reference_kind`). SIGINT (Ctrl-C) or
     SIGTERM once the scenario is checked stops it: no new run starts, the rows so far are
     kept and study.json says `interrupted`.
     """
     out = Path(out)
     base = loader.load(path, fmu_dir, catalogue=BUILTIN, stop=stop)  # also builds the built-in FMUs, once
-    compared = (FileReference(base, reference) if reference is not None else
-                BridgeReference(base, rtol, progress))
+    if reference is not None:
+        compared = FileReference(base, reference)
+    elif monolithic.reference_kind(base) == monolithic.BRIDGE:
+        compared = BridgeReference(base, rtol, progress)
+    else:
+        compared = ModelExchangeReference(base, rtol, progress, steps)
+    interfaces = tuple(interfaces or default_interfaces(base))
     # SIGINT and SIGTERM from here on only set `received` (nothing is cut half-way, the
     # cluster's start included); the loop then stops and the rows so far are kept.
     with Interrupts() as interrupts, interrupts.deferred():
@@ -380,22 +448,23 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
         engine = Engine(scheduler, jobs or os.cpu_count() or 1).start() if own else engine
         try:
             return _run_combinations(path, base, compared, steps, algorithms, orders, out, rtol, progress,
-                                     tolerances, interrupts, engine)
+                                     tolerances, interrupts, engine, interfaces)
         finally:
             if own:
                 engine.close()
 
 
 def _run_combinations(path, base, reference, steps, algorithms, orders, out, rtol, progress, tolerances,
-                      interrupts, engine):
+                      interrupts, engine, interfaces=(None,)):
     """run_study's runs, table, summary and figures on the started `engine` once the scenario is checked."""
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("study.csv", "study.json", "error_vs_step.png", "error_vs_wall.png", "energy_residual.png"):
         (out / stale).unlink(missing_ok=True)
     # Each combination once: two runs of the same one would write into the same folder.
     combinations = list(dict.fromkeys(
-        [Combination(a, k, h) for a in algorithms for k in orders for h in steps]
-        + [Combination(a, k, steps[0], tol) for a in algorithms for k in orders for tol in tolerances]))
+        [Combination(a, k, h, None, i) for i in interfaces for a in algorithms for k in orders for h in steps]
+        + [Combination(a, k, steps[0], tol, i) for i in interfaces for a in algorithms for k in orders
+           for tol in tolerances]))
     interfaces = any(c.interface is not None for c in combinations)
     table = _Table(out / "study.csv", table_columns(reference.keys, reference.energy, interfaces))
     headline = reference.headline
@@ -403,7 +472,8 @@ def _run_combinations(path, base, reference, steps, algorithms, orders, out, rto
     t0 = wallclock.perf_counter()
     progress(f"study of {base.path}: {len(combinations)} runs {engine.describe()} -> {out}")
     # Workers get the FMUs with the scenario; each run's files come back into its folder.
-    outcomes = engine.map(_run_one, engine.share(pack(base)), combinations,
+    # ME instances integrated one by one at the reference's rtol: their error is then the coupling's.
+    outcomes = engine.map(functools.partial(_run_one, rtol=rtol), engine.share(pack(base)), combinations,
                           stop=lambda: interrupts.received is not None)
     interrupted = False
     try:
@@ -433,6 +503,7 @@ def _run_combinations(path, base, reference, steps, algorithms, orders, out, rto
                  f"{len(combinations)} runs in the table; the rest cancelled")
     (out / "study.json").write_text(json.dumps(
         {"scenario": str(path), "reference": reference.description, "reference_rtol": rtol,
+         "reference_wall_time": getattr(reference, "wall_time", None),
          "headline": list(headline), "wall_time": wallclock.perf_counter() - t0,
          "interrupted": interrupted, "pairs": summary, "adaptive": summarize_adaptive(table.rows, headline)},
         indent=2) + "\n")
