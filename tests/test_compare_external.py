@@ -2,8 +2,10 @@
 its own time column name (--time), column names (--map), header lines (--skip) and values as given,
 compared at the run's own times with the reference interpolated; one-line errors naming the file,
 the line and the column (exit 2, nothing written)."""
+import csv
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -149,3 +151,51 @@ def test_reading_options_with_a_reference_folder_are_refused(tmp_path, capsys):
     assert not out.exists()
     code, captured, out = _compare(capsys, run, ref)
     assert code == 0 and "map" not in _json(out)  # folder against folder: as before
+
+
+def test_study_against_a_reference_from_elsewhere(tmp_path, capsys):
+    """`study --reference`: the two-mass oscillator's co-simulation (the FMUs' own solvers)
+    against its exact solution written by another program every 0.5 ms under other names;
+    each run's error is its own against the exact solution, to the file's interpolation
+    (|x''| h^2 / 8 <= 10 m/s^2 x 0.1 m x (0.5 ms)^2 / 8 ~ 3e-8 m)."""
+    from bridgelift.master.resultsfile import read_results
+    from fmus.oscillator import analytic
+
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "two_mass_oscillator.toml"
+    t = np.linspace(0.0, 1.0, 2001)
+    exact = analytic(t)
+    ref = tmp_path / "exact.csv"
+    ref.write_text("# the exact solution\nseconds,pos1,vel1\n"
+                   + "".join(f"{a!r},{b!r},{c!r}\n" for a, b, c in zip(t.tolist(), exact["x1"].tolist(),
+                                                                        exact["v1"].tolist())))
+    out = tmp_path / "study"
+    code = cli.main(["study", str(scenario), "--steps", "1e-3,2e-3", "--algorithms", "jacobi", "--extrapolation", "1",
+                     "--interfaces", "co-simulation", "--stop", "1", "--jobs", "1", "--out", str(out),
+                     "--reference", str(ref), "--skip", "1", "--time", "seconds",
+                     "--map", "mass1.x1=pos1", "--map", "mass1.v1=vel1"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    summary = json.loads((out / "study.json").read_text())
+    assert summary["headline"] == ["mass1.x1", "mass1.v1"] and str(ref) in summary["reference"]
+    assert 1.8 < summary["pairs"][0]["order_mass1.x1"] < 2.2, summary["pairs"]
+    with open(out / "study.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 2 and "max_mass2.x2" not in rows[0]  # only the mapped columns
+    for r in rows:
+        run = read_results(out / "runs" / f"jacobi_x1_h{r['step']}_co-simulation" / "results.csv")
+        own = float(np.max(np.abs(run["mass1.x1"] - analytic(run["time"])["x1"])))
+        assert abs(float(r["max_mass1.x1"]) - own) < 3e-8, (r, own)
+
+
+def test_study_refuses_a_reference_file_it_cannot_read_and_runs_nothing(tmp_path, capsys):
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "two_mass_oscillator.toml"
+    ref = tmp_path / "exact.csv"
+    ref.write_text("seconds,pos1\n0,0.1\n")
+    out = tmp_path / "study"
+    code = cli.main(["study", str(scenario), "--jobs", "1", "--out", str(out), "--reference", str(ref),
+                     "--map", "mass1.x1=pos1"])
+    assert code == 2
+    assert capsys.readouterr().err.strip() == (f"error: {ref}, line 1 (the header): no 'time' column; the columns "
+                                               f"are 'seconds', 'pos1'; name the time column with --time COLUMN "
+                                               f"(or --skip the lines above the header)")
+    assert not out.exists()
