@@ -35,14 +35,14 @@ abort of the study.
 from __future__ import annotations
 
 import csv
+import dataclasses
+import functools
 import json
 import math
 import os
 import tempfile
 import time as wallclock
 import traceback
-import dataclasses
-import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,11 +52,12 @@ from bridgelift import coupled, monolithic
 from bridgelift.api import simulate
 from bridgelift.catalogue import BUILTIN
 from bridgelift.master import loader
-from bridgelift.master.engine import Engine, materialize, pack
 from bridgelift.master.compare import CompareError, differences_at_run, read_reference
+from bridgelift.master.engine import Engine, materialize, pack
 from bridgelift.master.interrupts import Interrupts
 from bridgelift.master.resultsfile import read_results
 from bridgelift.master.rules import INTERFACES
+from bridgelift.master.scenario import ScenarioError
 from bridgelift.master.variant import variant
 
 #: Compared variables: (column suffix, which instance role).
@@ -440,6 +441,12 @@ def run_study(path, *, steps, algorithms, orders, out, stop=None, jobs=None, fmu
     else:
         compared = ModelExchangeReference(base, rtol, progress, steps)
     interfaces = tuple(interfaces or default_interfaces(base))
+    missing = [f"--interfaces {i}: [fmus.{n}] {inst.fmu.name} does not offer it" for i in interfaces if i
+               for n, inst in base.instances.items()
+               if (inst.model_description.modelExchange if i == "model-exchange" else
+                   inst.model_description.coSimulation) is None]
+    if missing:
+        raise ScenarioError(base.path, missing)
     # SIGINT and SIGTERM from here on only set `received` (nothing is cut half-way, the
     # cluster's start included); the loop then stops and the rows so far are kept.
     with Interrupts() as interrupts, interrupts.deferred():

@@ -123,3 +123,17 @@ def test_the_study_measures_both_interfaces_against_the_one_group_reference(tmp_
         assert abs(float(r["max_mass1.x1"]) - exact) < BOUND["x1"], (r, exact)
     for name in ("error_vs_step.png", "error_vs_wall.png"):
         assert (out / name).stat().st_size > 10_000
+
+
+def test_a_study_through_an_interface_an_fmu_lacks_is_refused(tmp_path, capsys):
+    fmu = _without_model_exchange(reference_fmu(2, "Dahlquist"), tmp_path / "DahlquistCS.fmu")
+    scenario = tmp_path / "cs_only.toml"
+    scenario.write_text(f'[simulation]\nstep = 0.1\nstop = 1.0\n[fmus.d]\nfmu = "{fmu}"\n')
+    ref = tmp_path / "exact.csv"
+    ref.write_text("time,d.x\n0,1\n1,0.37\n")
+    out = tmp_path / "study"
+    code = cli.main(["study", str(scenario), "--interfaces", "model-exchange", "--reference", str(ref),
+                     "--jobs", "1", "--out", str(out)])
+    assert code == 2
+    assert "--interfaces model-exchange: [fmus.d] DahlquistCS.fmu does not offer it" in capsys.readouterr().err
+    assert not out.exists()
