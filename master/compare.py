@@ -36,7 +36,7 @@ def _results(folder, what):
     path = Path(folder) / "results.csv"
     if not Path(folder).is_dir():
         raise CompareError(f"{what} {folder}: not a folder; expected the output folder of a run "
-                           f"(with results.csv)")
+                           f"(with results.csv)" + (" or a reference CSV file" if what == "REFERENCE_DIR" else ""))
     if not path.is_file():
         raise CompareError(f"{what} {folder}: no results.csv in it; expected the output folder of a run")
     try:
