@@ -11,9 +11,8 @@ import sys
 import time
 from pathlib import Path
 
-from bridgelift import __version__, api, plots
+from bridgelift import __version__, api, monolithic, plots
 from bridgelift.catalogue import BUILTIN
-from bridgelift import monolithic
 from bridgelift.master import loader, rules, scenario as scenario_mod
 from bridgelift.master.acceleration import ACCELERATIONS
 from bridgelift.master.integrators import DEFAULT_SOLVER
