@@ -212,16 +212,23 @@ class BridgeReference:
         return compare(results, ref, self.instances)
 
 
+#: An error-controlled run of a Model Exchange study is compared with the reference at this
+#: fraction of the finest step, interpolated linearly at the run's points: the interpolation
+#: error, |x''| h^2 / 8, is then 64 times below that at the finest step (1e-8 m for the
+#: two-mass oscillator's x1 from 1 ms).
+REFINEMENT = 8
+
+
 class ModelExchangeReference:
     """The monolithic reference of a scenario whose FMUs all offer Model Exchange: them as one
     strongly coupled group at `rtol` (`monolithic.solve_model_exchange`), at each step's
     communication points (once per step); an error-controlled run is compared with the one at
-    the finest step, interpolated linearly at its points (`compare_columns`)."""
+    the finest step / REFINEMENT, interpolated linearly at its points (`compare_columns`)."""
 
     energy = False
 
     def __init__(self, base, rtol, progress, steps):
-        self.base, self.rtol, self.progress, self.finest = base, rtol, progress, min(steps)
+        self.base, self.rtol, self.progress, self.finest = base, rtol, progress, min(steps) / REFINEMENT
         self.keys = [f"{i}.{v}" for i, v in base.record
                      if base.instances[i].variables[v].type in ("Real", "Float64", "Float32")]
         self.headline = tuple(self.keys[:2])
