@@ -80,10 +80,10 @@ def fmi_problem(md, version=None, interface=None):
     found = fmi_version(md) if str(md.fmiVersion) in ("2.0", "3.0") else None
     if version is not None and found != version:
         return f"is FMI {md.fmiVersion}; fmi_version = {version} expects FMI {version}.0"
-    me = interface == "model-exchange" or (interface is None and md.coSimulation is None)
-    if found is not None and me and md.modelExchange is None:
-        offered = "co-simulation" if md.coSimulation is not None else "neither co-simulation nor"
-        return f"is FMI {md.fmiVersion} and offers {offered} model exchange; expected model exchange"
+    if found is not None and interface == "model-exchange" and md.modelExchange is None:
+        return f"is FMI {md.fmiVersion} without model exchange; interface = 'model-exchange' expects it"
+    me = interface == "model-exchange" or (interface is None and md.coSimulation is None
+                                           and md.modelExchange is not None)
     if found == 2 and (md.coSimulation is not None or me):
         return None
     if found == 3:
@@ -114,7 +114,7 @@ def _interface(inst):
     return md.modelExchange if inst.model_exchange else md.coSimulation
 
 
-def group_problems(tables, instances, declared) -> list:
+def read_groups(tables, instances, declared) -> list:
     """The [[groups]] entries as GroupSpecs (their members set to run through Model Exchange);
     problems go to tables.problems: names, members that exist, offer ME and are in one group only."""
     groups, member_of = [], {}
@@ -595,7 +595,7 @@ class _Checker:
         settings, where = _settings(tables, overrides)
         fmus = _Fmus(tables, self.fmu_dir, self.catalogue)
         instances = fmus.instances
-        groups = group_problems(tables, instances, fmus.declared)
+        groups = read_groups(tables, instances, fmus.declared)
         grouped = {m for g in groups for m in g.instances}
         for name, inst in instances.items():
             for key in _ME_KEYS:

@@ -2,11 +2,14 @@
 simulate_fmu, solvers, rollback under error control, mixed with co-simulation, and the errors.
 
 The ME-only FMUs are copies of the vendored Reference FMUs with <CoSimulation> taken out of
-their modelDescription.xml, made here; the two-mass oscillator FMUs are built from fmus/c/.
+their modelDescription.xml, made here; the two-mass oscillator FMUs are built from fmus/c/,
+the Switch FMU (events that chatter, fail or terminate) from tests/data/me-switch.
 """
 from __future__ import annotations
 
 import csv
+import shutil
+import subprocess
 import re
 import zipfile
 from pathlib import Path
@@ -142,6 +145,19 @@ def test_me_instances_mixed_with_co_simulation_match_the_all_co_simulation_run(t
     assert abs(errors["mixed"] - errors["cs"]) < 0.05 * errors["cs"]
 
 
+def test_me_inputs_follow_the_extrapolation_polynomial(tmp_path):
+    # Extrapolation 2: the master hands the ME instances the polynomial's derivatives
+    # (set_real_input_derivatives) and the solver evaluates it at every right-hand side.
+    errors = {}
+    for order in (0, 2):
+        sc = _oscillator(tmp_path, f"x{order}", simulation=f"extrapolation = {order}\n", mass1=ME, mass2=ME, stop=0.5)
+        result = runner.run_scenario(sc, tmp_path / f"x{order}")
+        assert result.status == "completed", result.reason
+        errors[order] = _error(*_results(tmp_path / f"x{order}"))
+    print(f"ME instances, Gauss-Seidel 1 ms, error against the analytic solution by extrapolation order: {errors}")
+    assert errors[2] < 0.01 * errors[0]
+
+
 def test_me_instances_roll_back_under_error_control(tmp_path):
     # Step doubling restores every slave's saved state twice per checked step: the ME
     # instances' FMU states, time and inputs; rejected steps are rolled back too.
@@ -231,17 +247,6 @@ def _toml(tmp_path, body, simulation="step = 0.01\nstop = 3.0\n"):
 
 # --------------------------------------------------------------------------- errors, not tracebacks
 
-def test_chattering_events_end_the_run_with_the_instance_and_time(tmp_path, monkeypatch):
-    # The ball bounces about 7 times in the first 3 s; allow 2 events per step of 3 s.
-    monkeypatch.setattr(groups, "MAX_EVENTS_PER_STEP", 2)
-    fmu = me_only(reference_fmu(2, "BouncingBall"), tmp_path / "BouncingBall.fmu")
-    result, _, rows = _run(tmp_path, f'[fmus.ball]\nfmu = "{fmu}"\n', simulation="step = 3.0\n")
-    assert result.status == "failed"
-    assert re.fullmatch(r"ball: more than 2 events in one communication step \(chattering.*\) at t=[0-9.]+ s",
-                        result.reason), result.reason
-    assert len(rows) == 1  # the start row is kept
-
-
 def test_a_solver_that_gives_up_ends_the_run_with_the_instance_and_time(tmp_path):
     # x' = -k x with k = 1e300: the derivatives overflow and CVode's error test fails.
     fmu = me_only(reference_fmu(2, "Dahlquist"), tmp_path / "Dahlquist.fmu")
@@ -270,3 +275,96 @@ def test_me_keys_are_checked(tmp_path):
     assert any(p.startswith("[fmus.d] fmu: ") and p.endswith("expected FMI 2.0 or 3.0 co-simulation or model "
                                                                "exchange") for p in problems), problems
     assert "[fmus.c] rtol: only for an instance the master integrates (interface = 'model-exchange')" in problems
+
+
+SWITCH = Path(__file__).resolve().parent / "data" / "me-switch"
+
+
+@pytest.fixture(scope="module")
+def switch_fmu(tmp_path_factory):
+    """tests/data/me-switch built into an ME-only FMI 2.0 FMU (gcc, FMPy's headers)."""
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        pytest.fail("gcc is needed to build the Switch test FMU")
+    out = tmp_path_factory.mktemp("switch")
+    binary = out / "Switch.so"
+    subprocess.run([gcc, "-shared", "-fPIC", "-O1", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
+                    str(SWITCH / "Switch.c"), "-o", str(binary)], check=True, capture_output=True)
+    fmu = out / "Switch.fmu"
+    with zipfile.ZipFile(fmu, "w") as zf:
+        zf.write(SWITCH / "modelDescription.xml", "modelDescription.xml")
+        zf.write(binary, f"binaries/{fmpy.platform}/Switch.so")
+        zf.write(SWITCH / "Switch.c", "sources/Switch.c")
+    return fmu
+
+
+def _switch(tmp_path, fmu, mode):
+    return _run(tmp_path, f'[fmus.sw]\nfmu = "{fmu}"\n[fmus.sw.parameters]\nmode = {mode}\n', name=f"mode{mode}")
+
+
+def test_a_chattering_state_event_ends_the_run(tmp_path, switch_fmu):
+    result, _, rows = _switch(tmp_path, switch_fmu, 0.0)
+    assert result.status == "failed"
+    assert re.fullmatch(r"sw: more than 1000 events in one communication step \(chattering.*\) at t=1(\.0*\d*)? s",
+                        result.reason), result.reason
+    assert len(rows) == 101  # every point up to t = 1 s kept
+
+
+def test_an_fmu_failing_in_its_event_handling_ends_the_run(tmp_path, switch_fmu):
+    result, _, rows = _switch(tmp_path, switch_fmu, 1.0)
+    assert result.status == "failed"
+    assert re.fullmatch(r"sw: fmi2NewDiscreteStates returned fmi2Error at t=1(\.0*\d*)? s; "
+                        r"FMU log: \[fmi2Error\] cannot handle the event", result.reason), result.reason
+    assert len(rows) == 101
+
+
+def test_an_event_iteration_that_does_not_converge_ends_the_run(tmp_path, switch_fmu):
+    result, _, rows = _switch(tmp_path, switch_fmu, 3.0)
+    assert result.status == "failed"
+    assert re.fullmatch(r"sw: the event iteration did not converge in 100 rounds of the discrete-state update "
+                        r"at t=1(\.0*\d*)? s", result.reason), result.reason
+    assert len(rows) == 101
+
+
+def test_an_fmu_error_inside_the_solver_ends_the_run(tmp_path, switch_fmu):
+    # Raised inside CVode's right-hand side (a ctypes callback): kept, CVode stopped, reported.
+    result, _, rows = _switch(tmp_path, switch_fmu, 4.0)
+    assert result.status == "failed"
+    assert re.fullmatch(r"sw: fmi2GetDerivatives returned fmi2Error at t=0\.5\d* s; "
+                        r"FMU log: \[fmi2Error\] no derivatives past 0\.5 s", result.reason), result.reason
+    # CVode's steps reach past the communication points: it asked at t >= 0.5 s from an earlier step.
+    assert 40 < len(rows) <= 51 and float(rows[-1][0]) < 0.5
+
+
+def test_a_terminate_request_at_an_event_ends_the_run_as_terminated(tmp_path, switch_fmu):
+    result, _, rows = _switch(tmp_path, switch_fmu, 2.0)
+    assert result.status == "terminated"
+    assert result.reason.startswith("sw requested termination at t=1"), result.reason
+    assert len(rows) == 101
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_events_set_continuous_and_discrete_inputs_of_an_me_instance_as_of_co_simulation(tmp_path, version):
+    # [[events]] set Feedthrough's inputs at 1 s: the continuous one at once, the discrete ones
+    # (Float64 discrete, Int32, Boolean) in the event mode of the next step; the outputs follow
+    # exactly as the co-simulation FMU's do.
+    cs = reference_fmu(version, "Feedthrough")
+    me = me_only(cs, tmp_path / "Feedthrough_me.fmu")
+    events = "".join(f'[[events]]\ntime = 1.0\nvariable = "f.{n}"\nvalue = {v}\n' for n, v in (
+        ("Float64_continuous_input", 2.5), ("Float64_discrete_input", 3.5), ("Int32_input", 4),
+        ("Boolean_input", "true")))
+    # g takes f's outputs through connections (set_reals and set_values at communication points).
+    chain = "".join(f'[[connections]]\nfrom = "f.{n}_output"\nto = "g.{n}_input"\n' for n in (
+        "Float64_continuous", "Float64_discrete", "Int32", "Boolean"))
+    runs = {}
+    for name, fmu in (("cs", cs), ("me", me)):
+        result, header, rows = _run(tmp_path, f'[fmus.f]\nfmu = "{fmu}"\n[fmus.g]\nfmu = "{fmu}"\n{events}{chain}',
+                                    name=name)
+        assert result.status == "completed", result.reason
+        runs[name] = (header, rows)
+    assert runs["me"] == runs["cs"]
+    header, rows = runs["me"]
+    last = dict(zip(header, rows[-1]))
+    for i in "fg":
+        assert (last[f"{i}.Float64_continuous_output"], last[f"{i}.Float64_discrete_output"],
+                last[f"{i}.Int32_output"], last[f"{i}.Boolean_output"]) == ("2.5", "3.5", "4", "1")
