@@ -231,6 +231,8 @@ class ModelExchangeReference:
         self.base, self.rtol, self.progress, self.finest = base, rtol, progress, min(steps) / REFINEMENT
         self.keys = [f"{i}.{v}" for i, v in base.record
                      if base.instances[i].variables[v].type in ("Real", "Float64", "Float32")]
+        if not self.keys:
+            raise ScenarioError(base.path, ["[record]: no Real variable to compare with the reference"])
         self.headline = tuple(self.keys[:2])
         self.by_step = {}
         self.description = f"monolithic (every FMU through Model Exchange as one group, rtol {rtol:g})"
@@ -509,7 +511,8 @@ def _run_combinations(path, base, reference, steps, algorithms, orders, out, rto
         outcomes.close()
     table.rewrite_sorted()
     summary = summarize(table.rows, headline)
-    plot_study(table.rows, out, title=base.path.stem, headline=headline[0], energy=reference.energy)
+    plot_study(table.rows, out, title=base.path.stem, headline=headline[0], energy=reference.energy,
+               unit="rad" if headline == BRIDGE_HEADLINE else column_unit(base, headline[0]))
     # A signal up to here (the figures included) is this study's interruption, never lost.
     if interrupted or interrupts.received is not None:
         interrupted = True
@@ -656,11 +659,18 @@ def error_figure(rows, xkey, ykey, ylabel, title=""):
     return fig
 
 
-def plot_study(rows, out, title="", headline="psi", energy=True):
+def column_unit(sc, column):
+    """The unit of results.csv column `column` ('<instance>.<variable>') as its FMU declares it, else 'SI'."""
+    inst, _, var = column.partition(".")
+    v = sc.instances[inst].variables.get(var) if inst in sc.instances else None
+    return getattr(v, "unit", None) or "SI"
+
+
+def plot_study(rows, out, title="", headline="psi", energy=True, unit="rad"):
     """Log-log figures of a study (`error_figure`): the max error of `headline` (a compared
     key) against step and against wall time, and the energy residual against step when
-    `energy`; their paths."""
-    label = "max |psi error| [rad]" if headline == "psi" else f"max |{headline} error| [SI]"
+    `energy`; their paths. `unit`: the headline's."""
+    label = f"max |{headline} error| [{unit}]"
     figures = [("error_vs_step.png", "step", f"max_{headline}", label),
                ("error_vs_wall.png", "wall_time", f"max_{headline}", label)]
     if energy:
