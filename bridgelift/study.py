@@ -264,9 +264,11 @@ class FileReference:
         self.columns = read_reference(reference.path, names, time=reference.time,
                                       mapping=dict(reference.mapping), skip=reference.skip)
         self.keys = [n for n in names if n in self.columns and n != "time"]
-        self.headline = tuple(self.keys[:2])
         self.roles, problems = monolithic.roles(base)
         self.energy = not problems  # a bridge: its energy residual is the run's own
+        # A bridge's headline stays psi and p1 when the file has them.
+        bridge = tuple(f"{self.roles[role]}.{v}" for v, role in VARIABLES if v in BRIDGE_HEADLINE) if self.energy else ()
+        self.headline = bridge if bridge and set(bridge) <= set(self.keys) else tuple(self.keys[:2])
         self.description = f"the file {reference.path}"
 
     def row(self, c, results):

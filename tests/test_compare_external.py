@@ -199,3 +199,28 @@ def test_study_refuses_a_reference_file_it_cannot_read_and_runs_nothing(tmp_path
                                                f"are 'seconds', 'pos1'; name the time column with --time COLUMN "
                                                f"(or --skip the lines above the header)")
     assert not out.exists()
+
+
+def test_a_bridge_study_against_its_reference_as_a_file_measures_what_it_measures_itself(built_fmus, tmp_path,
+                                                                                          capsys):
+    """The bridge's own reference written out and given back as a file from elsewhere: the same
+    errors at the same times, the headline still psi and p1, the energy residual still the run's."""
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "tmm3m_lift.toml"
+    fmu_dir = str(built_fmus["Mechanics"].parent)
+    common = ["--stop", "0.5", "--steps", "1e-3,2e-3", "--algorithms", "gauss-seidel", "--extrapolation", "0",
+              "--jobs", "1", "--fmu-dir", fmu_dir]
+    assert cli.main(["reference", str(scenario), "--stop", "0.5", "--out", str(tmp_path / "ref"), "--no-plots",
+                     "--fmu-dir", fmu_dir]) == 0
+    assert cli.main(["study", str(scenario), *common, "--out", str(tmp_path / "own")]) == 0
+    assert cli.main(["study", str(scenario), *common, "--out", str(tmp_path / "file"),
+                     "--reference", str(tmp_path / "ref" / "results.csv")]) == 0
+    assert "| observed order (mechanics.psi) | observed order (hydraulics.p1) |" in capsys.readouterr().out
+    tables = {}
+    for name in ("own", "file"):
+        with open(tmp_path / name / "study.csv", newline="") as fh:
+            tables[name] = {float(r["step"]): r for r in csv.DictReader(fh)}
+    for h in (1e-3, 2e-3):
+        own, file = tables["own"][h], tables["file"][h]
+        assert float(file["max_mechanics.psi"]) == pytest.approx(float(own["max_psi"]), rel=1e-12)
+        assert float(file["max_hydraulics.p1"]) == pytest.approx(float(own["max_p1"]), rel=1e-12)
+        assert file["energy_residual_max"] == own["energy_residual_max"]
