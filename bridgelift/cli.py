@@ -544,7 +544,8 @@ def build_parser():
     ref.set_defaults(func=cmd_reference)
 
     cmp = sub.add_parser("compare", help="difference between a run and its reference (or any two runs), "
-                                         "per variable, on the coarser file's times, and a figure of it")
+                                         "per variable, on the coarser file's times (a reference file from "
+                                         "elsewhere: on the run's), and a figure of it")
     cmp.add_argument("run_dir", help="output folder of `bridgelift run` (with results.csv)")
     cmp.add_argument("reference", help="output folder of `bridgelift reference` (default out/<name>/reference), "
                                        "or a CSV file from elsewhere (another tool, a paper), compared at the "
