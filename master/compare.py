@@ -94,9 +94,13 @@ def parse_map(items, option="--map"):
     return mapping
 
 
-def _delimiter(line):
-    """The delimiter of a CSV header line: the first of , ; and tab it has (comma when none)."""
-    return next((d for d in ",;\t" if d in line), ",")
+def _delimiter(lines):
+    """The delimiter of CSV `lines` (the header and a few rows): , ; or tab, as the csv module's
+    sniffer finds it, else the first of them the header has (comma when none)."""
+    try:
+        return csv.Sniffer().sniff("\n".join(lines), delimiters=",;\t").delimiter
+    except csv.Error:
+        return next((d for d in ",;\t" if d in lines[0]), ",")
 
 
 def _ordinal(n):
@@ -108,14 +112,14 @@ def read_reference(path, run_names, *, time="time", mapping=None, skip=0):
     compared with: {"time": t [s], <run column>: values as given}.
 
     The file's first `skip` lines are passed over, the next non-blank one names its columns
-    (delimiter , ; or tab); `time` names its time column, which must increase; `mapping`
+    (delimiter , ; or tab, `_delimiter`); `time` names its time column, which must increase; `mapping`
     ({run column: reference column}) pairs columns whose names differ, and a column with a
     run column's name is paired with it unless mapped. Only the paired columns are read (the
     others may hold text). CompareError naming the file, the line and the column otherwise.
     """
     path, mapping = Path(path), dict(mapping or {})
     try:
-        with open(path, newline="") as fh:
+        with open(path, newline="", encoding="utf-8-sig") as fh:  # -sig: a spreadsheet's byte-order mark
             text = fh.read().splitlines()
     except (OSError, UnicodeDecodeError) as err:
         raise CompareError(f"REFERENCE {path}: cannot be read: {getattr(err, 'strerror', None) or err}") from None
@@ -126,7 +130,7 @@ def read_reference(path, run_names, *, time="time", mapping=None, skip=0):
         raise CompareError(f"{path}: no header line after the {skip} skipped (the file has {len(text)} lines); "
                            f"expected a line of column names, then rows")
     n_header, header_line = lines[0]
-    delimiter = _delimiter(header_line)
+    delimiter = _delimiter([line for _, line in lines[:6]])
     header = [name.strip() for name in next(csv.reader([header_line], delimiter=delimiter))]
     where = f"{path}, line {n_header} (the header)"
     shown = ", ".join(repr(h) for h in header)

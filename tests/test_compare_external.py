@@ -75,6 +75,15 @@ def test_a_variable_step_runs_long_steps_are_not_counted_as_error(tmp_path, caps
     assert 0 < _json(out)["variables"]["m.x"]["max"] < 1.25e-5
 
 
+def test_a_spreadsheets_file_with_a_byte_order_mark_and_crlf_is_read(tmp_path, capsys):
+    run = _run_folder(tmp_path, [0.0, 1.0], {"m.x": [0.0, 1.0]})
+    ref = tmp_path / "sheet.csv"
+    ref.write_bytes("\ufefftime;\"x, in m\"\r\n0;0.5\r\n1;1.5\r\n".encode("utf-8"))
+    code, captured, out = _compare(capsys, run, ref, "--map", "m.x=x, in m")
+    assert code == 0, captured.err
+    assert _json(out)["variables"]["m.x"]["max"] == 0.5
+
+
 def test_only_the_time_both_cover_is_compared(tmp_path, capsys):
     run = _run_folder(tmp_path, [0.0, 1.0, 2.0, 3.0], {"m.x": [0.0, 1.0, 2.0, 30.0]})
     ref = tmp_path / "ref.csv"
