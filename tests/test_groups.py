@@ -5,6 +5,7 @@ an analytic solution (fmus/oscillator.py)."""
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 
 import fmpy
@@ -14,6 +15,7 @@ import pytest
 from bridgelift.catalogue import BUILTIN
 from bridgelift.fmus import oscillator
 from bridgelift.master import groups, loader, runner
+from bridgelift.master import slaves as opening
 from bridgelift.master.scenario import ScenarioError
 from bridgelift.master.slave import Slave
 from conftest import reference_fmu
@@ -56,8 +58,10 @@ def test_group_solves_the_two_mass_oscillator_as_one_ode(tmp_path):
     error = _error(header, data)
     print(f"group at rtol 1e-10 against the analytic solution: {error:.3g}")
     assert error < 1e-6  # against 0.047 N of Gauss-Seidel co-simulation at 1 ms
-    summary = (tmp_path / "out" / "summary.json").read_text()
-    assert '"mass1"' in summary and '"pair"' not in summary
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert sorted(summary["instances"]) == ["mass1", "mass2"]
+    assert summary["instances"]["mass1"]["interface"] == "model-exchange"
+    assert summary["groups"] == [{"name": "pair", "instances": ["mass1", "mass2"], "solver": "cvode", "rtol": 1e-10}]
 
 
 def test_whole_scenario_is_the_monolithic_reference_with_the_same_columns(tmp_path):
@@ -160,7 +164,7 @@ def test_groups_and_member_views_are_slaves(tmp_path):
     sc = _oscillator(tmp_path, PAIR)
     slaves = {}
     try:
-        for _, open_ in groups.openers(sc):
+        for _, open_ in opening.openers(sc):
             slaves.update(open_())
         assert sorted(slaves) == ["mass1", "mass2", "pair"]
         assert all(isinstance(s, Slave) for s in slaves.values())
@@ -168,7 +172,7 @@ def test_groups_and_member_views_are_slaves(tmp_path):
         assert pair.inputs == [] and sorted(pair.outputs) == ["mass1.v1", "mass1.x1", "mass2.F", "mass2.v2", "mass2.x2"]
         # F feeds through x1, v1, which mass1 drives inside the group: no external dependency.
         assert pair.feedthrough["mass2.F"] == set()
-        assert groups.master_connections(sc) == []
+        assert opening.master_connections(sc) == []
     finally:
         for s in slaves.values():
             s.free()
