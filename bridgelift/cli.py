@@ -12,11 +12,11 @@ import sys
 import time
 from pathlib import Path
 
-from bridgelift import __version__, api, plots
+from bridgelift import __version__, api, monolithic, plots
 from bridgelift.catalogue import BUILTIN
-from bridgelift.monolithic import method_of
 from bridgelift.master import loader, rules, scenario as scenario_mod
 from bridgelift.master.acceleration import ACCELERATIONS
+from bridgelift.master.integrators import DEFAULT_SOLVER
 from bridgelift.master.registry import ALGORITHMS, EXTRAPOLATION_ORDERS
 from bridgelift.master.interrupts import Interrupts, ignore_until_exit
 from bridgelift.master.results import OutputError, describe_os_error
@@ -198,10 +198,17 @@ def cmd_reference(args):
             if loaded is None:
                 return EXIT_USAGE
             sc, out, folder = loaded
-            print(f"  monolithic reference (scipy {method_of(sc)}, rtol {args.rtol:g}), output every {sc.step:g} s, "
-                  f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
             try:
-                result = api.reference(sc, out=out, rtol=args.rtol).run_result
+                kind = monolithic.reference_kind(sc)
+                how = (f"scipy {monolithic.method_of(sc)}" if kind == monolithic.BRIDGE else
+                       f"{', '.join(sc.instances)} as one Model Exchange group, {DEFAULT_SOLVER}")
+                print(f"  monolithic reference ({how}, rtol {args.rtol:g}), output every {sc.step:g} s, "
+                      f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
+                progress = Progress() if kind == monolithic.MODEL_EXCHANGE else None
+                result = api.reference(sc, out=out, rtol=args.rtol, progress=progress,
+                                       interrupts=interrupts).run_result
+                if progress is not None:
+                    progress.done()
             except scenario_mod.ScenarioError as err:
                 folder.discard()
                 print(f"error: {err}", file=sys.stderr)
@@ -218,11 +225,24 @@ def cmd_compare(args):
     from bridgelift.master import compare
 
     out = Path(args.out) if args.out else Path(args.run_dir) / "compare"
+    folder = None
     try:
-        columns = compare.check_folders(args.run_dir, args.reference_dir)
-        OutputFolder(out, "--out")
-        stats, grid = compare.compare(args.run_dir, args.reference_dir, out, columns)
+        mapping = compare.parse_map(args.map)
+        if Path(args.reference).is_file():
+            columns = compare.check_external(args.run_dir, args.reference, time=args.time or "time",
+                                             mapping=mapping, skip=args.skip or 0)
+        else:
+            given = [f for f, v in (("--time", args.time), ("--map", args.map), ("--skip", args.skip)) if v]
+            if given:
+                raise compare.CompareError(f"{', '.join(given)}: for a reference CSV file from elsewhere; "
+                                           f"REFERENCE {args.reference} is not a file (a folder's results.csv "
+                                           f"is read as a run's)")
+            columns = compare.check_folders(args.run_dir, args.reference)
+        folder = OutputFolder(out, "--out")
+        stats, grid = compare.compare(args.run_dir, args.reference, out, columns, mapping=mapping)
     except compare.CompareError as err:
+        if folder is not None:  # no time in common: found once the folder was made
+            folder.discard()
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
     print(f"compared {grid}")
@@ -250,6 +270,7 @@ def _list(kind, allowed=None):
 def cmd_study(args):
     """Run a coupling-error study of a scenario against its monolithic reference."""
     from bridgelift import study
+    from bridgelift.master.compare import CompareError, parse_map
     from bridgelift.master.engine import EngineError, SchedulerLost
 
     _quiet_dask()
@@ -266,30 +287,48 @@ def cmd_study(args):
     if args.jobs is not None and args.jobs < 1:
         print(f"error: --jobs: expected at least 1 process, got {args.jobs}", file=sys.stderr)
         return EXIT_USAGE
+    if args.reference is None:
+        given = [f for f, v in (("--time", args.time), ("--map", args.map), ("--skip", args.skip)) if v]
+        if given:
+            print(f"error: {', '.join(given)}: for a reference file (--reference FILE)", file=sys.stderr)
+            return EXIT_USAGE
     folder = OutputFolder(out, "--out")
     try:
+        reference = None if args.reference is None else study.ReferenceFile(
+            Path(args.reference), args.time or "time", tuple(parse_map(args.map).items()), args.skip or 0)
         rows, pairs = study.run_study(args.scenario, steps=args.steps, algorithms=args.algorithms,
                                       orders=args.extrapolation, out=out, stop=args.stop, jobs=args.jobs,
                                       fmu_dir=args.fmu_dir, progress=lambda line: print(line, file=sys.stderr),
-                                      scheduler=args.scheduler, tolerances=args.tolerances or ())
+                                      scheduler=args.scheduler, tolerances=args.tolerances or (),
+                                      reference=reference, interfaces=args.interfaces)
     except SchedulerLost as err:  # the cluster's fault, not the input's: its one line, no traceback
         print(f"error: {err}", file=sys.stderr)
         return EXIT_FAILED
-    except (scenario_mod.ScenarioError, EngineError) as err:
+    except (scenario_mod.ScenarioError, EngineError, CompareError) as err:
         folder.discard()
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
-    print("| algorithm | extrapolation | observed order (psi) | observed order (p1) | largest stable step [s] |"
-          "\n|---|---|---|---|---|")
+    written = json.loads((out / "study.json").read_text())
+    _study_table(pairs, written["headline"])
+    figures = len([p for p in out.glob("*.png")])
+    print(f"wrote {out / 'study.csv'}, {out / 'study.json'} and {_plural(figures, 'figure')}", file=sys.stderr)
+    interrupted = written["interrupted"]
+    return EXIT_OK if not interrupted and all(r["status"] != "error" for r in rows) else EXIT_FAILED
+
+
+def _study_table(pairs, headline):
+    """Print a study's observed orders (of each `headline` variable) and largest stable steps, in Markdown."""
     def show(x, fmt):
         return "-" if x is None else format(x, fmt)
 
-    for s in pairs:
-        print(f"| {s['algorithm']} | {s['extrapolation']} | {show(s['order_psi'], '.2f')} | "
-              f"{show(s['order_p1'], '.2f')} | {show(s['largest_stable_step'], 'g')} |")
-    print(f"wrote {out / 'study.csv'}, {out / 'study.json'} and 3 figures", file=sys.stderr)
-    interrupted = json.loads((out / "study.json").read_text())["interrupted"]
-    return EXIT_OK if not interrupted and all(r["status"] != "error" for r in rows) else EXIT_FAILED
+    interfaces = any("interface" in p for p in pairs)
+    print(f"|{' interface |' if interfaces else ''} algorithm | extrapolation | "
+          + "".join(f"observed order ({h}) | " for h in headline) + "largest stable step [s] |\n|"
+          + "---|" * (3 + len(headline) + interfaces))
+    for p in pairs:
+        print(f"|{' ' + p['interface'] + ' |' if interfaces else ''} {p['algorithm']} | {p['extrapolation']} | "
+              + "".join(f"{show(p[f'order_{h}'], '.2f')} | " for h in headline)
+              + f"{show(p['largest_stable_step'], 'g')} |")
 
 
 def _quiet_dask():
@@ -472,6 +511,16 @@ def _iteration_arguments(parser):
                         help="iterative algorithms: acceleration of the iterations (default none)")
 
 
+def _external_reference_arguments(parser):
+    """How a reference CSV file from elsewhere is read (master/compare.py `read_reference`)."""
+    parser.add_argument("--time", metavar="COLUMN", help="reference file: its time column [s] (default: time)")
+    parser.add_argument("--map", action="append", metavar="RUN_COLUMN=REFERENCE_COLUMN",
+                        help="reference file: compare the run's column with the reference's column of "
+                             "another name, values as given (e.g. mass1.x1=pos_7); repeat for each column")
+    parser.add_argument("--skip", type=_number(int, "a whole number"), metavar="N",
+                        help="reference file: header lines to skip above its line of column names (default 0)")
+
+
 def build_parser():
     """The argument parser of the `bridgelift` command."""
     parser = _Parser(prog="bridgelift", description=__doc__)
@@ -503,8 +552,10 @@ def build_parser():
     run.add_argument("--no-plots", action="store_true", help="write no figures (for sweeps and scripts)")
     run.set_defaults(func=cmd_run)
 
-    ref = sub.add_parser("reference", help="solve a scenario's coupled equations as one system (scipy)")
-    ref.add_argument("scenario", help="TOML scenario file of the built-in bridge models")
+    ref = sub.add_parser("reference", help="solve a scenario's coupled equations as one system (scipy for the "
+                                           "bridge; one Model Exchange group when every FMU offers it)")
+    ref.add_argument("scenario", help="TOML scenario file of the built-in bridge models, or one whose FMUs "
+                                      "all offer Model Exchange")
     ref.add_argument("--rtol", type=_positive, default=1e-10, help="relative tolerance (default 1e-10)")
     ref.add_argument("--step", type=_seconds, help="output interval [s] (default: the scenario's step)")
     ref.add_argument("--stop", type=_seconds, help="stop time [s] (overrides the scenario)")
@@ -515,14 +566,19 @@ def build_parser():
     ref.set_defaults(func=cmd_reference)
 
     cmp = sub.add_parser("compare", help="difference between a run and its reference (or any two runs), "
-                                         "per variable, on the coarser file's times, and a figure of it")
+                                         "per variable, on the coarser file's times (a reference file from "
+                                         "elsewhere: on the run's), and a figure of it")
     cmp.add_argument("run_dir", help="output folder of `bridgelift run` (with results.csv)")
-    cmp.add_argument("reference_dir", help="output folder of `bridgelift reference` (default out/<name>/reference)")
+    cmp.add_argument("reference", help="output folder of `bridgelift reference` (default out/<name>/reference), "
+                                       "or a CSV file from elsewhere (another tool, a paper), compared at the "
+                                       "run's times with --time, --map and --skip")
     cmp.add_argument("--out", help="where compare.csv, compare.json and differences.png go (default: RUN_DIR/compare)")
+    _external_reference_arguments(cmp)
     cmp.set_defaults(func=cmd_compare)
 
     st = sub.add_parser("study", help="coupling error of every algorithm, extrapolation and step against the reference")
-    st.add_argument("scenario", help="TOML scenario file of the built-in bridge models")
+    st.add_argument("scenario", help="TOML scenario file of the built-in bridge models, or one whose FMUs all "
+                                     "offer Model Exchange (or any, with --reference)")
     st.add_argument("--steps", type=_list(float), default=[0.25e-3, 0.5e-3, 1e-3, 2e-3, 4e-3, 8e-3],
                     help="communication steps [s], comma-separated (default 0.25e-3,...,8e-3)")
     st.add_argument("--algorithms", type=_list(str, sorted(ALGORITHMS)), default=sorted(ALGORITHMS),
@@ -538,6 +594,14 @@ def build_parser():
                                         "default: a local cluster of --jobs processes")
     st.add_argument("--out", help="output folder (default: out/<scenario name>_study)")
     st.add_argument("--fmu-dir", help="where built-in FMUs are built and cached (default: user cache folder)")
+    st.add_argument("--interfaces", type=_list(str, rules.INTERFACES),
+                    help="run every combination through these, comma-separated: co-simulation (the FMUs' own "
+                         "solvers), model-exchange (each instance integrated by the master on its own) "
+                         "(default: both when every FMU offers both, else as the scenario says)")
+    st.add_argument("--reference", metavar="FILE", help="compare the runs with this reference CSV from elsewhere "
+                                                        "(another tool, a paper) at their own times, instead of "
+                                                        "solving the monolithic reference")
+    _external_reference_arguments(st)
     st.set_defaults(func=cmd_study)
 
     sw = sub.add_parser("sweep", help="run a scenario for many parameter values on Dask and tabulate metrics")
