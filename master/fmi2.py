@@ -112,7 +112,7 @@ class FmuSlave(FmiSlave):
 
     def _describe(self, md, variables: dict) -> None:
         super()._describe(md, variables)
-        self.provides_directional_derivative = bool(md.coSimulation.providesDirectionalDerivative)
+        self.provides_directional_derivative = bool(getattr(md, self.INTERFACE).providesDirectionalDerivative)
         """True if `directional_derivative` works (master/loops.py uses it for a loop's Jacobian)."""
 
     def _bind(self, dll) -> None:

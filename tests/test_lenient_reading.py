@@ -142,7 +142,8 @@ def test_no_usable_interface_is_refused(tmp_path, capsys):
     fmu = patched(reference_fmu(2, "BouncingBall"), tmp_path / "BouncingBall.fmu",
                   lambda xml: re.sub(r"\s*<(CoSimulation|ModelExchange)\b.*?</\1>", "", xml, flags=re.S))
     err = refused(tmp_path, capsys, scenario(tmp_path, fmu))
-    assert f"[fmus.ball] fmu: {fmu} is FMI 2.0 without co-simulation; expected FMI 2.0 or 3.0 co-simulation" in err
+    assert (f"[fmus.ball] fmu: {fmu} is FMI 2.0 without co-simulation or model exchange; "
+            f"expected FMI 2.0 or 3.0 co-simulation or model exchange") in err, err
 
 
 def test_a_variable_that_does_not_exist_is_refused(tmp_path, capsys):

@@ -637,8 +637,11 @@ def test_fmu_slave_refuses_what_it_cannot_run(gain_fmu, tmp_path):
              "v1.fmu": (md.replace('fmiVersion="2.0"', 'fmiVersion="1.0"'),
                         "cannot run here: modelDescription.xml says fmiVersion")}
     for name, (text, message) in cases.items():
-        with zipfile.ZipFile(tmp_path / name, "w") as z:
+        with zipfile.ZipFile(gain_fmu) as src, zipfile.ZipFile(tmp_path / name, "w") as z:
             z.writestr("modelDescription.xml", text)
+            for item in src.infolist():  # its binary: an ME-only FMU is runnable, but not by FmuSlave
+                if item.filename != "modelDescription.xml":
+                    z.writestr(item, src.read(item.filename))
         with pytest.raises(ValueError, match=message) as info:
             FmuSlave(tmp_path / name, "x")
         assert name in str(info.value)
