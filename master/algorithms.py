@@ -598,6 +598,13 @@ class CouplingAlgorithm:
                 node.history.clear()
                 node.history.extend(history)
 
+    def restart_extrapolation(self) -> None:
+        """Forget the outputs' earlier points: the extrapolations start again from the current one,
+        as at the start of a run (after a discontinuity, which a polynomial through it would carry on)."""
+        for node in self.nodes:
+            if node.history is not None:
+                node.history.clear()
+
     def read_along(self, columns: Iterable[tuple[str, str]]) -> None:
         """Read the Real variables `columns` ((instance, name)) of every slave that has connected
         outputs together with those, in the same batched get, from now on.

@@ -30,10 +30,11 @@ from dataclasses import dataclass
 
 from typing import Callable, Mapping, Sequence
 
+from .discontinuity import SlopeTest
 from .indicators import ConnectionDefect, EnergyResidual, StepDoubling, single_attempt
 from . import rules
 from .rollback import CouplingNotConverged, Snapshot, enable_rollback, missing_state_support
-from .slave import ConfigurationError, UnknownVariableError, format_time
+from .slave import ConfigurationError, FmuError, UnknownVariableError, format_time
 from .timegrid import TICKS_PER_SECOND, NonFiniteError, TimeGrid, to_ticks
 
 SAFETY = 0.9
@@ -48,6 +49,14 @@ DEFAULT_STEP_MIN = 1e-6
 FIXED_STEP_WARNING = 0.05
 """A fixed-step run warns once its connection defect (master/indicators.py), relative to
 the values' scale, passes this: the inputs a step used were 5 % off what the sources did."""
+UNMET_TIMES = 100
+"""summary.json lists the ends of the first this many steps the tolerance was not kept in
+(and of the discontinuities located); `tolerance_unmet_steps` counts them all."""
+JUMP_SHARE = 0.1
+"""Of the tolerance, what one discontinuity located to within step_min may add to the outputs'
+error (step doubling's estimate of that step, in absolute terms)."""
+DISCARD = 2
+"""fmi2Discard and fmi3Discard: the FMU could not take the step (and asks no termination)."""
 
 
 @dataclass(frozen=True)
@@ -67,6 +76,8 @@ class StepControl:
     power_bond: tuple | None = None
     check_every: int = 1
     """Estimate the error on every n-th step only (step doubling); the steps between keep the step."""
+    slope_test: bool = True
+    """The second test (master/discontinuity.py): halve a step in which an output jumped."""
 
 
 class PIController:
@@ -200,8 +211,22 @@ class ErrorControlled:
         self.rollback = not self.no_states
         self.attempt = getattr(indicator, "attempt", None) or single_attempt(indicator, algorithm)
         self.every, self.since_check = max(int(control.check_every), 1), 0
-        self.summary_keys = {"tolerance": control.tolerance, "error_indicator": control.indicator}
-        """What this policy adds to the summary's stepping keys."""
+        self.slope = SlopeTest(algorithm) if control.slope_test else None
+        # The slaves that announce their next time event (Model Exchange instances).
+        self.announced = [f for s in slaves.values() if (f := getattr(s, "next_event_time", None)) is not None]
+        self.unmet: list[float] = []  # ends [s] of the accepted steps the tolerance was not kept in
+        self.located: list[float] = []  # ends [s] of the steps a discontinuity was located in
+        self.n_unmet = 0
+
+    @property
+    def summary_keys(self) -> dict:
+        """What this policy adds to the summary's stepping keys: the tolerance, the indicator and
+        whether the tolerance was kept (`tolerance_met`, and where not: `tolerance_unmet_times` [s],
+        the first UNMET_TIMES of them), the discontinuities located (`discontinuities` [s])."""
+        return {"tolerance": self.control.tolerance, "error_indicator": self.control.indicator,
+                "slope_test": self.slope is not None, "tolerance_met": not self.n_unmet,
+                "tolerance_unmet_steps": self.n_unmet, "tolerance_unmet_times": self.unmet,
+                "discontinuities": self.located}
 
     def start(self, tick: int) -> None:
         """Initialization is done; the run starts at `tick` [ns]."""
@@ -219,23 +244,31 @@ class ErrorControlled:
                       f"order in the step, so tolerance {tol:g} may need very small steps; "
                       f"extrapolation 1 or 2 makes it second order and the steps far longer")
         self.indicator.start(tick / TICKS_PER_SECOND)
+        if self.slope is not None:
+            self.slope.start(tick / TICKS_PER_SECOND)
 
     def step(self, tick: int) -> tuple[int, list]:
         """Take one accepted step from `tick` [ns], retried smaller while rejected; (its end tick, the
         values sampled there). Raises what a fixed step would (FmuError, ...) when it cannot retry."""
-        tps, tol, stats, algorithm = TICKS_PER_SECOND, self.control.tolerance, self.stats, self.algorithm
+        tps, tol, stats, algorithm, slope = TICKS_PER_SECOND, self.control.tolerance, self.stats, self.algorithm, self.slope
         limit = self.stop
         for next_tick in self.limits:
             n = next_tick(tick)
             if n is not None and n < limit:
                 limit = n
+        for announced in self.announced:
+            t_event = announced()
+            if t_event is not None and tick < (n := to_ticks(t_event)) < limit:
+                limit = n
         h = self.h
         rejected_here = False
         checking = self.since_check == 0
+        s = 0.0
         while True:
             h_try = min(h, limit - tick)
             t, dt = tick / tps, h_try / tps
             snapshot = Snapshot(self.slaves, algorithm) if self.rollback else None
+            retry = snapshot is not None and h_try > self.h_min
             try:
                 try:
                     if checking:
@@ -243,29 +276,64 @@ class ErrorControlled:
                     else:
                         algorithm.step(t, dt)
                         err = None
-                    if err is not None and not err <= 1.0 and self.rollback and h_try > self.h_min:
+                    if err is not None and not err <= 1.0 and retry:
                         raise _Retry(err)
+                    if slope is not None:
+                        s = slope.measure(t, dt)
+                        if not s <= slope.limit and retry:
+                            raise _Retry(None)
                     values = self.sample((tick + h_try) / tps)
-                except (CouplingNotConverged, NonFiniteError, _Retry) as e:
-                    if snapshot is None or h_try <= self.h_min:
+                except (CouplingNotConverged, NonFiniteError, _Retry, FmuError) as e:
+                    discarded = isinstance(e, FmuError) and discarded_step(e)
+                    if isinstance(e, FmuError) and not discarded:
                         raise
-                    err = e.err if isinstance(e, _Retry) else math.inf
+                    if not retry:
+                        if discarded and snapshot is not None:
+                            raise StepDiscarded(e, self.h_min / tps) from None
+                        raise
                     snapshot.restore()
                     stats.rejected += 1
                     rejected_here = checking = True
-                    h = max(self.h_min, round(h_try * self.controller.factor(err, False, True)))
+                    if isinstance(e, _Retry) and e.err is not None:
+                        h = round(h_try * self.controller.factor(e.err, False, True))
+                    elif discarded or isinstance(e, _Retry):
+                        # The FMU asked for a shorter step, or an output jumped inside this one:
+                        # neither says by how much, so halve (bisection locates a jump).
+                        h = h_try // 2
+                    else:
+                        h = round(h_try * self.controller.factor(math.inf, False, True))
+                    h = max(self.h_min, h)
                     continue
             finally:
                 if snapshot is not None:
                     snapshot.free()
             break
         end = tick + h_try
-        stats.accept(end / tps, dt, 0.0 if err is None else err * tol)
-        self.indicator.accept(end / tps)
+        t_end = end / tps
+        stats.accept(t_end, dt, 0.0 if err is None else err * tol)
+        self.indicator.accept(t_end)
+        unmet = err is not None and not err <= 1.0
+        if slope is not None:
+            if not s <= slope.limit:
+                if self.rollback:  # halved down to step_min: located there
+                    if len(self.located) < UNMET_TIMES:
+                        self.located.append(t_end)
+                    slope.restart(t_end)
+                    algorithm.restart_extrapolation()
+                    unmet = unmet and not self._within_jump_share(err, dt)
+                else:  # could not retry: the jump's error is unknown
+                    unmet = True
+                    slope.accept(t_end)
+            else:
+                slope.accept(t_end)
+        if err is not None and not err <= 1.0 and unmet:
+            stats.over_tolerance += 1
+        if unmet:
+            self.n_unmet += 1
+            if len(self.unmet) < UNMET_TIMES:
+                self.unmet.append(t_end)
         self.since_check = 0 if rejected_here else (self.since_check + 1) % self.every
         if err is not None:
-            if not err <= 1.0:
-                stats.over_tolerance += 1
             factor = self.controller.factor(err, True, rejected_here)
             proposal = min(max(round(h_try * factor), self.h_min), self.h_max)
             # A step cut short to land on an event or the stop says little about the next.
@@ -273,21 +341,54 @@ class ErrorControlled:
         self.h = h
         return end, values
 
+    def _within_jump_share(self, err: float, h: float) -> bool:
+        # A jump located to within step_min adds a local error that does not shrink with the step,
+        # so the per-unit-step indicator always exceeds the tolerance there; step doubling's
+        # estimate in absolute terms (relative to the scale, not per unit step) is what it adds
+        # to the outputs' error, and it gets JUMP_SHARE of the tolerance.
+        indicator = self.indicator
+        if not isinstance(indicator, StepDoubling):
+            return False
+        return err * max(h, indicator.h_ref) / indicator.span <= JUMP_SHARE
+
     def finish(self) -> None:
-        """The last step is done: one warning if steps above the tolerance were accepted."""
+        """The last step is done: one warning if the tolerance was not kept everywhere."""
         stats, tol = self.stats, self.control.tolerance
-        if stats.over_tolerance:
-            self.warn(f"{stats.over_tolerance} accepted steps were above the tolerance {tol:g} "
-                      f"(largest indicator {stats.indicator_max:.3g} at t={stats.indicator_time:g} s)"
-                      + ("" if self.rollback else "; without rollback they could not be retried")
-                      + (f"; the step was at step_min {self.h_min / TICKS_PER_SECOND:g} s" if self.rollback else ""))
+        if not self.n_unmet:
+            return
+        over, flagged = stats.over_tolerance, self.n_unmet - stats.over_tolerance
+        why = []
+        if over:
+            why.append(f"{over} accepted step{'s' if over != 1 else ''} above it (largest indicator "
+                       f"{stats.indicator_max:.3g} at t={stats.indicator_time:g} s), "
+                       + (f"at step_min {self.h_min / TICKS_PER_SECOND:g} s" if self.rollback else
+                          "which without rollback could not be retried"))
+        if flagged:
+            why.append(f"{flagged} step{'s' if flagged != 1 else ''} in which an output jumped "
+                       f"(slope test) that without rollback could not be retried")
+        times = ", ".join(f"{t:g}" for t in self.unmet[:5]) + (", ..." if self.n_unmet > 5 else "")
+        self.warn(f"tolerance {tol:g} not met: {'; '.join(why)}; at t = {times} s (summary.json "
+                  f"tolerance_unmet_times)")
 
 
 class _Retry(Exception):
-    """The step's error `err` is above the tolerance: roll back and retry."""
+    """The step's error `err` is above the tolerance (None: an output jumped): roll back and retry."""
 
-    def __init__(self, err: float):
+    def __init__(self, err: float | None):
         self.err = err
+
+
+def discarded_step(error: FmuError) -> bool:
+    """True if `error` is a DoStep that returned Discard (a terminate request raises TerminateRequest)."""
+    return error.status == DISCARD and error.call.endswith("DoStep")
+
+
+class StepDiscarded(FmuError):
+    """An FMU discarded the step even at step_min [s]: the error-controlled run ends there."""
+
+    def __init__(self, error: FmuError, step_min: float):
+        super().__init__(error.instance, error.call, error.time, error.status, error.log)
+        self.args = (f"{error}; the step was retried smaller down to step_min {step_min:g} s",)
 
 
 def step_policy(control: StepControl | None, grid: TimeGrid, slaves: Mapping, algorithm,
