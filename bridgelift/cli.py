@@ -170,7 +170,9 @@ def cmd_run(args):
             step = (f"step {sc.step:g} s" if sc.tolerance is None else
                     f"error-controlled step (tolerance {sc.tolerance:g}, {sc.error_indicator} indicator, "
                     f"first step {sc.step:g} s)")
-            print(f"  {sc.algorithm}, {step}, extrapolation order {sc.extrapolation}, "
+            extrapolation, chosen = sc.run_extrapolation()
+            print(f"  {sc.algorithm}, {step}, extrapolation order {extrapolation}"
+                  f"{f' ({chosen})' if chosen else ''}, "
                   f"{sc.start:g} s to {sc.stop:g} s -> {out}", file=sys.stderr)
             if sc.algorithm_options():
                 print(f"  {', '.join(f'{k} {v}' for k, v in sc.algorithm_options().items())}", file=sys.stderr)

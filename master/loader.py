@@ -127,4 +127,6 @@ def _ssp(path, ssp_path, settings, overrides, catalogue):
     for k in keys:
         if settings.get(k) is not None:
             setattr(sc, k, settings[k])
+    if settings.get("extrapolation") is not None:
+        sc.extrapolation_given = True
     return sc

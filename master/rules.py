@@ -216,6 +216,26 @@ def tolerance(value, key) -> list[str]:
         f"{key}: expected a number between 0 and 1, got {value!r}"])
 
 
+TOLERANCE_EXTRAPOLATION = 2
+"""The input-extrapolation order of an error-controlled run that was given none. Zero-order
+hold makes the coupling first order in the step: on the 20 s lift at tolerance 1e-4 it took
+196 775 accepted steps, extrapolation 2 took 1811 (issue 21)."""
+
+
+def run_extrapolation(extrapolation, given, tolerance) -> tuple[int, str | None]:
+    """The global input-extrapolation order a run uses, and why when this rule chose it.
+
+    `extrapolation` is the scenario's order, `given` whether the user gave one (command line,
+    API, [simulation], or on a connection); with a `tolerance` and none given the run takes
+    TOLERANCE_EXTRAPOLATION, else the scenario's. Returns (order, note or None).
+    """
+    if tolerance is None or given:
+        return extrapolation, None
+    return TOLERANCE_EXTRAPOLATION, (
+        f"extrapolation {TOLERANCE_EXTRAPOLATION} chosen for the tolerance (no order given; "
+        f"extrapolation 0 keeps zero-order hold)")
+
+
 def check_every(value, key) -> list[str]:
     """Estimate the error on every n-th step: a whole number, at least 1."""
     if value is None:

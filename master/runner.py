@@ -100,10 +100,12 @@ def execute(sc, observers, progress=None, interrupts=None,
     other keys). `interrupts` and `monitors` as for run_scenario."""
     slaves = {}
     snapshot = ParameterSnapshot(slaves)
+    extrapolation, chosen = sc.run_extrapolation()
     extra = {
         "scenario": str(sc.path),
         "description": sc.description,
-        "extrapolation": sc.extrapolation,
+        "extrapolation": extrapolation,
+        "extrapolation_chosen": chosen,  # why, when rules.run_extrapolation chose it; else None
         "algorithm_options": sc.algorithm_options(),
         "instances": {n: {"fmu": str(i.fmu.resolve())} for n, i in sc.instances.items()},
     }
@@ -117,7 +119,7 @@ def execute(sc, observers, progress=None, interrupts=None,
             slaves,
             sc.master_connections(),
             algorithm=sc.algorithm, grid=grid, order=sc.order,
-            extrapolation=sc.extrapolation,
+            extrapolation=extrapolation,
             parameters={n: i.parameters for n, i in sc.instances.items()},
             start_values={n: i.start for n, i in sc.instances.items()},
             events=[Event(*e) for e in sc.events],

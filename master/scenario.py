@@ -15,6 +15,7 @@ from .algorithms import Connection
 from .registry import ALGORITHMS
 from .iterative import IterativeCoupling
 from .stepcontrol import StepControl
+from . import rules
 from .rules import cut
 from .timegrid import TimeGrid
 
@@ -75,6 +76,7 @@ class Scenario:
     record: list  # of (instance, variable)
     events: list  # of (time, instance, variable, value)
     extrapolation: int = 0  # global input-extrapolation order
+    extrapolation_given: bool = True  # by the user (file, command line, API, a connection): see run_extrapolation
     connection_extrapolation: dict = field(default_factory=dict)  # connection tuple -> own order
     iteration_tolerance: float | None = None  # the iterative algorithms' settings (None: their default)
     max_iterations: int | None = None
@@ -103,6 +105,11 @@ class Scenario:
         """The connections as the master's `Connection`s, each with its own extrapolation order."""
         return [Connection(*c, self.connection_extrapolation.get(c), self.connection_nominal.get(c))
                 for c in self.connections]
+
+    def run_extrapolation(self) -> tuple[int, str | None]:
+        """The global extrapolation order the run uses and, when the rule chose it, why
+        (rules.run_extrapolation: 2 with a tolerance and no order given)."""
+        return rules.run_extrapolation(self.extrapolation, self.extrapolation_given, self.tolerance)
 
     def step_control(self):
         """The run's stepcontrol.StepControl, or None for a fixed step."""

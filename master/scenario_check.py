@@ -569,6 +569,9 @@ class _Checker:
                       step=float(settings["step"]), start=float(settings["start"]),
                       stop=float(settings["stop"]), order=order, record=record,
                       events=sorted(events, key=lambda e: e[0]), extrapolation=settings["extrapolation"],
+                      extrapolation_given=(where["extrapolation"].startswith("--")
+                                           or "extrapolation" in tables.data.get("simulation", {})
+                                           or bool(refs.connection_extrapolation)),
                       connection_extrapolation=refs.connection_extrapolation,
                       connection_nominal=refs.connection_nominal,
                       tolerance=settings["tolerance"], step_min=settings["step_min"],

@@ -95,6 +95,8 @@ def variant(sc, *, parameters=None, **settings):
         raise ScenarioError(sc.path, problems)
     new = dataclasses.replace(sc, instances=instances, **{k: float(v) if k in ("step", "stop") else v
                                                           for k, v in settings.items()})
+    if "extrapolation" in settings:
+        new.extrapolation_given = True
     # The checks that span instances, as load() makes them.
     problems = (shared_parameters(instances, sc.connections, sc.catalogue) + builtin_parameters(instances, sc.catalogue)
                 + state_support(instances, new.algorithm, "algorithm") + _event_problems(new)
