@@ -17,6 +17,12 @@ GROWTH_SWINGS = 6
 GROWTH_FACTOR = 4.0
 #: Swings smaller than this fraction of the largest magnitude the signal has had are noise.
 SIGNIFICANT = 1e-3
+#: Growing swings are the coupling's only if the step policy's error indicator (a fixed step's
+#: connection defect, an error-controlled step's estimate) reached this during the growth:
+#: an output that grows because its inputs do, with the coupling resolving it, has a small
+#: indicator; a coupling past its stability limit has the inputs it gives off by a good part
+#: of their scale. Measured: see DivergenceMonitor.
+UNSTABLE_INDICATOR = 0.02
 
 
 class SwingTracker:
@@ -110,13 +116,16 @@ class SwingTracker:
 
 
 class DivergenceMonitor(BlockObserver):
-    """Warns (once per output) when a connected output oscillates with a steadily growing amplitude.
+    """Warns (once per output) when a connected output oscillates with a steadily growing amplitude
+    that the coupling causes.
 
     How an explicit coupling past its stability limit looks, judged by each output's swings
-    between extrema (see SwingTracker). Physics that really oscillates with a growing
-    amplitude is flagged too; the warning says what was seen, the user judges. Measured on
-    the bridge (docs/fidelity.md): silent for Gauss-Seidel at every step up to 50 ms and for
-    Jacobi up to 8 ms; it warns for Jacobi from 12 ms on. It sees the points in blocks
+    between extrema (see SwingTracker), and only where the step policy's error indicator
+    reached UNSTABLE_INDICATOR during the growth: physics that oscillates with a growing
+    amplitude (an input that grows on purpose) and that the coupling resolves is not flagged.
+    The advice names what this run can change (`advice`). Measured on the bridge
+    (docs/fidelity.md): silent for Gauss-Seidel at every step up to 50 ms and for Jacobi up to
+    8 ms; it warns for Jacobi from 12 ms on. It sees the points in blocks
     (results.BlockObserver), each output's block as one numpy array.
     """
 
@@ -131,6 +140,8 @@ class DivergenceMonitor(BlockObserver):
         self.picks = [itemgetter(i) for i in execution.positions(columns)]
         start = execution.reader(columns)()
         self.trackers = [SwingTracker(execution.time, u) for u in start]
+        self.recent = execution.policy.stats.recent
+        self.advice = advice(execution)
         self.warned: set[str] = set()
         self.regions: list[dict] = []
         """{"what", "from", "to"} [s]: where each warned output's swings grew (for the figures)."""
@@ -144,8 +155,32 @@ class DivergenceMonitor(BlockObserver):
         for k, j, t0, what in sorted(found):
             name = self.names[j]
             if name not in self.warned:
+                indicator = self._indicator(t0, times[k])
+                if not indicator >= UNSTABLE_INDICATOR:
+                    continue  # the coupling resolves it: the physics grows
                 self.warned.add(name)
                 self.regions.append({"what": f"{name} unstable", "from": t0, "to": times[k]})
                 self.execution.warn(f"coupling looks unstable: {name} oscillates with a growing "
-                                    f"amplitude ({what}); use a smaller step, gauss-seidel or input "
-                                    f"extrapolation")
+                                    f"amplitude ({what}) and the coupling error indicator reached "
+                                    f"{indicator:.3g}; {self.advice}")
+
+    def _indicator(self, t0: float, t1: float) -> float:
+        """The largest error indicator of the steps ending in [t0, t1] [s] still kept (0 if none)."""
+        return max((v for t, v in self.recent if t0 <= t <= t1), default=0.0)
+
+
+def advice(execution) -> str:
+    """What a run of `execution` (an Execution) that went unstable can change, in its own terms."""
+    algorithm = execution.algorithm
+    name = algorithm.name
+    controlled = hasattr(execution.policy, "control")
+    options = ["a smaller tolerance or step_max" if controlled else "a smaller step (or a tolerance)"]
+    if name in ("jacobi", "iterative-jacobi"):
+        options.append(name.replace("jacobi", "gauss-seidel"))
+    order = max((algorithm.order_of(c) for c in algorithm.connections), default=0)
+    if order:
+        options.append(f"a lower extrapolation order than {order} (extrapolation narrows the stable steps "
+                       f"of a stiff coupling)")
+    if not name.startswith("iterative"):
+        options.append(f"iterative-{name}")
+    return "try " + ", ".join(options[:-1]) + f" or {options[-1]}" if len(options) > 1 else "try " + options[0]

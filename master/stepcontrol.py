@@ -26,6 +26,7 @@ Steps are integer ticks of 1 ns and are cut to land exactly on event times and t
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from typing import Callable, Mapping, Sequence
@@ -106,7 +107,11 @@ class PIController:
 
 
 class StepStatistics:
-    """Accepted and rejected steps, the step sizes used [s] and the largest indicator."""
+    """Accepted and rejected steps, the step sizes used [s] and the largest indicator; `recent`
+    holds (end [s], indicator) of the latest RECENT accepted steps (for the divergence monitor)."""
+
+    RECENT = 2048
+    """Steps `recent` keeps: more than the points an execution hands its block observers at once."""
 
     def __init__(self):
         self.accepted = self.rejected = self.over_tolerance = 0
@@ -115,10 +120,13 @@ class StepStatistics:
         self.h_sum = 0.0
         self.indicator_max = 0.0
         self.indicator_time = None
+        self.recent: deque[tuple[float, float]] = deque(maxlen=self.RECENT)
+        self._keep = self.recent.append
 
     def accept(self, t_end: float, h: float, indicator: float) -> None:
         """A step of h [s] ending at t_end [s] with this indicator value was accepted."""
         self.accepted += 1
+        self._keep((t_end, indicator))
         if h < self.h_min:  # min() and max() without the calls: a per-step path
             self.h_min = h
         if h > self.h_max:

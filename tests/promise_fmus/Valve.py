@@ -1,8 +1,9 @@
-"""Valve: u = G cmd(t) + z, z' = -b z + c x, cmd 1 on [t_on, t_off) (bridgelift test FMU).
+"""Valve: u = G cmd(t) + k t sin(omega t) + z, z' = -b z + c x (bridgelift test FMU).
 
-Built at test time by tests/test_error_promise.py (pythonfmu). The command steps at t_on
-and t_off inside the FMU: the master is not told when. z is integrated exactly over a
-step with the input x held; u is the value at the step's end.
+Built at test time by tests/test_error_promise.py (pythonfmu). The command cmd is 1 on
+[t_on, t_off), else 0: it steps inside the FMU, and the master is not told when; k [1/s]
+adds a sinusoid whose amplitude grows on purpose. z is integrated exactly over a step with
+the input x held; u is the value at the step's end.
 """
 import math
 
@@ -10,7 +11,7 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 
 
 class Valve(Fmi2Slave):
-    """A valve command that steps at times only the FMU knows, plus a lag z of the input x [1]."""
+    """A valve command that steps at times only the FMU knows, a growing sinusoid and a lag z of x [1]."""
 
     author = "bridgelift developers"
     description = "u = G cmd(t) + z, z' = -b z + c x"
@@ -18,8 +19,9 @@ class Valve(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.b, self.c, self.G, self.t_on, self.t_off = 0.5, -1.0, 3.0, 2.0, 6.0
+        self.k, self.omega = 0.0, 2.0
         self.x, self.z, self.u, self.t = 0.0, 0.0, 0.0, 0.0
-        for name in ("b", "c", "G", "t_on", "t_off"):
+        for name in ("b", "c", "G", "t_on", "t_off", "k", "omega"):
             self.register_variable(Real(name, causality=Fmi2Causality.parameter,
                                         variability=Fmi2Variability.fixed))
         self.register_variable(Real("x", causality=Fmi2Causality.input))
@@ -29,8 +31,8 @@ class Valve(Fmi2Slave):
         self.register_variable(Real("t", causality=Fmi2Causality.local))
 
     def command(self, t):
-        """The valve command at time t [s]: 1 on [t_on, t_off), else 0."""
-        return 1.0 if self.t_on <= t < self.t_off else 0.0
+        """What u holds besides z at time t [s]: G on [t_on, t_off), plus the growing sinusoid."""
+        return (self.G if self.t_on <= t < self.t_off else 0.0) + self.k * t * math.sin(self.omega * t)
 
     def to_xml(self, model_options=dict()):
         """The model description, with no output depending directly on an input."""
@@ -40,7 +42,7 @@ class Valve(Fmi2Slave):
         return root
 
     def exit_initialization_mode(self):
-        self.u = self.G * self.command(self.t) + self.z
+        self.u = self.command(self.t) + self.z
 
     def setup_experiment(self, start_time, stop_time, tolerance):
         self.t = start_time
@@ -49,5 +51,5 @@ class Valve(Fmi2Slave):
         decay = math.exp(-self.b * step_size)
         self.z = self.z * decay + self.c * self.x / self.b * (1.0 - decay)
         self.t = current_time + step_size
-        self.u = self.G * self.command(self.t) + self.z
+        self.u = self.command(self.t) + self.z
         return True
