@@ -18,8 +18,9 @@ so far). A smooth output departs from the line by about |y''| h^2 / 2, which a s
 enough makes as small as wanted; an output that jumps by J departs by J whatever the step.
 A step with s above `limit` is rejected and halved (ErrorControlled), so a jump is located to
 within step_min; a smooth output only ever limits the step. Measured (docs/scenarios.md):
-limit 0.05 flags no step of the 20 s lift at tolerance 1e-4 and locates every valve step of
-tests/test_error_promise.py.
+on the 20 s lift and its three variants the largest s is 5.7e-4 at tolerance 1e-4 and 5.2e-3
+at 1e-3, so the limit 0.05 flags none of their steps; the valve steps of
+tests/test_error_promise.py give s of about 0.5, and every one is located.
 
 After a located discontinuity `restart(t)` forgets the points before it: the line through
 the jump would predict a slope of J / step_min afterwards.

@@ -219,7 +219,7 @@ def tolerance(value, key) -> list[str]:
 TOLERANCE_EXTRAPOLATION = 2
 """The input-extrapolation order of an error-controlled run that was given none. Zero-order
 hold makes the coupling first order in the step: on the 20 s lift at tolerance 1e-4 it took
-196 775 accepted steps, extrapolation 2 took 1811 (issue 21)."""
+196 775 accepted steps (issue 21), extrapolation 2 takes 1857."""
 
 
 def run_extrapolation(extrapolation, given, tolerance) -> tuple[int, str | None]:

@@ -13,15 +13,22 @@ indicator):
   the memory of saved states is bounded by one FMU state per slave);
 - err > 1, or the algorithm raised `CouplingNotConverged`, or a connected output is not
   finite: the snapshot is restored and the step retried with a smaller one;
+- the slope test (master/discontinuity.py) saw an output jump, or an FMU discarded the step
+  (fmi2Discard without a terminate request): the step is restored and halved; a jump still
+  seen at `step_min` is located there, a Discard there ends the run (StepDiscarded);
 - at `step_min` a step is accepted whatever its error, and counted; when an FMU cannot
-  save its state every step is accepted, counted when over tolerance, with one warning.
+  save its state every step is accepted, counted when over tolerance, with one warning;
+- every accepted step the tolerance was not kept in (over it at step_min, without rollback,
+  a jump that could not be retried) makes `tolerance_met` false, with its time, and the run
+  warns once at its end.
 
 The controller is Gustafsson's PI controller (as in Hairer & Wanner II, IV.2, and
 Kyllingstad et al. 2024 for co-simulation): the next step is
 h * SAFETY * err^(-PI_ALPHA/q) * err_prev^(PI_BETA/q), clipped to [MIN_SHRINK, MAX_GROWTH],
 where q is the indicator's order in h; the first step and every retry use the plain
 I controller h * SAFETY * err^(-1/q), and a step accepted after a rejection never grows.
-Steps are integer ticks of 1 ns and are cut to land exactly on event times and the stop.
+Steps are integer ticks of 1 ns and are cut to land exactly on event times, on the time events
+slaves announce (`next_event_time()`, Model Exchange) and on the stop.
 """
 from __future__ import annotations
 

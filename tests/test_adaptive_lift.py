@@ -45,11 +45,11 @@ def test_the_two_nonsense_runs_warn_and_the_default_stays_silent(built_fmus, tmp
 
 
 def test_error_control_with_zero_order_hold_says_it_is_first_order(built_fmus, tmp_path):
-    zoh, _, _ = lift(tmp_path, "zoh", built_fmus, stop=0.05, tolerance=1e-3)
-    x2, _, _ = lift(tmp_path, "x2", built_fmus, stop=0.05, tolerance=1e-3, extrapolation=2)
+    zoh, _, _ = lift(tmp_path, "zoh", built_fmus, stop=0.05, tolerance=1e-3, extrapolation=0)
+    x2, _, _ = lift(tmp_path, "x2", built_fmus, stop=0.05, tolerance=1e-3)  # no order given: 2
     first_order = lambda s: [w for w in s["warnings"] if "first order" in w]
     assert len(first_order(zoh)) == 1 and "extrapolation 0" in first_order(zoh)[0]
-    assert first_order(x2) == []
+    assert first_order(x2) == [] and x2["extrapolation"] == 2 and x2["extrapolation_chosen"]
 
 
 @pytest.fixture(scope="module")
