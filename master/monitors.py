@@ -5,6 +5,7 @@ RunResult, summary.json and the terminal, each with the time it refers to.
 """
 from __future__ import annotations
 
+import math
 from operator import itemgetter
 
 import numpy as np
@@ -140,7 +141,8 @@ class DivergenceMonitor(BlockObserver):
         self.picks = [itemgetter(i) for i in execution.positions(columns)]
         start = execution.reader(columns)()
         self.trackers = [SwingTracker(execution.time, u) for u in start]
-        self.recent = execution.policy.stats.recent
+        # (end [s], indicator) of the latest steps; a step policy that keeps none: swings alone.
+        self.recent = getattr(getattr(execution.policy, "stats", None), "recent", None)
         self.advice = advice(execution)
         self.warned: set[str] = set()
         self.regions: list[dict] = []
@@ -160,12 +162,14 @@ class DivergenceMonitor(BlockObserver):
                     continue  # the coupling resolves it: the physics grows
                 self.warned.add(name)
                 self.regions.append({"what": f"{name} unstable", "from": t0, "to": times[k]})
+                seen = f" and the coupling error indicator reached {indicator:.3g}" if math.isfinite(indicator) else ""
                 self.execution.warn(f"coupling looks unstable: {name} oscillates with a growing "
-                                    f"amplitude ({what}) and the coupling error indicator reached "
-                                    f"{indicator:.3g}; {self.advice}")
+                                    f"amplitude ({what}){seen}; {self.advice}")
 
     def _indicator(self, t0: float, t1: float) -> float:
         """The largest error indicator of the steps ending in [t0, t1] [s] still kept (0 if none)."""
+        if self.recent is None:
+            return math.inf
         return max((v for t, v in self.recent if t0 <= t <= t1), default=0.0)
 
 

@@ -231,9 +231,8 @@ def run_extrapolation(extrapolation, given, tolerance) -> tuple[int, str | None]
     """
     if tolerance is None or given:
         return extrapolation, None
-    return TOLERANCE_EXTRAPOLATION, (
-        f"extrapolation {TOLERANCE_EXTRAPOLATION} chosen for the tolerance (no order given; "
-        f"extrapolation 0 keeps zero-order hold)")
+    return TOLERANCE_EXTRAPOLATION, ("chosen for the tolerance: no order was given; extrapolation 0 "
+                                     "keeps zero-order hold")
 
 
 def check_every(value, key) -> list[str]:

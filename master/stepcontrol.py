@@ -273,7 +273,8 @@ class ErrorControlled:
                 limit = n
         for announced in self.announced:
             t_event = announced()
-            if t_event is not None and tick < (n := to_ticks(t_event)) < limit:
+            # Compared in seconds first: an FMU may announce a time far past what ticks hold.
+            if t_event is not None and t_event < limit / tps and tick < (n := to_ticks(t_event)):
                 limit = n
         h = self.h
         rejected_here = False

@@ -229,7 +229,7 @@ def test_a_tolerance_without_an_extrapolation_order_runs_extrapolation_2_and_say
     assert summary["extrapolation"] == 2 and "chosen for the tolerance" in summary["extrapolation_chosen"]
     assert summary["tolerance_met"] is True and summary["discontinuities"]
     assert not any("zero-order hold" in w for w in summary["warnings"])
-    assert "extrapolation order 2 (extrapolation 2 chosen for the tolerance" in capsys.readouterr().err
+    assert "extrapolation order 2 (chosen for the tolerance: no order was given" in capsys.readouterr().err
 
 
 def test_an_explicit_extrapolation_0_keeps_zero_order_hold_and_its_warning(fmus, tmp_path, capsys):
