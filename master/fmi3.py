@@ -38,7 +38,7 @@ from .fmi import FmiSlave, ValueRefs, _c_function
 from .slave import FmuError, TerminateRequest, Variable, declared_unit, log_entry
 
 STATUS_NAMES = ("fmi3OK", "fmi3Warning", "fmi3Discard", "fmi3Error", "fmi3Fatal")
-_ERROR = 3
+_DISCARD, _ERROR = 2, 3
 
 #: FMI 3.0 types that the master reads and writes as an FMI 2.0 type (SSP: Real <-> Float64,
 #: Integer <-> Int32); every other FMI 3.0 type keeps its own name.
@@ -457,7 +457,8 @@ class Fmu3Slave(FmiSlave):
         # noSetFMUStatePriorToCurrentPoint tells the FMU whether it may drop what a rollback
         # (master/rollback.py) would need.
         status = self._c_do_step(self._c_component, t, h, not self.rolls_back, *self._step_out)
-        if status:
+        # A Discard with terminateSimulation is a request to end, not to retry the step smaller.
+        if status and not (status == _DISCARD and self._terminate.value):
             raise self._fail("fmi3DoStep", status, t)
         if self._terminate.value:
             raise Terminate3Request(self.name, self._reached.value)
