@@ -10,9 +10,11 @@ Types follow the SSP rule for FMI 2.0 and 3.0 ends of a connection: the master s
 as a Real and an Int32 as an Integer (`master_type`); Float32, Int8..UInt64, Boolean, String
 and Enumeration keep their names and are read and written with their own fmi3Get/fmi3Set.
 Variables that share a value reference (BouncingBall's h and h_ft) are read each on its own.
-The master uses no event mode, no early return and no intermediate update: it exchanges values
-at communication points only, and an FMU with events handles them inside fmi3DoStep (FMI 3.0
-allows this when eventModeUsed is false). `unsupported_features` lists what an FMU needs
+The master uses no event mode and no intermediate update: it exchanges values at communication
+points only, and an FMU with events handles them inside fmi3DoStep (FMI 3.0 allows this when
+eventModeUsed is false). An FMU that declares mightReturnEarlyFromDoStep may return early at
+such an event: a fixed step steps it on to the communication point, an error-controlled one
+retakes the step to end at the event (`do_step`, slave.EventReached). `unsupported_features` lists what an FMU needs
 beyond that (clocks, Scheduled Execution, Binary), for the scenario check to refuse.
 
 Arrays (StateSpace) are seen element by element: `expand_arrays` replaces an array variable
@@ -35,10 +37,12 @@ from typing import Any, Iterable
 from fmpy.fmi3 import FMU3Slave
 
 from .fmi import FmiSlave, ValueRefs, _c_function
-from .slave import FmuError, TerminateRequest, Variable, declared_unit, log_entry
+from .slave import EventReached, FmuError, TerminateRequest, Variable, declared_unit, log_entry
 
 STATUS_NAMES = ("fmi3OK", "fmi3Warning", "fmi3Discard", "fmi3Error", "fmi3Fatal")
 _DISCARD, _ERROR = 2, 3
+_SAME_TIME = 1e-9
+"""Times [s] closer than this (the master's 1 ns tick) are one communication point."""
 
 #: FMI 3.0 types that the master reads and writes as an FMI 2.0 type (SSP: Real <-> Float64,
 #: Integer <-> Int32); every other FMI 3.0 type keeps its own name.
@@ -263,7 +267,7 @@ class Fmu3Slave(FmiSlave):
 
     `Fmu3Slave(path, instance_name)` extracts the FMU, reads its model description, checks that
     it is FMI 3.0 with Co-Simulation and nothing `unsupported_features` names, and
-    instantiates it (event mode and early return off). Call `free()` when done. Construction,
+    instantiates it (event mode off, early return where the FMU might return early). Call `free()` when done. Construction,
     exiting initialization, terminating, freeing and the FMU state are FmiSlave's methods on
     FMI 3.0's calls (`FMI_CALLS`) and hooks (`_check`, `_read_variables`, `_bind`, ...).
     """
@@ -302,6 +306,8 @@ class Fmu3Slave(FmiSlave):
     def _describe(self, md, variables: dict) -> None:
         super()._describe(md, variables)
         self.can_interpolate_inputs = False  # FMI 3.0 has no fmi3SetInputDerivatives
+        self.stop_at_events = False
+        """Set by the master: raise EventReached where the FMU returns early (see do_step)."""
         # Array value reference -> the values the master set last, initially the start values.
         self._arrays: dict[int, list] = {}
         for v in self.variables.values():
@@ -328,8 +334,10 @@ class Fmu3Slave(FmiSlave):
         def log_message(_env, status, _category, message):
             self._log.append(log_entry(STATUS_NAMES, status, message))
 
-        # loggingOn lets FMUs such as pythonfmu3's report their errors.
-        return {"loggingOn": True, "eventModeUsed": False, "earlyReturnAllowed": False,
+        # loggingOn lets FMUs such as pythonfmu3's report their errors. An FMU that might return
+        # early does so at its events (handled inside, without event mode): see do_step.
+        return {"loggingOn": True, "eventModeUsed": False,
+                "earlyReturnAllowed": self.model_description.coSimulation.mightReturnEarlyFromDoStep,
                 "logMessage": log_message}
 
     def setup(self, start_time: float, stop_time: float | None = None,
@@ -453,14 +461,29 @@ class Fmu3Slave(FmiSlave):
 
     def do_step(self, t: float, h: float) -> None:
         """fmi3DoStep from communication point `t` [s] over `h` [s]; Terminate3Request (a
-        slave.TerminateRequest) if the FMU asks to stop."""
-        # noSetFMUStatePriorToCurrentPoint tells the FMU whether it may drop what a rollback
-        # (master/rollback.py) would need.
-        status = self._c_do_step(self._c_component, t, h, not self.rolls_back, *self._step_out)
-        # A Discard with terminateSimulation is a request to end, not to retry the step smaller.
-        if status and not (status == _DISCARD and self._terminate.value):
-            raise self._fail("fmi3DoStep", status, t)
-        if self._terminate.value:
-            raise Terminate3Request(self.name, self._reached.value)
-        self.time = t + h
+        slave.TerminateRequest) if the FMU asks to stop.
+
+        An FMU that returns early (at an event it handled) is stepped on to t + h with its
+        inputs held, as if it had not; with `stop_at_events` (set by an error-controlled
+        master, which then retakes the step to end there) it raises slave.EventReached instead.
+        """
+        end, start, step = t + h, t, h
+        while True:
+            # noSetFMUStatePriorToCurrentPoint tells the FMU whether it may drop what a rollback
+            # (master/rollback.py) would need.
+            status = self._c_do_step(self._c_component, start, step, not self.rolls_back, *self._step_out)
+            # A Discard with terminateSimulation is a request to end, not to retry the step smaller.
+            if status and not (status == _DISCARD and self._terminate.value):
+                raise self._fail("fmi3DoStep", status, start)
+            if self._terminate.value:
+                raise Terminate3Request(self.name, self._reached.value)
+            reached = self._reached.value
+            if not self._early.value or reached >= end - _SAME_TIME:
+                break
+            if self.stop_at_events and reached > start + _SAME_TIME:
+                self.time = reached
+                raise EventReached(self.name, reached)
+            start = max(reached, start)
+            step = end - start
+        self.time = end
 

@@ -114,6 +114,15 @@ class TerminateRequest(Exception):
         super().__init__(f"{instance} requested termination at t={format_time(time)} s ({self.HOW})")
 
 
+class EventReached(Exception):
+    """A slave ended its step early, at `time` [s], at an event it handled itself (FMI 3.0 early
+    return); raised only by a slave whose `stop_at_events` the master set (error control)."""
+
+    def __init__(self, instance: str, time: float):
+        self.instance, self.time = instance, time
+        super().__init__(f"{instance} returned early from its step at an event at t={format_time(time)} s")
+
+
 def typed_start(type_: str, text: str | None) -> Any:
     """A start value from the model description's text, as the Python type of FMI `type_`."""
     if text is None:

@@ -42,7 +42,7 @@ from .discontinuity import SlopeTest
 from .indicators import ConnectionDefect, EnergyResidual, StepDoubling, single_attempt
 from . import rules
 from .rollback import CouplingNotConverged, Snapshot, enable_rollback, missing_state_support
-from .slave import ConfigurationError, FmuError, UnknownVariableError, format_time
+from .slave import ConfigurationError, EventReached, FmuError, UnknownVariableError, format_time
 from .timegrid import TICKS_PER_SECOND, NonFiniteError, TimeGrid, to_ticks
 
 SAFETY = 0.9
@@ -248,6 +248,9 @@ class ErrorControlled:
         tol = self.control.tolerance
         if self.rollback:
             enable_rollback(self.slaves)
+            for s in self.slaves.values():
+                if hasattr(s, "stop_at_events"):  # FMI 3.0: steps then end at its events
+                    s.stop_at_events = True
         else:
             self.warn(f"error control without rollback: {', '.join(self.no_states)} cannot save its FMU "
                       f"state (canGetAndSetFMUstate false), so steps above the tolerance are accepted "
@@ -271,11 +274,12 @@ class ErrorControlled:
             n = next_tick(tick)
             if n is not None and n < limit:
                 limit = n
+        event = None  # the tick of the next event a slave announced or returned early at
         for announced in self.announced:
             t_event = announced()
             # Compared in seconds first: an FMU may announce a time far past what ticks hold.
             if t_event is not None and t_event < limit / tps and tick < (n := to_ticks(t_event)):
-                limit = n
+                limit = event = n
         h = self.h
         rejected_here = False
         checking = self.since_check == 0
@@ -296,9 +300,16 @@ class ErrorControlled:
                         raise _Retry(err)
                     if slope is not None:
                         s = slope.measure(t, dt)
-                        if not s <= slope.limit and retry:
+                        # A jump at an event the step ends on is located already.
+                        if not s <= slope.limit and retry and tick + h_try != event:
                             raise _Retry(None)
                     values = self.sample((tick + h_try) / tps)
+                except EventReached as e:
+                    # A slave handled an event inside the step: take the step again, to end there.
+                    snapshot.restore()
+                    stats.rejected += 1
+                    limit = event = min(limit, max(to_ticks(e.time), tick + 1))
+                    continue
                 except (CouplingNotConverged, NonFiniteError, _Retry, FmuError) as e:
                     discarded = isinstance(e, FmuError) and discarded_step(e)
                     if isinstance(e, FmuError) and not discarded:

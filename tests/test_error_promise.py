@@ -293,3 +293,26 @@ def test_the_advice_names_what_this_run_can_change(algorithm, extrapolation, exp
     options = _options(monitors.advice(execution))
     assert expected <= set(options) and not (not_expected & set(options)), options
     assert any("lower extrapolation order" in o for o in options) == (extrapolation > 0)
+
+
+def test_error_controlled_steps_land_where_an_fmi3_fmu_returns_early_at_its_event():
+    from conftest import reference_fmu
+
+    def run(control):
+        memory = Memory([("ball", "h"), ("ball", "v")])
+        result = Execution({"ball": open_slave(reference_fmu(3, "BouncingBall"), "ball")}, [], "jacobi",
+                           grid=TimeGrid.from_seconds(0.0, 0.01, 1.2), observers=[memory],
+                           step_control=control).run()
+        assert result.status == "completed", result.reason
+        bounces = [(t, h) for t, (h, v), (_, v_before) in zip(memory.times[1:], memory.rows[1:], memory.rows)
+                   if v > 0 > v_before]
+        return result, bounces
+
+    result, bounces = run(StepControl(1e-3))
+    # BouncingBall (mightReturnEarlyFromDoStep) returns early at each bounce: the steps, grown
+    # past 0.1 s, end there, with the ball on the floor.
+    assert result.stepping["step_max_used"] > 0.1 and result.stepping["steps_rejected"] >= 2
+    assert len(bounces) == 2 and all(h < 1e-6 for _, h in bounces), bounces
+    # A fixed step ends wherever its grid does.
+    _, fixed = run(None)
+    assert len(fixed) == 2 and all(h > 1e-3 for _, h in fixed), fixed
