@@ -22,7 +22,9 @@ SIGNIFICANT = 1e-3
 #: connection defect, an error-controlled step's estimate) reached this during the growth:
 #: an output that grows because its inputs do, with the coupling resolving it, has a small
 #: indicator; a coupling past its stability limit has the inputs it gives off by a good part
-#: of their scale. Measured: see DivergenceMonitor.
+#: of their scale. Measured at the warnings: 0.10-0.16 for Jacobi on the lift at 12 and 16 ms,
+#: 0.45 for the toy pair at 0.2 s; the whole default lift stays below 6.5e-3, the growing
+#: sinusoid of tests/test_error_promise.py (Gauss-Seidel, 1 ms) below 1.6e-3.
 UNSTABLE_INDICATOR = 0.02
 
 
