@@ -339,21 +339,22 @@ class ErrorControlled:
         t_end = end / tps
         stats.accept(t_end, dt, 0.0 if err is None else err * tol)
         self.indicator.accept(t_end)
-        unmet = err is not None and not err <= 1.0
+        over = unmet = err is not None and not err <= 1.0
         if slope is not None:
             if not s <= slope.limit:
-                if self.rollback:  # halved down to step_min: located there
+                if self.rollback:  # halved down to step_min (or ending on an event): located there
                     if len(self.located) < UNMET_TIMES:
                         self.located.append(t_end)
                     slope.restart(t_end)
                     algorithm.restart_extrapolation()
-                    unmet = unmet and not self._within_jump_share(err, dt)
+                    if over and self._within_jump_share(err, dt):
+                        over = unmet = False
                 else:  # could not retry: the jump's error is unknown
                     unmet = True
                     slope.accept(t_end)
             else:
                 slope.accept(t_end)
-        if err is not None and not err <= 1.0 and unmet:
+        if over:
             stats.over_tolerance += 1
         if unmet:
             self.n_unmet += 1
