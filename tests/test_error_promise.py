@@ -11,7 +11,11 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import zipfile
 from pathlib import Path
+
+import fmpy
 
 import numpy as np
 import pytest
@@ -35,9 +39,25 @@ CONNECTIONS = [Connection("valve", "u", "plant", "u"), Connection("plant", "x", 
 A, B, C, G = 1.0, 0.5, -1.0, 3.0
 
 
+def build_c_fmu(name, root):
+    """The FMI 2.0 co-simulation FMU `name` from tests/promise_fmus/<name>.c and .xml, built with gcc
+    against fmpy's FMI 2.0 headers into root/<name>.fmu."""
+    headers = Path(fmpy.__file__).parent / "c-code"
+    library = root / f"{name}.so"
+    subprocess.run(["gcc", "-shared", "-fPIC", "-O2", "-I", str(headers), str(SOURCES / f"{name}.c"),
+                    "-o", str(library), "-lm"], check=True)
+    fmu = root / f"{name}.fmu"
+    with zipfile.ZipFile(fmu, "w") as archive:
+        archive.write(SOURCES / f"{name}.xml", "modelDescription.xml")
+        archive.write(library, f"binaries/linux64/{name}.so")
+        archive.write(SOURCES / f"{name}.c", f"sources/{name}.c")
+    return fmu
+
+
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory):
-    """name -> .fmu: Plant, Valve (both with FMU state), ValveNoState (without), Plant3 (FMI 3.0)."""
+    """name -> .fmu: Plant, Valve (both with FMU state), ValveNoState (without), and the plants
+    that discard long steps: Plant2C (FMI 2.0, C) and Plant3 (FMI 3.0, pythonfmu3)."""
     from pythonfmu import FmuBuilder
     from pythonfmu3 import FmuBuilder as Fmu3Builder
 
@@ -48,6 +68,7 @@ def fmus(tmp_path_factory):
     built["ValveNoState"] = FmuBuilder.build_FMU(SOURCES / "Valve.py", dest=root / "nostate")
     built["Plant3"] = Fmu3Builder.build_FMU(SOURCES / "Plant3.py", dest=root, canGetAndSetFMUState=True,
                                             canHandleVariableCommunicationStepSize=True)
+    built["Plant2C"] = build_c_fmu("Plant2C", root)
     return {name: Path(path) for name, path in built.items()}
 
 
@@ -135,8 +156,13 @@ def test_without_fmu_state_a_jump_cannot_be_retried_and_the_run_says_tolerance_m
 
 # -- a Discard is the FMU asking for a smaller step -------------------------------------------
 
-def test_a_discarded_step_is_retried_smaller_under_error_control(fmus):
-    result, error = run_pair(fmus, algorithm="gauss-seidel", step=1e-3, t_on=2.0, x0=0.5, plant="Plant3",
+#: The plants that discard steps longer than h_discard, and the names of their Discard.
+DISCARDING = [("Plant2C", "fmi2DoStep returned fmi2Discard"), ("Plant3", "fmi3DoStep returned fmi3Discard")]
+
+
+@pytest.mark.parametrize("plant, _", DISCARDING)
+def test_a_discarded_step_is_retried_smaller_under_error_control(fmus, plant, _):
+    result, error = run_pair(fmus, algorithm="gauss-seidel", step=1e-3, t_on=2.0, x0=0.5, plant=plant,
                              plant_parameters={"h_discard": 0.05})
     st = result.stepping
     assert result.status == "completed", result.reason
@@ -144,19 +170,21 @@ def test_a_discarded_step_is_retried_smaller_under_error_control(fmus):
     assert error <= 2 * TOL and st["tolerance_met"] is True
 
 
-def test_a_step_discarded_down_to_step_min_fails_naming_the_instance_and_the_time(fmus):
-    result, _ = run_pair(fmus, algorithm="gauss-seidel", step=1e-3, t_on=2.0, x0=0.5, plant="Plant3",
+@pytest.mark.parametrize("plant, discard", DISCARDING)
+def test_a_step_discarded_down_to_step_min_fails_naming_the_instance_and_the_time(fmus, plant, discard):
+    result, _ = run_pair(fmus, algorithm="gauss-seidel", step=1e-3, t_on=2.0, x0=0.5, plant=plant,
                          plant_parameters={"h_discard": 1e-7})
     assert result.status == "failed" and result.t_end == 0.0
-    assert result.reason.startswith("plant: fmi3DoStep returned fmi3Discard at t=0 s")
+    assert result.reason.startswith(f"plant: {discard} at t=0 s")
     assert "retried smaller down to step_min 1e-06 s" in result.reason
 
 
-def test_without_a_tolerance_a_discard_fails_the_run_as_before(fmus):
-    slaves = {"plant": open_slave(fmus["Plant3"], "plant"), "valve": open_slave(fmus["Valve"], "valve")}
+@pytest.mark.parametrize("plant, discard", DISCARDING)
+def test_without_a_tolerance_a_discard_fails_the_run_as_before(fmus, plant, discard):
+    slaves = {"plant": open_slave(fmus[plant], "plant"), "valve": open_slave(fmus["Valve"], "valve")}
     result = Execution(slaves, CONNECTIONS, "gauss-seidel", grid=TimeGrid.from_seconds(0.0, 0.1, 1.0),
                        parameters={"plant": {"h_discard": 0.05}}).run()
-    assert result.status == "failed" and result.reason == "plant: fmi3DoStep returned fmi3Discard at t=0 s"
+    assert result.status == "failed" and result.reason == f"plant: {discard} at t=0 s"
 
 
 # -- steps land on announced events ---------------------------------------------------------
