@@ -16,20 +16,22 @@ import zipfile
 from pathlib import Path
 
 import fmpy
-
 import numpy as np
 import pytest
+from pythonfmu import FmuBuilder
+from pythonfmu3 import FmuBuilder as Fmu3Builder
 from scipy.linalg import expm
 
 from bridgelift import cli
-from bridgelift.master import Connection, Execution, loader, monitors, runner  # noqa: submodules
+from bridgelift.master import Connection, Execution, loader, monitors, runner
 from bridgelift.master.results import ArrayRecorder
 from bridgelift.master.slaves import open_slave
 from bridgelift.master.stepcontrol import StepControl
 from bridgelift.master.timegrid import TimeGrid
 from bridgelift.master.variant import variant
 
-from test_master import Memory
+from conftest import reference_fmu
+from test_master import CONNECTIONS as TOY_CONNECTIONS, Memory, bridge_like
 from toy_slaves import LinearSlave
 
 SOURCES = Path(__file__).resolve().parent / "promise_fmus"
@@ -58,9 +60,6 @@ def build_c_fmu(name, root):
 def fmus(tmp_path_factory):
     """name -> .fmu: Plant, Valve (both with FMU state), ValveNoState (without), and the plants
     that discard long steps: Plant2C (FMI 2.0, C) and Plant3 (FMI 3.0, pythonfmu3)."""
-    from pythonfmu import FmuBuilder
-    from pythonfmu3 import FmuBuilder as Fmu3Builder
-
     root = tmp_path_factory.mktemp("promise")
     built = {name: FmuBuilder.build_FMU(SOURCES / f"{name}.py", dest=root, canGetAndSetFMUstate=True)
              for name in ("Plant", "Valve")}
@@ -314,8 +313,6 @@ def _options(advice):
     ("gauss-seidel", 2, {"iterative-gauss-seidel"}, {"gauss-seidel"}),
     ("iterative-gauss-seidel", 0, set(), {"gauss-seidel", "iterative-gauss-seidel"})])
 def test_the_advice_names_what_this_run_can_change(algorithm, extrapolation, expected, not_expected):
-    from test_master import CONNECTIONS as TOY_CONNECTIONS, bridge_like
-
     execution = Execution(bridge_like(), TOY_CONNECTIONS, algorithm, grid=TimeGrid.from_seconds(0.0, 0.1, 1.0),
                           extrapolation=extrapolation)
     options = _options(monitors.advice(execution))
@@ -324,8 +321,6 @@ def test_the_advice_names_what_this_run_can_change(algorithm, extrapolation, exp
 
 
 def test_error_controlled_steps_land_where_an_fmi3_fmu_returns_early_at_its_event():
-    from conftest import reference_fmu
-
     def run(control):
         memory = Memory([("ball", "h"), ("ball", "v")])
         result = Execution({"ball": open_slave(reference_fmu(3, "BouncingBall"), "ball")}, [], "jacobi",
