@@ -101,10 +101,12 @@ def execute(sc, observers, progress=None, interrupts=None,
     other keys). `interrupts` and `monitors` as for run_scenario."""
     slaves = {}
     snapshot = ParameterSnapshot(slaves)
+    extrapolation, chosen = sc.run_extrapolation()
     extra = {
         "scenario": str(sc.path),
         "description": sc.description,
-        "extrapolation": sc.extrapolation,
+        "extrapolation": extrapolation,
+        "extrapolation_chosen": chosen,  # why, when rules.run_extrapolation chose it; else None
         "algorithm_options": sc.algorithm_options(),
         "instances": {n: {"fmu": str(i.fmu.resolve()), **({"interface": "model-exchange"} if i.model_exchange else {})}
                       for n, i in sc.instances.items()},
@@ -122,7 +124,7 @@ def execute(sc, observers, progress=None, interrupts=None,
             slaves,
             opening.master_connections(sc),
             algorithm=sc.algorithm, grid=grid, order=opening.slave_order(sc),
-            extrapolation=sc.extrapolation,
+            extrapolation=extrapolation,
             parameters={n: i.parameters for n, i in sc.instances.items()},
             start_values={n: i.start for n, i in sc.instances.items()},
             events=[Event(*e) for e in sc.events],
