@@ -213,8 +213,9 @@ class FmiSlave:
     # -- life cycle -------------------------------------------------------
 
     def _instantiate(self) -> None:
+        arguments = self._instantiate_arguments()  # outside the try: a bug here is not the FMU's error
         try:
-            self._fmu.instantiate(**self._instantiate_arguments())
+            self._fmu.instantiate(**arguments)
         except Exception:
             _unload(self._fmu)
             self._forget_log()

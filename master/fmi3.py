@@ -339,8 +339,9 @@ class Fmu3Slave(FmiSlave):
 
         # loggingOn lets FMUs such as pythonfmu3's report their errors. An FMU that might return
         # early does so at its events (handled inside, without event mode): see do_step.
+        cs = self.model_description.coSimulation  # None for me.Me3Model of an ME-only FMU
         return {"loggingOn": True, "eventModeUsed": False,
-                "earlyReturnAllowed": self.model_description.coSimulation.mightReturnEarlyFromDoStep,
+                "earlyReturnAllowed": bool(cs and cs.mightReturnEarlyFromDoStep),
                 "logMessage": log_message}
 
     def setup(self, start_time: float, stop_time: float | None = None,

@@ -23,7 +23,7 @@ from pythonfmu3 import FmuBuilder as Fmu3Builder
 from scipy.linalg import expm
 
 from bridgelift import cli
-from bridgelift.master import Connection, Execution, loader, monitors, runner
+from bridgelift.master import Connection, Execution, indicators, loader, monitors, runner
 from bridgelift.master.results import ArrayRecorder
 from bridgelift.master.slaves import open_slave
 from bridgelift.master.stepcontrol import StepControl
@@ -127,7 +127,11 @@ def test_with_the_slope_test_the_error_stays_within_two_tolerances_or_the_run_sa
 
 
 @pytest.mark.parametrize("algorithm, step, t_on, x0", HISTORIES)
-def test_without_the_slope_test_the_same_runs_miss_the_tolerance_and_claim_it(fmus, algorithm, step, t_on, x0):
+def test_without_the_slope_test_the_same_runs_miss_the_tolerance_and_claim_it(fmus, algorithm, step, t_on, x0,
+                                                                             monkeypatch):
+    # Step doubling on every step: CalibratedDoubling's cheap estimate between its checks happens
+    # to see one of these jumps (gauss-seidel, 1 ms, 3.1 s), which is luck, not a promise.
+    monkeypatch.setattr(indicators, "CHECK_EVERY", 1)
     result, error = run_pair(fmus, algorithm=algorithm, step=step, t_on=t_on, x0=x0, slope_test=False)
     assert result.status == "completed", result.reason
     # Measured: 10 to 1400 tolerances, with no step over the tolerance and no warning.
