@@ -19,10 +19,8 @@ from fmpy.container_fmu.cli import create_container_fmu
 from fmpy.container_fmu.config import Component, Configuration, Connection
 
 from bridgelift import cli
-from bridgelift.master import container
 from bridgelift.master.resultsfile import read_results
 
-import builtin_models
 from conftest import reference_fmu
 from test_interop import libcosim, simulate_libcosim
 
