@@ -148,6 +148,19 @@ def _ssd(sc, resources, generation_tool) -> etree._Element:
     return root
 
 
+def model_exchange_settings(sc: Scenario) -> list[str]:
+    """The scenario's Model Exchange choices an SSP file cannot hold (read back, they would be
+    gone without a word): its [[groups]] and the instances' interface, solver and rtol."""
+    lost = [f"[[groups]] {g.name!r}" for g in sc.groups]
+    grouped = {m for g in sc.groups for m in g.instances}  # their interface comes from the group
+    for name, inst in sc.instances.items():
+        keys = [k for k in ("interface", "solver", "rtol") if getattr(inst, k) is not None
+                and not (k == "interface" and name in grouped)]
+        if keys:
+            lost.append(f"[fmus.{name}] {', '.join(keys)}")
+    return lost
+
+
 def export_ssp(sc: Scenario, path, generation_tool=None) -> Path:
     """Write scenario `sc` as an SSP 1.0 archive at `path` (must end in .ssp); returns the path.
 
@@ -160,6 +173,10 @@ def export_ssp(sc: Scenario, path, generation_tool=None) -> Path:
     path = Path(path)
     if path.suffix.lower() != ".ssp":
         raise ValueError(f"{path}: an SSP archive's name must end in .ssp")
+    lost = model_exchange_settings(sc)
+    if lost:
+        raise ValueError("SSP 1.0 has no place for " + "; ".join(lost)
+                         + "; run the TOML scenario, or remove them to export")
     resources = _resource_names(sc)
     xml = (b'<?xml version="1.0" encoding="UTF-8"?>\n'
            + etree.tostring(_ssd(sc, resources, generation_tool), encoding="UTF-8", pretty_print=True))

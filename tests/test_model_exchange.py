@@ -381,3 +381,13 @@ def test_an_me_only_fmu_in_an_ssp_runs_as_a_lone_me_instance(tmp_path):
     assert runner.run_scenario(from_ssp, tmp_path / "out_ssp").status == "completed"
     with open(tmp_path / "out_ssp" / "results.csv") as f:
         assert list(csv.reader(f)) == [header, *rows]
+
+
+def test_export_ssp_refuses_the_model_exchange_settings_ssp_cannot_hold(tmp_path):
+    grouped = tmp_path / "grouped.toml"
+    grouped.write_text(OSCILLATOR.read_text() + '\n[[groups]]\nname = "pair"\ninstances = ["mass1", "mass2"]\n')
+    sc = loader.load(grouped, tmp_path / "fmus", catalogue=BUILTIN)
+    sc.instances["mass1"].rtol = 1e-8
+    with pytest.raises(ValueError, match=r"SSP 1.0 has no place for \[\[groups\]\] 'pair'; \[fmus.mass1\] rtol"):
+        export_ssp(sc, tmp_path / "pair.ssp")
+    assert not (tmp_path / "pair.ssp").exists()
