@@ -6,14 +6,18 @@ application adds its own observers (`runner`'s `monitors=`).
 
 - `slave`: the `Slave` protocol (what the master uses of a slave), variables and errors;
   `fmi2`, `fmi3`: FMI 2.0 and 3.0 slaves (`FmuSlave`, `Fmu3Slave`), siblings over `fmi`;
-  `slaves.open_slave` choosing by the FMU's version; `extraction`, `fmucheck`: unpacking
-  an FMU file, and reading (leniently, the one way) and checking it.
+  `slaves.open_slave` choosing by the FMU's version and interface; `me`: Model Exchange
+  FMUs over the same classes; `groups`, `integrators`: one or more ME FMUs integrated as one
+  ODE between communication points (CVode or solve_ivp), and the monolithic reference of an
+  all-ME scenario; `extraction`, `fmucheck`: unpacking an FMU file, and reading (leniently,
+  the one way) and checking it.
 - `algorithms`: connections and coupling algorithms (`Jacobi`, `GaussSeidel`), with input
   extrapolation of order 0, 1 or 2; `iterative`, `acceleration`: the iterative ones; `registry`: all by name;
   `loops`: algebraic loops solved by Newton, and initialization mode's exchange.
 - `events`: timed events applied between steps.
 - `execution`: the loop from start to stop (`Execution`); `timegrid`: time in integer ns ticks;
-  `stepcontrol`, `indicators`: the error-controlled step; `rollback`: saved states.
+  `stepcontrol`, `indicators`, `discontinuity`: the error-controlled step, its error estimates
+  and the slope test for jumps inside FMUs; `rollback`: saved states.
 - `results`: the `RunResult`, observers (`CsvRecorder`) and the summary file; `resultsfile`:
   reading a results.csv back; `compare`: the difference between two of them.
 - `monitors`: `DivergenceMonitor`, an observer that warns of a coupling going unstable.

@@ -161,7 +161,8 @@ def extrapolation(value, key) -> list[str]:
 
 
 def iteration_tolerance(value, key) -> list[str]:
-    """The iterative algorithms' tolerance [1], relative to the nominal values: 0 < value < 1."""
+    """The tolerance [1], relative to the nominal values, of the iterative algorithms and of every
+    algorithm's algebraic-loop solve (master/loops.py): 0 < value < 1."""
     if value is None:
         return []
     return _finite_number(value, key) or ([] if 0 < value < 1 else [
@@ -169,7 +170,8 @@ def iteration_tolerance(value, key) -> list[str]:
 
 
 def max_iterations(value, key) -> list[str]:
-    """Most iterations of one step of an iterative algorithm: a whole number, at least 1."""
+    """Most iterations of one step of an iterative algorithm, and most Newton steps of one
+    algebraic-loop solve: a whole number, at least 1."""
     if value is None:
         return []
     return _wrong_type(value, key, "a whole number", is_integer) or ([] if value >= 1 else [
