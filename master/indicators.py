@@ -71,6 +71,9 @@ RATIOS_KEPT = 2
 """The cheap estimate is scaled by the largest ratio of the latest this many checks."""
 STEP_DRIFT = 2.0
 """A step more than this many times longer or shorter than the latest check's is a check."""
+PEAK_MEMORY = 0.05
+"""Step doubling's scale of an output without a nominal forgets its largest magnitude with this
+time constant, as a share of the run's length (1 s of a 20 s run; see StepDoubling)."""
 
 
 class ConnectionDefect:
@@ -250,6 +253,7 @@ class StepDoubling:
         self.nominals = [[algorithm.slaves[inst].variable(n).nominal for n in names]
                          for inst, names, _ in self.outputs]
         self.peaks = [[1.0] * len(names) for _, names, _ in self.outputs]
+        self.t_accepted = None  # the latest accepted point [s], from which the peaks fade
         # Held inputs limit every explicit scheme to order 2; zero-order hold makes it order 1.
         # An algorithm may say its own order (`coupling_order`); converged iteration, whose
         # inputs are means over the step of a line, is order 2 whatever the extrapolation.
@@ -268,10 +272,11 @@ class StepDoubling:
     def accept(self, t: float) -> None:
         """The step to `t` [s] is accepted."""
         # The value lists may go on past the connected outputs (values read along): not those.
+        fade = math.exp((self.t_accepted - t) / (PEAK_MEMORY * self.span)) if self.t_accepted is not None else 1.0
+        self.t_accepted = t
         for peaks, (_, names, values) in zip(self.peaks, self.outputs):
             for i in range(len(names)):
-                if abs(values[i]) > peaks[i]:
-                    peaks[i] = abs(values[i])
+                peaks[i] = max(abs(values[i]), peaks[i] * fade, 1.0)
 
     def _full(self) -> bool:
         # Until every extrapolation has its points (the first steps) the scheme is not yet of
@@ -397,11 +402,14 @@ class CalibratedDoubling(StepDoubling):
             self.agreed = 0
             self.ratios.clear()
             return e
+        # The steps between checks are whole steps, whose local error is 2^p times that of the
+        # two halves a check keeps: calibrated to the halves, paper_table1 missed by 21 TOL.
+        e_whole = e * 2 ** self.p
         predicted = max(self.ratios) * cheap if self.ratios else None
-        agrees = predicted is not None and e / TRACK_UNDER <= predicted <= e * TRACK_OVER
+        agrees = predicted is not None and e_whole / TRACK_UNDER <= predicted <= e_whole * TRACK_OVER
         self.agreed = self.agreed + 1 if agrees else 0
-        self.checks.append((t, h, e, predicted))
-        self.ratios.append(e / cheap)
+        self.checks.append((t, h, e_whole, predicted))
+        self.ratios.append(e_whole / cheap)
         self.h_check = h
         return e
 
