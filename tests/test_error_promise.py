@@ -134,9 +134,14 @@ def test_without_the_slope_test_the_same_runs_miss_the_tolerance_and_claim_it(fm
     monkeypatch.setattr(indicators, "CHECK_EVERY", 1)
     result, error = run_pair(fmus, algorithm=algorithm, step=step, t_on=t_on, x0=x0, slope_test=False)
     assert result.status == "completed", result.reason
-    # Measured: 10 to 1400 tolerances, with no step over the tolerance and no warning.
-    assert error > 2 * TOL and result.stepping["tolerance_met"] is True
-    assert not any("tolerance" in w for w in result.warnings)
+    # Measured: 10 to 1400 tolerances, with no step over the tolerance and no warning, except on
+    # (gauss-seidel, 10 ms, 2.9 s): there step doubling alone, its scale no longer x's peak of the
+    # transient long past (StepDoubling), is over the tolerance at step_min at the valve's closing
+    # (6.9 s) and says so, 83 tolerances.
+    assert error > 2 * TOL
+    claimed = (algorithm, step, t_on) != ("gauss-seidel", 0.01, 2.9)
+    assert result.stepping["tolerance_met"] is claimed
+    assert any("tolerance" in w for w in result.warnings) is not claimed
 
 
 def test_a_step_min_too_long_to_locate_the_jump_says_tolerance_met_false(fmus):
