@@ -28,8 +28,8 @@ common case: in a Gauss-Seidel step the interpolated connections have no defect 
 twice from the same saved state, once whole and once as two halves; the connected outputs
 y at its end differ by (2^p - 1) times the local error of the halves, for a coupling of
 global order p in the step (1 with zero-order hold, 2 with extrapolation or converged
-iteration). The indicator is that local error, relative to nominal + |y| as above, per unit
-of step relative to the whole run: est / (max(H, H_0) / T), H_0 the first step: a step
+iteration). The indicator is that local error, relative to nominal + |y| as above (but
+the largest |y| fades, `PEAK_MEMORY`), per unit of step relative to the whole run: est / (max(H, H_0) / T), H_0 the first step: a step
 shorter than that is judged per step, not per unit step, since at the start of a run (the
 extrapolations have no history yet, the coupling is of order 1) the error per unit step
 would drive the step to step_min. Summed over a run, local errors so
@@ -237,6 +237,11 @@ class EnergyResidual:
 class StepDoubling:
     """Local error of the connected outputs by step doubling (see the module docstring).
 
+    The scale of an output without a nominal is 1 raised to its largest magnitude, which fades
+    by exp(-dt / (PEAK_MEMORY T)) over accepted time: the scale of a force that swings through
+    zero, not of a peak long past (paper_table1: F_n and psi_dot at a quarter of their peaks
+    for seconds, psi 2.6 tolerances off with the run's peak, 1.7 with the fading one).
+
     `attempt(t, h, snapshot)` takes the step from `t` over `h` [s] twice from `snapshot`
     (a rollback.Snapshot of that point) and leaves the slaves at the end of the two halves;
     it returns the indicator. `span` [s] is the run's length; a step shorter than `h_ref` [s]
@@ -329,12 +334,11 @@ class CalibratedDoubling(StepDoubling):
     doubling, or where doubling sees no error to calibrate on, is a step-doubling run. A check
     is also taken when the step is more than STEP_DRIFT times off the latest check's, and to
     retry a step the cheap estimate rejected (the retry of a check's rejection uses the ratio
-    that check just measured). The calibration is to doubling's estimate of the halves (what
-    a step-doubling run accepts), not of the whole step taken between checks: on the 20 s lift
-    at 1e-4, 1.6 tolerances of psi error in 6248 do_step calls; calibrated to the whole step
-    (StepDoubling's `whole`), 0.5 tolerances in about 9600 (docs/performance.md).
-    `checks` lists the checks that measured a ratio: (t [s], h [s], doubling's indicator, the
-    prediction or None).
+    that check just measured). The calibration is to doubling's estimate of the whole step
+    (2^p times that of the halves, which a check keeps), since the steps between checks are
+    whole steps: calibrated to the halves it missed paper_table1 by 21 tolerances of psi at
+    1e-4, and the lift by 1.6 (docs/performance.md). `checks` lists the checks that measured
+    a ratio: (t [s], h [s], doubling's estimate of the whole step, the prediction or None).
     """
 
     name = "doubling"

@@ -97,3 +97,15 @@ def test_it_falls_back_to_doubling_where_doubling_sees_nothing_to_calibrate_on(t
     # Every accepted step was a whole step and two halves of both FMUs.
     assert summary["counters"]["n_do_step_calls"] == 6 * (summary["steps_accepted"] + summary["steps_rejected"])
     assert len(results["time"]) == summary["steps_accepted"] + 1
+
+
+def test_the_error_stays_within_two_tolerances_where_the_boom_swings(built_fmus, tmp_path):
+    # Table 1 verbatim, to 14 s: the chassis falls and spins, psi swings by 0.4 rad, psi_dot reaches
+    # 7 rad/s and F_n 1.8e7 N, then stay at a quarter of those peaks. Calibrated on the halves (the
+    # whole steps between checks carry 2^p times their error) and judged against the run's peaks,
+    # the default was 6.8 tolerances off at 14 s (21 at 20 s), with the tolerance "met".
+    summary, results, sc, indicator = run(tmp_path, "table1", SCENARIOS / "paper_table1.toml",
+                                          built_fmus["Mechanics"].parent, extrapolation=2, stop=14.0)
+    assert summary["status"] == "completed" and summary["tolerance_met"] and indicator.calibrated
+    # Measured: 1.52 tolerances in 60 484 do_step calls (20 s: 1.89; doubling on every step 1.70).
+    assert psi_error(sc, results) <= 2 * TOL
