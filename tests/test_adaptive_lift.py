@@ -71,7 +71,7 @@ def test_the_error_falls_with_the_tolerance_and_stays_near_it(tolerances):
     errors = [tolerances[("tolerance", tol)][1] for tol in (1e-3, 1e-4, 1e-5)]
     assert errors[0] > errors[1] > errors[2]
     # The tolerance bounds the local error per unit step; over the lift the max psi error is
-    # about 0.6 tol over 20 s (docs/scenarios.md); over these 2 s it is 2.3e-5, 4.2e-6, 1.2e-6.
+    # about 0.4 tol over 20 s (docs/scenarios.md); over these 2 s it is about 2e-5, 4.3e-6, 1e-6.
     for tol, err in zip((1e-3, 1e-4, 1e-5), errors):
         assert tol / 100 < err < 3 * tol, (tol, err)
 

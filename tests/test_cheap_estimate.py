@@ -52,10 +52,10 @@ def test_the_cheap_estimate_tracks_doubling_within_its_calibration_on_the_lift(l
     checks = [(e, predicted) for _, _, e, predicted in indicator.checks if predicted is not None]
     ratio = np.array([predicted / e for e, predicted in checks])
     agreed = (ratio >= 1 / indicators.TRACK_UNDER) & (ratio <= indicators.TRACK_OVER)
-    # Measured: 311 checks with a prediction, 76 % agreed, median 1.02 times doubling's, 5 % below 0.17.
+    # Measured: 677 checks with a prediction, 91 % agreed, median 1.05 times doubling's, 5 % below 0.32.
     assert len(checks) > 200 and agreed.mean() > 0.65
     assert 0.5 < np.median(ratio) < 2
-    # The cheap estimate stood in for doubling on most steps (2413 accepted, 312 checks).
+    # The cheap estimate stood in for doubling on most steps (4064 accepted, 678 checks).
     assert len(indicator.checks) < 0.3 * summary["steps_accepted"]
     assert indicator.calibrated and summary["steps_over_tolerance"] == 0
 
@@ -63,7 +63,7 @@ def test_the_cheap_estimate_tracks_doubling_within_its_calibration_on_the_lift(l
 def test_the_error_stays_within_two_tolerances_on_the_lift(lift):
     summary, results, sc, _ = lift
     assert summary["status"] == "completed" and results["time"][-1] == 20.0
-    # Measured: 1.59e-4 rad in 6248 do_step calls (step doubling on every step: 6.3e-5 rad in 10 884).
+    # Measured: 4.0e-5 rad in 11 454 do_step calls (step doubling on every step: 5.1e-5 rad in 12 492).
     assert psi_error(sc, results) <= 2 * TOL
     calls = summary["counters"]["n_do_step_calls"]
     assert calls < 4 * summary["steps_accepted"]  # step doubling costs 6 per step (two FMUs)
