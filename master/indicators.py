@@ -281,7 +281,8 @@ class StepDoubling:
         self.t_accepted = t
         for peaks, (_, names, values) in zip(self.peaks, self.outputs):
             for i in range(len(names)):
-                peaks[i] = max(abs(values[i]), peaks[i] * fade, 1.0)
+                peak = max(peaks[i] * fade, 1.0)
+                peaks[i] = abs(values[i]) if abs(values[i]) > peak else peak  # a NaN is not a peak
 
     def _full(self) -> bool:
         # Until every extrapolation has its points (the first steps) the scheme is not yet of
