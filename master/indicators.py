@@ -29,8 +29,9 @@ twice from the same saved state, once whole and once as two halves; the connecte
 y at its end differ by (2^p - 1) times the local error of the halves, for a coupling of
 global order p in the step (1 with zero-order hold, 2 with extrapolation or converged
 iteration). The indicator is that local error, relative to nominal + |y| as above (but
-the largest |y| fades, `PEAK_MEMORY`), per unit of step relative to the whole run: est / (max(H, H_0) / T), H_0 the first step: a step
-shorter than that is judged per step, not per unit step, since at the start of a run (the
+the largest |y| fades, `PEAK_MEMORY`), per unit of step relative to the whole run:
+est / (max(H, H_0) / T), H_0 the first step: a step shorter than that is judged per step,
+not per unit step, since at the start of a run (the
 extrapolations have no history yet, the coupling is of order 1) the error per unit step
 would drive the step to step_min. Summed over a run, local errors so
 bounded stay below the tolerance times the scale, which is what makes a tolerance say
@@ -277,7 +278,8 @@ class StepDoubling:
     def accept(self, t: float) -> None:
         """The step to `t` [s] is accepted."""
         # The value lists may go on past the connected outputs (values read along): not those.
-        fade = math.exp((self.t_accepted - t) / (PEAK_MEMORY * self.span)) if self.t_accepted is not None else 1.0
+        last = self.t_accepted
+        fade = 1.0 if last is None else math.exp((last - t) / (PEAK_MEMORY * self.span))
         self.t_accepted = t
         for peaks, (_, names, values) in zip(self.peaks, self.outputs):
             for i in range(len(names)):
