@@ -28,9 +28,10 @@ common case: in a Gauss-Seidel step the interpolated connections have no defect 
 twice from the same saved state, once whole and once as two halves; the connected outputs
 y at its end differ by (2^p - 1) times the local error of the halves, for a coupling of
 global order p in the step (1 with zero-order hold, 2 with extrapolation or converged
-iteration). The indicator is that local error, relative to nominal + |y| as above, per unit
-of step relative to the whole run: est / (max(H, H_0) / T), H_0 the first step: a step
-shorter than that is judged per step, not per unit step, since at the start of a run (the
+iteration). The indicator is that local error, relative to nominal + |y| as above (but
+the largest |y| fades, `PEAK_MEMORY`), per unit of step relative to the whole run:
+est / (max(H, H_0) / T), H_0 the first step: a step shorter than that is judged per step,
+not per unit step, since at the start of a run (the
 extrapolations have no history yet, the coupling is of order 1) the error per unit step
 would drive the step to step_min. Summed over a run, local errors so
 bounded stay below the tolerance times the scale, which is what makes a tolerance say
@@ -71,6 +72,9 @@ RATIOS_KEPT = 2
 """The cheap estimate is scaled by the largest ratio of the latest this many checks."""
 STEP_DRIFT = 2.0
 """A step more than this many times longer or shorter than the latest check's is a check."""
+PEAK_MEMORY = 0.05
+"""Step doubling's scale of an output without a nominal forgets its largest magnitude with this
+time constant, as a share of the run's length (1 s of a 20 s run; see StepDoubling)."""
 
 
 class ConnectionDefect:
@@ -234,6 +238,11 @@ class EnergyResidual:
 class StepDoubling:
     """Local error of the connected outputs by step doubling (see the module docstring).
 
+    The scale of an output without a nominal is 1 raised to its largest magnitude, which fades
+    by exp(-dt / (PEAK_MEMORY T)) over accepted time: the scale of a force that swings through
+    zero, not of a peak long past (paper_table1: F_n and psi_dot at a quarter of their peaks
+    for seconds, psi 2.6 tolerances off with the run's peak, 1.7 with the fading one).
+
     `attempt(t, h, snapshot)` takes the step from `t` over `h` [s] twice from `snapshot`
     (a rollback.Snapshot of that point) and leaves the slaves at the end of the two halves;
     it returns the indicator. `span` [s] is the run's length; a step shorter than `h_ref` [s]
@@ -250,6 +259,7 @@ class StepDoubling:
         self.nominals = [[algorithm.slaves[inst].variable(n).nominal for n in names]
                          for inst, names, _ in self.outputs]
         self.peaks = [[1.0] * len(names) for _, names, _ in self.outputs]
+        self.t_accepted = None  # the latest accepted point [s], from which the peaks fade
         # Held inputs limit every explicit scheme to order 2; zero-order hold makes it order 1.
         # An algorithm may say its own order (`coupling_order`); converged iteration, whose
         # inputs are means over the step of a line, is order 2 whatever the extrapolation.
@@ -268,10 +278,13 @@ class StepDoubling:
     def accept(self, t: float) -> None:
         """The step to `t` [s] is accepted."""
         # The value lists may go on past the connected outputs (values read along): not those.
+        last = self.t_accepted
+        fade = 1.0 if last is None else math.exp((last - t) / (PEAK_MEMORY * self.span))
+        self.t_accepted = t
         for peaks, (_, names, values) in zip(self.peaks, self.outputs):
             for i in range(len(names)):
-                if abs(values[i]) > peaks[i]:
-                    peaks[i] = abs(values[i])
+                peak = max(peaks[i] * fade, 1.0)
+                peaks[i] = abs(values[i]) if abs(values[i]) > peak else peak  # a NaN is not a peak
 
     def _full(self) -> bool:
         # Until every extrapolation has its points (the first steps) the scheme is not yet of
@@ -324,12 +337,11 @@ class CalibratedDoubling(StepDoubling):
     doubling, or where doubling sees no error to calibrate on, is a step-doubling run. A check
     is also taken when the step is more than STEP_DRIFT times off the latest check's, and to
     retry a step the cheap estimate rejected (the retry of a check's rejection uses the ratio
-    that check just measured). The calibration is to doubling's estimate of the halves (what
-    a step-doubling run accepts), not of the whole step taken between checks: on the 20 s lift
-    at 1e-4, 1.6 tolerances of psi error in 6248 do_step calls; calibrated to the whole step
-    (StepDoubling's `whole`), 0.5 tolerances in about 9600 (docs/performance.md).
-    `checks` lists the checks that measured a ratio: (t [s], h [s], doubling's indicator, the
-    prediction or None).
+    that check just measured). The calibration is to doubling's estimate of the whole step
+    (2^p times that of the halves, which a check keeps), since the steps between checks are
+    whole steps: calibrated to the halves it missed paper_table1 by 21 tolerances of psi at
+    1e-4, and the lift by 1.6 (docs/performance.md). `checks` lists the checks that measured
+    a ratio: (t [s], h [s], doubling's estimate of the whole step, the prediction or None).
     """
 
     name = "doubling"
@@ -397,11 +409,14 @@ class CalibratedDoubling(StepDoubling):
             self.agreed = 0
             self.ratios.clear()
             return e
+        # The steps between checks are whole steps, whose local error is 2^p times that of the
+        # two halves a check keeps: calibrated to the halves, paper_table1 missed by 21 TOL.
+        e_whole = e * 2 ** self.p
         predicted = max(self.ratios) * cheap if self.ratios else None
-        agrees = predicted is not None and e / TRACK_UNDER <= predicted <= e * TRACK_OVER
+        agrees = predicted is not None and e_whole / TRACK_UNDER <= predicted <= e_whole * TRACK_OVER
         self.agreed = self.agreed + 1 if agrees else 0
-        self.checks.append((t, h, e, predicted))
-        self.ratios.append(e / cheap)
+        self.checks.append((t, h, e_whole, predicted))
+        self.ratios.append(e_whole / cheap)
         self.h_check = h
         return e
 

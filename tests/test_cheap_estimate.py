@@ -52,10 +52,10 @@ def test_the_cheap_estimate_tracks_doubling_within_its_calibration_on_the_lift(l
     checks = [(e, predicted) for _, _, e, predicted in indicator.checks if predicted is not None]
     ratio = np.array([predicted / e for e, predicted in checks])
     agreed = (ratio >= 1 / indicators.TRACK_UNDER) & (ratio <= indicators.TRACK_OVER)
-    # Measured: 311 checks with a prediction, 76 % agreed, median 1.02 times doubling's, 5 % below 0.17.
+    # Measured: 677 checks with a prediction, 91 % agreed, median 1.05 times doubling's, 5 % below 0.32.
     assert len(checks) > 200 and agreed.mean() > 0.65
     assert 0.5 < np.median(ratio) < 2
-    # The cheap estimate stood in for doubling on most steps (2413 accepted, 312 checks).
+    # The cheap estimate stood in for doubling on most steps (4064 accepted, 678 checks).
     assert len(indicator.checks) < 0.3 * summary["steps_accepted"]
     assert indicator.calibrated and summary["steps_over_tolerance"] == 0
 
@@ -63,7 +63,7 @@ def test_the_cheap_estimate_tracks_doubling_within_its_calibration_on_the_lift(l
 def test_the_error_stays_within_two_tolerances_on_the_lift(lift):
     summary, results, sc, _ = lift
     assert summary["status"] == "completed" and results["time"][-1] == 20.0
-    # Measured: 1.59e-4 rad in 6248 do_step calls (step doubling on every step: 6.3e-5 rad in 10 884).
+    # Measured: 4.0e-5 rad in 11 454 do_step calls (step doubling on every step: 5.1e-5 rad in 12 492).
     assert psi_error(sc, results) <= 2 * TOL
     calls = summary["counters"]["n_do_step_calls"]
     assert calls < 4 * summary["steps_accepted"]  # step doubling costs 6 per step (two FMUs)
@@ -97,3 +97,15 @@ def test_it_falls_back_to_doubling_where_doubling_sees_nothing_to_calibrate_on(t
     # Every accepted step was a whole step and two halves of both FMUs.
     assert summary["counters"]["n_do_step_calls"] == 6 * (summary["steps_accepted"] + summary["steps_rejected"])
     assert len(results["time"]) == summary["steps_accepted"] + 1
+
+
+def test_the_error_stays_within_two_tolerances_where_the_boom_swings(built_fmus, tmp_path):
+    # Table 1 verbatim, to 14 s: the chassis falls and spins, psi swings by 0.4 rad, psi_dot reaches
+    # 7 rad/s and F_n 1.8e7 N, then stay at a quarter of those peaks. Calibrated on the halves (the
+    # whole steps between checks carry 2^p times their error) and judged against the run's peaks,
+    # the default was 6.8 tolerances off at 14 s (21 at 20 s), with the tolerance "met".
+    summary, results, sc, indicator = run(tmp_path, "table1", SCENARIOS / "paper_table1.toml",
+                                          built_fmus["Mechanics"].parent, extrapolation=2, stop=14.0)
+    assert summary["status"] == "completed" and summary["tolerance_met"] and indicator.calibrated
+    # Measured: 1.52 tolerances in 60 484 do_step calls (20 s: 1.89; doubling on every step 1.70).
+    assert psi_error(sc, results) <= 2 * TOL
