@@ -92,6 +92,8 @@ class _State:
     inputs: dict
     next_event: float | None
     discrete: dict
+    input_event: bool
+    """Inputs had jumped since the last event iteration: the step from here starts with one."""
 
 
 class Group:
@@ -451,10 +453,10 @@ class Group:
     # -- state ---------------------------------------------------------------------
 
     def get_state(self) -> _State:
-        """Every member's FMU state, the time, the inputs and the next time event."""
+        """Every member's FMU state, the time, the inputs, the next time event and a pending input event."""
         inputs = {n: (e.t0, e.value, list(e.derivatives), e in self._moving) for n, e in self._inputs.items()}
         return _State(self.time, [m.get_state() for m in self.models.values()], inputs,
-                      self._next_event, dict(self._discrete))
+                      self._next_event, dict(self._discrete), self._input_event)
 
     def set_state(self, state: _State) -> None:
         """Back (or forward) to a saved `state`; the solver starts afresh from it."""
@@ -468,6 +470,8 @@ class Group:
             if moving:
                 self._moving.append(entry)
         self._next_event, self._discrete = state.next_event, dict(state.discrete)
+        # A step retried from here must handle the input jump the first try handled.
+        self._input_event = state.input_event
         self._restart = True
 
     def free_state(self, state: _State) -> None:

@@ -1,0 +1,56 @@
+"""An ME instance restored from a saved state (rollback, master/groups.py) takes the same step
+again, events included: the Latch FMU (tests/data/me-latch) switches its slope only in the
+event iteration that an input jump across zero asks for."""
+from __future__ import annotations
+
+import shutil
+import subprocess
+import zipfile
+from pathlib import Path
+
+import fmpy
+import pytest
+
+from bridgelift.master.slaves import open_slave
+
+LATCH = Path(__file__).resolve().parent / "data" / "me-latch"
+
+
+@pytest.fixture(scope="module")
+def latch_fmu(tmp_path_factory):
+    """tests/data/me-latch built into an ME-only FMI 2.0 FMU (gcc, FMPy's headers)."""
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        pytest.fail("gcc is needed to build the Latch test FMU")
+    out = tmp_path_factory.mktemp("latch")
+    binary = out / "Latch.so"
+    subprocess.run([gcc, "-shared", "-fPIC", "-O1", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
+                    str(LATCH / "Latch.c"), "-o", str(binary)], check=True, capture_output=True)
+    fmu = out / "Latch.fmu"
+    with zipfile.ZipFile(fmu, "w") as zf:
+        zf.write(LATCH / "modelDescription.xml", "modelDescription.xml")
+        zf.write(binary, f"binaries/{fmpy.platform}/Latch.so")
+        zf.write(LATCH / "Latch.c", "sources/Latch.c")
+    return fmu
+
+
+def test_a_step_retried_from_a_saved_state_handles_the_input_event_again(latch_fmu):
+    latch = open_slave(latch_fmu, "latch")
+    try:
+        latch.setup(0.0, 1.0)
+        latch.enter_initialization_mode()
+        latch.exit_initialization_mode()
+        u, x = latch.real_refs(["u"]), latch.real_refs(["x"])
+        latch.do_step(0.0, 0.1)  # slope +1
+        latch.set_reals(u, [-1.0])  # across zero: the next step starts with an event, slope -1
+        saved = latch.get_state()
+        latch.do_step(0.1, 0.1)
+        first = latch.get_reals(x)[0]
+        latch.set_state(saved)  # the step rejected: taken again from the same state
+        latch.do_step(0.1, 0.1)
+        again = latch.get_reals(x)[0]
+        latch.free_state(saved)
+        assert first == pytest.approx(0.0, abs=1e-9)
+        assert again == pytest.approx(first, abs=1e-9)  # before the fix: 0.2, the event was lost
+    finally:
+        latch.free()
