@@ -42,6 +42,11 @@ def _close(a: float, b: float) -> bool:
     return abs(a - b) <= _CLOSE * max(1.0, abs(a), abs(b))
 
 
+def _continuous_input(v) -> bool:
+    # In continuous-time mode FMI lets only these change; the rest is set in event mode.
+    return v.type == "Real" and v.causality == "input" and v.variability == "continuous"
+
+
 class IntegrationError(FmuError):
     """An ME instance or group could not go on: its solver gave up, its events chattered or its
     event iteration did not converge. `instance`, `time` [s] and `call` (what happened) as FmuError."""
@@ -100,15 +105,17 @@ class Group:
     """One slave integrating Model Exchange FMUs `models` (instance -> model) as one ODE.
 
     `internal`: the connections (src, output, dst, input) between members, resolved at every
-    right-hand-side evaluation. `solver` (integrators.SOLVERS) at relative tolerance `rtol`.
+    right-hand-side evaluation. `solver` (integrators.SOLVERS; None: DEFAULT_SOLVER) at relative
+    tolerance `rtol` (None: DEFAULT_RTOL).
     `prefixed`: variables are named `<instance>.<variable>` (a named group), else by their
     own names (a lone instance, `name` its name). Raises ConfigurationError for an
     algebraic loop among the members.
     """
 
     def __init__(self, name: str, models: dict, internal: Sequence[tuple] = (),
-                 solver: str = DEFAULT_SOLVER, rtol: float | None = None, prefixed: bool = True):
-        self.name, self.models, self.solver_name = name, dict(models), solver
+                 solver: str | None = None, rtol: float | None = None, prefixed: bool = True):
+        self.name, self.models = name, dict(models)
+        self.solver_name = DEFAULT_SOLVER if solver is None else solver
         self.rtol = DEFAULT_RTOL if rtol is None else rtol
         self.prefixed = prefixed
         self.time = 0.0
@@ -138,8 +145,8 @@ class Group:
                                  self.models[d].value_refs([i])) for s, o, d, i in ordered if (s, o, d, i) not in real]
         self.nx = sum(m.nx for m in self.models.values())
         self.nz = sum(m.nz for m in self.models.values())
-        self._x_parts = _parts(self.models.values(), "nx")
-        self._z_parts = _parts(self.models.values(), "nz")
+        self._x_parts = _offsets(self.models.values(), "nx")
+        self._z_parts = _offsets(self.models.values(), "nz")
         self._inputs: dict[str, _Input] = {}
         self._moving: list[_Input] = []
         self._discrete: dict = {}  # name -> the value set last of each variable set in event mode
@@ -167,10 +174,7 @@ class Group:
         return self._where[name]
 
     def _settable_now(self, name: str) -> bool:
-        # In continuous-time mode FMI lets only continuous Real inputs change; the rest is set
-        # in event mode.
-        v = self.variable(name)
-        return not self._running or (v.type == "Real" and v.causality == "input" and v.variability == "continuous")
+        return not self._running or _continuous_input(self.variable(name))
 
     def get(self, name: str):
         """Current value of variable `name`."""
@@ -214,8 +218,7 @@ class Group:
         names = list(names)
         for name in names:
             self.variable(name)
-        continuous = [k for k, n in enumerate(names) if self.variables[n].type == "Real"
-                      and self.variables[n].causality == "input" and self.variables[n].variability == "continuous"]
+        continuous = [k for k, n in enumerate(names) if _continuous_input(self.variables[n])]
         return _Refs(names, self._parts(names, range(len(names)), make), self._parts(names, continuous, make),
                      [(k, n) for k, n in enumerate(names) if k not in continuous],
                      [(k, names[k]) for k in continuous])
@@ -371,13 +374,11 @@ class Group:
         updates = {}
         for _ in range(MAX_EVENT_ITERATIONS):
             self._resolve_all()
-            needed = False
             for inst, m in self.models.items():
-                update = updates[inst] = m.update_discrete_states()
-                if update[1]:
+                updates[inst] = m.update_discrete_states()
+                if updates[inst].terminate:
                     raise MeTerminateRequest(inst, t)
-                needed = needed or update[0]
-            if not needed:
+            if not any(u.needed for u in updates.values()):
                 break
         else:
             raise IntegrationError(self.name, t, f"the event iteration did not converge in "
@@ -385,7 +386,7 @@ class Group:
         for m in self.models.values():
             m.enter_continuous_time_mode()
         self._resolve()
-        times = [u[3] for u in updates.values() if u[3] is not None]
+        times = [u.next_time for u in updates.values() if u.next_time is not None]
         self._next_event = min(times) if times else None
         self._restart = True
 
@@ -497,7 +498,7 @@ class Group:
             m.free()
 
 
-def _parts(models, count: str) -> list:
+def _offsets(models, count: str) -> list:
     """(model, offset) of each model with a non-zero `count` (nx or nz) in the group's vector."""
     parts, offset = [], 0
     for m in models:
@@ -645,16 +646,20 @@ class MemberView:
 
 # --------------------------------------------------------------------------- the monolithic reference
 
+def _without_model_exchange(sc) -> list[str]:
+    return [n for n, i in sc.instances.items() if i.model_description.modelExchange is None]
+
+
 def all_model_exchange(sc) -> bool:
     """True if every instance of scenario `sc` offers Model Exchange."""
-    return all(inst.model_description.modelExchange is not None for inst in sc.instances.values())
+    return not _without_model_exchange(sc)
 
 
 def whole_scenario(sc, rtol: float = 1e-10):
     """A copy of `sc` whose instances are all in one strongly coupled group integrated at `rtol`,
     stepping at the scenario's step: running it writes the monolithic reference with the same
     columns. ConfigurationError if an instance does not offer Model Exchange."""
-    missing = [n for n, i in sc.instances.items() if i.model_description.modelExchange is None]
+    missing = _without_model_exchange(sc)
     if missing:
         raise ConfigurationError([f"{n}: {sc.instances[n].fmu} does not offer Model Exchange" for n in missing])
     name = "whole"

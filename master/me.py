@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import ctypes
 from pathlib import Path
+from typing import NamedTuple
 
 from fmpy.fmi2 import FMU2Model, fmi2EventInfo
 from fmpy.fmi3 import FMU3Model
@@ -25,8 +26,17 @@ from .fmi3 import Fmu3Slave, fmi_version, unsupported_features
 _SIZE = ctypes.c_size_t
 
 
-class EventUpdate(tuple):
-    """(new discrete states needed, terminate, continuous states changed, next event time [s] or None)."""
+class EventUpdate(NamedTuple):
+    """What one discrete-state update in event mode returned."""
+
+    needed: bool
+    """Another round of the update is needed."""
+    terminate: bool
+    """The FMU asks to end the simulation."""
+    states_changed: bool
+    """The continuous states jumped."""
+    next_time: float | None
+    """The next time event [s], None if none is announced."""
 
 
 class _ModelExchange:
@@ -128,9 +138,9 @@ class Me2Model(_ModelExchange, FmuSlave):
         """fmi2NewDiscreteStates once, in event mode."""
         info = fmi2EventInfo()
         self._call("fmi2NewDiscreteStates", ctypes.byref(info))
-        return EventUpdate((bool(info.newDiscreteStatesNeeded), bool(info.terminateSimulation),
-                            bool(info.valuesOfContinuousStatesChanged),
-                            info.nextEventTime if info.nextEventTimeDefined else None))
+        return EventUpdate(bool(info.newDiscreteStatesNeeded), bool(info.terminateSimulation),
+                           bool(info.valuesOfContinuousStatesChanged),
+                           info.nextEventTime if info.nextEventTimeDefined else None)
 
 
 class Me3Model(_ModelExchange, Fmu3Slave):
@@ -167,8 +177,8 @@ class Me3Model(_ModelExchange, Fmu3Slave):
         next_time = ctypes.c_double()
         self._call("fmi3UpdateDiscreteStates", *(ctypes.byref(x) for x in
                                                  (needed, terminate, nominals, changed, defined, next_time)))
-        return EventUpdate((needed.value, terminate.value, changed.value,
-                            next_time.value if defined.value else None))
+        return EventUpdate(needed.value, terminate.value, changed.value,
+                           next_time.value if defined.value else None)
 
 
 def open_model(path: str | Path, instance_name: str, model_description=None):

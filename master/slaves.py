@@ -17,7 +17,6 @@ from .fmi import read_model_description
 from .fmi2 import FmuSlave
 from .fmi3 import Fmu3Slave, fmi_version
 from .groups import Group, MemberView
-from .integrators import DEFAULT_SOLVER
 from .me import open_model
 from .scenario import GroupSpec
 
@@ -65,7 +64,7 @@ def _open_group(sc, spec: GroupSpec) -> dict:
             models[n] = open_model(sc.instances[n].fmu, n)
         members = set(spec.instances)
         internal = [c for c in sc.connections if c[0] in members and c[2] in members]
-        group = Group(spec.name, models, internal, spec.solver or DEFAULT_SOLVER, spec.rtol, prefixed=not spec.lone)
+        group = Group(spec.name, models, internal, spec.solver, spec.rtol, prefixed=not spec.lone)
     except BaseException:
         for m in models.values():
             m.free()
@@ -109,6 +108,3 @@ def slave_order(sc) -> list[str] | None:
         if g is not None and not g.lone:
             views.append(name)
     return order + views
-
-
-
