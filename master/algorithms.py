@@ -406,7 +406,10 @@ class CouplingAlgorithm:
     def _plan(self) -> list[_Node]:
         nodes = {n: _Node(n, self.slaves[n]) for n in self.order}
         looped = {c for loop in self.loops for c in loop.connections}
-        grouped = {n: set(loop.instances) for loop in self.loops for n in loop.instances}
+        grouped: dict[str, set] = {}  # instance -> the members of every loop it is in
+        for loop in self.loops:
+            for n in loop.instances:
+                grouped.setdefault(n, set()).update(loop.instances)
         position = {n: i for i, n in enumerate(self.order)}
         for c in self.connections:
             src = nodes[c.src_instance]
