@@ -84,6 +84,7 @@ class _Input:
     derivatives: list = dataclasses.field(default_factory=lambda: [0.0, 0.0])
 
     def at(self, t: float) -> float:
+        """The input at time `t` [s]: its Taylor polynomial from `t0`, as the master extrapolates it."""
         s = t - self.t0
         return self.value + self.derivatives[0] * s + 0.5 * self.derivatives[1] * s * s
 

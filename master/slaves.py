@@ -53,7 +53,7 @@ def openers(sc) -> list[tuple[str, Callable[[], dict]]]:
     result = [(name, lambda name=name, inst=inst: {name: open_slave(inst.fmu, name)})
               for name, inst in sc.instances.items() if name not in member_of]
     for g in layout:
-        result.append((g.instances[0] if g.lone else g.name, lambda g=g: _open_group(sc, g)))
+        result.append((g.name, lambda g=g: _open_group(sc, g)))  # a lone instance's group has its name
     return result
 
 
