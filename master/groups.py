@@ -438,9 +438,9 @@ class Group:
         except SolverFailure as e:
             raise IntegrationError(self.name, time, f"the solver ({self.solver_name}, rtol {self.rtol:g}) "
                                                     f"gave up: {e}") from None
+        # The solvers never pass t_end (CVode interpolates to it, solve_ivp stops there, a root is
+        # capped by it); a root a hair short of it ends the loop, and the group's time is the grid's.
         self.time = t_end
-        if not _close(time, t_end):  # CVode returned a hair short: the time is the grid's
-            self.set_time(t_end)
 
     def _completed_step(self, time: float) -> bool:
         event = False
