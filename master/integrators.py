@@ -138,6 +138,9 @@ class ScipySolver:
 
     def step(self, t, t_next):
         """Integrate from t to t_next [s] or the first root of an event indicator."""
+        # The indicators remembered at (t, x) are stale once inputs or discrete states changed
+        # between steps (an event iteration keeps t and x): the cache serves one solve_ivp call.
+        self._z_at = None
         x = self.states()
         nominals = np.ones_like(x)
         if self.system.nx:

@@ -4,13 +4,14 @@
  * Input u [1], state x [m], x(0) = 0, x' = s [m/s]; event indicator z = u; discrete state
  * s = +1 if u >= 0 else -1, updated in event mode. An input that jumps across 0 between
  * communication points flips s only through the event iteration the master runs for it.
- * Value references: 0 u, 1 x, 2 der(x), 3 s. Public domain (written for this repository). */
+ * `updates` counts the calls of fmi2NewDiscreteStates (every round of every event iteration).
+ * Value references: 0 u, 1 x, 2 der(x), 3 s, 4 updates. Public domain (written for this repository). */
 #include <stdlib.h>
 #include <string.h>
 #include "fmi2Functions.h"
 
 typedef struct {
-    double r[4];
+    double r[5];
     double time;
 } Model;
 
@@ -43,7 +44,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     Model *m = c;
     derivatives(m);
     for (size_t i = 0; i < n; i++) {
-        if (vr[i] > 3) return fmi2Error;
+        if (vr[i] > 4) return fmi2Error;
         v[i] = m->r[vr[i]];
     }
     return fmi2OK;
@@ -83,6 +84,7 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info)
 {
     Model *m = c;
     memset(info, 0, sizeof(*info));
+    m->r[4] += 1.0;
     m->r[3] = m->r[0] >= 0.0 ? 1.0 : -1.0;
     derivatives(m);
     return fmi2OK;

@@ -16,6 +16,9 @@
     <ScalarVariable name="s" valueReference="3" causality="local" variability="discrete" initial="exact">
       <Real start="1"/>
     </ScalarVariable>
+    <ScalarVariable name="updates" valueReference="4" causality="local" variability="discrete" initial="exact">
+      <Real start="0"/>
+    </ScalarVariable>
   </ModelVariables>
   <ModelStructure>
     <Outputs><Unknown index="2" dependencies=""/></Outputs>
