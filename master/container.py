@@ -23,7 +23,7 @@ What the builder leaves to us (FMPy 0.3.32):
 - It writes no step or exchange order: the model description's `description` says both.
 
 What its step cannot do is refused (`export_problems`): error control, iterative coupling,
-Gauss-Seidel, events, sub-steps, input extrapolation.
+Gauss-Seidel, events, sub-steps, input extrapolation, Model Exchange.
 """
 from __future__ import annotations
 
@@ -97,9 +97,12 @@ def export_problems(sc) -> list[str]:
     if extrapolating:
         problems.append(f"extrapolation > 0 ({', '.join(f'{a}.{b} -> {c}.{d}' for a, b, c, d in extrapolating)}): "
                         f"the container holds every input over a step (order 0)")
-    # Model-exchange groups (integrated by the master) would need a solver inside the container.
-    if getattr(sc, "groups", None):
-        problems.append("model-exchange groups: the container runs co-simulation FMUs only")
+    # An instance the master integrates (interface = "model-exchange", an ME-only FMU, a
+    # [[groups]] member) would need a solver inside the container: it runs doStep only.
+    me = [n for n, i in sc.instances.items() if i.model_exchange]
+    if me:
+        problems.append(f"model exchange ({', '.join(me)}): the container runs co-simulation FMUs only "
+                        f"(run them through co-simulation: no [[groups]], interface = 'co-simulation')")
     for name, var in _exposed(sc):
         inst = sc.instances[name]
         if _type_of(inst, inst.variables[var]) is None:

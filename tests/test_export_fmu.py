@@ -376,3 +376,18 @@ def test_an_output_that_cannot_be_written_is_one_line_and_exit_2(output, says, t
     err = capsys.readouterr().err
     assert err.startswith("error: -o: ") and says in err and err.count("\n") == 1, err
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("how", ['[fmus.d]\ninterface = "model-exchange"\n',
+                                 '[[groups]]\nname = "g"\ninstances = ["d"]\n'])
+def test_an_instance_the_master_integrates_is_refused(how, tmp_path, capsys):
+    """A lone ME instance (no [[groups]]) was exported and ran through co-simulation inside the
+    container, another model than `bridgelift run`'s."""
+    fmu = reference_fmu(2, "Dahlquist").as_posix()
+    path = tmp_path / "me.toml"
+    path.write_text(f'[simulation]\nalgorithm = "jacobi"\nstep = 0.125\nstop = 1.0\n'
+                    f'[fmus.d]\nfmu = "{fmu}"\n' + how.replace("[fmus.d]\n", ""))
+    output = tmp_path / "me.fmu"
+    assert cli.main(["export-fmu", str(path), "-o", str(output)]) == 2
+    assert "model exchange (d): the container runs co-simulation FMUs only" in capsys.readouterr().err
+    assert not output.exists()
