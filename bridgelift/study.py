@@ -58,6 +58,7 @@ from bridgelift.master.interrupts import Interrupts
 from bridgelift.master.resultsfile import read_results
 from bridgelift.master.rules import INTERFACES
 from bridgelift.master.scenario import ScenarioError
+from bridgelift.master.slave import declared_unit
 from bridgelift.master.variant import variant
 
 #: Compared variables: (column suffix, which instance role).
@@ -662,10 +663,11 @@ def error_figure(rows, xkey, ykey, ylabel, title=""):
 
 
 def column_unit(sc, column):
-    """The unit of results.csv column `column` ('<instance>.<variable>') as its FMU declares it, else 'SI'."""
+    """The unit of results.csv column `column` ('<instance>.<variable>') as its FMU declares it
+    (its own or its declared type's), else 'SI'."""
     inst, _, var = column.partition(".")
     v = sc.instances[inst].variables.get(var) if inst in sc.instances else None
-    return getattr(v, "unit", None) or "SI"
+    return (declared_unit(v) if v is not None else None) or "SI"
 
 
 def plot_study(rows, out, title="", headline="psi", energy=True, unit="rad"):

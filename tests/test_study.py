@@ -6,7 +6,10 @@ from pathlib import Path
 import pytest
 
 from bridgelift import cli, study
+from bridgelift.master import loader
 from bridgelift.master.engine import Engine, SchedulerLost
+
+from conftest import reference_fmu
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 
@@ -163,3 +166,12 @@ def test_the_fidelity_study_and_race_share_one_cluster(tmp_path, monkeypatch):
     monkeypatch.setattr(study, "run_study", run_study)
     fidelity.study_section(tmp_path / "study", SCENARIOS.parent)
     assert len(started) == 1 and given == [started[0], started[0]]
+
+
+def test_a_columns_unit_is_its_declared_types_when_it_has_none_of_its_own(tmp_path):
+    """BouncingBall's h has no unit attribute, only declaredType Position (m): the figures said [SI]."""
+    path = tmp_path / "ball.toml"
+    path.write_text(f'[simulation]\nstep = 0.01\nstop = 0.1\n[fmus.b]\nfmu = "{reference_fmu(2, "BouncingBall").as_posix()}"\n')
+    sc = loader.load(path)
+    assert study.column_unit(sc, "b.h") == "m"
+    assert study.column_unit(sc, "b.e") == "SI"  # declares no unit at all
