@@ -52,7 +52,7 @@ from bridgelift import coupled, monolithic
 from bridgelift.api import simulate
 from bridgelift.catalogue import BUILTIN
 from bridgelift.master import loader
-from bridgelift.master.compare import CompareError, differences_at_run, read_reference
+from bridgelift.master.compare import CompareError, differences, read_reference
 from bridgelift.master.engine import Engine, materialize, pack
 from bridgelift.master.interrupts import Interrupts
 from bridgelift.master.resultsfile import read_results
@@ -179,7 +179,7 @@ def compare_columns(results, ref):
     run's own points within the time both cover, the reference interpolated linearly onto them:
     a row dict of max_<name>, rms_<name>, end_<name> (absolute) and compared_to [s]."""
     try:
-        stats, (t, _), _ = differences_at_run(results, ref)
+        stats, (t, _), _ = differences(results, ref, at_run=True)
     except CompareError:  # no time in common (a run that failed at once): nothing compared
         return {"compared_to": None}
     row = {"compared_to": float(t[-1])}

@@ -12,7 +12,7 @@ A reference from elsewhere (another tool, a paper) is a CSV file read by `read_r
 its time column may have another name, its columns are mapped onto the run's, header lines
 above its column names are skipped, and its values are taken as given (no unit conversion).
 It is compared at the run's own times, the reference interpolated linearly onto them
-(`differences_at_run`), so that a variable-step run's long steps do not count as error.
+(`differences` with at_run), so that a variable-step run's long steps do not count as error.
 """
 from __future__ import annotations
 
@@ -195,21 +195,23 @@ def _on(t, columns, name):
     return np.interp(t, times, columns[name])
 
 
-def differences(run, ref):
+def differences(run, ref, at_run=False):
     """Per common variable: {"max", "rms", "end", "t_max"} of run - ref [SI] within the time both
-    cover, on the coarser file's times there (the run's when they have as many); the finer file is
-    interpolated linearly onto them. Returns stats, (t, {variable: run - ref}) and `grid`, a
-    sentence saying which times were used and what was interpolated."""
+    cover, on the coarser file's times there (the run's when they have as many, and always with
+    `at_run`); the other file is interpolated linearly onto them. Returns stats, (t, {variable:
+    run - ref}) and `grid`, a sentence saying which times were used and what was interpolated."""
     t_run, t_ref = run["time"], ref["time"]
     lo, hi = max(t_run[0], t_ref[0]), min(t_run[-1], t_ref[-1])
-    in_run, in_ref = t_run[(t_run >= lo) & (t_run <= hi)], t_ref[(t_ref >= lo) & (t_ref <= hi)]
     if lo > hi:
         raise CompareError(f"no common time: the run covers {t_run[0]:g}-{t_run[-1]:g} s, the reference "
                            f"{t_ref[0]:g}-{t_ref[-1]:g} s")
-    if len(in_run) == 0 or 0 < len(in_ref) < len(in_run):
+    in_run, in_ref = t_run[(t_run >= lo) & (t_run <= hi)], t_ref[(t_ref >= lo) & (t_ref <= hi)]
+    if not at_run and (len(in_run) == 0 or 0 < len(in_ref) < len(in_run)):
         t = in_ref
         grid = (f"on the reference's {len(t)} times in {t[0]:g}-{t[-1]:g} s (the coarser); the run's "
                 f"{len(in_run)} there interpolated linearly onto them")
+    elif len(in_run) == 0:
+        raise CompareError(f"no time of the run within the reference's {t_ref[0]:g}-{t_ref[-1]:g} s")
     else:
         t = in_run
         if len(in_ref) == len(t) and np.array_equal(in_ref, t):
@@ -217,14 +219,6 @@ def differences(run, ref):
         else:
             grid = (f"on the run's {len(t)} times in {t[0]:g}-{t[-1]:g} s; the reference's {len(in_ref)} "
                     f"there interpolated linearly onto them")
-    stats, diffs = _stats(t, run, ref)
-    if not stats:
-        raise CompareError("the two results.csv have no variable column in common")
-    return stats, (t, diffs), grid
-
-
-def _stats(t, run, ref):
-    """Per variable both have, in the run's order: its statistics of run - ref on the times t [s], and run - ref."""
     stats, diffs = {}, {}
     for name in run:
         if name == "time" or name not in ref:
@@ -234,28 +228,8 @@ def _stats(t, run, ref):
         stats[name] = {"max": float(abs(d[k])), "t_max": float(t[k]),
                        "rms": float(np.sqrt(np.mean(d * d))), "end": float(d[-1])}
         diffs[name] = d
-    return stats, diffs
-
-
-def differences_at_run(run, ref):
-    """As `differences`, but always at the run's own times within the time both cover, the
-    reference interpolated linearly onto them (the run never is): for a reference from
-    elsewhere, and a variable-step run whose long steps are not error."""
-    t_run, t_ref = run["time"], ref["time"]
-    lo, hi = max(t_run[0], t_ref[0]), min(t_run[-1], t_ref[-1])
-    if lo > hi:
-        raise CompareError(f"no common time: the run covers {t_run[0]:g}-{t_run[-1]:g} s, the reference "
-                           f"{t_ref[0]:g}-{t_ref[-1]:g} s")
-    t = t_run[(t_run >= lo) & (t_run <= hi)]
-    in_ref = t_ref[(t_ref >= lo) & (t_ref <= hi)]
-    if len(t) == 0:
-        raise CompareError(f"no time of the run within the reference's {t_ref[0]:g}-{t_ref[-1]:g} s")
-    if len(in_ref) == len(t) and np.array_equal(in_ref, t):
-        grid = f"on the {len(t)} times in {t[0]:g}-{t[-1]:g} s both files have; nothing interpolated"
-    else:
-        grid = (f"on the run's {len(t)} times in {t[0]:g}-{t[-1]:g} s; the reference's {len(in_ref)} "
-                f"there interpolated linearly onto them")
-    stats, diffs = _stats(t, run, ref)
+    if not stats and not at_run:  # a reference file's columns are paired by read_reference
+        raise CompareError("the two results.csv have no variable column in common")
     return stats, (t, diffs), grid
 
 
@@ -287,12 +261,12 @@ def compare(run_dir, reference_dir, out_dir, columns=None, mapping=None):
     compare.json and differences.png; returns the per-variable statistics and the `grid`
     sentence of `differences`. `columns` is what `check_folders` returned, if it was called,
     or what `check_external` returned for a reference file from elsewhere, which is then
-    compared at the run's times (`differences_at_run`); `mapping` is the latter's --map,
+    compared at the run's times (`differences` with at_run); `mapping` is the latter's --map,
     written into compare.json."""
     external = Path(reference_dir).is_file()
     run, ref = columns or (check_external(run_dir, reference_dir, mapping=mapping) if external
                            else check_folders(run_dir, reference_dir))
-    stats, (t, diffs), grid = (differences_at_run if external else differences)(run, ref)
+    stats, (t, diffs), grid = differences(run, ref, at_run=external)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "compare.csv", "w", newline="") as fh:
