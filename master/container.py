@@ -102,7 +102,7 @@ def export_problems(sc) -> list[str]:
     me = [n for n, i in sc.instances.items() if i.model_exchange]
     if me:
         problems.append(f"model exchange ({', '.join(me)}): the container runs co-simulation FMUs only "
-                        f"(run them through co-simulation: no [[groups]], interface = 'co-simulation')")
+                        f"(no [[groups]]; interface = 'co-simulation' where the FMU offers it)")
     for name, var in _exposed(sc):
         inst = sc.instances[name]
         if _type_of(inst, inst.variables[var]) is None:

@@ -107,8 +107,11 @@ def fmi_problem(md, version=None, interface=None):
     found = fmi_version(md) if str(md.fmiVersion) in ("2.0", "3.0") else None
     if version is not None and found != version:
         return f"is FMI {md.fmiVersion}; fmi_version = {version} expects FMI {version}.0"
-    if found is not None and interface == "model-exchange" and md.modelExchange is None:
-        return f"is FMI {md.fmiVersion} without model exchange; interface = 'model-exchange' expects it"
+    # The interface the file asks for, checked first: the messages below are for the default.
+    for asked, element, what in (("model-exchange", md.modelExchange, "model exchange"),
+                                 ("co-simulation", md.coSimulation, "co-simulation")):
+        if found is not None and interface == asked and element is None:
+            return f"is FMI {md.fmiVersion} without {what}; interface = {asked!r} expects it"
     me = interface == "model-exchange" or (interface is None and md.coSimulation is None
                                            and md.modelExchange is not None)
     if found == 2 and (md.coSimulation is not None or me):

@@ -272,8 +272,8 @@ def test_me_keys_are_checked(tmp_path):
                                   "LSODA"), problems
     assert "[fmus.a] rtol: expected a relative tolerance between 0 and 1, got 2" in problems
     assert problems[2].startswith("[fmus.b] interface: expected one of 'co-simulation', 'model-exchange'")
-    assert any(p.startswith("[fmus.d] fmu: ") and p.endswith("expected FMI 2.0 or 3.0 co-simulation or model "
-                                                               "exchange") for p in problems), problems
+    assert f"[fmus.d] fmu: {ball} is FMI 2.0 without co-simulation; interface = 'co-simulation' expects it" \
+        in problems
     assert "[fmus.c] rtol: only for an instance the master integrates (interface = 'model-exchange')" in problems
 
 
@@ -391,3 +391,17 @@ def test_export_ssp_refuses_the_model_exchange_settings_ssp_cannot_hold(tmp_path
     with pytest.raises(ValueError, match=r"SSP 1.0 has no place for \[\[groups\]\] 'pair'; \[fmus.mass1\] rtol"):
         export_ssp(sc, tmp_path / "pair.ssp")
     assert not (tmp_path / "pair.ssp").exists()
+
+
+def test_interface_co_simulation_of_an_fmi3_fmu_without_it_says_so(tmp_path):
+    """It was told 'offers Model Exchange but not Co-Simulation or Model Exchange' (FMI 2.0's
+    case: test_me_keys_are_checked)."""
+    version = 3
+    ball = me_only(reference_fmu(version, "BouncingBall"), tmp_path / "B.fmu")
+    path = tmp_path / "cs.toml"
+    path.write_text(f'[simulation]\nstep = 0.01\nstop = 0.1\n[fmus.b]\nfmu = "{ball.as_posix()}"\n'
+                    f'interface = "co-simulation"\n')
+    with pytest.raises(ScenarioError) as err:
+        loader.load(path)
+    assert err.value.problems == [f"[fmus.b] fmu: {ball} is FMI {version}.0 without co-simulation; "
+                                  f"interface = 'co-simulation' expects it"]
