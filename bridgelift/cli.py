@@ -234,7 +234,7 @@ def cmd_compare(args):
             columns = compare.check_external(args.run_dir, args.reference, time=args.time or "time",
                                              mapping=mapping, skip=args.skip or 0)
         else:
-            given = [f for f, v in (("--time", args.time), ("--map", args.map), ("--skip", args.skip)) if v]
+            given = _reference_file_flags(args)
             if given:
                 raise compare.CompareError(f"{', '.join(given)}: for a reference CSV file from elsewhere; "
                                            f"REFERENCE {args.reference} is not a file (a folder's results.csv "
@@ -290,7 +290,7 @@ def cmd_study(args):
         print(f"error: --jobs: expected at least 1 process, got {args.jobs}", file=sys.stderr)
         return EXIT_USAGE
     if args.reference is None:
-        given = [f for f, v in (("--time", args.time), ("--map", args.map), ("--skip", args.skip)) if v]
+        given = _reference_file_flags(args)
         if given:
             print(f"error: {', '.join(given)}: for a reference file (--reference FILE)", file=sys.stderr)
             return EXIT_USAGE
@@ -312,7 +312,7 @@ def cmd_study(args):
         return EXIT_USAGE
     written = json.loads((out / "study.json").read_text())
     _study_table(pairs, written["headline"])
-    figures = len([p for p in out.glob("*.png")])
+    figures = len(list(out.glob("*.png")))
     print(f"wrote {out / 'study.csv'}, {out / 'study.json'} and {_plural(figures, 'figure')}", file=sys.stderr)
     interrupted = written["interrupted"]
     return EXIT_OK if not interrupted and all(r["status"] != "error" for r in rows) else EXIT_FAILED
@@ -521,6 +521,11 @@ def _external_reference_arguments(parser):
                              "another name, values as given (e.g. mass1.x1=pos_7); repeat for each column")
     parser.add_argument("--skip", type=_number(int, "a whole number"), metavar="N",
                         help="reference file: header lines to skip above its line of column names (default 0)")
+
+
+def _reference_file_flags(args) -> list[str]:
+    """The flags of `_external_reference_arguments` given (for a reference file only)."""
+    return [f for f, v in (("--time", args.time), ("--map", args.map), ("--skip", args.skip)) if v]
 
 
 def build_parser():
