@@ -3,11 +3,13 @@ import csv
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from bridgelift import cli, study
 from bridgelift.master import loader
 from bridgelift.master.engine import Engine, SchedulerLost
+from bridgelift.master.results import ArrayRecorder
 
 from conftest import reference_fmu
 
@@ -175,3 +177,12 @@ def test_a_columns_unit_is_its_declared_types_when_it_has_none_of_its_own(tmp_pa
     sc = loader.load(path)
     assert study.column_unit(sc, "b.h") == "m"
     assert study.column_unit(sc, "b.e") == "SI"  # declares no unit at all
+
+
+def test_a_reference_that_failed_before_its_first_row_compares_nothing():
+    """A Model Exchange reference that failed at initialization has no rows (ArrayRecorder never
+    started): the row says nothing was compared; it was an IndexError that ended the study."""
+    empty = ArrayRecorder([("a", "x")]).data()
+    ref = {name: np.asarray(empty[name], float) for name in ("time", "a.x")}
+    run = {"time": np.array([0.0, 0.1]), "a.x": np.array([1.0, 2.0])}
+    assert study.compare_columns(run, ref) == {"compared_to": None}
