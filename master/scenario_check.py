@@ -692,6 +692,9 @@ class _Checker:
                     problems.append(f"[fmus.{name}] {key}: " + (
                         "its group's solver integrates it; set it in the [[groups]] entry" if name in grouped else
                         "only for an instance the master integrates (interface = 'model-exchange')"))
+        # A group is stepped as one: a member's own sub-steps would be ignored without a word.
+        problems += [f"[fmus.{name}] substeps: {name} is in a [[groups]] entry, whose solver steps its "
+                     f"members together; remove substeps" for name in fmus.substeps if name in grouped]
         problems += state_support(instances, settings["algorithm"], where["algorithm"])
         reported = len(problems)
         refs = _References(tables, fmus)

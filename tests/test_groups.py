@@ -176,3 +176,12 @@ def test_groups_and_member_views_are_slaves(tmp_path):
     finally:
         for s in slaves.values():
             s.free()
+
+
+def test_substeps_of_a_group_member_are_refused(tmp_path):
+    """The group steps its members together: mass1's substeps were ignored (the same results.csv
+    as without them) while summary.json listed them."""
+    with pytest.raises(ScenarioError) as raised:
+        _oscillator(tmp_path, PAIR, replace=[('fmu = "Oscillator1"\n', 'fmu = "Oscillator1"\nsubsteps = 2\n')])
+    assert raised.value.problems == ["[fmus.mass1] substeps: mass1 is in a [[groups]] entry, whose solver "
+                                     "steps its members together; remove substeps"]
