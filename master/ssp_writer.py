@@ -150,12 +150,14 @@ def _ssd(sc, resources, generation_tool) -> etree._Element:
 
 def model_exchange_settings(sc: Scenario) -> list[str]:
     """The scenario's Model Exchange choices an SSP file cannot hold (read back, they would be
-    gone without a word): its [[groups]] and the instances' interface, solver and rtol."""
+    gone without a word): its [[groups]], the instances' solver and rtol, and an interface
+    other than the one the FMU runs through by default (scenario.Instance.model_exchange)."""
     lost = [f"[[groups]] {g.name!r}" for g in sc.groups]
     grouped = {m for g in sc.groups for m in g.instances}  # their interface comes from the group
     for name, inst in sc.instances.items():
+        default_me = inst.model_description.coSimulation is None
         keys = [k for k in ("interface", "solver", "rtol") if getattr(inst, k) is not None
-                and not (k == "interface" and name in grouped)]
+                and not (k == "interface" and (name in grouped or inst.model_exchange == default_me))]
         if keys:
             lost.append(f"[fmus.{name}] {', '.join(keys)}")
     return lost

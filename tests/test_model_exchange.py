@@ -405,3 +405,16 @@ def test_interface_co_simulation_of_an_fmi3_fmu_without_it_says_so(tmp_path):
         loader.load(path)
     assert err.value.problems == [f"[fmus.b] fmu: {ball} is FMI {version}.0 without co-simulation; "
                                   f"interface = 'co-simulation' expects it"]
+
+
+def test_export_ssp_keeps_an_interface_that_is_the_fmus_default(tmp_path):
+    """interface = 'co-simulation' on an FMU offering it is what the read-back SSP runs anyway:
+    it was refused as lost; 'model-exchange' on it still is."""
+    path = tmp_path / "cs.toml"
+    fmu = reference_fmu(2, "Dahlquist").as_posix()
+    path.write_text(f'[simulation]\nstep = 0.1\nstop = 1.0\n[fmus.d]\nfmu = "{fmu}"\ninterface = "co-simulation"\n')
+    export_ssp(loader.load(path), tmp_path / "cs.ssp")
+    assert not loader.load(tmp_path / "cs.ssp").instances["d"].model_exchange
+    path.write_text(path.read_text().replace('"co-simulation"', '"model-exchange"'))
+    with pytest.raises(ValueError, match=r"SSP 1.0 has no place for \[fmus.d\] interface"):
+        export_ssp(loader.load(path), tmp_path / "me.ssp")
