@@ -178,11 +178,9 @@ def compare_columns(results, ref):
     """Errors of a run's results (columns) against reference columns of the same names at the
     run's own points within the time both cover, the reference interpolated linearly onto them:
     a row dict of max_<name>, rms_<name>, end_<name> (absolute) and compared_to [s]."""
-    if not (len(results["time"]) and len(ref["time"])):  # a reference that failed before its first row
-        return {"compared_to": None}
     try:
         stats, (t, _), _ = differences(results, ref, at_run=True)
-    except CompareError:  # no time in common (a run that failed at once): nothing compared
+    except CompareError:  # no time in common (a run or reference that failed at once): nothing compared
         return {"compared_to": None}
     row = {"compared_to": float(t[-1])}
     for name, s in stats.items():

@@ -201,6 +201,8 @@ def differences(run, ref, at_run=False):
     `at_run`); the other file is interpolated linearly onto them. Returns stats, (t, {variable:
     run - ref}) and `grid`, a sentence saying which times were used and what was interpolated."""
     t_run, t_ref = run["time"], ref["time"]
+    if not (len(t_run) and len(t_ref)):  # a reference solved in memory that failed at once
+        raise CompareError(f"no common time: the run has {len(t_run)} rows, the reference {len(t_ref)}")
     lo, hi = max(t_run[0], t_ref[0]), min(t_run[-1], t_ref[-1])
     if lo > hi:
         raise CompareError(f"no common time: the run covers {t_run[0]:g}-{t_run[-1]:g} s, the reference "
