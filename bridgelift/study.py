@@ -52,12 +52,13 @@ from bridgelift import coupled, monolithic
 from bridgelift.api import simulate
 from bridgelift.catalogue import BUILTIN
 from bridgelift.master import loader
-from bridgelift.master.compare import CompareError, differences_at_run, read_reference
+from bridgelift.master.compare import CompareError, differences, read_reference
 from bridgelift.master.engine import Engine, materialize, pack
 from bridgelift.master.interrupts import Interrupts
 from bridgelift.master.resultsfile import read_results
 from bridgelift.master.rules import INTERFACES
 from bridgelift.master.scenario import ScenarioError
+from bridgelift.master.slave import declared_unit
 from bridgelift.master.variant import variant
 
 #: Compared variables: (column suffix, which instance role).
@@ -178,8 +179,8 @@ def compare_columns(results, ref):
     run's own points within the time both cover, the reference interpolated linearly onto them:
     a row dict of max_<name>, rms_<name>, end_<name> (absolute) and compared_to [s]."""
     try:
-        stats, (t, _), _ = differences_at_run(results, ref)
-    except CompareError:  # no time in common (a run that failed at once): nothing compared
+        stats, (t, _), _ = differences(results, ref, at_run=True)
+    except CompareError:  # no time in common (a run or reference that failed at once): nothing compared
         return {"compared_to": None}
     row = {"compared_to": float(t[-1])}
     for name, s in stats.items():
@@ -662,10 +663,11 @@ def error_figure(rows, xkey, ykey, ylabel, title=""):
 
 
 def column_unit(sc, column):
-    """The unit of results.csv column `column` ('<instance>.<variable>') as its FMU declares it, else 'SI'."""
+    """The unit of results.csv column `column` ('<instance>.<variable>') as its FMU declares it
+    (its own or its declared type's), else 'SI'."""
     inst, _, var = column.partition(".")
     v = sc.instances[inst].variables.get(var) if inst in sc.instances else None
-    return getattr(v, "unit", None) or "SI"
+    return (declared_unit(v) if v is not None else None) or "SI"
 
 
 def plot_study(rows, out, title="", headline="psi", energy=True, unit="rad"):

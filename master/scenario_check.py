@@ -107,8 +107,11 @@ def fmi_problem(md, version=None, interface=None):
     found = fmi_version(md) if str(md.fmiVersion) in ("2.0", "3.0") else None
     if version is not None and found != version:
         return f"is FMI {md.fmiVersion}; fmi_version = {version} expects FMI {version}.0"
-    if found is not None and interface == "model-exchange" and md.modelExchange is None:
-        return f"is FMI {md.fmiVersion} without model exchange; interface = 'model-exchange' expects it"
+    # The interface the file asks for, checked first: the messages below are for the default.
+    for asked, element, what in (("model-exchange", md.modelExchange, "model exchange"),
+                                 ("co-simulation", md.coSimulation, "co-simulation")):
+        if found is not None and interface == asked and element is None:
+            return f"is FMI {md.fmiVersion} without {what}; interface = {asked!r} expects it"
     me = interface == "model-exchange" or (interface is None and md.coSimulation is None
                                            and md.modelExchange is not None)
     if found == 2 and (md.coSimulation is not None or me):
@@ -689,6 +692,9 @@ class _Checker:
                     problems.append(f"[fmus.{name}] {key}: " + (
                         "its group's solver integrates it; set it in the [[groups]] entry" if name in grouped else
                         "only for an instance the master integrates (interface = 'model-exchange')"))
+        # A group is stepped as one: a member's own sub-steps would be ignored without a word.
+        problems += [f"[fmus.{name}] substeps: {name} is in a [[groups]] entry, whose solver steps its "
+                     f"members together; remove substeps" for name in fmus.substeps if name in grouped]
         problems += state_support(instances, settings["algorithm"], where["algorithm"])
         reported = len(problems)
         refs = _References(tables, fmus)

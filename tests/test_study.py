@@ -3,10 +3,15 @@ import csv
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from bridgelift import cli, study
+from bridgelift.master import loader
 from bridgelift.master.engine import Engine, SchedulerLost
+from bridgelift.master.results import ArrayRecorder
+
+from conftest import reference_fmu
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 
@@ -163,3 +168,21 @@ def test_the_fidelity_study_and_race_share_one_cluster(tmp_path, monkeypatch):
     monkeypatch.setattr(study, "run_study", run_study)
     fidelity.study_section(tmp_path / "study", SCENARIOS.parent)
     assert len(started) == 1 and given == [started[0], started[0]]
+
+
+def test_a_columns_unit_is_its_declared_types_when_it_has_none_of_its_own(tmp_path):
+    """BouncingBall's h has no unit attribute, only declaredType Position (m): the figures said [SI]."""
+    path = tmp_path / "ball.toml"
+    path.write_text(f'[simulation]\nstep = 0.01\nstop = 0.1\n[fmus.b]\nfmu = "{reference_fmu(2, "BouncingBall").as_posix()}"\n')
+    sc = loader.load(path)
+    assert study.column_unit(sc, "b.h") == "m"
+    assert study.column_unit(sc, "b.e") == "SI"  # declares no unit at all
+
+
+def test_a_reference_that_failed_before_its_first_row_compares_nothing():
+    """A Model Exchange reference that failed at initialization has no rows (ArrayRecorder never
+    started): the row says nothing was compared; it was an IndexError that ended the study."""
+    empty = ArrayRecorder([("a", "x")]).data()
+    ref = {name: np.asarray(empty[name], float) for name in ("time", "a.x")}
+    run = {"time": np.array([0.0, 0.1]), "a.x": np.array([1.0, 2.0])}
+    assert study.compare_columns(run, ref) == {"compared_to": None}
