@@ -37,7 +37,7 @@ from typing import Any, Iterable
 from fmpy.fmi3 import FMU3Slave
 
 from .fmi import FmiSlave, ValueRefs, _c_function, lenient_start
-from .slave import EventReached, FmuError, TerminateRequest, Variable, declared_unit, log_entry
+from .slave import EventReached, FmuError, TerminateRequest, Variable, declared_unit, format_time, log_entry
 
 STATUS_NAMES = ("fmi3OK", "fmi3Warning", "fmi3Discard", "fmi3Error", "fmi3Fatal")
 _DISCARD, _ERROR = 2, 3
@@ -218,6 +218,21 @@ class Fmu3Error(FmuError):
     """An FMI 3.0 call returned a status other than fmi3OK (attributes as FmuError)."""
 
     STATUS_NAMES = STATUS_NAMES
+
+
+class EarlyReturnStalled(Fmu3Error):
+    """An FMI 3.0 slave returned early from fmi3DoStep again and again without getting past the
+    time it started from (`time` [s]): stepping it on would never reach the communication point."""
+
+    def __init__(self, instance: str, time: float, tries: int, log=()):
+        Exception.__init__(self, f"{instance}: fmi3DoStep returned early {tries} times at t={format_time(time)} s "
+                                 f"without advancing (lastSuccessfulTime did not grow); expected it to reach "
+                                 f"the communication point or an event after t")
+        self.instance, self.call, self.time, self.status, self.log = instance, "fmi3DoStep", time, 0, list(log)
+
+
+#: How many early returns in a row that do not advance end the run (EarlyReturnStalled).
+STALLED_RETURNS = 10
 
 
 class Terminate3Request(TerminateRequest):
@@ -472,6 +487,7 @@ class Fmu3Slave(FmiSlave):
         master, which then retakes the step to end there) it raises slave.EventReached instead.
         """
         end, start, step = t + h, t, h
+        stalled = 0
         while True:
             # noSetFMUStatePriorToCurrentPoint tells the FMU whether it may drop what a rollback
             # (master/rollback.py) would need.
@@ -487,6 +503,9 @@ class Fmu3Slave(FmiSlave):
             if self.stop_at_events and reached > start + _SAME_TIME:
                 self.time = reached
                 raise EventReached(self.name, reached)
+            stalled = stalled + 1 if reached <= start + _SAME_TIME else 0
+            if stalled == STALLED_RETURNS:  # an FMU that never gets on would loop here for ever
+                raise EarlyReturnStalled(self.name, start, stalled, self._log)
             start = max(reached, start)
             step = end - start
         self.time = end
