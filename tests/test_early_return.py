@@ -7,8 +7,6 @@ that FMPy's FMU3Slave binds as a stub returning fmi3Error (names taken from FMPy
 from __future__ import annotations
 
 import inspect
-import subprocess
-import zipfile
 from pathlib import Path
 
 import fmpy.fmi3
@@ -16,6 +14,8 @@ import fmpy.fmi3
 from bridgelift.master import Execution
 from bridgelift.master.fmi3 import STALLED_RETURNS, Fmu3Slave
 from bridgelift.master.timegrid import TimeGrid
+
+import c_fmus
 
 IMPLEMENTED = r"""
 #include <stdlib.h>
@@ -62,13 +62,7 @@ def build_stuck(folder: Path) -> Path:
     stubs = "".join(f"int {n}(void) {{ return 3; }}\n" for n in bound if n not in done)
     source = folder / "stuck.c"
     source.write_text(IMPLEMENTED + stubs)
-    library = folder / "Stuck.so"
-    subprocess.run(["gcc", "-shared", "-fPIC", "-O1", "-o", str(library), str(source)], check=True)
-    fmu = folder / "Stuck.fmu"
-    with zipfile.ZipFile(fmu, "w") as z:
-        z.writestr("modelDescription.xml", MODEL_DESCRIPTION)
-        z.write(library, "binaries/x86_64-linux/Stuck.so")
-    return fmu
+    return c_fmus.build("Stuck", source, MODEL_DESCRIPTION, folder)
 
 
 def test_an_fmu_that_returns_early_without_advancing_fails_the_run_with_the_reason(tmp_path):

@@ -11,11 +11,8 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import zipfile
 from pathlib import Path
 
-import fmpy
 import numpy as np
 import pytest
 from pythonfmu import FmuBuilder
@@ -30,6 +27,7 @@ from bridgelift.master.stepcontrol import StepControl
 from bridgelift.master.timegrid import TimeGrid
 from bridgelift.master.variant import variant
 
+import c_fmus
 from conftest import reference_fmu
 from test_master import CONNECTIONS as TOY_CONNECTIONS, Memory, bridge_like
 from toy_slaves import LinearSlave
@@ -42,18 +40,8 @@ A, B, C, G = 1.0, 0.5, -1.0, 3.0
 
 
 def build_c_fmu(name, root):
-    """The FMI 2.0 co-simulation FMU `name` from tests/promise_fmus/<name>.c and .xml, built with gcc
-    against fmpy's FMI 2.0 headers into root/<name>.fmu."""
-    headers = Path(fmpy.__file__).parent / "c-code"
-    library = root / f"{name}.so"
-    subprocess.run(["gcc", "-shared", "-fPIC", "-O2", "-I", str(headers), str(SOURCES / f"{name}.c"),
-                    "-o", str(library), "-lm"], check=True)
-    fmu = root / f"{name}.fmu"
-    with zipfile.ZipFile(fmu, "w") as archive:
-        archive.write(SOURCES / f"{name}.xml", "modelDescription.xml")
-        archive.write(library, f"binaries/linux64/{name}.so")
-        archive.write(SOURCES / f"{name}.c", f"sources/{name}.c")
-    return fmu
+    """The FMI 2.0 co-simulation FMU `name` from tests/promise_fmus/<name>.c and .xml, in root/<name>.fmu."""
+    return c_fmus.build(name, SOURCES / f"{name}.c", (SOURCES / f"{name}.xml").read_text(), root)
 
 
 @pytest.fixture(scope="module")

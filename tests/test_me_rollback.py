@@ -4,37 +4,24 @@ The Latch FMU (tests/data/me-latch) switches its slope only in the event iterati
 input jump across zero asks for, and counts those iterations."""
 from __future__ import annotations
 
-import shutil
-import subprocess
-import zipfile
 from pathlib import Path
 
-import fmpy
 import pytest
 
 from bridgelift.master.groups import Group
 from bridgelift.master.me import open_model
 from bridgelift.master.slaves import open_slave
 
+import c_fmus
+
 LATCH = Path(__file__).resolve().parent / "data" / "me-latch"
 
 
 @pytest.fixture(scope="module")
 def latch_fmu(tmp_path_factory):
-    """tests/data/me-latch built into an ME-only FMI 2.0 FMU (gcc, FMPy's headers)."""
-    gcc = shutil.which("gcc")
-    if gcc is None:
-        pytest.fail("gcc is needed to build the Latch test FMU")
-    out = tmp_path_factory.mktemp("latch")
-    binary = out / "Latch.so"
-    subprocess.run([gcc, "-shared", "-fPIC", "-O1", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
-                    str(LATCH / "Latch.c"), "-o", str(binary)], check=True, capture_output=True)
-    fmu = out / "Latch.fmu"
-    with zipfile.ZipFile(fmu, "w") as zf:
-        zf.write(LATCH / "modelDescription.xml", "modelDescription.xml")
-        zf.write(binary, f"binaries/{fmpy.platform}/Latch.so")
-        zf.write(LATCH / "Latch.c", "sources/Latch.c")
-    return fmu
+    """tests/data/me-latch built into an ME-only FMI 2.0 FMU."""
+    return c_fmus.build("Latch", LATCH / "Latch.c", (LATCH / "modelDescription.xml").read_text(),
+                        tmp_path_factory.mktemp("latch"))
 
 
 def test_a_step_retried_from_a_saved_state_handles_the_input_event_again(latch_fmu):

@@ -8,8 +8,6 @@ the Switch FMU (events that chatter, fail or terminate) from tests/data/me-switc
 from __future__ import annotations
 
 import csv
-import shutil
-import subprocess
 import re
 import zipfile
 from pathlib import Path
@@ -26,6 +24,8 @@ from bridgelift.master.groups import Group
 from bridgelift.master.me import Me2Model, open_model
 from bridgelift.master.scenario import ScenarioError
 from bridgelift.master.ssp_writer import export_ssp
+
+import c_fmus
 from conftest import reference_fmu
 
 NAMES = ("BouncingBall", "Dahlquist", "VanDerPol", "Stair", "Feedthrough")
@@ -282,20 +282,9 @@ SWITCH = Path(__file__).resolve().parent / "data" / "me-switch"
 
 @pytest.fixture(scope="module")
 def switch_fmu(tmp_path_factory):
-    """tests/data/me-switch built into an ME-only FMI 2.0 FMU (gcc, FMPy's headers)."""
-    gcc = shutil.which("gcc")
-    if gcc is None:
-        pytest.fail("gcc is needed to build the Switch test FMU")
-    out = tmp_path_factory.mktemp("switch")
-    binary = out / "Switch.so"
-    subprocess.run([gcc, "-shared", "-fPIC", "-O1", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
-                    str(SWITCH / "Switch.c"), "-o", str(binary)], check=True, capture_output=True)
-    fmu = out / "Switch.fmu"
-    with zipfile.ZipFile(fmu, "w") as zf:
-        zf.write(SWITCH / "modelDescription.xml", "modelDescription.xml")
-        zf.write(binary, f"binaries/{fmpy.platform}/Switch.so")
-        zf.write(SWITCH / "Switch.c", "sources/Switch.c")
-    return fmu
+    """tests/data/me-switch built into an ME-only FMI 2.0 FMU."""
+    return c_fmus.build("Switch", SWITCH / "Switch.c", (SWITCH / "modelDescription.xml").read_text(),
+                        tmp_path_factory.mktemp("switch"))
 
 
 def _switch(tmp_path, fmu, mode):
