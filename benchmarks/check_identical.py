@@ -10,9 +10,9 @@ cells as text). The summary.json files are compared too, without what a run cann
 (wall time) and what names the output folder (the scenario's path). Every difference is
 reported; the exit code is 1 if there is any, 2 if a run is missing on one side.
 
-The runs, for every scenario in scenarios/, for a copy of it with two [[events]] (one off
-the time grid, one on it, so both ways of landing are exercised) and for one whose event
-floods the pump (Q1 = 1e300, so the run fails part-way), stopped at
+The runs, for every scenario in scenarios/ and, for the bridge's, for a copy of it with two
+[[events]] (one off the time grid, one on it, so both ways of landing are exercised) and for
+one whose event floods the pump (Q1 = 1e300, so the run fails part-way), stopped at
 --stop (default 0.5 s):
 - fixed step: jacobi, gauss-seidel, iterative-jacobi, iterative-gauss-seidel at the
   scenario's step, and gauss-seidel with extrapolation 2;
@@ -68,10 +68,16 @@ def run(out: Path, stop: float, only: str | None) -> int:
     failures = 0
     for path in sorted((ROOT / "scenarios").glob("*.toml")):
         text = path.read_text()
-        variants = {path.stem: text, f"{path.stem}+events": text + EVENTS, f"{path.stem}+flood": text + FLOOD}
+        # The event copies and the energy indicator name the bridge's instances and variables.
+        bridge = "[fmus.hydraulics]" in text and "[fmus.mechanics]" in text
+        variants = {path.stem: text}
+        if bridge:
+            variants.update({f"{path.stem}+events": text + EVENTS, f"{path.stem}+flood": text + FLOOD})
         for vname, vtext in variants.items():
             jobs = [(f"{vname}/{c}", vtext, kw) for c, kw in cases]
             for iname, line in indicators:
+                if iname == "energy" and not bridge:
+                    continue
                 jobs.append((f"{vname}/tol-gauss-seidel-{iname}",
                              vtext.replace("[simulation]\n", f"[simulation]\n{line}\n", 1),
                              {"algorithm": "gauss-seidel", "tolerance": 1e-4, "extrapolation": 2}))
