@@ -103,11 +103,12 @@ def _c_function(dll, name: str, *argtypes):
     return function
 
 
-def read_model_description(path: str | Path):
+def read_model_description(path: str | Path, chosen: str | None = None):
     """The model description of the FMU at `path`, read as the scenario check reads it
-    (`fmucheck.read_checked`: leniently); FmuFileError (a ValueError) naming the file if it cannot run here."""
+    (`fmucheck.read_checked`: leniently, its binary for interface `chosen`, "co-simulation" or
+    "model-exchange", or the default); FmuFileError (a ValueError) naming the file if it cannot run here."""
     try:
-        return read_checked(path)
+        return read_checked(path, chosen)
     except FmuFileError as e:
         raise FmuFileError(f"{path} cannot run here: {e}") from None
 
@@ -156,7 +157,10 @@ class FmiSlave:
         self._log: deque[str] = deque(maxlen=_LOG_KEPT)
         self._log_key = None
         self._unzipdir = None
-        md = model_description if model_description is not None else read_model_description(self.path)
+        if model_description is None:
+            chosen = "model-exchange" if self.INTERFACE == "modelExchange" else "co-simulation"
+            model_description = read_model_description(self.path, chosen)
+        md = model_description
         self._check(md)
         self._describe(md, self._read_variables(md))
 

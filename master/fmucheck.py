@@ -46,13 +46,14 @@ def interface(md):
     return md.coSimulation or md.modelExchange
 
 
-def read_checked(path):
+def read_checked(path, chosen=None):
     """The fmpy model description of the FMU at `path`, read leniently (no strict validation), after
     checking it can run on this platform; the scenario check and instantiation both read it so.
 
     Raises FmuFileError saying what is wrong with the file (not an archive, no or a broken
-    modelDescription.xml, not FMI 2.0 or 3.0, member names with backslashes, no binary of its
-    `interface` for this platform).
+    modelDescription.xml, not FMI 2.0 or 3.0, member names with backslashes, no binary for this
+    platform of the interface it runs through: `chosen`, "co-simulation" or "model-exchange",
+    else `interface(md)`; the two may name different binaries).
     """
     path = Path(path)
     try:
@@ -81,9 +82,10 @@ def read_checked(path):
         md = fmpy.read_model_description(str(path), validate=False)
     except Exception as err:  # fmpy raises many kinds for a broken description
         raise FmuFileError(f"modelDescription.xml cannot be read: {type(err).__name__}: {err}") from None
-    if interface(md) is None:
+    element = {"co-simulation": md.coSimulation, "model-exchange": md.modelExchange}.get(chosen, interface(md))
+    if element is None:
         return md  # scenario_check.fmi_problem says what is missing
-    binary = _binary(version, interface(md).modelIdentifier)
+    binary = _binary(version, element.modelIdentifier)
     if binary not in names:
         platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
         raise FmuFileError(f"no binary for this platform ({binary}); it has binaries for "

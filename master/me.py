@@ -183,6 +183,6 @@ class Me3Model(_ModelExchange, Fmu3Slave):
 
 def open_model(path: str | Path, instance_name: str, model_description=None):
     """A `Me2Model` (FMI 2.0) or `Me3Model` (FMI 3.0) for the FMU at `path`, by its fmiVersion."""
-    md = model_description if model_description is not None else read_model_description(path)
+    md = model_description if model_description is not None else read_model_description(path, "model-exchange")
     cls = Me3Model if fmi_version(md) == 3 else Me2Model
     return cls(path, instance_name, model_description=md)

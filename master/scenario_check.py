@@ -432,7 +432,7 @@ class _Fmus:
         if found:
             self.problems += found
             return
-        md, fmu = self.model_description(where, ref, version)
+        md, fmu = self.model_description(where, ref, version, spec.get("interface"))
         if md is None:
             return
         shared = shared_value_references(md)  # before fmi_problem expands FMI 3.0 arrays
@@ -467,8 +467,9 @@ class _Fmus:
         path = Path(ref)
         return path if path.is_absolute() else (self.tables.path.parent / path)
 
-    def model_description(self, where, ref, version):
-        """(model description, .fmu path) of `ref`, or (None, None) after recording a problem."""
+    def model_description(self, where, ref, version, chosen=None):
+        """(model description, .fmu path) of `ref` run through interface `chosen` (None: its
+        default), or (None, None) after recording a problem."""
         try:
             fmu = self.resolve(ref, version)
             if not fmu.is_file():
@@ -476,7 +477,7 @@ class _Fmus:
                             "an .fmu file; model names need the application's catalogue of built-in models")
                 self.problems.append(f"{where} fmu: file not found: {shown_path(fmu)} (expected {expected})")
                 return None, None
-            return read_checked(fmu), fmu
+            return read_checked(fmu, chosen), fmu
         except OSError as err:  # a name the OS refuses, an unreadable file or cache folder
             if self.catalogue is not None and ref in self.catalogue.names:
                 folder = self.catalogue.folder(self.fmu_dir)

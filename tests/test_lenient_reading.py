@@ -217,3 +217,15 @@ def test_a_run_that_fails_at_instantiation_keeps_the_warning(tmp_path, capsys):
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["status"] == "failed" and summary["reason"].startswith("instantiating ball: ")
     assert [w for w in summary["warnings"] if 'The unit "m" of variable "h"' in w]
+
+
+def test_the_binary_checked_is_the_chosen_interfaces(tmp_path, capsys):
+    # Co-simulation and Model Exchange may name different binaries; only the ME one is here.
+    fmu = patched(reference_fmu(2, "BouncingBall"), tmp_path / "BouncingBall.fmu",
+                  lambda xml: re.sub(r'(<CoSimulation\b[^>]*?modelIdentifier=")BouncingBall"', r'\1BouncingBallCS"',
+                                     xml, count=1))
+    err = refused(tmp_path, capsys, scenario(tmp_path, fmu))
+    assert "cannot run here: no binary for this platform (binaries/linux64/BouncingBallCS.so)" in err, err
+    me = scenario(tmp_path, fmu, extra='interface = "model-exchange"\n', name="me")
+    code, err = run(me, tmp_path / "out", capsys)
+    assert code == 0, err
