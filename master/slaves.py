@@ -84,12 +84,12 @@ def master_connections(sc) -> list[Connection]:
         return (inst, var) if g is None or g.lone else (g.name, f"{inst}.{var}")
 
     result = []
-    for c in sc.connections:
-        gs, gd = member_of.get(c[0]), member_of.get(c[2])
+    for c in sc.master_connections():
+        gs, gd = member_of.get(c.src_instance), member_of.get(c.dst_instance)
         if gs is not None and gs is gd:
             continue
-        result.append(Connection(*end(c[0], c[1]), *end(c[2], c[3]), sc.connection_extrapolation.get(c),
-                                 sc.connection_nominal.get(c)))
+        result.append(Connection(*end(c.src_instance, c.src_variable), *end(c.dst_instance, c.dst_variable),
+                                 c.extrapolation, c.nominal))
     return result
 
 
